@@ -1,0 +1,264 @@
+"""One declaration per parameter: default, range, step, unit, doc, group and the nav2 alias.
+
+A backend declares its parameters as a frozen dataclass whose fields are made with `param()`. That one
+declaration drives everything else: `from_mapping` / `load_yaml` (unknown keys and out-of-range values
+are errors that name them), `dump_yaml`, `with_overrides` (the CLI's `--set key=value`) and the GUI,
+which builds one control per `ParamInfo` returned by `spec()`.
+
+Where nav2 has the parameter, its name is the alias (`nav2="alpha1"`), so a pasted nav2 params file
+(`amcl: ros__parameters: ...`) and `--set alpha1=0.3` both work. Nested nav2 keys are joined with dots
+(`initial_pose: {x: 1.0}` is `initial_pose.x`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from prism_loc.errors import UserError
+
+_META_KEY = "prism_param"
+
+
+@dataclass(frozen=True)
+class ParamInfo:
+    """What the loaders and the GUI need to know about one parameter."""
+
+    name: str
+    default: Any
+    kind: str  # "float", "int", "bool", "choice" or "str"
+    doc: str
+    group: str
+    unit: str = ""
+    low: float | None = None
+    high: float | None = None
+    step: float | None = None
+    nav2: str | None = None
+    choices: tuple[str, ...] | None = None
+    # Other spellings accepted for a choice, e.g. nav2's plugin names: {"nav2_amcl::OmniMotionModel": "omnidirectional"}.
+    choice_aliases: Mapping[str, str] | None = None
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return (self.name,) if self.nav2 is None else (self.name, self.nav2)
+
+
+def param(
+    default: Any,
+    *,
+    doc: str,
+    group: str,
+    unit: str = "",
+    low: float | None = None,
+    high: float | None = None,
+    step: float | None = None,
+    nav2: str | None = None,
+    choices: tuple[str, ...] | None = None,
+    choice_aliases: Mapping[str, str] | None = None,
+) -> Any:
+    """A dataclass field carrying its `ParamInfo` (the name is filled in by `spec`)."""
+    if choices is not None:
+        kind = "choice"
+    elif isinstance(default, bool):
+        kind = "bool"
+    elif isinstance(default, int):
+        kind = "int"
+    elif isinstance(default, float):
+        kind = "float"
+    elif isinstance(default, str):
+        kind = "str"
+    else:
+        raise TypeError(f"unsupported parameter default {default!r}")
+    if kind in ("int", "float") and (low is None or high is None or step is None):
+        raise TypeError("numeric parameters need low, high and step")
+    info = dict(
+        default=default,
+        kind=kind,
+        doc=doc,
+        group=group,
+        unit=unit,
+        low=low,
+        high=high,
+        step=step,
+        nav2=nav2,
+        choices=choices,
+        choice_aliases=choice_aliases,
+    )
+    return field(default=default, metadata={_META_KEY: info})
+
+
+def spec(params_type: type | Any) -> tuple[ParamInfo, ...]:
+    """The parameters of a spec dataclass (class or instance), in declaration order."""
+    cls = params_type if isinstance(params_type, type) else type(params_type)
+    infos = []
+    for f in dataclasses.fields(cls):
+        meta = f.metadata.get(_META_KEY)
+        if meta is None:
+            raise TypeError(f"{cls.__name__}.{f.name} is not declared with param()")
+        infos.append(ParamInfo(name=f.name, **meta))
+    return tuple(infos)
+
+
+def _alias_table(params_type: type) -> dict[str, ParamInfo]:
+    table: dict[str, ParamInfo] = {}
+    for info in spec(params_type):
+        for name in info.names:
+            table[name] = info
+    return table
+
+
+def coerce_value(info: ParamInfo, value: Any, source: str) -> Any:
+    """Convert `value` to the parameter's type and check its range; errors name `source` and the key."""
+    where = f"{source}: {info.name}" if source else info.name
+    if info.kind == "bool":
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0", "yes", "no"):
+            return value.lower() in ("true", "1", "yes")
+        if isinstance(value, bool):
+            return value
+        raise UserError(f"{where}: expected true or false, got {value!r}")
+    if info.kind == "choice":
+        value = str(value)
+        if info.choice_aliases and value in info.choice_aliases:
+            value = info.choice_aliases[value]
+        if value not in info.choices:
+            raise UserError(f"{where}: expected one of {', '.join(info.choices)}, got {value!r}")
+        return value
+    if info.kind == "str":
+        if not isinstance(value, str):
+            raise UserError(f"{where}: expected a string, got {value!r}")
+        return value
+    try:
+        if isinstance(value, bool):
+            raise ValueError
+        number = float(value)
+        if info.kind == "int":
+            if not number.is_integer():
+                raise ValueError
+            number = int(number)
+    except (TypeError, ValueError):
+        raise UserError(f"{where}: expected {'an integer' if info.kind == 'int' else 'a number'}, got {value!r}") from None
+    if not math.isfinite(number) or not (info.low <= number <= info.high):
+        raise UserError(f"{where}: {number!r} is outside [{info.low}, {info.high}] {info.unit}".rstrip())
+    return number
+
+
+def _flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in mapping.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(_flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def from_mapping(params_type: type, mapping: Mapping[str, Any], source: str = "", ignored: frozenset[str] = frozenset()) -> Any:
+    """Build a spec instance from a (possibly nested) mapping of our names or nav2 names.
+
+    Keys in `ignored` (ROS plumbing such as `use_sim_time`) are accepted and dropped. Unknown keys,
+    out-of-range and mistyped values raise a `UserError` naming them and `source`.
+    """
+    table = _alias_table(params_type)
+    values: dict[str, Any] = {}
+    unknown = []
+    for key, value in _flatten(mapping).items():
+        info = table.get(key)
+        if info is None:
+            if key not in ignored:
+                unknown.append(key)
+            continue
+        values[info.name] = coerce_value(info, value, source)
+    if unknown:
+        where = f"{source}: " if source else ""
+        raise UserError(f"{where}unknown parameter(s) {', '.join(sorted(unknown))} for {params_type.__name__}")
+    return params_type(**values)
+
+
+def validate(params: Any, source: str = "") -> None:
+    """Check every field of an instance against its declared type and range."""
+    for info in spec(params):
+        coerce_value(info, getattr(params, info.name), source)
+
+
+def replace(params: Any, source: str = "", **changes: Any) -> Any:
+    """A copy of `params` with `changes` (our names or nav2 names), validated."""
+    table = _alias_table(type(params))
+    resolved = {}
+    for key, value in changes.items():
+        info = table.get(key)
+        if info is None:
+            raise UserError(f"{source + ': ' if source else ''}unknown parameter {key} for {type(params).__name__}")
+        resolved[info.name] = coerce_value(info, value, source)
+    return dataclasses.replace(params, **resolved)
+
+
+def with_overrides(params: Any, assignments: list[str], source: str = "--set") -> Any:
+    """Apply `key=value` strings (the CLI's `--set`); values are parsed as YAML scalars."""
+    changes = {}
+    for text in assignments:
+        key, sep, raw = text.partition("=")
+        if not sep or not key.strip():
+            raise UserError(f"{source} {text!r}: expected key=value")
+        changes[key.strip()] = yaml.safe_load(raw) if raw.strip() else raw
+    return replace(params, source=source, **changes)
+
+
+def to_mapping(params: Any) -> dict[str, Any]:
+    return {info.name: getattr(params, info.name) for info in spec(params)}
+
+
+def load_yaml(params_type: type, path: str | Path, backend: str, ignored: frozenset[str] = frozenset(), nav2_node: str | None = None) -> Any:
+    """Read our parameter file (`backend: NAME` + `params: {...}`) or a nav2 params file.
+
+    A nav2 file is recognised by `<nav2_node>: ros__parameters:` (e.g. `amcl:`); its other nodes are ignored.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: parameter file not found")
+    try:
+        document = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise UserError(f"{path}: not valid YAML ({exc.__class__.__name__}: {str(exc).splitlines()[0]})") from None
+    if document is None:
+        document = {}
+    if not isinstance(document, Mapping):
+        raise UserError(f"{path}: expected a mapping of parameters at the top level")
+    if nav2_node is not None and isinstance(document.get(nav2_node), Mapping):
+        node = document[nav2_node]
+        if "ros__parameters" not in node:
+            raise UserError(f"{path}: {nav2_node}: expected ros__parameters")
+        return from_mapping(params_type, node["ros__parameters"] or {}, source=str(path), ignored=ignored)
+    if "params" in document:
+        if document.get("backend", backend) != backend:
+            raise UserError(f"{path}: backend: file is for {document.get('backend')!r}, expected {backend!r}")
+        extra = sorted(set(document) - {"backend", "params"})
+        if extra:
+            raise UserError(f"{path}: unknown top-level key(s) {', '.join(extra)}; expected backend and params")
+        return from_mapping(params_type, document["params"] or {}, source=str(path), ignored=ignored)
+    return from_mapping(params_type, document, source=str(path), ignored=ignored)
+
+
+def dump_yaml(params: Any, path: str | Path, backend: str) -> None:
+    """Write our parameter file; `load_yaml` of it gives back an equal instance."""
+    document = {"backend": backend, "params": to_mapping(params)}
+    Path(path).write_text(yaml.safe_dump(document, sort_keys=False))
+
+
+def dump_nav2_yaml(params: Any, path: str | Path, nav2_node: str) -> None:
+    """Write the parameters that nav2 knows, under `<nav2_node>: ros__parameters:`, with nav2's names."""
+    ros: dict[str, Any] = {}
+    for info in spec(params):
+        if info.nav2 is None:
+            continue
+        node = ros
+        *parents, leaf = info.nav2.split(".")
+        for parent in parents:
+            node = node.setdefault(parent, {})
+        node[leaf] = getattr(params, info.name)
+    Path(path).write_text(yaml.safe_dump({nav2_node: {"ros__parameters": ros}}, sort_keys=False))
