@@ -29,10 +29,12 @@ class EstimatorState:
     candidates: np.ndarray | None = None  # (K, 3) global-relocalization candidates
     candidate_scores: np.ndarray | None = None  # (K,)
     candidate_posteriors: np.ndarray | None = None  # (K,)
-    relocalization: str | None = None  # "searching", "pending: waiting for motion", "verifying k/n", "committed", "ambiguous"
+    # "searching", "pending: waiting for motion", "verifying k/n", "committed" or "ambiguous"
+    relocalization: str | None = None
     level: str = "OK"  # "OK", "WARN" or "ERROR"
     message: str = ""
-    diagnostics: dict[str, float] = field(default_factory=dict)  # ess, particle_count, cov_trace_xy, yaw_var, update_ms, ...
+    # ess, particle_count, cov_trace_xy, yaw_var, update_ms, ...
+    diagnostics: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass

@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 
@@ -141,7 +142,9 @@ def coerce_value(info: ParamInfo, value: Any, source: str) -> Any:
                 raise ValueError
             number = int(number)
     except (TypeError, ValueError):
-        raise UserError(f"{where}: expected {'an integer' if info.kind == 'int' else 'a number'}, got {value!r}") from None
+        raise UserError(
+            f"{where}: expected {'an integer' if info.kind == 'int' else 'a number'}, got {value!r}"
+        ) from None
     if not math.isfinite(number) or not (info.low <= number <= info.high):
         raise UserError(f"{where}: {number!r} is outside [{info.low}, {info.high}] {info.unit}".rstrip())
     return number
@@ -158,7 +161,9 @@ def _flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
-def from_mapping(params_type: type, mapping: Mapping[str, Any], source: str = "", ignored: frozenset[str] = frozenset()) -> Any:
+def from_mapping(
+    params_type: type, mapping: Mapping[str, Any], source: str = "", ignored: frozenset[str] = frozenset()
+) -> Any:
     """Build a spec instance from a (possibly nested) mapping of our names or nav2 names.
 
     Keys in `ignored` (ROS plumbing such as `use_sim_time`) are accepted and dropped. Unknown keys,
@@ -213,7 +218,13 @@ def to_mapping(params: Any) -> dict[str, Any]:
     return {info.name: getattr(params, info.name) for info in spec(params)}
 
 
-def load_yaml(params_type: type, path: str | Path, backend: str, ignored: frozenset[str] = frozenset(), nav2_node: str | None = None) -> Any:
+def load_yaml(
+    params_type: type,
+    path: str | Path,
+    backend: str,
+    ignored: frozenset[str] = frozenset(),
+    nav2_node: str | None = None,
+) -> Any:
     """Read our parameter file (`backend: NAME` + `params: {...}`) or a nav2 params file.
 
     A nav2 file is recognised by `<nav2_node>: ros__parameters:` (e.g. `amcl:`); its other nodes are ignored.

@@ -10,7 +10,9 @@ def add_studio_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log", help="ROS 2 .mcap / rosbag2 folder / .db3 / ROS 1 .bag; default: the bundled sample")
     parser.add_argument("--backend", default="laser2d", help="estimator backend (default laser2d)")
     parser.add_argument("--params", help="parameter YAML (ours, or a nav2 params file)")
-    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; 0.0.0.0 exposes it)")
+    parser.add_argument(
+        "--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; 0.0.0.0 exposes it)"
+    )
     parser.add_argument("--port", type=int, default=8080, help="port (default 8080)")
 
 
