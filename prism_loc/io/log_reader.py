@@ -1,0 +1,76 @@
+"""Open a robot log, whatever it was recorded as, behind one interface (`LogReader`).
+
+- `.mcap`: ROS 2 MCAP, decoded from the schemas stored in the file (mcap + mcap-ros2-support);
+- a rosbag2 folder (metadata.yaml with one `.mcap`, or `.db3` files);
+- a bare sqlite3 `.db3` (rosbag2 storage without metadata.yaml), decoded with the ROS 2 Humble types;
+- a ROS 1 `.bag`, decoded from the msgdefs it carries (rosbags).
+
+Usage::
+
+    with open_log("drive.mcap") as reader:
+        scan_topic = reader.find_topic("sensor_msgs/msg/LaserScan")
+        for message in reader.messages([scan_topic], start=10.0):
+            ...
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from prism_loc.errors import UserError
+from prism_loc.io.log_base import LogIndex, LogMessage, LogReader, TopicInfo
+
+__all__ = ["LogIndex", "LogMessage", "LogReader", "TopicInfo", "open_log"]
+
+
+def _rosbag2_folder(folder: Path) -> LogReader:
+    metadata_path = folder / "metadata.yaml"
+    if not metadata_path.is_file():
+        raise UserError(f"{folder}: a folder log must be a rosbag2 folder with a metadata.yaml (none found)")
+    try:
+        info = yaml.safe_load(metadata_path.read_text())["rosbag2_bagfile_information"]
+        storage = info.get("storage_identifier", "")
+        files = info.get("relative_file_paths", [])
+    except (yaml.YAMLError, KeyError, TypeError, AttributeError) as exc:
+        raise UserError(f"{metadata_path}: not rosbag2 metadata (expected rosbag2_bagfile_information)") from exc
+    if info.get("compression_mode"):
+        raise UserError(f"{metadata_path}: compressed rosbag2 bags ({info['compression_mode']}) are not supported")
+    if storage == "mcap" and len(files) == 1:
+        # One MCAP file holds its own summary and schemas: read it directly, with seeking.
+        from prism_loc.io.mcap_source import McapLogReader
+
+        return McapLogReader(str(folder / files[0]), format="rosbag2-mcap")
+    if storage in ("sqlite3", "mcap"):
+        from prism_loc.io.rosbags_source import RosbagsLogReader
+
+        return RosbagsLogReader(str(folder), format=f"rosbag2-{storage}")
+    raise UserError(f"{metadata_path}: storage_identifier {storage!r}, expected sqlite3 or mcap")
+
+
+def open_log(path: str | Path) -> LogReader:
+    """A reader for the log at `path`; UserError naming the file when it is missing or not a log."""
+    p = Path(path)
+    if not p.exists():
+        raise UserError(f"{p}: no such log file or folder")
+    if p.is_dir():
+        return _rosbag2_folder(p)
+    suffix = p.suffix.lower()
+    if suffix == ".mcap":
+        from prism_loc.io.mcap_source import McapLogReader
+
+        return McapLogReader(str(p))
+    if suffix == ".db3":
+        from prism_loc.io.rosbags_source import RosbagsLogReader
+
+        return RosbagsLogReader(str(p), format="sqlite3")
+    if suffix == ".bag":
+        from prism_loc.io.rosbags_source import RosbagsLogReader
+
+        return RosbagsLogReader(str(p), format="ros1-bag")
+    if p.name == "metadata.yaml":
+        return _rosbag2_folder(p.parent)
+    raise UserError(
+        f"{p}: unknown log format {suffix or '(no extension)'}, expected .mcap, .db3, .bag or a rosbag2 folder"
+    )
