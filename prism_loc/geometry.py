@@ -76,8 +76,11 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
 
 def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a * b of xyzw quaternions."""
-    ax, ay, az, aw = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
-    bx, by, bz, bw = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    # Indexing, not np.moveaxis: this runs on tiny arrays at every TF lookup, where call overhead dominates.
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack(
         [
             aw * bx + ax * bw + ay * bz - az * by,
@@ -87,3 +90,51 @@ def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         ],
         axis=-1,
     )
+
+
+def quaternion_conjugate(q: np.ndarray) -> np.ndarray:
+    """(..., 4) xyzw conjugate: the inverse rotation of unit quaternions."""
+    return np.asarray(q, dtype=float) * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def quaternion_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(..., 3) vectors v rotated by unit quaternions q (..., 4) xyzw, broadcasting.
+
+    v' = v + 2 w (u x v) + 2 u x (u x v) with u = (x, y, z): q v q* expanded (Sola 2017, eq. 108).
+    """
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    # c = u x v written out (np.cross costs ~50 us per call on small arrays)
+    cx, cy, cz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
+    return np.stack(
+        [
+            vx + 2.0 * (w * cx + y * cz - z * cy),
+            vy + 2.0 * (w * cy + z * cx - x * cz),
+            vz + 2.0 * (w * cz + x * cy - y * cx),
+        ],
+        axis=-1,
+    )
+
+
+def quaternion_slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray | float) -> np.ndarray:
+    """Spherical linear interpolation from q0 (s = 0) to q1 (s = 1), (..., 4) xyzw, along the shorter arc.
+
+    Shoemake 1985; q1 is negated when q0 . q1 < 0 (q and -q are the same rotation). Below 1e-6 rad of
+    half-angle the weights fall back to linear ones, which agree to float precision there.
+    """
+    q0 = np.asarray(q0, dtype=float)
+    q1 = np.asarray(q1, dtype=float)
+    s = np.asarray(s, dtype=float)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0.0, -q1, q1)
+    dot = np.abs(dot)
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    small = sin_theta < 1e-6
+    safe = np.where(small, 1.0, sin_theta)
+    w0 = np.where(small, 1.0 - s, np.sin((1.0 - s) * theta) / safe)
+    w1 = np.where(small, s, np.sin(s * theta) / safe)
+    q = w0 * q0 + w1 * q1
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)

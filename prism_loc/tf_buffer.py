@@ -1,0 +1,278 @@
+"""A TF buffer without ROS: static and dynamic transforms, chains through the tree, interpolation.
+
+Semantics follow tf2 (tf2/src/buffer_core.cpp, time_cache.cpp):
+- each child frame has one parent; `lookup(target, source, t)` is tf2's lookupTransform(target, source, t):
+  the pose of `source` in `target` (T_target_source), composed up from source and target to their
+  common ancestor, each dynamic edge interpolated at t (linear in translation, slerp in rotation);
+- static transforms hold at every time; dynamic samples older than `cache_time` behind an edge's newest
+  are dropped; a sample at a stamp already stored is ignored (tf2's TF_REPEATED_DATA), and so is one older
+  than the kept span (TF_OLD_DATA): both are counted in `ignored`;
+- `stamp=None` is tf2's Time(0): the latest time every dynamic edge of the chain has data for;
+- `tolerance` (s) lets a stamp lie that far outside an edge's span, clamped to its nearest sample, the
+  way nav2 nodes accept a `transform_tolerance`.
+Stamps may be one float or an array (K,): one lookup then serves many times (e.g. per-beam deskewing).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from prism_loc.errors import UserError
+from prism_loc.geometry import (
+    quaternion_conjugate,
+    quaternion_multiply,
+    quaternion_rotate,
+    quaternion_slerp,
+    yaw_from_quaternion,
+)
+from prism_loc.messages import TFMessage, Transform
+
+
+class TransformError(UserError):
+    """A lookup the buffer cannot answer."""
+
+
+class ExtrapolationError(TransformError):
+    """The stamp lies outside an edge's buffered span (by more than the tolerance)."""
+
+
+class ConnectivityError(TransformError):
+    """No chain of transforms joins the two frames."""
+
+
+def _strip(frame: str) -> str:
+    return frame.lstrip("/")  # tf2 drops a leading slash (ROS 1 logs often carry "/base_link")
+
+
+class _DynamicEdge:
+    """Time-sorted samples of one parent -> child transform, in growable arrays; [start, end) is live."""
+
+    def __init__(self, parent: str, child: str, capacity: int = 64) -> None:
+        self.parent, self.child = parent, child
+        self.stamps = np.empty(capacity)
+        self.translations = np.empty((capacity, 3))
+        self.rotations = np.empty((capacity, 4))
+        self.start = self.end = 0
+
+    @property
+    def first(self) -> float:
+        return float(self.stamps[self.start])
+
+    @property
+    def last(self) -> float:
+        return float(self.stamps[self.end - 1])
+
+    def _make_room(self) -> None:
+        live = self.end - self.start
+        if live * 2 > len(self.stamps):  # more than half full: grow (amortised O(1) appends)
+            capacity = 2 * len(self.stamps)
+            for name, shape in (("stamps", ()), ("translations", (3,)), ("rotations", (4,))):
+                grown = np.empty((capacity, *shape))
+                grown[:live] = getattr(self, name)[self.start : self.end]
+                setattr(self, name, grown)
+        else:  # mostly dropped samples at the front: move the live ones down
+            for name in ("stamps", "translations", "rotations"):
+                array = getattr(self, name)
+                array[:live] = array[self.start : self.end].copy()
+        self.start, self.end = 0, live
+
+    def add(self, stamp: float, translation: np.ndarray, rotation: np.ndarray, cache_time: float) -> bool:
+        """Store one sample; False when ignored (a repeated stamp, or older than the kept span)."""
+        if self.end > self.start:
+            live = self.stamps[self.start : self.end]
+            index = self.start + int(np.searchsorted(live, stamp))
+            if index < self.end and self.stamps[index] == stamp:
+                return False
+            if stamp < self.last - cache_time:
+                return False
+        else:
+            index = self.start
+        if self.end == len(self.stamps):
+            index -= self.start
+            self._make_room()
+        if index < self.end:  # out of order: shift the later samples up by one (rare)
+            for array in (self.stamps, self.translations, self.rotations):
+                array[index + 1 : self.end + 1] = array[index : self.end].copy()
+        self.stamps[index] = stamp
+        self.translations[index] = translation
+        self.rotations[index] = rotation / np.linalg.norm(rotation)
+        self.end += 1
+        keep_from = self.last - cache_time
+        self.start += int(np.searchsorted(self.stamps[self.start : self.end], keep_from, side="left"))
+        return True
+
+    def sample(self, stamps: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+        """(K, 3) translations and (K, 4) rotations at `stamps` (K,); ExtrapolationError outside the span."""
+        live = self.stamps[self.start : self.end]
+        first, last = live[0], live[-1]
+        outside = (stamps < first - tolerance) | (stamps > last + tolerance)
+        if outside.any():
+            bad = float(stamps[np.argmax(outside)])
+            side = f"{first - bad:.3f} s before" if bad < first else f"{bad - last:.3f} s after"
+            raise ExtrapolationError(
+                f"TF {self.parent} -> {self.child}: stamp {bad:.6f} s is {side} the buffered span "
+                f"[{first:.6f}, {last:.6f}] s ({len(live)} samples, tolerance {tolerance} s)"
+            )
+        if len(live) == 1:
+            k = len(stamps)
+            return np.repeat(self.translations[self.start : self.end], k, 0), np.repeat(
+                self.rotations[self.start : self.end], k, 0
+            )
+        clamped = np.clip(stamps, first, last)
+        i = np.clip(np.searchsorted(live, clamped, side="right") - 1, 0, len(live) - 2)
+        t0, t1 = live[i], live[i + 1]
+        s = (clamped - t0) / (t1 - t0)
+        i += self.start
+        translation = self.translations[i] + s[:, None] * (self.translations[i + 1] - self.translations[i])
+        return translation, quaternion_slerp(self.rotations[i], self.rotations[i + 1], s)
+
+
+def _compose(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """T_a * T_b for (translation (K, 3), rotation (K, 4)) pairs."""
+    return a[0] + quaternion_rotate(a[1], b[0]), quaternion_multiply(a[1], b[1])
+
+
+def _invert(a: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    q_inv = quaternion_conjugate(a[1])
+    return -quaternion_rotate(q_inv, a[0]), q_inv
+
+
+class TfBuffer:
+    """Static and dynamic transforms of one log; `lookup` answers T_target_source at a stamp."""
+
+    def __init__(self, cache_time: float = 30.0) -> None:
+        self.cache_time = float(cache_time)  # s of dynamic history kept per edge, behind its newest sample
+        self._parent: dict[str, str] = {}  # child -> parent
+        self._static: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # child -> (t (3,), q (4,))
+        self._dynamic: dict[str, _DynamicEdge] = {}  # child -> samples
+        self._chains: dict[tuple[str, str], tuple[list[str], list[str]]] = {}  # (target, source) -> (up, down)
+        self.ignored = 0  # samples dropped as repeated or too old (tf2 warns about each)
+
+    # -- filling ------------------------------------------------------------------------------------------
+
+    def add(self, transform: Transform, static: bool = False) -> None:
+        """Store one transform (parent `frame_id` -> `child_frame_id`); static ones hold at all times."""
+        parent, child = _strip(transform.frame_id), _strip(transform.child_frame_id)
+        if not parent or not child or parent == child:
+            raise UserError(f"TF {transform.frame_id!r} -> {transform.child_frame_id!r}: expected two frame names")
+        if self._parent.get(child) != parent:
+            self._chains.clear()  # the tree changed shape
+            self._parent[child] = parent
+            self._static.pop(child, None)
+            self._dynamic.pop(child, None)
+        translation = np.asarray(transform.translation, dtype=float).reshape(3)
+        rotation = np.asarray(transform.rotation, dtype=float).reshape(4)
+        if static:
+            self._dynamic.pop(child, None)
+            self._static[child] = (translation, rotation / np.linalg.norm(rotation))
+            return
+        self._static.pop(child, None)
+        edge = self._dynamic.get(child)
+        if edge is None:
+            edge = self._dynamic[child] = _DynamicEdge(parent, child)
+        if not edge.add(float(transform.stamp), translation, rotation, self.cache_time):
+            self.ignored += 1
+
+    def add_message(self, message: TFMessage) -> None:
+        for transform in message.transforms:
+            self.add(transform, static=message.static)
+
+    @property
+    def frames(self) -> list[str]:
+        return sorted(set(self._parent) | set(self._parent.values()))
+
+    def span(self, parent: str, child: str) -> tuple[float, float] | None:
+        """(first, last) buffered stamps of a dynamic edge, None for a static or absent one."""
+        edge = self._dynamic.get(_strip(child))
+        return None if edge is None or edge.parent != _strip(parent) else (edge.first, edge.last)
+
+    # -- lookups ------------------------------------------------------------------------------------------
+
+    def _ancestors(self, frame: str) -> list[str]:
+        chain = [frame]
+        while chain[-1] in self._parent:
+            chain.append(self._parent[chain[-1]])
+            if len(chain) > len(self._parent) + 1:
+                raise ConnectivityError(f"TF: the parents of {frame} form a loop: {' -> '.join(chain[:8])} ...")
+        return chain
+
+    def _chain(self, target: str, source: str) -> tuple[list[str], list[str]]:
+        """Children on the way up from source, and from target, to their common ancestor (cached)."""
+        key = (target, source)
+        if key not in self._chains:
+            known = set(self._parent) | set(self._parent.values())
+            for frame in (target, source):
+                if frame not in known and target != source:
+                    raise ConnectivityError(
+                        f"TF: frame {frame!r} does not exist (looking up {source} in {target}); "
+                        f"known frames: {', '.join(self.frames) or 'none'}"
+                    )
+            up_source, up_target = self._ancestors(source), self._ancestors(target)
+            common = next((f for f in up_source if f in set(up_target)), None)
+            if common is None:
+                raise ConnectivityError(
+                    f"TF: no chain joins {source} and {target} (roots {up_source[-1]} and {up_target[-1]}); "
+                    f"known frames: {', '.join(self.frames)}"
+                )
+            self._chains[key] = (up_source[: up_source.index(common)], up_target[: up_target.index(common)])
+        return self._chains[key]
+
+    def _to_ancestor(self, children: list[str], stamps: np.ndarray, tolerance: float):
+        """T_ancestor_frame for the frame at the start of `children` (K stamps); None for no edge (identity)."""
+        k = len(stamps)
+        pose = None
+        for child in children:
+            if child in self._static:
+                t, q = self._static[child]
+                edge = (np.broadcast_to(t, (k, 3)), np.broadcast_to(q, (k, 4)))
+            else:
+                edge = self._dynamic[child].sample(stamps, tolerance)
+            pose = edge if pose is None else _compose(edge, pose)
+        return pose
+
+    def _latest_common_time(self, children: list[str]) -> float:
+        lasts = [self._dynamic[c].last for c in children if c in self._dynamic]
+        return min(lasts) if lasts else 0.0
+
+    def lookup(
+        self, target_frame: str, source_frame: str, stamp: float | np.ndarray | None, tolerance: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """T_target_source at `stamp`: (translation (3,), rotation (4,) xyzw), or (K, 3), (K, 4) for K stamps.
+
+        The translation is the source origin in target coordinates; the rotation turns source axes into
+        target axes. Raises ExtrapolationError or ConnectivityError (TransformError, a UserError).
+        """
+        target, source = _strip(target_frame), _strip(source_frame)
+        up_source, up_target = self._chain(target, source)
+        if stamp is None:
+            stamp = self._latest_common_time(up_source + up_target)
+        stamps = np.atleast_1d(np.asarray(stamp, dtype=float))
+        ancestor_source = self._to_ancestor(up_source, stamps, tolerance)
+        ancestor_target = self._to_ancestor(up_target, stamps, tolerance)
+        if ancestor_target is None:  # target is the common ancestor (e.g. map -> laser): no inverse needed
+            pose = ancestor_source
+        else:
+            pose = _invert(ancestor_target)
+            pose = pose if ancestor_source is None else _compose(pose, ancestor_source)
+        if pose is None:  # target == source
+            pose = (np.zeros((len(stamps), 3)), np.tile([0.0, 0.0, 0.0, 1.0], (len(stamps), 1)))
+        translation, rotation = np.array(pose[0]), np.array(pose[1])
+        if np.ndim(stamp) == 0:
+            return translation[0], rotation[0]
+        return translation, rotation
+
+    def lookup_pose2d(
+        self, target_frame: str, source_frame: str, stamp: float | np.ndarray | None, tolerance: float = 0.0
+    ) -> np.ndarray:
+        """(3,) x, y, yaw (m, m, rad) of source in target, or (K, 3) for K stamps: `lookup` projected on the plane."""
+        translation, rotation = self.lookup(target_frame, source_frame, stamp, tolerance)
+        return np.concatenate([translation[..., :2], yaw_from_quaternion(rotation)[..., None]], axis=-1)
+
+    def can_transform(
+        self, target_frame: str, source_frame: str, stamp: float | np.ndarray | None, tolerance: float = 0.0
+    ) -> bool:
+        try:
+            self.lookup(target_frame, source_frame, stamp, tolerance)
+        except TransformError:
+            return False
+        return True
