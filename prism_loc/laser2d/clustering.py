@@ -1,0 +1,87 @@
+"""The pose estimate: clusters of occupied KLD bins and the statistics of the heaviest one.
+
+nav2 labels the connected components of occupied histogram bins, each bin touching its 26 neighbours
+(nav2_amcl/src/pf/pf_kdtree.c, pf_kdtree_cluster), then sums weight, mean and covariance per cluster
+(pf.c, pf_cluster_stats); amcl_node publishes the mean of the heaviest cluster (getMaxWeightHyp). beluga does the
+same in beluga/algorithm/cluster_based_estimation.hpp. Two differences, both fixes:
+- yaw bins wrap around (nav2 bins the unwrapped yaw, so one heading near +-pi can split into two clusters);
+- the circular yaw variance -2 ln R uses the mean resultant length R of the cluster's normalised weights
+  (nav2 forgets to divide by the cluster weight, inflating the variance of any cluster lighter than 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from prism_loc.laser2d.kld import YAW_BINS, bin_coordinates, encode_bins
+
+# The 13 "forward" neighbour offsets of the 26-neighbourhood; the graph is undirected, so half suffice.
+_OFFSETS = np.array(
+    [(dx, dy, dt) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dt in (-1, 0, 1) if (dx, dy, dt) > (0, 0, 0)],
+    dtype=np.int64,
+)
+
+
+@dataclass
+class Clusters:
+    """Per-cluster statistics, heaviest first."""
+
+    weights: np.ndarray  # (K,) sum of normalised particle weights
+    means: np.ndarray  # (K, 3) x, y, circular-mean yaw
+    covariances: np.ndarray  # (K, 3, 3); yaw decoupled, as in nav2
+    labels: np.ndarray  # (N,) cluster of each particle, in the heaviest-first order
+
+    @property
+    def count(self) -> int:
+        return len(self.weights)
+
+
+def bin_cluster_labels(bins: np.ndarray) -> tuple[np.ndarray, int]:
+    """(N,) connected-component label of each particle's bin (26-neighbourhood, wrapped yaw), and the count."""
+    keys = encode_bins(bins)
+    unique_keys, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    unique_bins = bins[first]
+    k = len(unique_keys)
+    rows, cols = [np.arange(k)], [np.arange(k)]
+    for offset in _OFFSETS:
+        neighbour = unique_bins + offset
+        neighbour[:, 2] %= YAW_BINS
+        nkeys = encode_bins(neighbour)
+        pos = np.minimum(np.searchsorted(unique_keys, nkeys), k - 1)
+        found = unique_keys[pos] == nkeys
+        rows.append(np.flatnonzero(found))
+        cols.append(pos[found])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(len(r), dtype=np.int8), (r, c)), shape=(k, k))
+    count, bin_labels = connected_components(graph, directed=False)
+    return bin_labels[inverse], int(count)
+
+
+def cluster_particles(poses: np.ndarray, weights: np.ndarray) -> Clusters:
+    """Cluster statistics of a weighted particle set (weights sum to 1)."""
+    labels, count = bin_cluster_labels(bin_coordinates(poses))
+    w = np.bincount(labels, weights, minlength=count)
+    safe = np.where(w > 0.0, w, 1.0)
+    mx = np.bincount(labels, weights * poses[:, 0], minlength=count) / safe
+    my = np.bincount(labels, weights * poses[:, 1], minlength=count) / safe
+    mc = np.bincount(labels, weights * np.cos(poses[:, 2]), minlength=count) / safe
+    ms = np.bincount(labels, weights * np.sin(poses[:, 2]), minlength=count) / safe
+    cxx = np.bincount(labels, weights * poses[:, 0] ** 2, minlength=count) / safe - mx**2
+    cyy = np.bincount(labels, weights * poses[:, 1] ** 2, minlength=count) / safe - my**2
+    cxy = np.bincount(labels, weights * poses[:, 0] * poses[:, 1], minlength=count) / safe - mx * my
+    resultant = np.clip(np.hypot(mc, ms), 1e-300, 1.0)
+    cov = np.zeros((count, 3, 3))
+    cov[:, 0, 0] = np.maximum(cxx, 0.0)
+    cov[:, 1, 1] = np.maximum(cyy, 0.0)
+    cov[:, 0, 1] = cov[:, 1, 0] = cxy
+    cov[:, 2, 2] = -2.0 * np.log(resultant)
+    # Heaviest first; ties keep the lower label (stable sort), so the order is deterministic.
+    order = np.argsort(-w, kind="stable")
+    rank = np.empty(count, dtype=np.int64)
+    rank[order] = np.arange(count)
+    means = np.stack([mx, my, np.arctan2(ms, mc)], axis=-1)
+    return Clusters(weights=w[order], means=means[order], covariances=cov[order], labels=rank[labels])

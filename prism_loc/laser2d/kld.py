@@ -1,0 +1,68 @@
+"""KLD-adaptive sample counts (Fox 2003, "Adapting the sample size in particle filters through KLD-sampling").
+
+Particles fall into histogram bins of 0.5 m x 0.5 m x 10 deg (nav2_amcl/src/pf/pf.c, pf_kdtree_alloc sizes). With
+k occupied bins, n samples bound the KL divergence between the sample and the true posterior by `err` with
+probability 1 - delta when (Fox 2003 eq. 10, Wilson-Hilferty approximation of the chi-square quantile)
+
+    n = (k - 1) / (2 err) * (1 - 2 / (9 (k - 1)) + sqrt(2 / (9 (k - 1))) z)^3
+
+with z the upper 1 - delta quantile of the standard normal. nav2 passes its pf_z parameter (default 0.99) as z
+itself, not as a probability; we do the same so nav2 parameter files give nav2's particle counts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from prism_loc.geometry import wrap_angle
+
+BIN_SIZE_XY = 0.5  # m
+BIN_SIZE_YAW = np.deg2rad(10.0)  # rad
+YAW_BINS = 36  # 2 pi / 10 deg
+_OFFSET = 1 << 20  # bins; keeps x, y bin numbers positive for maps up to 500 km across
+_SPAN = 1 << 21
+
+
+def bin_coordinates(poses: np.ndarray) -> np.ndarray:
+    """(N, 3) int64 bin numbers (x, y, yaw) of poses; yaw bins are wrapped to 0 .. 35."""
+    kx = np.floor(poses[:, 0] / BIN_SIZE_XY).astype(np.int64)
+    ky = np.floor(poses[:, 1] / BIN_SIZE_XY).astype(np.int64)
+    # nav2 bins the unwrapped yaw; wrapping first keeps one heading in one bin whatever its history.
+    kt = np.floor((wrap_angle(poses[:, 2]) + np.pi) / BIN_SIZE_YAW).astype(np.int64)
+    return np.stack([kx, ky, np.clip(kt, 0, YAW_BINS - 1)], axis=-1)
+
+
+def encode_bins(bins: np.ndarray) -> np.ndarray:
+    """(N,) int64 one key per bin (x, y, yaw) for sorting and searching."""
+    return ((bins[..., 0] + _OFFSET) * _SPAN + (bins[..., 1] + _OFFSET)) * YAW_BINS + bins[..., 2]
+
+
+def kld_sample_limit(
+    k: np.ndarray | int, pf_err: float, pf_z: float, min_particles: int, max_particles: int
+) -> np.ndarray:
+    """Samples needed with k occupied bins (nav2 pf_resample_limit), clamped to [min, max]; k <= 1 gives max."""
+    k = np.asarray(k, dtype=np.float64)
+    km1 = np.maximum(k - 1.0, 1.0)
+    b = 2.0 / (9.0 * km1)
+    x = 1.0 - b + np.sqrt(b) * pf_z
+    n = np.ceil(km1 / (2.0 * pf_err) * x**3)
+    n = np.clip(n, min_particles, max_particles)
+    return np.where(k <= 1, max_particles, n).astype(np.int64)
+
+
+def kld_sample_count(keys: np.ndarray, pf_err: float, pf_z: float, min_particles: int, max_particles: int) -> int:
+    """How many of the candidate samples (in draw order, bin keys (M,)) KLD sampling keeps.
+
+    nav2 draws one sample at a time and stops as soon as count > limit(bins occupied so far) (pf_update_resample);
+    here the occupied-bin count of every prefix comes from the first occurrence of each key, all at once.
+    """
+    m = len(keys)
+    if m == 0:
+        return 0
+    _, first = np.unique(keys, return_index=True)
+    is_new = np.zeros(m, dtype=np.int64)
+    is_new[first] = 1
+    occupied = np.cumsum(is_new)
+    count = np.arange(1, m + 1)
+    stop = np.flatnonzero(count > kld_sample_limit(occupied, pf_err, pf_z, min_particles, max_particles))
+    return int(stop[0] + 1) if len(stop) else m

@@ -1,0 +1,142 @@
+"""Likelihood-field sensor models: nav2's `likelihood_field` and `likelihood_field_prob` (Thrun et al. table 6.3).
+
+The distance from every cell to the nearest occupied cell comes from scipy's exact Euclidean distance transform
+and is capped at laser_likelihood_max_dist, as nav2's map_update_cspace caps occ_dist at max_occ_dist. Per beam
+endpoint at distance d from an obstacle nav2 scores
+
+    pz = z_hit * exp(-d^2 / (2 sigma_hit^2)) + z_rand / range_max
+
+(no 1/(sqrt(2 pi) sigma) normalisation, as nav2's comment admits). The two models differ in how beams combine:
+- likelihood_field: p = 1 + sum_beams pz^3, nav2's "ad-hoc weighting scheme ... works well, though"
+  (nav2_amcl/src/sensors/laser/likelihood_field_model.cpp; beluga keeps it, beluga/sensor/likelihood_field_model.hpp);
+- likelihood_field_prob: log p = sum_beams log pz, with optional beam skipping
+  (nav2_amcl/src/sensors/laser/likelihood_field_model_prob.cpp).
+Both return log(p) per particle; the filter multiplies weights by p in the log domain.
+
+Everything per cell is precomputed into a padded table (pz^3 or log pz for the scan's range_max), so an update is
+one integer gather of N x B float32 values and a row sum.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from scipy import ndimage
+
+from prism_loc.laser2d.scan import GridIndexer, ScanBeams
+from prism_loc.maps.occupancy import OccupancyGrid
+
+
+class SensorModel(Protocol):
+    """Scores a scan against the map for many poses at once (beluga's "sensor model" named requirement)."""
+
+    def log_likelihood(self, laser_poses: np.ndarray, beams: ScanBeams, converged: bool = False) -> np.ndarray:
+        """(N,) float64 log of the weight factor of each laser pose (N, 3) in the map frame."""
+        ...
+
+
+def obstacle_distance(grid: OccupancyGrid, max_dist: float) -> np.ndarray:
+    """(H, W) float32 distance (m) from each cell centre to the nearest occupied cell centre, capped at max_dist."""
+    occupied = grid.occupied
+    if not occupied.any():
+        return np.full(grid.data.shape, max_dist, dtype=np.float32)
+    # The EDT measures to the nearest zero of its input: zeros at the occupied cells.
+    d = ndimage.distance_transform_edt(~occupied) * grid.resolution
+    return np.minimum(d, max_dist).astype(np.float32)
+
+
+class _EndpointTableModel:
+    """Shared part: the distance map, the padded tables per range_max, the endpoint gather."""
+
+    def __init__(self, grid: OccupancyGrid, z_hit: float, z_rand: float, sigma_hit: float, max_dist: float) -> None:
+        self.indexer = GridIndexer(grid)
+        self.z_hit, self.z_rand, self.sigma_hit, self.max_dist = z_hit, z_rand, sigma_hit, max_dist
+        distance = obstacle_distance(grid, max_dist)
+        # The hit part per cell; the border cell is "off the map", scored at the maximum distance as in nav2.
+        hit = np.exp(-(distance.astype(np.float64) ** 2) / (2.0 * sigma_hit**2))
+        self._hit = self.indexer.pad(hit, float(np.exp(-(max_dist**2) / (2.0 * sigma_hit**2))))
+        self.distance = self.indexer.pad(distance, max_dist)
+        self._tables: dict[float, np.ndarray] = {}
+
+    def beam_probability(self, range_max: float) -> np.ndarray:
+        """Padded flat table of pz per cell (float64) for scans of this range_max."""
+        return self.z_hit * self._hit + self.z_rand / range_max
+
+    def _table(self, range_max: float) -> np.ndarray:
+        table = self._tables.get(range_max)
+        if table is None:
+            if len(self._tables) > 8:  # scans with ever-changing range_max: keep memory bounded
+                self._tables.clear()
+            table = self._make_table(self.beam_probability(range_max)).astype(np.float32)
+            self._tables[range_max] = table
+        return table
+
+    def _make_table(self, pz: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class LikelihoodFieldModel(_EndpointTableModel):
+    """nav2's `likelihood_field`: p = 1 + sum pz^3."""
+
+    def _make_table(self, pz: np.ndarray) -> np.ndarray:
+        return pz**3
+
+    def log_likelihood(self, laser_poses: np.ndarray, beams: ScanBeams, converged: bool = False) -> np.ndarray:
+        if len(beams.ranges) == 0:
+            return np.zeros(len(laser_poses))
+        idx = self.indexer.flat_indices(laser_poses, beams)
+        cubes = np.take(self._table(beams.range_max), idx)
+        return np.log1p(cubes.sum(axis=1, dtype=np.float64))
+
+
+class LikelihoodFieldProbModel(_EndpointTableModel):
+    """nav2's `likelihood_field_prob`: log p = sum log pz, skipping beams most particles find unexplained."""
+
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        z_hit: float,
+        z_rand: float,
+        sigma_hit: float,
+        max_dist: float,
+        do_beamskip: bool = False,
+        beam_skip_distance: float = 0.5,
+        beam_skip_threshold: float = 0.3,
+        beam_skip_error_threshold: float = 0.9,
+    ) -> None:
+        super().__init__(grid, z_hit, z_rand, sigma_hit, max_dist)
+        self.do_beamskip = do_beamskip
+        self.beam_skip_threshold = beam_skip_threshold
+        self.beam_skip_error_threshold = beam_skip_error_threshold
+        # A beam "agrees" with the map when its endpoint lies within beam_skip_distance of an obstacle; off-map
+        # endpoints never agree (nav2 counts obs_count only for MAP_VALID cells).
+        agree = self.distance < beam_skip_distance
+        agree.reshape(self.indexer.padded_shape)[[0, -1], :] = False
+        agree.reshape(self.indexer.padded_shape)[:, [0, -1]] = False
+        self._agree = agree
+        self.last_skipped_beams = 0
+        self.last_skip_fell_back = False
+
+    def _make_table(self, pz: np.ndarray) -> np.ndarray:
+        return np.log(pz)
+
+    def log_likelihood(self, laser_poses: np.ndarray, beams: ScanBeams, converged: bool = False) -> np.ndarray:
+        self.last_skipped_beams, self.last_skip_fell_back = 0, False
+        if len(beams.ranges) == 0:
+            return np.zeros(len(laser_poses))
+        idx = self.indexer.flat_indices(laser_poses, beams)
+        log_pz = np.take(self._table(beams.range_max), idx)
+        # nav2 skips beams only once the filter has converged (pf_update_converged: all particles within 0.5 m).
+        if not (self.do_beamskip and converged):
+            return log_pz.sum(axis=1, dtype=np.float64)
+        agree_fraction = np.take(self._agree, idx).mean(axis=0)
+        keep = agree_fraction > self.beam_skip_threshold
+        skipped = int(len(keep) - keep.sum())
+        if skipped >= len(keep) * self.beam_skip_error_threshold:
+            # "Over x% of the observations were not in the map - pf may have converged to wrong pose -
+            # integrating all observations" (nav2): fall back to every beam.
+            self.last_skip_fell_back = True
+            return log_pz.sum(axis=1, dtype=np.float64)
+        self.last_skipped_beams = skipped
+        return log_pz[:, keep].sum(axis=1, dtype=np.float64)

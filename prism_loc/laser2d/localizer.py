@@ -1,0 +1,366 @@
+"""Laser2dLocalizer: nav2_amcl's filter loop (amcl_node.cpp, laserReceived) as a `prism_loc.backend.Estimator`.
+
+One scan update, as beluga composes it (beluga/algorithm/amcl_core.hpp):
+  gate on odometry motion -> propagate (motion model) -> reweight (sensor model) -> update the recovery averages
+  -> resample every resample_interval updates (low-variance + KLD + random injection) -> estimate (heaviest
+  cluster) -> map -> odom = estimate (-) odom pose.
+The first scan after an initial pose always updates, without motion, as nav2 does (its pf_init_ flag).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+from scipy.special import logsumexp
+
+from prism_loc.backend import EstimatorState, UpdateResult
+from prism_loc.errors import UserError
+from prism_loc.geometry import compose, inverse, quaternion_to_matrix, transform_points, wrap_angle
+from prism_loc.laser2d.beam_model import BeamModel
+from prism_loc.laser2d.clustering import cluster_particles
+from prism_loc.laser2d.likelihood_field import LikelihoodFieldModel, LikelihoodFieldProbModel, SensorModel
+from prism_loc.laser2d.motion import make_motion_model
+from prism_loc.laser2d.params import SENSOR_FIELDS, Laser2dParams
+from prism_loc.laser2d.policies import AugmentedRecovery, EveryN, FreeSpaceSampler, moved_enough
+from prism_loc.laser2d.resample import effective_sample_size, kld_resample
+from prism_loc.laser2d.scan import select_beams
+from prism_loc.maps.occupancy import OccupancyGrid
+from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
+from prism_loc.tf_buffer import TfBuffer, TransformError
+
+CONVERGED_DISTANCE = (
+    0.5  # m; nav2 pf->dist_threshold: converged when every particle is this close to the mean in x and y
+)
+WAITING_MESSAGE = "waiting for initial pose"
+
+
+def make_sensor_model(params: Laser2dParams, grid: OccupancyGrid) -> SensorModel:
+    """The model named by `params.laser_model_type`."""
+    if params.laser_model_type == "beam":
+        return BeamModel(
+            grid, params.z_hit, params.z_short, params.z_max, params.z_rand, params.sigma_hit, params.lambda_short
+        )
+    if params.laser_model_type == "likelihood_field_prob":
+        return LikelihoodFieldProbModel(
+            grid,
+            params.z_hit,
+            params.z_rand,
+            params.sigma_hit,
+            params.laser_likelihood_max_dist,
+            params.do_beamskip,
+            params.beam_skip_distance,
+            params.beam_skip_threshold,
+            params.beam_skip_error_threshold,
+        )
+    return LikelihoodFieldModel(grid, params.z_hit, params.z_rand, params.sigma_hit, params.laser_likelihood_max_dist)
+
+
+def gaussian_particles(mean: np.ndarray, covariance: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """(count, 3) poses from N(mean, covariance) via its eigen-decomposition (nav2 pf_pdf_gaussian_sample)."""
+    values, vectors = np.linalg.eigh(covariance)
+    draws = rng.standard_normal((count, 3)) * np.sqrt(np.maximum(values, 0.0))
+    poses = np.asarray(mean, dtype=float) + draws @ vectors.T
+    poses[:, 2] = wrap_angle(poses[:, 2])
+    return poses
+
+
+def planar_covariance(covariance: np.ndarray) -> np.ndarray:
+    """(3, 3) over x, y, yaw from a (3, 3) or a ROS (6, 6) covariance (x, y, z, roll, pitch, yaw)."""
+    cov = np.asarray(covariance, dtype=float)
+    if cov.shape == (6, 6):
+        keep = [0, 1, 5]
+        cov = cov[np.ix_(keep, keep)]
+    if cov.shape != (3, 3) or not np.all(np.isfinite(cov)):
+        raise UserError(f"initial pose: covariance must be finite 3x3 (x, y, yaw) or 6x6, got shape {cov.shape}")
+    return cov
+
+
+@dataclass
+class _Filter:
+    """Everything that changes while the filter runs: what snapshot() copies."""
+
+    particles: np.ndarray | None = None  # (N, 3) map frame
+    weights: np.ndarray | None = None  # (N,) sum 1
+    pf_odom_pose: np.ndarray | None = None  # (3,) odom -> base at the last update (or at the initial pose)
+    force_update: bool = False  # set by a (re-)initialisation: the next scan updates whatever the motion
+    resample_every: EveryN = field(default_factory=EveryN)
+    recovery: AugmentedRecovery = field(default_factory=AugmentedRecovery)
+    converged: bool = False
+    pose: np.ndarray | None = None
+    covariance: np.ndarray | None = None
+    map_to_odom: np.ndarray | None = None
+    scan_points: np.ndarray | None = None
+    stamp: float | None = None
+    level: str = "OK"
+    message: str = WAITING_MESSAGE
+    counters: dict[str, float] = field(default_factory=dict)
+
+
+class Laser2dLocalizer:
+    """Likelihood-field KLD-MCL with nav2_amcl parity; see the module docstring for one update."""
+
+    name: ClassVar[str] = "laser2d"
+    Params: ClassVar[type] = Laser2dParams
+
+    def __init__(self, params: Laser2dParams, grid: OccupancyGrid, seed: int = 0) -> None:
+        if not isinstance(params, Laser2dParams):
+            raise UserError(f"laser2d: expected Laser2dParams, got {type(params).__name__}")
+        self.grid = grid
+        self.params = params
+        self.rng = np.random.default_rng(seed)
+        self.tf = TfBuffer()
+        self._tf_edges: set[tuple[str, str]] = set()  # dynamic edges seen on /tf (odometry does not duplicate them)
+        self._odom_child: str | None = None
+        self._free_space = FreeSpaceSampler(grid)
+        self._motion = make_motion_model(params)
+        self._sensor = make_sensor_model(params, grid)
+        self._f = _Filter()
+        self._reset_counters()
+        if params.set_initial_pose:
+            cov = np.diag([params.initial_std_x**2, params.initial_std_y**2, params.initial_std_yaw**2])
+            self.set_initial_pose(
+                None, np.array([params.initial_pose_x, params.initial_pose_y, params.initial_pose_yaw]), cov
+            )
+
+    # -- inputs -------------------------------------------------------------------------------------------
+
+    def set_params(self, params: Laser2dParams) -> None:
+        """Takes effect at the next update; the sensor model (and its distance map) is rebuilt only when needed."""
+        if not isinstance(params, Laser2dParams):
+            raise UserError(f"laser2d: expected Laser2dParams, got {type(params).__name__}")
+        if any(getattr(params, name) != getattr(self.params, name) for name in SENSOR_FIELDS):
+            self._sensor = make_sensor_model(params, self.grid)
+        self._motion = make_motion_model(params)
+        self.params = params
+
+    def set_initial_pose(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray) -> None:
+        """Re-seed max_particles from N(pose, covariance) (nav2 handleInitialPose + pf_init); the next scan updates."""
+        pose = np.asarray(pose, dtype=float).reshape(3)
+        particles = gaussian_particles(pose, planar_covariance(covariance), self.params.max_particles, self.rng)
+        self._reinitialise(particles, stamp, "initial pose")
+
+    def seed_from_hypotheses(self, poses: np.ndarray, covariance: np.ndarray, stamp: float | None = None) -> None:
+        """Re-seed max_particles split evenly over K hypotheses (K, 3), each N(pose_k, covariance (3,3) or (K,3,3)).
+
+        The hook for global relocalization: a matcher's candidates become the particle cloud.
+        """
+        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        covs = np.asarray(covariance, dtype=float)
+        covs = np.broadcast_to(covs, (len(poses), 3, 3)) if covs.ndim == 2 else covs
+        counts = np.diff(np.linspace(0, self.params.max_particles, len(poses) + 1).astype(int))
+        particles = np.concatenate(
+            [gaussian_particles(p, c, n, self.rng) for p, c, n in zip(poses, covs, counts, strict=True)]
+        )
+        self._reinitialise(particles, stamp, f"seeded from {len(poses)} hypotheses")
+
+    def start_global_localization(self, stamp: float | None = None) -> None:
+        """Particles uniform over the free space (nav2's global_localization service, pf_init_model)."""
+        self._reinitialise(self._free_space(self.params.max_particles, self.rng), stamp, "global localization")
+
+    def add_transform(self, transform: Transform, static: bool) -> None:
+        self.tf.add(transform, static)
+        if not static:
+            self._tf_edges.add((transform.frame_id.lstrip("/"), transform.child_frame_id.lstrip("/")))
+
+    def add_odometry(self, odometry: Odometry) -> None:
+        """Odometry becomes the odom -> child transform, unless /tf already carries that edge."""
+        parent, child = odometry.frame_id.lstrip("/"), odometry.child_frame_id.lstrip("/")
+        self._odom_child = child
+        if (parent, child) in self._tf_edges:
+            return
+        self.tf.add(Transform(odometry.stamp, parent, child, odometry.position, odometry.orientation), False)
+
+    def add_point_cloud(self, cloud: PointCloud) -> UpdateResult | None:
+        return None  # a 2D backend: clouds are for the 3D ones
+
+    def add_scan(self, scan: LaserScan) -> UpdateResult | None:
+        f, p, c = self._f, self.params, self._f.counters
+        c["scans_received"] += 1
+        c["last_scan_stamp"] = float(scan.stamp)
+        if f.particles is None:
+            f.level, f.message = "OK", WAITING_MESSAGE
+            return None
+        try:
+            base, warning = self._base_frame()
+            odom_pose = self.tf.lookup_pose2d(p.odom_frame_id, base, scan.stamp, p.transform_tolerance)
+            laser_pose, mirrored = self._laser_pose(base, scan.frame_id, scan.stamp)
+        except TransformError as exc:
+            c["tf_failures"] += 1
+            f.level, f.message = "WARN", f"scan at {scan.stamp:.3f} s skipped: {exc}"
+            return None
+        beams = select_beams(scan, p.max_beams, p.laser_min_range, p.laser_max_range, p.laser_model_type == "beam")
+        if mirrored:  # an upside-down laser sweeps the other way (nav2 turns angle_min / increment into the base)
+            beams.bearings = -beams.bearings
+        first = f.pf_odom_pose is None
+        if not (first or f.force_update) and not moved_enough(
+            f.pf_odom_pose, odom_pose, p.update_min_d, p.update_min_a
+        ):
+            c["gated_scans"] += 1
+            return None
+        if len(beams.ranges) < 2:
+            c["empty_scans"] += 1
+            f.level, f.message = "WARN", f"scan at {scan.stamp:.3f} s has {len(beams.ranges)} valid returns: no update"
+            return None
+
+        start = time.perf_counter()
+        if not first:
+            f.particles = self._motion.sample(f.particles, f.pf_odom_pose, odom_pose, self.rng)
+        log_w = np.log(f.weights) + self._sensor.log_likelihood(compose(f.particles, laser_pose), beams, f.converged)
+        total = logsumexp(log_w)
+        # nav2 averages the unnormalised weights w_i * p_i over the particles (pf_update_sensor).
+        f.recovery.update(float(np.exp(total - np.log(len(log_w)))), p.recovery_alpha_slow, p.recovery_alpha_fast)
+        f.weights = np.exp(log_w - total)
+        ess = effective_sample_size(f.weights)
+        if f.resample_every(p.resample_interval):
+            self._resample()
+        f.pf_odom_pose = odom_pose
+        f.force_update = False
+        update_ms = (time.perf_counter() - start) * 1e3
+
+        clusters = cluster_particles(f.particles, f.weights)
+        f.pose, f.covariance = clusters.means[0], clusters.covariances[0]
+        f.map_to_odom = compose(f.pose, inverse(odom_pose))
+        f.scan_points = transform_points(compose(f.pose, laser_pose), beams.points())
+        f.stamp = float(scan.stamp)
+        f.level, f.message = ("WARN", warning) if warning else ("OK", "tracking")
+        c.update(
+            ess=ess,
+            update_ms=update_ms,
+            clusters=clusters.count,
+            beams_used=len(beams.ranges),
+            invalid_returns=beams.skipped_invalid,
+            last_update_stamp=float(scan.stamp),
+        )
+        c["updates"] += 1
+        return UpdateResult(float(scan.stamp), f.pose.copy(), f.covariance.copy(), len(f.particles), ess, update_ms)
+
+    # -- snapshots and state ------------------------------------------------------------------------------
+
+    def snapshot(self) -> Any:
+        return copy.deepcopy(
+            {
+                "filter": self._f,
+                "rng": self.rng.bit_generator.state,
+                "tf": self.tf,
+                "tf_edges": self._tf_edges,
+                "odom_child": self._odom_child,
+                "params": self.params,
+            }
+        )
+
+    def restore(self, snapshot: Any) -> None:
+        s = copy.deepcopy(snapshot)
+        self.set_params(s["params"])
+        self._f = s["filter"]
+        self.rng.bit_generator.state = s["rng"]
+        self.tf, self._tf_edges, self._odom_child = s["tf"], s["tf_edges"], s["odom_child"]
+
+    def state(self) -> EstimatorState:
+        f, c = self._f, self._f.counters
+        cov = f.covariance
+        diagnostics = dict(c)
+        diagnostics["particle_count"] = 0 if f.particles is None else len(f.particles)
+        diagnostics["cov_trace_xy"] = float("nan") if cov is None else float(cov[0, 0] + cov[1, 1])
+        diagnostics["yaw_var"] = float("nan") if cov is None else float(cov[2, 2])
+        diagnostics["w_slow"], diagnostics["w_fast"] = f.recovery.w_slow, f.recovery.w_fast
+        return EstimatorState(
+            stamp=f.stamp,
+            initialized=f.particles is not None,
+            pose=None if f.pose is None else f.pose.copy(),
+            covariance=None if cov is None else cov.copy(),
+            map_to_odom=None if f.map_to_odom is None else f.map_to_odom.copy(),
+            particles=None if f.particles is None else f.particles.copy(),
+            weights=None if f.weights is None else f.weights.copy(),
+            scan_points=None if f.scan_points is None else f.scan_points.copy(),
+            level=f.level,
+            message=f.message,
+            diagnostics=diagnostics,
+        )
+
+    # -- internals ----------------------------------------------------------------------------------------
+
+    def _reset_counters(self) -> None:
+        nan = float("nan")
+        self._f.counters = dict(
+            scans_received=0,
+            updates=0,
+            gated_scans=0,
+            tf_failures=0,
+            empty_scans=0,
+            random_injected=0,
+            ess=nan,
+            update_ms=nan,
+            clusters=0,
+            beams_used=0,
+            invalid_returns=0,
+            last_scan_stamp=nan,
+            last_update_stamp=nan,
+        )
+
+    def _reinitialise(self, particles: np.ndarray, stamp: float | None, why: str) -> None:
+        f = self._f
+        f.particles = particles
+        f.weights = np.full(len(particles), 1.0 / len(particles))
+        f.recovery.reset()  # nav2 pf_init: w_slow = w_fast = 0
+        f.converged = False
+        f.resample_every = EveryN()
+        f.force_update = True
+        clusters = cluster_particles(f.particles, f.weights)
+        f.pose, f.covariance = clusters.means[0], clusters.covariances[0]
+        f.stamp = stamp
+        # With the odometry at the pose's stamp, the forced first update integrates the motion since then (nav2
+        # handleInitialPose moves the pose by the odom change to "now"); without it the next scan starts afresh.
+        f.pf_odom_pose = None
+        if stamp is not None:
+            try:
+                base, _ = self._base_frame()
+                f.pf_odom_pose = self.tf.lookup_pose2d(
+                    self.params.odom_frame_id, base, stamp, self.params.transform_tolerance
+                )
+            except TransformError:
+                f.pf_odom_pose = None
+        f.map_to_odom = None if f.pf_odom_pose is None else compose(f.pose, inverse(f.pf_odom_pose))
+        f.level, f.message = "OK", f"{why}: {len(particles)} particles, waiting for a scan"
+
+    def _resample(self) -> None:
+        f, p = self._f, self.params
+        fraction = f.recovery.random_fraction()
+        f.particles, injected = kld_resample(
+            f.particles,
+            f.weights,
+            self.rng,
+            min_particles=p.min_particles,
+            max_particles=p.max_particles,
+            pf_err=p.pf_err,
+            pf_z=p.pf_z,
+            random_fraction=fraction,
+            random_poses=self._free_space,
+        )
+        if fraction > 0.0:
+            f.recovery.reset()
+        f.counters["random_injected"] += injected
+        f.weights = np.full(len(f.particles), 1.0 / len(f.particles))
+        # nav2 pf_update_converged: every particle within dist_threshold of the mean, in x and in y.
+        spread = np.abs(f.particles[:, :2] - f.particles[:, :2].mean(axis=0))
+        f.converged = bool(np.all(spread <= CONVERGED_DISTANCE))
+
+    def _base_frame(self) -> tuple[str, str]:
+        """The base frame to use, and a warning when it is not the configured one."""
+        wanted = self.params.base_frame_id
+        frames = set(self.tf.frames)
+        if wanted in frames or self._odom_child is None or self._odom_child not in frames:
+            return wanted, ""
+        return self._odom_child, (
+            f"base_frame_id {wanted!r} is not in TF; using the odometry's child frame {self._odom_child!r}"
+        )
+
+    def _laser_pose(self, base: str, laser_frame: str, stamp: float) -> tuple[np.ndarray, bool]:
+        """(x, y, yaw) of the laser in the base frame, and whether it is mounted upside down."""
+        translation, rotation = self.tf.lookup(base, laser_frame, stamp, self.params.transform_tolerance)
+        r = quaternion_to_matrix(rotation)
+        # The laser's x axis projected on the floor gives its heading; a flipped z axis mirrors the sweep.
+        return np.array([translation[0], translation[1], np.arctan2(r[1, 0], r[0, 0])]), bool(r[2, 2] < 0.0)

@@ -1,0 +1,453 @@
+"""The laser2d tuning surface: nav2_amcl's full parameter set, one declaration each.
+
+Names and defaults follow nav2_amcl's `AmclNode` constructor (nav2_amcl/src/amcl_node.cpp, `add_parameter`),
+so a pasted nav2 params file (`amcl: ros__parameters: ...`) loads. Where nav2's name is cryptic we use a
+descriptive one and keep nav2's as the alias, as beluga does (beluga/motion/differential_drive_model.hpp:
+"rotation noise from rotation ... also known as alpha1").
+
+The alphas are variance factors, not standard deviations: nav2's DifferentialMotionModel draws the rotation
+noise with std sqrt(alpha1 * rot^2 + alpha2 * trans^2) (Thrun et al. table 5.6, with the squares as nav2 writes).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from prism_loc import params as P
+from prism_loc.errors import UserError
+from prism_loc.relocalization.params import RelocalizationParams
+
+# ROS plumbing that a nav2 params file carries for the node, not for the filter: accepted and dropped.
+NAV2_IGNORED_KEYS = frozenset(
+    {
+        "use_sim_time",
+        "bond_heartbeat_period",
+        "bond_disable_heartbeat_timeout",
+        "introspection_mode",
+        "service_introspection_mode",
+        "allow_parameter_qos_overrides",
+        "autostart",
+    }
+)
+
+LASER_MODELS = ("likelihood_field", "beam", "likelihood_field_prob")
+ROBOT_MODELS = ("differential", "omnidirectional")
+# nav2 names its motion models by plugin class (nav2_amcl/plugins.xml); both spellings load.
+ROBOT_MODEL_ALIASES = {
+    "nav2_amcl::DifferentialMotionModel": "differential",
+    "nav2_amcl::OmniMotionModel": "omnidirectional",
+    "omni": "omnidirectional",
+}
+
+# Parameters the sensor model is built from: changing one rebuilds it (see Laser2dLocalizer.set_params).
+SENSOR_FIELDS = (
+    "laser_model_type",
+    "laser_likelihood_max_dist",
+    "sigma_hit",
+    "z_hit",
+    "z_rand",
+    "z_short",
+    "z_max",
+    "lambda_short",
+    "do_beamskip",
+    "beam_skip_distance",
+    "beam_skip_threshold",
+    "beam_skip_error_threshold",
+)
+
+
+def _alpha(nav2: str, doc: str) -> float:
+    return P.param(0.2, doc=f"{doc}; also known as {nav2}", group="motion", low=0.0, high=10.0, step=0.01, nav2=nav2)
+
+
+@dataclass(frozen=True)
+class Laser2dParams(RelocalizationParams):
+    """Likelihood-field KLD-MCL, nav2_amcl's parameters with nav2's defaults.
+
+    The global-relocalization fields (`bbs_*`) come from the base class, so one file tunes both.
+    """
+
+    # --- motion (nav2_amcl/src/motion_model/*.cpp)
+    rot_noise_from_rot: float = _alpha(
+        "alpha1",
+        "Variance factor of the rotation noise from rotation: rotation std = sqrt(alpha1 rot^2 + alpha2 trans^2)",
+    )
+    rot_noise_from_trans: float = _alpha(
+        "alpha2", "Variance factor of the rotation noise from translation (m^2 to rad^2 in the rotation std)"
+    )
+    trans_noise_from_trans: float = _alpha(
+        "alpha3",
+        "Variance factor of the translation noise from translation: trans std = sqrt(alpha3 trans^2 + alpha4 rot^2)",
+    )
+    trans_noise_from_rot: float = _alpha(
+        "alpha4", "Variance factor of the translation noise from rotation (rad^2 to m^2 in the translation std)"
+    )
+    strafe_noise_from_trans: float = _alpha(
+        "alpha5", "Omnidirectional model only: variance factor of the sideways (strafe) noise from translation"
+    )
+    robot_model_type: str = P.param(
+        "differential",
+        doc="Odometry motion model: differential drive or omnidirectional (nav2 plugin names accepted)",
+        group="motion",
+        nav2="robot_model_type",
+        choices=ROBOT_MODELS,
+        choice_aliases=ROBOT_MODEL_ALIASES,
+    )
+    # --- sensor (nav2_amcl/src/sensors/laser/*.cpp)
+    laser_model_type: str = P.param(
+        "likelihood_field",
+        doc="Laser model: likelihood_field (nav2's sum of cubes), beam (ray casting) or likelihood_field_prob (log-likelihood, beam skipping)",
+        group="sensor",
+        nav2="laser_model_type",
+        choices=LASER_MODELS,
+    )
+    laser_likelihood_max_dist: float = P.param(
+        2.0,
+        doc="Distance to an obstacle at which the likelihood field saturates (map inflation distance)",
+        group="sensor",
+        unit="m",
+        low=0.05,
+        high=20.0,
+        step=0.05,
+        nav2="laser_likelihood_max_dist",
+    )
+    laser_max_range: float = P.param(
+        100.0,
+        doc="Maximum range used; -1 uses the scan's range_max",
+        group="sensor",
+        unit="m",
+        low=-1.0,
+        high=1000.0,
+        step=0.5,
+        nav2="laser_max_range",
+    )
+    laser_min_range: float = P.param(
+        -1.0,
+        doc="Minimum range used; -1 uses the scan's range_min",
+        group="sensor",
+        unit="m",
+        low=-1.0,
+        high=100.0,
+        step=0.05,
+        nav2="laser_min_range",
+    )
+    max_beams: int = P.param(
+        60,
+        doc="Beams per scan used in an update, taken evenly from the valid returns",
+        group="sensor",
+        low=2,
+        high=10000,
+        step=1,
+        nav2="max_beams",
+    )
+    sigma_hit: float = P.param(
+        0.2,
+        doc="Std of the Gaussian hit model",
+        group="sensor",
+        unit="m",
+        low=0.005,
+        high=5.0,
+        step=0.005,
+        nav2="sigma_hit",
+    )
+    z_hit: float = P.param(
+        0.5, doc="Mixture weight of the hit part", group="sensor", low=0.0, high=1.0, step=0.01, nav2="z_hit"
+    )
+    z_rand: float = P.param(
+        0.5,
+        doc="Mixture weight of the random-measurement part",
+        group="sensor",
+        low=0.0,
+        high=1.0,
+        step=0.01,
+        nav2="z_rand",
+    )
+    z_short: float = P.param(
+        0.05,
+        doc="Beam model: mixture weight of short readings",
+        group="sensor",
+        low=0.0,
+        high=1.0,
+        step=0.01,
+        nav2="z_short",
+    )
+    z_max: float = P.param(
+        0.05,
+        doc="Beam model: mixture weight of max-range readings",
+        group="sensor",
+        low=0.0,
+        high=1.0,
+        step=0.01,
+        nav2="z_max",
+    )
+    lambda_short: float = P.param(
+        0.1,
+        doc="Beam model: exponential decay rate of the short-reading part",
+        group="sensor",
+        unit="1/m",
+        low=0.001,
+        high=10.0,
+        step=0.01,
+        nav2="lambda_short",
+    )
+    do_beamskip: bool = P.param(
+        False,
+        doc="likelihood_field_prob: skip beams most particles disagree with, once the filter has converged",
+        group="sensor",
+        nav2="do_beamskip",
+    )
+    beam_skip_distance: float = P.param(
+        0.5,
+        doc="Beam skipping: a beam agrees with the map when its endpoint is closer than this to an obstacle",
+        group="sensor",
+        unit="m",
+        low=0.0,
+        high=10.0,
+        step=0.05,
+        nav2="beam_skip_distance",
+    )
+    beam_skip_threshold: float = P.param(
+        0.3,
+        doc="Beam skipping: a beam is kept when more than this fraction of particles agree with it",
+        group="sensor",
+        low=0.0,
+        high=1.0,
+        step=0.01,
+        nav2="beam_skip_threshold",
+    )
+    beam_skip_error_threshold: float = P.param(
+        0.9,
+        doc="Beam skipping: when this fraction of beams or more would be skipped, integrate all of them",
+        group="sensor",
+        low=0.0,
+        high=1.0,
+        step=0.01,
+        nav2="beam_skip_error_threshold",
+    )
+    # --- particles (nav2_amcl/src/pf/pf.c)
+    min_particles: int = P.param(
+        500,
+        doc="Fewest particles KLD sampling keeps",
+        group="particles",
+        low=1,
+        high=1_000_000,
+        step=1,
+        nav2="min_particles",
+    )
+    max_particles: int = P.param(
+        2000,
+        doc="Most particles; also the count drawn at an initial pose",
+        group="particles",
+        low=1,
+        high=1_000_000,
+        step=1,
+        nav2="max_particles",
+    )
+    pf_err: float = P.param(
+        0.05,
+        doc="KLD sampling: bound on the KL divergence between sample and true posterior (Fox 2003, epsilon)",
+        group="particles",
+        low=0.001,
+        high=1.0,
+        step=0.001,
+        nav2="pf_err",
+    )
+    pf_z: float = P.param(
+        0.99,
+        doc="KLD sampling: the standard normal quantile z_(1-delta) of Fox 2003; nav2 passes this value as z itself",
+        group="particles",
+        low=0.01,
+        high=10.0,
+        step=0.01,
+        nav2="pf_z",
+    )
+    # --- update
+    update_min_d: float = P.param(
+        0.25,
+        doc="Odometry translation (along odom x or y) needed before a filter update",
+        group="update",
+        unit="m",
+        low=0.0,
+        high=10.0,
+        step=0.01,
+        nav2="update_min_d",
+    )
+    update_min_a: float = P.param(
+        0.2,
+        doc="Odometry rotation needed before a filter update",
+        group="update",
+        unit="rad",
+        low=0.0,
+        high=math.pi,
+        step=0.01,
+        nav2="update_min_a",
+    )
+    resample_interval: int = P.param(
+        1, doc="Filter updates between resamplings", group="update", low=1, high=100, step=1, nav2="resample_interval"
+    )
+    # --- recovery (augmented MCL, Thrun et al. table 8.3)
+    recovery_alpha_slow: float = P.param(
+        0.0,
+        doc="Decay rate of the slow average likelihood (0 disables recovery; nav2 suggests 0.001)",
+        group="recovery",
+        low=0.0,
+        high=1.0,
+        step=0.001,
+        nav2="recovery_alpha_slow",
+    )
+    recovery_alpha_fast: float = P.param(
+        0.0,
+        doc="Decay rate of the fast average likelihood (0 disables recovery; nav2 suggests 0.1)",
+        group="recovery",
+        low=0.0,
+        high=1.0,
+        step=0.001,
+        nav2="recovery_alpha_fast",
+    )
+    # --- frames
+    base_frame_id: str = P.param("base_footprint", doc="Robot base frame", group="frames", nav2="base_frame_id")
+    odom_frame_id: str = P.param("odom", doc="Odometry frame", group="frames", nav2="odom_frame_id")
+    global_frame_id: str = P.param(
+        "map", doc="Map frame the estimate is given in", group="frames", nav2="global_frame_id"
+    )
+    tf_broadcast: bool = P.param(True, doc="Publish map -> odom (for exporters)", group="frames", nav2="tf_broadcast")
+    transform_tolerance: float = P.param(
+        1.0,
+        doc="How far past the newest TF sample a lookup may clamp (odometry lagging a scan)",
+        group="frames",
+        unit="s",
+        low=0.0,
+        high=10.0,
+        step=0.05,
+        nav2="transform_tolerance",
+    )
+    # --- initial pose
+    set_initial_pose: bool = P.param(
+        False,
+        doc="Start from initial_pose_* instead of waiting for an initial pose",
+        group="initial_pose",
+        nav2="set_initial_pose",
+    )
+    always_reset_initial_pose: bool = P.param(
+        False,
+        doc="On reset require a new initial pose instead of the last estimate",
+        group="initial_pose",
+        nav2="always_reset_initial_pose",
+    )
+    initial_pose_x: float = P.param(
+        0.0,
+        doc="Initial x in the map",
+        group="initial_pose",
+        unit="m",
+        low=-1e6,
+        high=1e6,
+        step=0.01,
+        nav2="initial_pose.x",
+    )
+    initial_pose_y: float = P.param(
+        0.0,
+        doc="Initial y in the map",
+        group="initial_pose",
+        unit="m",
+        low=-1e6,
+        high=1e6,
+        step=0.01,
+        nav2="initial_pose.y",
+    )
+    initial_pose_z: float = P.param(
+        0.0,
+        doc="Initial z (unused in 2D)",
+        group="initial_pose",
+        unit="m",
+        low=-1e6,
+        high=1e6,
+        step=0.01,
+        nav2="initial_pose.z",
+    )
+    initial_pose_yaw: float = P.param(
+        0.0,
+        doc="Initial yaw in the map",
+        group="initial_pose",
+        unit="rad",
+        low=-2 * math.pi,
+        high=2 * math.pi,
+        step=0.01,
+        nav2="initial_pose.yaw",
+    )
+    # RViz's "2D Pose Estimate" sends these standard deviations (0.5 m, 0.5 m, pi/12 rad); nav2 has no such parameter.
+    initial_std_x: float = P.param(
+        0.5,
+        doc="Std of x of the initial particle cloud",
+        group="initial_pose",
+        unit="m",
+        low=0.0,
+        high=100.0,
+        step=0.01,
+    )
+    initial_std_y: float = P.param(
+        0.5,
+        doc="Std of y of the initial particle cloud",
+        group="initial_pose",
+        unit="m",
+        low=0.0,
+        high=100.0,
+        step=0.01,
+    )
+    initial_std_yaw: float = P.param(
+        math.pi / 12,
+        doc="Std of yaw of the initial particle cloud",
+        group="initial_pose",
+        unit="rad",
+        low=0.0,
+        high=2 * math.pi,
+        step=0.01,
+    )
+    # --- ros (used by the session and the exporters, not by the filter)
+    scan_topic: str = P.param("scan", doc="Laser scan topic", group="ros", nav2="scan_topic")
+    map_topic: str = P.param("map", doc="Map topic", group="ros", nav2="map_topic")
+    first_map_only: bool = P.param(False, doc="Ignore map messages after the first", group="ros", nav2="first_map_only")
+    save_pose_rate: float = P.param(
+        0.5,
+        doc="Rate at which nav2 stores the last pose as initial_pose (-1 disables)",
+        group="ros",
+        unit="Hz",
+        low=-1.0,
+        high=100.0,
+        step=0.1,
+        nav2="save_pose_rate",
+    )
+
+    def __post_init__(self) -> None:
+        base_check = getattr(super(), "__post_init__", None)
+        if base_check is not None:
+            base_check()
+        check_laser2d_params(self)
+
+
+def check_laser2d_params(params: Laser2dParams) -> None:
+    """Cross-field rules the per-field ranges cannot express; a subclass calls this from its __post_init__."""
+    if params.min_particles > params.max_particles:
+        raise UserError(
+            f"min_particles ({params.min_particles}) must not exceed max_particles ({params.max_particles})"
+        )
+    if params.z_hit + params.z_rand <= 0.0:
+        raise UserError("z_hit + z_rand must be positive: with both zero every beam has likelihood 0")
+    if params.laser_model_type == "beam" and params.z_hit + params.z_short + params.z_max + params.z_rand <= 0.0:
+        raise UserError("z_hit + z_short + z_max + z_rand must be positive for laser_model_type beam")
+    if 0.0 < params.laser_max_range <= params.laser_min_range:
+        raise UserError(
+            f"laser_max_range ({params.laser_max_range}) must exceed laser_min_range ({params.laser_min_range})"
+        )
+
+
+def load_laser2d_params(path: str | Path) -> Laser2dParams:
+    """Our `backend: laser2d` parameter file or a nav2 params file (`amcl: ros__parameters:`)."""
+    try:
+        return P.load_yaml(Laser2dParams, path, backend="laser2d", ignored=NAV2_IGNORED_KEYS, nav2_node="amcl")
+    except UserError as exc:
+        # Cross-field errors come from __post_init__, which does not know the file: name it here.
+        if str(path) in str(exc):
+            raise
+        raise UserError(f"{path}: {exc}") from None

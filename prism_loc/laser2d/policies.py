@@ -1,0 +1,74 @@
+"""Small objects that decide when the filter acts, after beluga's policies (beluga/policies/on_motion.hpp,
+every_n.hpp) and nav2_amcl's amcl_node.cpp, and augmented MCL's recovery (Thrun et al. table 8.3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from prism_loc.errors import UserError
+from prism_loc.laser2d.motion import odometry_delta
+from prism_loc.maps.occupancy import OccupancyGrid
+
+
+def moved_enough(old_odom: np.ndarray, new_odom: np.ndarray, min_d: float, min_a: float) -> bool:
+    """nav2's shouldUpdateFilter: |dx| or |dy| (odom frame) above min_d, or |dyaw| above min_a."""
+    d = odometry_delta(old_odom, new_odom)
+    return bool(abs(d[0]) > min_d or abs(d[1]) > min_d or abs(d[2]) > min_a)
+
+
+@dataclass
+class EveryN:
+    """True on every n-th call (nav2: `if (!(++resample_count_ % resample_interval_))`)."""
+
+    count: int = 0
+
+    def __call__(self, n: int) -> bool:
+        self.count += 1
+        return self.count % n == 0
+
+
+@dataclass
+class AugmentedRecovery:
+    """Short- and long-term averages of the measurement likelihood; their ratio says how many random particles
+    to inject (Thrun et al. table 8.3; nav2 pf.c, pf_update_sensor and pf_update_resample)."""
+
+    w_slow: float = 0.0
+    w_fast: float = 0.0
+
+    def update(self, w_avg: float, alpha_slow: float, alpha_fast: float) -> None:
+        # nav2 starts both averages at the first value instead of at zero.
+        if not np.isfinite(w_avg) or w_avg <= 0.0:
+            return  # nav2 leaves them alone when the total weight is zero
+        self.w_slow = w_avg if self.w_slow == 0.0 else self.w_slow + alpha_slow * (w_avg - self.w_slow)
+        self.w_fast = w_avg if self.w_fast == 0.0 else self.w_fast + alpha_fast * (w_avg - self.w_fast)
+
+    def random_fraction(self) -> float:
+        """max(0, 1 - w_fast / w_slow); 0 before any update."""
+        if self.w_slow <= 0.0:
+            return 0.0
+        return max(0.0, 1.0 - self.w_fast / self.w_slow)
+
+    def reset(self) -> None:
+        """After injecting: "Reset averages, to avoid spiraling off into complete randomness" (nav2)."""
+        self.w_slow = self.w_fast = 0.0
+
+
+class FreeSpaceSampler:
+    """Poses uniform over the free cells of the map, yaw uniform (nav2's uniformPoseGenerator, NEW_UNIFORM_SAMPLING)."""
+
+    def __init__(self, grid: OccupancyGrid) -> None:
+        self.grid = grid
+        self.cells = np.argwhere(grid.free)  # (F, 2) row, col
+
+    def __call__(self, count: int, rng: np.random.Generator) -> np.ndarray:
+        if len(self.cells) == 0:
+            raise UserError("map: has no free cells to draw random particles from (recovery / global localization)")
+        pick = self.cells[rng.integers(0, len(self.cells), count)]
+        # Uniform within each cell (nav2 takes the cell centre), then into the map frame.
+        rc = pick + rng.random((count, 2)) - 0.5
+        xy = self.grid.cell_to_world(rc)
+        yaw = rng.uniform(-np.pi, np.pi, count)
+        return np.column_stack([xy, yaw])

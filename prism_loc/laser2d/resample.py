@@ -1,0 +1,59 @@
+"""Resampling: low-variance draws, KLD-adaptive size and augmented-MCL random injection, vectorised.
+
+nav2 draws one sample at a time with a naive multinomial sampler, because "can't (easily) combine low-variance
+sampler with KLD adaptive sampling" (nav2_amcl/src/pf/pf.c, pf_update_resample). We can: draw max_particles
+with the low-variance sampler (Thrun et al. table 4.4), shuffle them, and keep the prefix KLD sampling asks for.
+Any prefix of a random permutation is a uniform random subset, so every particle keeps its expected share
+n * w_i, with the low-variance sampler's smaller spread. beluga builds the same from views
+(beluga/views/random_intersperse.hpp, beluga/views/take_while_kld.hpp).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from prism_loc.laser2d.kld import bin_coordinates, encode_bins, kld_sample_count
+
+
+def effective_sample_size(weights: np.ndarray) -> float:
+    """1 / sum w^2 of normalised weights (Liu 1996); N for equal weights, 1 for a single carrier."""
+    return float(1.0 / np.sum(np.square(weights)))
+
+
+def low_variance_resample(weights: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """(count,) indices drawn with one random offset and equal strides (Thrun et al. table 4.4)."""
+    cumulative = np.cumsum(weights, dtype=np.float64)
+    cumulative /= cumulative[-1]
+    pointers = (rng.random() + np.arange(count)) / count
+    return np.minimum(np.searchsorted(cumulative, pointers, side="right"), len(weights) - 1)
+
+
+def kld_resample(
+    particles: np.ndarray,
+    weights: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    min_particles: int,
+    max_particles: int,
+    pf_err: float,
+    pf_z: float,
+    random_fraction: float = 0.0,
+    random_poses: Callable[[int, np.random.Generator], np.ndarray] | None = None,
+) -> tuple[np.ndarray, int]:
+    """A new, equally weighted particle set of KLD-adaptive size, and how many of its particles are random.
+
+    `random_fraction` is augmented MCL's max(0, 1 - w_fast / w_slow) (Thrun et al. table 8.3): each candidate is
+    replaced by a random pose from `random_poses(count, rng)` with that probability, as nav2 does per sample.
+    """
+    candidates = particles[low_variance_resample(weights, max_particles, rng)]
+    candidates = candidates[rng.permutation(max_particles)]
+    injected = np.zeros(max_particles, dtype=bool)
+    if random_fraction > 0.0 and random_poses is not None:
+        injected = rng.random(max_particles) < random_fraction
+        if injected.any():
+            candidates[injected] = random_poses(int(injected.sum()), rng)
+    keys = encode_bins(bin_coordinates(candidates))
+    n = kld_sample_count(keys, pf_err, pf_z, min_particles, max_particles)
+    return candidates[:n], int(injected[:n].sum())
