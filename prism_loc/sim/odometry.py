@@ -1,0 +1,75 @@
+"""Wheel odometry that drifts the way a differential drive's does.
+
+Borenstein & Feng, "Measurement and correction of systematic odometry errors in mobile robots" (1996)
+name the two dominant systematic errors: unequal wheel diameters (the robot curves while it believes
+it drives straight: a heading error per metre) and an uncertain effective wheelbase or wheel radius (a
+scale error on rotation and on translation). Both are drawn once per world. On top, each step gets a
+zero-mean random error whose VARIANCE is proportional to the motion of the step (a random walk in
+distance travelled and angle turned, the same whatever the step size), so a robot that stands still
+gets no error at all, as its encoders do not tick.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from prism_loc.geometry import between
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    translation_scale_error: tuple[float, float] = (0.01, 0.02)  # |fraction| of distance, drawn once, random sign
+    heading_drift_deg_per_m: tuple[float, float] = (0.2, 0.4)  # |deg per m driven|, drawn once, random sign
+    rotation_scale_error: tuple[float, float] = (0.002, 0.008)  # |fraction| of the angle turned, drawn once
+    translation_walk_std: float = 0.01  # m per sqrt(m driven)
+    heading_walk_std_deg: float = 0.3  # deg per sqrt(m driven)
+    rotation_walk_std_deg: float = 0.5  # deg per sqrt(rad turned)
+
+
+@dataclass
+class DriftingOdometry:
+    pose: np.ndarray  # (N, 3) odom -> base_footprint, starting at (0, 0, 0); yaw continuous
+    v: np.ndarray  # (N,) m/s measured forward speed over [t_k, t_k+1)
+    w: np.ndarray  # (N,) rad/s measured turn rate
+    translation_scale: float  # the drawn systematic errors, for tests and the summary
+    heading_drift_per_m: float  # rad / m
+    rotation_scale: float
+
+
+def simulate_odometry(
+    truth: np.ndarray, step: float, rng: np.random.Generator, noise: OdometryNoise | None = None
+) -> DriftingOdometry:
+    """Integrate the true per-step motion of `truth` (N, 3), every `step` s, with drift; vectorised."""
+    noise = noise or OdometryNoise()
+    n = len(truth)
+
+    def signed(bounds: tuple[float, float]) -> float:
+        return float(rng.choice([-1.0, 1.0]) * rng.uniform(*bounds))
+
+    scale = signed(noise.translation_scale_error)
+    drift = np.deg2rad(signed(noise.heading_drift_deg_per_m))
+    rot_scale = signed(noise.rotation_scale_error)
+    delta = between(truth[:-1], truth[1:])  # (N-1, 3) true motion of each step in the robot frame
+    delta[:, 2] = np.diff(truth[:, 2])  # keep the continuous yaw difference, not a wrapped one
+    delta[np.all(truth[1:] == truth[:-1], axis=1)] = 0.0  # between(a, a) may leave 1e-17 of rounding
+    dist = np.hypot(delta[:, 0], delta[:, 1])
+    turn = np.abs(delta[:, 2])
+    walk = rng.standard_normal((n - 1, 3))
+    dx = delta[:, 0] * (1.0 + scale) + noise.translation_walk_std * np.sqrt(dist) * walk[:, 0]
+    dy = delta[:, 1] * (1.0 + scale)
+    dyaw = (
+        delta[:, 2] * (1.0 + rot_scale)
+        + drift * dist
+        + np.deg2rad(noise.heading_walk_std_deg) * np.sqrt(dist) * walk[:, 1]
+        + np.deg2rad(noise.rotation_walk_std_deg) * np.sqrt(turn) * walk[:, 2]
+    )
+    # Compose the steps: heading first (a running sum), then positions rotated by the heading before each step.
+    yaw = np.concatenate([[0.0], np.cumsum(dyaw)])
+    c, s = np.cos(yaw[:-1]), np.sin(yaw[:-1])
+    x = np.concatenate([[0.0], np.cumsum(c * dx - s * dy)])
+    y = np.concatenate([[0.0], np.cumsum(s * dx + c * dy)])
+    v = np.append(dx / step, 0.0)
+    w = np.append(dyaw / step, 0.0)
+    return DriftingOdometry(np.stack([x, y, yaw], axis=-1), v, w, scale, drift, rot_scale)

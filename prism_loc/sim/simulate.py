@@ -1,0 +1,221 @@
+"""`simulate2d`: a generated building and a drive through it, written as a user would have recorded them.
+
+Output: a Nav2 map (map.yaml + map.pgm) and a ROS 2 MCAP (drive.mcap) with /scan, /tf_static, /tf,
+/odom, /map, /initialpose, /ground_truth and /cmd_vel. The seed is split (numpy SeedSequence.spawn) into
+one stream per part (layout, drive, odometry, lidar, initial pose), so changing the duration does not
+change the building, and the same arguments give byte-identical files.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from prism_loc.errors import UserError
+from prism_loc.geometry import compose, wrap_angle
+from prism_loc.maps.nav2_yaml import save_map_yaml
+from prism_loc.maps.occupancy import OccupancyGrid
+from prism_loc.sim.drive import STEP_S, Drive, simulate_drive
+from prism_loc.sim.layout import LAYOUTS, Building, build_layout
+from prism_loc.sim.lidar import LidarModel, noisy_ranges, true_ranges
+from prism_loc.sim.odometry import DriftingOdometry, simulate_odometry
+from prism_loc.sim.recording import LogPlan, write_log
+
+START_STAMP = 1_700_000_000.0  # s: a realistic epoch, so float32 or float precision slips show
+ODOM_RATE_STEPS = 10  # /odom, /tf, /ground_truth and /cmd_vel every 10th drive step: 30 Hz
+INITIAL_POSE_AFTER = 0.5  # s after the start, as if someone clicked "2D Pose Estimate" in RViz
+INITIAL_POSE_OFFSET = (0.2, 0.1)  # m, rad: how far off the click is from the truth
+SCAN_BATCH = 50  # scans ray cast together (36,000 rays)
+MAX_DURATION = 3600.0  # s
+
+# base_footprint -> base_link -> laser. The laser is mounted backwards (yaw = pi) and off centre, so an
+# estimator that ignores /tf_static gets the scan rotated by 180 degrees.
+BASE_LINK_HEIGHT = 0.1  # m
+LASER_IN_BASE_LINK = (0.12, -0.03, 0.2, np.pi)  # x, y, z (m), yaw (rad)
+
+
+@dataclass
+class SimWorld:
+    out_dir: Path
+    map_yaml: Path
+    log_path: Path
+    grid: OccupancyGrid
+    building: Building
+    drive: Drive  # the true trajectory at 300 Hz, time from the start of the log
+    odometry: DriftingOdometry  # odom -> base_footprint at 300 Hz
+    start_stamp: float  # s, stamp of the first message
+    truth_t: np.ndarray  # (N,) s, stamps of /ground_truth (30 Hz)
+    truth_pose: np.ndarray  # (N, 3) map -> base_footprint at truth_t, yaw wrapped
+    odom_pose: np.ndarray  # (N, 3) odom -> base_footprint at truth_t, yaw wrapped
+    map_to_odom: np.ndarray  # (3,) the true map -> odom at the start (odometry starts at the identity)
+    laser_mount: np.ndarray  # (3,) base_footprint -> laser, planar x, y, yaw
+    laser_model: LidarModel
+    scan_stamps: np.ndarray  # (K,) s, stamps of the /scan messages written
+    initial_pose_stamp: float
+    initial_pose: np.ndarray  # (3,) the /initialpose in map
+    initial_covariance: np.ndarray  # (6, 6)
+    seed: int
+    duration: float
+    layout: str
+    scan_gap: tuple[float, float] | None
+    stand_still: float
+    counts: dict[str, int] = field(default_factory=dict)  # messages written per topic
+    scans_removed: int = 0  # by the scan gap
+
+    @property
+    def distance(self) -> float:
+        """m driven (true)."""
+        return float(np.sum(np.hypot(*np.diff(self.drive.pose[:, :2], axis=0).T)))
+
+    def truth_at(self, stamps: np.ndarray) -> np.ndarray:
+        """(..., 3) true map -> base_footprint at absolute `stamps` (s), interpolated at 300 Hz."""
+        return self.drive.at(np.asarray(stamps, dtype=float) - self.start_stamp)
+
+    def summary(self) -> str:
+        topics = ", ".join(f"{topic} {n}" for topic, n in self.counts.items())
+        gap = f"; {self.scans_removed} scans removed by the gap" if self.scan_gap else ""
+        return (
+            f"{self.layout} world, seed {self.seed}: map {self.grid.width} x {self.grid.height} cells at "
+            f"{self.grid.resolution} m -> {self.map_yaml}\n"
+            f"{self.duration:g} s drive, {self.distance:.1f} m through {' -> '.join(self.drive.visited)}"
+            f"{gap} -> {self.log_path}\n"
+            f"messages: {topics}\n"
+            f"odometry drift: scale {self.odometry.translation_scale:+.3f}, "
+            f"heading {np.rad2deg(self.odometry.heading_drift_per_m):+.2f} deg/m"
+        )
+
+
+def _check_arguments(duration: float, layout: str, scan_gap: tuple[float, float] | None, stand_still: float) -> None:
+    if not 1.0 <= duration <= MAX_DURATION:
+        raise UserError(f"duration: expected 1 to {MAX_DURATION:g} s, got {duration!r}")
+    if layout not in LAYOUTS:
+        raise UserError(f"layout: expected one of {', '.join(LAYOUTS)}, got {layout!r}")
+    if not 0.0 <= stand_still < duration:
+        raise UserError(f"stand_still: expected 0 <= seconds < duration ({duration:g} s), got {stand_still!r}")
+    if scan_gap is not None:
+        start, length = scan_gap
+        if not (0.0 <= start < duration and length > 0.0):
+            raise UserError(
+                f"scan_gap: expected START:LEN with 0 <= START < {duration:g} s and LEN > 0, got {scan_gap!r}"
+            )
+
+
+def _laser_mount() -> np.ndarray:
+    x, y, _z, yaw = LASER_IN_BASE_LINK
+    return np.array([x, y, yaw])  # base_footprint -> base_link is a pure lift
+
+
+def simulate2d(
+    out_dir: str | Path,
+    seed: int = 0,
+    duration: float = 60.0,
+    layout: str = "rooms",
+    scan_gap: tuple[float, float] | None = None,
+    stand_still: float = 0.0,
+    lidar: LidarModel | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> SimWorld:
+    """Generate a world into `out_dir` (map.yaml, map.pgm, drive.mcap) and return what is known about it.
+
+    `scan_gap` = (start, length) s after the start: no /scan in that window (odometry goes on).
+    `stand_still` s at the start with no motion at all. `progress(stage, done, total)` is called as the
+    ray casting and the writing advance.
+    """
+    _check_arguments(duration, layout, scan_gap, stand_still)
+    lidar = lidar or LidarModel()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    layout_rng, drive_rng, odom_rng, lidar_rng, pose_rng = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)
+    )
+    building = build_layout(layout, layout_rng)
+    drive = simulate_drive(building, duration, stand_still, drive_rng, extra=2 * lidar.scan_time)
+    odometry = simulate_odometry(drive.pose, STEP_S, odom_rng)
+
+    # Scans: stamp = first beam, each beam cast from the laser pose at its own time.
+    stamps_rel = np.arange(int(np.floor((duration - lidar.scan_time) / lidar.scan_time + 1e-9)) + 1) * lidar.scan_time
+    keep = np.ones(len(stamps_rel), dtype=bool)
+    if scan_gap is not None:
+        keep = ~((stamps_rel >= scan_gap[0]) & (stamps_rel < scan_gap[0] + scan_gap[1]))
+    scans_removed = int(np.count_nonzero(~keep))
+    stamps_rel = stamps_rel[keep]
+    mount = _laser_mount()
+    ranges = np.empty((len(stamps_rel), lidar.beams), dtype=np.float32)
+    for first in range(0, len(stamps_rel), SCAN_BATCH):  # batches only bound memory; all rays of a batch at once
+        batch = stamps_rel[first : first + SCAN_BATCH]
+        beam_times = batch[:, None] + lidar.beam_offsets()[None, :]
+        laser_poses = compose(drive.at(beam_times), mount)
+        ranges[first : first + len(batch)] = noisy_ranges(
+            true_ranges(building.grid, laser_poses, lidar), lidar, lidar_rng
+        )
+        if progress is not None:
+            progress("ray casting", first + len(batch), len(stamps_rel))
+
+    # Initial pose: near the truth, as a user's click in RViz would be.
+    truth_then = drive.at(INITIAL_POSE_AFTER)
+    direction = pose_rng.uniform(-np.pi, np.pi)
+    yaw_sign = pose_rng.choice([-1.0, 1.0])
+    distance, yaw_off = INITIAL_POSE_OFFSET
+    initial_pose = truth_then + np.array(
+        [distance * np.cos(direction), distance * np.sin(direction), yaw_sign * yaw_off]
+    )
+    initial_pose[2] = wrap_angle(initial_pose[2])
+    covariance = np.zeros((6, 6))
+    covariance[0, 0] = covariance[1, 1] = 0.25  # m^2, RViz's 2D Pose Estimate
+    covariance[5, 5] = (np.pi / 12.0) ** 2  # rad^2
+
+    index = np.arange(0, int(round(duration / STEP_S)) + 1, ODOM_RATE_STEPS)
+    truth_pose = drive.pose[index].copy()
+    truth_pose[:, 2] = wrap_angle(truth_pose[:, 2])
+    odom_pose = odometry.pose[index].copy()
+    odom_pose[:, 2] = wrap_angle(odom_pose[:, 2])
+    plan = LogPlan(
+        start_stamp=START_STAMP,
+        grid=building.grid,
+        base_link_height=BASE_LINK_HEIGHT,
+        laser_in_base_link=LASER_IN_BASE_LINK,
+        state_times=drive.t[index],
+        truth_pose=truth_pose,
+        odom_pose=odom_pose,
+        odom_velocity=np.stack([odometry.v[index], odometry.w[index]], axis=-1),
+        command=np.stack([drive.v[index], drive.w[index]], axis=-1),
+        scan_times=stamps_rel,
+        ranges=ranges,
+        lidar=lidar,
+        initial_pose_time=INITIAL_POSE_AFTER,
+        initial_pose=initial_pose,
+        initial_covariance=covariance,
+    )
+    map_yaml = save_map_yaml(building.grid, out_dir / "map.yaml")
+    log_path = out_dir / "drive.mcap"
+    counts = write_log(log_path, plan, progress)
+    return SimWorld(
+        out_dir=out_dir,
+        map_yaml=Path(map_yaml),
+        log_path=log_path,
+        grid=building.grid,
+        building=building,
+        drive=drive,
+        odometry=odometry,
+        start_stamp=START_STAMP,
+        truth_t=START_STAMP + drive.t[index],
+        truth_pose=truth_pose,
+        odom_pose=odom_pose,
+        map_to_odom=np.array([*drive.pose[0, :2], wrap_angle(drive.pose[0, 2])]),
+        laser_mount=mount,
+        laser_model=lidar,
+        scan_stamps=START_STAMP + stamps_rel,
+        initial_pose_stamp=START_STAMP + INITIAL_POSE_AFTER,
+        initial_pose=initial_pose,
+        initial_covariance=covariance,
+        seed=seed,
+        duration=float(duration),
+        layout=layout,
+        scan_gap=None if scan_gap is None else (float(scan_gap[0]), float(scan_gap[1])),
+        stand_still=float(stand_still),
+        counts=counts,
+        scans_removed=scans_removed,
+    )
