@@ -48,12 +48,20 @@ class LogMessage:
 
 
 def seconds(ns: int) -> float:
-    return ns * 1e-9
+    """Integer ns -> s, computed as sec + nanosec * 1e-9 like a header stamp (ns * 1e-9 rounds differently)."""
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return sec + nanosec * 1e-9
 
 
-def ns_floor(t: float) -> int:
-    """A time in s -> an integer ns bound no later than any message whose log time in s is >= t."""
-    return math.floor(t * 1e9) - 1
+# ns; float64 seconds near 1.7e9 s (epoch stamps) resolve 238 ns, so many integer ns map to one float.
+# Index bounds are widened by this much and the exact decision is made on the float seconds.
+BOUND_MARGIN_NS = 10_000
+
+
+def ns_bound(t: float, side: int) -> int:
+    """An integer ns bound around `t` s, BOUND_MARGIN_NS outside it (side -1: below, +1: above)."""
+    sec = math.floor(t)
+    return sec * 1_000_000_000 + round((t - sec) * 1e9) + side * BOUND_MARGIN_NS
 
 
 class LogReader:
@@ -100,12 +108,12 @@ class LogReader:
             wanted = list(dict.fromkeys(topics))
         if not wanted:
             return
-        start_ns = None if start is None else ns_floor(start)
-        end_ns = None if end is None else math.ceil(end * 1e9) + 1
+        start_ns = None if start is None else ns_bound(start, -1)
+        end_ns = None if end is None else ns_bound(end, +1)
         for topic, log_ns, obj in self._decoded(wanted, start_ns, end_ns):
             log_time = seconds(log_ns)
             if (start is not None and log_time < start) or (end is not None and log_time >= end):
-                continue  # the ns bounds are one ns wide of the float bounds; decide in seconds
+                continue  # the ns bounds are wider than the float bounds; decide in seconds
             ros_type = self.index.topics[topic].ros_type
             yield LogMessage(topic, ros_type, log_time, from_ros(ros_type, obj, topic=topic, log_time=log_time))
 

@@ -111,8 +111,10 @@ class McapLogReader(LogReader):
     def _decoded(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, Any]]:
         try:
             for _, channel, message, decoded in self._reader.iter_decoded_messages(
-                topics=topics, start_time=start_ns, end_time=end_ns, log_time_order=True
+                topics=topics, starting_at=start_ns, ending_before=end_ns, log_time_order=True
             ):
                 yield channel.topic, message.log_time, decoded
-        except McapError as exc:
-            raise UserError(f"{self.path}: corrupt MCAP data ({exc})") from exc
+        except UserError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - mcap, zstd and the CDR decoder each raise their own types
+            raise UserError(f"{self.path}: corrupt MCAP data ({type(exc).__name__}: {exc})") from exc

@@ -22,7 +22,7 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.base import Nodetype
 
 from prism_loc.io.replay import stamp_of
-from prism_loc.io.ros_convert import ROS_TYPE_OF, to_ros_dict
+from prism_loc.io.ros_convert import ROS_TYPE_OF, stamp_to_ros, to_ros_dict
 
 LATCHED_TOPICS = ("/tf_static", "/map")  # published transient_local by tf2 static broadcasters and map_server
 
@@ -139,7 +139,8 @@ class Ros2McapWriter:
         ros_msg = self._builder.build(ros_type, to_ros_dict(msg))
         data = self._typestore.serialize_cdr(ros_msg, ros_type)
         t = stamp_of(msg) if log_time is None else log_time
-        log_ns = round(t * 1e9)
+        split = stamp_to_ros(t)  # exact integer ns; t * 1e9 in float64 would round to 256 ns near 1.7e18
+        log_ns = split["sec"] * 1_000_000_000 + split["nanosec"]
         sequence = self._sequence.get(topic, 0)
         self._sequence[topic] = sequence + 1
         self._writer.add_message(channel_id, log_ns, bytes(data), log_ns, sequence)

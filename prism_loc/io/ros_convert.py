@@ -169,7 +169,7 @@ def _occupancy_grid(obj: Any, topic: str | None = None, **_: Any) -> m.Occupancy
         frame_id=obj.header.frame_id,
         # resolution is float32 in the message: take the shortest decimal that rounds to it, which is
         # what map.yaml said (0.05, not 0.0500000007), so cell edges computed from it match the file.
-        resolution=float(repr(np.float32(info.resolution))),
+        resolution=float(np.format_float_positional(np.float32(info.resolution), unique=True)),
         width=width,
         height=height,
         origin_position=_vec(info.origin.position),
