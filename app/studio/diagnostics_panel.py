@@ -1,0 +1,125 @@
+"""Diagnostics: level + message, the estimator's numbers, and live plots over the replay time.
+
+Values come from `EstimatorState.diagnostics` (whatever the backend reports, known keys first) and the
+Session's update history; the app computes only display quantities (scan rate, seconds since, errors
+against the reference for the plot).
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+
+import numpy as np
+
+from app.studio.frame import Frame, errors_against_reference
+from app.studio.panel import Panel
+
+# Known diagnostics keys, in display order, with their label and format.
+KNOWN = (
+    ("ess", "effective sample size", "{:.0f}"),
+    ("particle_count", "particles", "{:.0f}"),
+    ("cov_trace_xy", "position cov trace (m²)", "{:.4f}"),
+    ("yaw_var", "yaw variance (rad²)", "{:.5f}"),
+    ("update_ms", "update time (ms)", "{:.2f}"),
+)
+LEVEL_COLORS = {"OK": "green", "WARN": "orange", "ERROR": "red"}
+PLOT_PERIOD_S = 0.5  # plots resend their whole arrays: refresh at 2 Hz, not at the frame rate
+PLOT_MAX_POINTS = 1500  # decimated evenly beyond this
+SCAN_RATE_WINDOW_S = 2.0  # log seconds
+
+
+def decimate(arrays: tuple[np.ndarray, ...], limit: int = PLOT_MAX_POINTS) -> tuple[np.ndarray, ...]:
+    n = len(arrays[0])
+    if n <= limit:
+        return arrays
+    keep = np.linspace(0, n - 1, limit).astype(np.int64)
+    return tuple(a[keep] for a in arrays)
+
+
+class ScanRate:
+    """Scans per second of log time over the last few seconds, from the running scan counter."""
+
+    def __init__(self) -> None:
+        self._samples: collections.deque[tuple[float, float]] = collections.deque()
+
+    def add(self, t: float, scans: float) -> float | None:
+        if self._samples and t < self._samples[-1][0]:
+            self._samples.clear()  # seek backwards
+        self._samples.append((t, scans))
+        while len(self._samples) > 2 and t - self._samples[0][0] > SCAN_RATE_WINDOW_S:
+            self._samples.popleft()
+        (t0, s0), (t1, s1) = self._samples[0], self._samples[-1]
+        return (s1 - s0) / (t1 - t0) if t1 - t0 > 0.5 else None
+
+
+def diagnostics_markdown(frame: Frame, scan_rate: float | None) -> str:
+    state = frame.state
+    d = state.diagnostics or {}
+    color = LEVEL_COLORS.get(state.level, "gray")
+    lines = [f"<span style='color:{color}'>**{state.level}**</span> {state.message or ''}", "", "| | |", "|---|---|"]
+    for key, label, fmt in KNOWN:
+        if key in d and d[key] is not None and np.isfinite(d[key]):
+            lines.append(f"| {label} | {fmt.format(d[key])} |")
+    lines.append(f"| scan rate (Hz) | {'—' if scan_rate is None else f'{scan_rate:.1f}'} |")
+    for key, label in (("last_scan_stamp", "s since last scan"), ("last_update_stamp", "s since last update")):
+        stamp = d.get(key)
+        value = "—" if stamp is None or not np.isfinite(stamp) else f"{frame.time - stamp:.2f}"
+        lines.append(f"| {label} | {value} |")
+    shown = {k for k, _, _ in KNOWN} | {"last_scan_stamp", "last_update_stamp"}
+    for key in sorted(set(d) - shown):
+        value = d[key]
+        if isinstance(value, (int, float, np.floating, np.integer)):
+            lines.append(f"| {key} | {float(value):.4g} |")
+    return "\n".join(lines)
+
+
+class DiagnosticsPanel(Panel):
+    title = "Diagnostics"
+
+    def __init__(self, studio) -> None:
+        super().__init__(studio)
+        import viser.uplot as up
+
+        gui = self.gui
+        empty = np.zeros(0)
+        x_axis = up.Series(label="t (s)")
+        with gui.add_folder(self.title):
+            self.values = gui.add_markdown("waiting for data")
+            self.error_plot = gui.add_uplot(
+                (empty, empty, empty),
+                (x_axis, up.Series(label="position error (m)", stroke="#1e5aff", width=2),
+                 up.Series(label="yaw error (rad)", stroke="#ff9600", width=2)),
+                title="error vs reference", height=150, visible=False,
+            )  # fmt: skip
+            self.ess_plot = gui.add_uplot(
+                (empty, empty, empty),
+                (x_axis, up.Series(label="ESS", stroke="#00aa50", width=2),
+                 up.Series(label="particles", stroke="#7a3cdc", width=2)),
+                title="ESS and particle count", height=150,
+            )  # fmt: skip
+            self.time_plot = gui.add_uplot(
+                (empty, empty), (x_axis, up.Series(label="update (ms)", stroke="#dc143c", width=2)),
+                title="update time", height=130,
+            )  # fmt: skip
+        self._scan_rate = ScanRate()
+        self._last_plot = 0.0
+        self._plotted_len = -1
+
+    def update(self, frame: Frame) -> None:
+        scans = (frame.state.diagnostics or {}).get("scans_received")
+        rate = None if scans is None else self._scan_rate.add(frame.time, float(scans))
+        self.values.content = diagnostics_markdown(frame, rate)
+        now = time.monotonic()
+        history = frame.history
+        if not history or now - self._last_plot < PLOT_PERIOD_S or len(history["t"]) == self._plotted_len:
+            return
+        self._last_plot, self._plotted_len = now, len(history["t"])
+        t = history["t"] - frame.start
+        self.ess_plot.data = decimate((t, history["ess"], history["particle_count"]))
+        self.time_plot.data = decimate((t, history["update_ms"]))
+        has_reference = len(frame.reference_path) >= 2
+        self.error_plot.visible = has_reference
+        if has_reference:
+            errors = errors_against_reference(history, frame.reference_path)
+            self.error_plot.data = decimate((t, errors["position_error"], errors["yaw_error"]))

@@ -1,0 +1,84 @@
+"""One frame: everything the layers and panels draw, captured from the Session on the replay thread.
+
+Capturing copies what it takes, so the renderer thread can draw it while the replay thread moves on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from prism_loc.backend import EstimatorState
+from prism_loc.geometry import wrap_angle
+from prism_loc.maps.occupancy import OccupancyGrid
+
+EMPTY_PATH = np.zeros((0, 4))
+
+
+@dataclass
+class Frame:
+    """What is on screen: replay clock, estimator state and the histories, as plain arrays."""
+
+    time: float = 0.0  # s, log stamp
+    start: float = 0.0
+    end: float = 0.0
+    playing: bool = False
+    speed: float = 1.0
+    rate: float = 0.0  # log seconds per wall second, measured
+    loop: bool = False
+    done: bool = False
+    grid: OccupancyGrid | None = None
+    state: EstimatorState = field(default_factory=EstimatorState)
+    estimate_path: np.ndarray = field(default_factory=lambda: EMPTY_PATH)  # (K, 4): t, x, y, yaw
+    odometry_path: np.ndarray = field(default_factory=lambda: EMPTY_PATH)  # (K, 4)
+    reference_path: np.ndarray = field(default_factory=lambda: EMPTY_PATH)  # (K, 4)
+    history: dict[str, np.ndarray] = field(default_factory=dict)  # per update: t, ess, particle_count, update_ms, ...
+    seeds: list[np.ndarray] = field(default_factory=list)  # (3,) initial poses posted so far
+    error: str = ""  # the last user error, shown in the page
+
+    @property
+    def duration(self) -> float:
+        return max(self.end - self.start, 0.0)
+
+
+def history_from_arrays(arrays: Any) -> dict[str, np.ndarray]:
+    """Per-update arrays (t, x, y, yaw, particle_count, ess, update_ms) from the Session's `update_arrays()`."""
+    pose = np.asarray(arrays.pose, dtype=float).reshape(-1, 3)
+    return {
+        "t": np.asarray(arrays.stamp, dtype=float),
+        "x": pose[:, 0],
+        "y": pose[:, 1],
+        "yaw": pose[:, 2],
+        "particle_count": np.asarray(arrays.particle_count, dtype=float),
+        "ess": np.asarray(arrays.ess, dtype=float),
+        "update_ms": np.asarray(arrays.update_ms, dtype=float),
+    }
+
+
+def errors_against_reference(history: dict[str, np.ndarray], reference: np.ndarray) -> dict[str, np.ndarray]:
+    """Position (m) and |yaw| (rad) error of each update against the reference interpolated at its stamp.
+
+    Linear interpolation of x, y and of the unwrapped yaw; updates outside the reference's time span get NaN
+    (no extrapolation), so the plot shows a gap rather than an invented error.
+    """
+    t = history["t"]
+    if len(reference) < 2 or len(t) == 0:
+        return {"position_error": np.full(len(t), np.nan), "yaw_error": np.full(len(t), np.nan)}
+    rt = reference[:, 0]
+    inside = (t >= rt[0]) & (t <= rt[-1])
+    rx = np.interp(t, rt, reference[:, 1])
+    ry = np.interp(t, rt, reference[:, 2])
+    ryaw = np.interp(t, rt, np.unwrap(reference[:, 3]))
+    position = np.where(inside, np.hypot(history["x"] - rx, history["y"] - ry), np.nan)
+    yaw = np.where(inside, np.abs(wrap_angle(history["yaw"] - ryaw)), np.nan)
+    return {"position_error": position, "yaw_error": yaw}
+
+
+def as_path(path: Any) -> np.ndarray:
+    """(K, 4) t, x, y, yaw from what the Session returns (None, empty, or (K, 4))."""
+    if path is None:
+        return EMPTY_PATH
+    array = np.asarray(path, dtype=float)
+    return array.reshape(-1, 4) if array.size else EMPTY_PATH

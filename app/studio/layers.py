@@ -1,0 +1,172 @@
+"""Scene layers drawn on the ground plane: the occupancy map, the metric grid and the likelihood view.
+
+A layer owns its scene handles (created on first use) and exposes `update(frame)` and `visible`,
+like viser's `ViserUrdf.update_cfg`. The registry in `app/studio/registry.py` lists them; the Layers
+folder gets one checkbox per layer.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+from app.studio import drawing
+from app.studio.frame import Frame
+
+GRID_CELL_M = 1.0  # metric grid: 1 m cells, 5 m sections
+GRID_SECTION_M = 5.0
+
+
+class Layer:
+    """Base: a named group of scene nodes under `/<key>` that can be hidden as a whole."""
+
+    key: ClassVar[str]
+    label: ClassVar[str]
+    default_visible: ClassVar[bool] = True
+
+    def __init__(self, server: Any) -> None:
+        self.server = server
+        self.scene = server.scene
+        self._visible = self.default_visible
+        self._handles: dict[str, Any] = {}
+
+    @property
+    def visible(self) -> bool:
+        return self._visible
+
+    @visible.setter
+    def visible(self, value: bool) -> None:
+        self._visible = bool(value)
+        for handle in self._handles.values():
+            handle.visible = self._visible
+
+    def update(self, frame: Frame) -> None:
+        raise NotImplementedError
+
+    def _keep(self, name: str, handle: Any) -> Any:
+        """Remember a (re)created handle; viser already replaced the older node of the same scene name."""
+        handle.visible = self._visible
+        self._handles[name] = handle
+        return handle
+
+    def _segments(self, name: str, segments: np.ndarray, color: tuple[int, int, int], thickness: float) -> Any:
+        """Line segments (K, 2, 3) under `/<key>/<name>`: updated in place, re-created when K changes."""
+        handle = self._handles.get(name)
+        if handle is None or len(handle.points) != len(segments):
+            handle = self.scene.add_line_segments(f"/{self.key}/{name}", segments, color, thickness=thickness)
+            return self._keep(name, handle)
+        handle.points = segments
+        return handle
+
+    def _drop(self, name: str) -> None:
+        handle = self._handles.pop(name, None)
+        if handle is not None:
+            handle.remove()
+
+
+class StaticGridLayer(Layer):
+    """A layer drawn from the map alone: `draw(grid)` runs only when the grid object changes (or on showing)."""
+
+    lazy: ClassVar[bool] = False  # True: skip the work while hidden, draw when first shown
+
+    def __init__(self, server: Any) -> None:
+        super().__init__(server)
+        self._grid = None
+        self._drawn_for = None
+
+    @Layer.visible.setter
+    def visible(self, value: bool) -> None:
+        Layer.visible.fset(self, value)
+        if value:
+            self._redraw()
+
+    def update(self, frame: Frame) -> None:
+        self._grid = frame.grid
+        self._redraw()
+
+    def _redraw(self) -> None:
+        if self._grid is self._drawn_for or (self.lazy and not self.visible):
+            return
+        self._drawn_for = self._grid
+        for name in list(self._handles):
+            self._drop(name)
+        if self._grid is not None:
+            self.draw(self._grid)
+
+    def draw(self, grid: Any) -> None:
+        raise NotImplementedError
+
+    def _ground_image(self, name: str, grid: Any, image: np.ndarray, width_m: float, height_m: float, z: float) -> Any:
+        """An image lying on the map, centred over it. PNG keeps one-cell walls sharp (JPEG blurs them);
+        shadows off so particles do not darken the map."""
+        position, wxyz = drawing.grid_center_pose(grid, width_m, height_m)
+        handle = self.scene.add_image(
+            f"/{self.key}/{name}",
+            image,
+            width_m,
+            height_m,
+            format="png",
+            cast_shadow=False,
+            receive_shadow=False,
+            position=position + np.array([0.0, 0.0, z]),
+            wxyz=wxyz,
+        )
+        return self._keep(name, handle)
+
+
+class MapLayer(StaticGridLayer):
+    """The occupancy grid as one texture on z = 0."""
+
+    key = "map"
+    label = "Occupancy map"
+    texture_shape: tuple[int, int] = (0, 0)
+
+    def draw(self, grid: Any) -> None:
+        image, width_m, height_m = drawing.occupancy_texture(grid)
+        self.texture_shape = image.shape[:2]
+        self._ground_image("image", grid, image, width_m, height_m, z=-0.002)
+
+
+class MetricGridLayer(StaticGridLayer):
+    """A 1 m / 5 m grid over the map's extent, just above it."""
+
+    key = "grid"
+    label = "Metric grid"
+
+    def draw(self, grid: Any) -> None:
+        width_m, height_m = grid.extent
+        # Centre on a multiple of the section size so the lines land on whole metres of the map frame.
+        cx, cy = grid.origin[0] + width_m / 2, grid.origin[1] + height_m / 2
+        size = GRID_SECTION_M * np.ceil(max(width_m, height_m) / GRID_SECTION_M + 1)
+        handle = self.scene.add_grid(
+            f"/{self.key}/grid",
+            width=float(size),
+            height=float(size),
+            plane="xy",
+            cell_size=GRID_CELL_M,
+            section_size=GRID_SECTION_M,
+            cell_color=(190, 200, 215),
+            section_color=(120, 135, 160),
+            shadow_opacity=0.0,
+            position=(
+                float(np.round(cx / GRID_SECTION_M) * GRID_SECTION_M),
+                float(np.round(cy / GRID_SECTION_M) * GRID_SECTION_M),
+                0.001,
+            ),
+        )
+        self._keep("grid", handle)
+
+
+class LikelihoodFieldLayer(StaticGridLayer):
+    """exp(-d^2 / 2 sigma^2) of the distance to the nearest wall, drawn over the map (off by default)."""
+
+    key = "likelihood"
+    label = "Likelihood field"
+    default_visible = False
+    lazy = True  # the distance transform of a 4000 x 4000 map takes ~1 s: only when shown
+    sigma_m = 0.2  # nav2_amcl's sigma_hit default
+
+    def draw(self, grid: Any) -> None:
+        image, width_m, height_m = drawing.likelihood_image(grid, self.sigma_m)
+        self._ground_image("image", grid, image, width_m, height_m, z=0.004)

@@ -1,0 +1,92 @@
+"""Replay controls: play / pause, step one scan, speed, loop, the timeline, and the clock readout."""
+
+from __future__ import annotations
+
+import math
+
+from app.studio.frame import Frame
+from app.studio.panel import Panel, user_callback
+from app.studio.replay import AS_FAST_AS_POSSIBLE
+
+# Speed choices (x real time); "max" replays as fast as the filter goes.
+SPEEDS = {"0.1x": 0.1, "0.25x": 0.25, "0.5x": 0.5, "1x": 1.0, "2x": 2.0, "5x": 5.0, "10x": 10.0, "20x": 20.0}
+MAX_SPEED_LABEL = "as fast as possible"
+TIMELINE_STEP_S = 0.05
+
+
+def format_clock(seconds: float) -> str:
+    """m:ss.s for a duration or an offset from the log's start."""
+    seconds = max(float(seconds), 0.0)
+    minutes, rest = divmod(seconds, 60.0)
+    return f"{int(minutes)}:{rest:04.1f}"
+
+
+def speed_from_label(label: str) -> float:
+    return AS_FAST_AS_POSSIBLE if label == MAX_SPEED_LABEL else SPEEDS[label]
+
+
+def label_from_speed(speed: float) -> str | None:
+    if math.isinf(speed):
+        return MAX_SPEED_LABEL
+    return next((label for label, value in SPEEDS.items() if value == speed), None)
+
+
+class ReplayPanel(Panel):
+    title = "Replay"
+
+    def __init__(self, studio) -> None:
+        super().__init__(studio)
+        gui = self.gui
+        with gui.add_folder(self.title):
+            self.clock = gui.add_markdown("**t** 0:00.0 / 0:00.0")
+            self.play = gui.add_button("Play", icon="player-play", hint="Start or pause the replay (space)")
+            self.step = gui.add_button("Step one scan", icon="player-track-next", hint="Replay up to the next scan")
+            self.speed = gui.add_dropdown(
+                "Speed", (*SPEEDS, MAX_SPEED_LABEL), initial_value="1x", hint="Replay speed, x real time"
+            )
+            self.loop = gui.add_checkbox("Loop", False, hint="Start again from the beginning at the end of the log")
+            self.timeline = gui.add_slider(
+                "Time (s)", min=0.0, max=1.0, step=TIMELINE_STEP_S, initial_value=0.0,
+                hint="Drag to seek; resumes from the nearest filter snapshot, same result as a full replay",
+            )  # fmt: skip
+        self.play.on_click(user_callback(self._on_play))
+        self.step.on_click(user_callback(self._on_step))
+        self.speed.on_update(user_callback(self._on_speed))
+        self.loop.on_update(user_callback(self._on_loop))
+        self.timeline.on_update(user_callback(self._on_timeline))
+        self._start = 0.0
+
+    def _on_play(self, _event) -> None:
+        self.studio.controller.playing = not self.studio.controller.playing
+
+    def _on_step(self, _event) -> None:
+        self.studio.controller.playing = False
+        self.studio.step_scan()
+
+    def _on_speed(self, _event) -> None:
+        self.studio.controller.speed = speed_from_label(self.speed.value)
+
+    def _on_loop(self, _event) -> None:
+        self.studio.controller.loop = bool(self.loop.value)
+
+    def _on_timeline(self, _event) -> None:
+        self.studio.controller.seek(self._start + float(self.timeline.value))
+
+    def update(self, frame: Frame) -> None:
+        self._start = frame.start
+        length = max(frame.duration, TIMELINE_STEP_S)
+        if self.timeline.max != length:
+            self.timeline.max = float(math.ceil(length / TIMELINE_STEP_S) * TIMELINE_STEP_S)
+        self.timeline.value = float(min(max(frame.time - frame.start, 0.0), self.timeline.max))
+        label = label_from_speed(frame.speed)
+        if label is not None:
+            self.speed.value = label
+        self.loop.value = frame.loop
+        self.play.label = "Pause" if frame.playing else "Play"
+        self.play.icon = "player-pause" if frame.playing else "player-play"
+        rate = f"{frame.rate:.1f}x" if frame.playing else "paused"
+        state = " · end of log" if frame.done else ""
+        self.clock.content = (
+            f"**t** {format_clock(frame.time - frame.start)} / {format_clock(frame.duration)}"
+            f" &nbsp; **rate** {rate}{state}"
+        )

@@ -1,0 +1,185 @@
+"""Layers that move every frame: particles, the estimate with its uncertainty, the scan, the trajectories.
+
+Each draws fields of `EstimatorState` (or the Session's histories) and nothing else; a backend without
+particles simply leaves `state.particles` None and the layer stays empty.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from app.studio import drawing
+from app.studio.frame import Frame
+from app.studio.layers import Layer
+
+# Arrow length: ~1 % of the map's larger side (0.25 m on the 25 m sample), kept within these bounds (m).
+PARTICLE_ARROW_FRACTION = 0.01
+PARTICLE_ARROW_MIN_M, PARTICLE_ARROW_MAX_M = 0.2, 0.8
+Z_PARTICLES = 0.02  # m above the map, so they never z-fight with the texture
+Z_SCAN = 0.05
+Z_PATHS = 0.03
+
+
+class ParticleLayer(Layer):
+    """Particles as small arrows (position + heading) coloured by weight, one batched mesh."""
+
+    key = "particles"
+    label = "Particles"
+
+    def __init__(self, server: Any) -> None:
+        super().__init__(server)
+        self._count = -1
+        self._grid = None
+        self.drawn = 0
+        self.arrow_m = PARTICLE_ARROW_MIN_M
+
+    def update(self, frame: Frame) -> None:
+        particles, weights = frame.state.particles, frame.state.weights
+        if particles is None or len(particles) == 0:
+            self._drop("mesh")
+            self._count, self.drawn = -1, 0
+            return
+        if not self.visible:
+            return  # hidden: skip the encoding work entirely
+        particles = np.asarray(particles, dtype=np.float64)
+        if weights is None or len(weights) != len(particles):
+            weights = np.full(len(particles), 1.0 / len(particles))
+        positions = np.column_stack([particles[:, :2], np.full(len(particles), Z_PARTICLES)]).astype(np.float32)
+        wxyzs = drawing.wxyz_from_yaw(particles[:, 2]).astype(np.float32)
+        colors = drawing.weight_colors(weights)
+        handle = self._handles.get("mesh")
+        if frame.grid is not self._grid:
+            self._grid, handle = frame.grid, None  # arrow size follows the map's size
+            if frame.grid is not None:
+                size = PARTICLE_ARROW_FRACTION * max(frame.grid.extent)
+                self.arrow_m = float(np.clip(size, PARTICLE_ARROW_MIN_M, PARTICLE_ARROW_MAX_M))
+        if handle is None or len(particles) != self._count:
+            # KLD sampling changes the count; a new node keeps the instance arrays consistent on the client.
+            handle = self.scene.add_batched_meshes_simple(
+                f"/{self.key}/mesh",
+                *drawing.arrow_mesh(self.arrow_m, 0.55 * self.arrow_m),
+                batched_wxyzs=wxyzs,
+                batched_positions=positions,
+                batched_colors=colors,
+                lod="off",
+                side="double",
+                material="standard",
+                flat_shading=True,
+                cast_shadow=False,
+                receive_shadow=False,
+            )
+            self._keep("mesh", handle)
+            self._count = len(particles)
+        else:
+            handle.batched_positions = positions
+            handle.batched_wxyzs = wxyzs
+            handle.batched_colors = colors
+        self.drawn = len(particles)
+
+
+class EstimateLayer(Layer):
+    """The estimate as a robot frame, its 2-sigma position ellipse and the 2-sigma heading wedge."""
+
+    key = "estimate"
+    label = "Estimate + 2-sigma"
+
+    def update(self, frame: Frame) -> None:
+        pose, cov = frame.state.pose, frame.state.covariance
+        if pose is None:
+            for name in ("frame", "ellipse", "wedge"):
+                self._drop(name)
+            return
+        pose = np.asarray(pose, dtype=float)
+        position = np.array([pose[0], pose[1], Z_PATHS])
+        wxyz = drawing.wxyz_from_yaw(pose[2])
+        handle = self._handles.get("frame")
+        if handle is None:
+            handle = self._keep(
+                "frame",
+                self.scene.add_frame(f"/{self.key}/frame", axes_length=0.6, axes_radius=0.035, origin_radius=0.08),
+            )
+        handle.position, handle.wxyz = position, wxyz
+        if cov is None:
+            return
+        cov = np.asarray(cov, dtype=float)
+        ellipse = drawing.closed_segments(drawing.covariance_ellipse(pose[:2], cov[:2, :2]), Z_PATHS)
+        wedge = drawing.polyline_segments(drawing.heading_wedge(pose, float(np.sqrt(max(cov[2, 2], 0.0)))), Z_PATHS)
+        self._segments("ellipse", ellipse, (255, 0, 200), thickness=0.04)
+        self._segments("wedge", wedge, (255, 140, 0), thickness=0.04)
+
+
+class ScanLayer(Layer):
+    """The last scan's endpoints at the estimate: misalignment with the walls is visible at a glance."""
+
+    key = "scan"
+    label = "Scan at estimate"
+
+    def update(self, frame: Frame) -> None:
+        points = frame.state.scan_points
+        if points is None or len(points) == 0:
+            self._drop("points")
+            return
+        xyz = np.column_stack([np.asarray(points, dtype=np.float32)[:, :2], np.full(len(points), Z_SCAN, np.float32)])
+        handle = self._handles.get("points")
+        if handle is None:
+            handle = self.scene.add_point_cloud(
+                f"/{self.key}/points", xyz, (0, 200, 60), point_size=0.09, point_shape="circle", precision="float32"
+            )
+            self._keep("points", handle)
+        else:
+            handle.points = xyz
+
+
+class TrajectoryLayer(Layer):
+    """Estimate (blue), odometry placed in the map (orange) and the reference (green), when there is one."""
+
+    key = "trajectories"
+    label = "Trajectories"
+    COLORS = {"estimate": (30, 90, 255), "odometry": (255, 150, 0), "reference": (0, 170, 80)}
+    MAX_POINTS = 4000  # per path; longer paths are decimated evenly (the browser draws ~12k segments fast)
+
+    def update(self, frame: Frame) -> None:
+        paths = {"estimate": frame.estimate_path, "odometry": frame.odometry_path, "reference": frame.reference_path}
+        for name, path in paths.items():
+            if len(path) < 2:
+                self._drop(name)
+                continue
+            if len(path) > self.MAX_POINTS:
+                path = path[np.linspace(0, len(path) - 1, self.MAX_POINTS).astype(np.int64)]
+            segments = drawing.polyline_segments(path[:, 1:3], Z_PATHS)
+            self._segments(name, segments, self.COLORS[name], thickness=0.035)
+
+
+class SeedLayer(Layer):
+    """The initial poses the user posted (click-to-seed), as purple arrows."""
+
+    key = "seeds"
+    label = "Posted initial poses"
+
+    def __init__(self, server: Any) -> None:
+        super().__init__(server)
+        self._count = -1
+
+    def update(self, frame: Frame) -> None:
+        if len(frame.seeds) == self._count:
+            return
+        self._count = len(frame.seeds)
+        if not frame.seeds:
+            self._drop("arrows")
+            return
+        poses = np.array(frame.seeds, dtype=float).reshape(-1, 3)
+        vertices, faces = drawing.arrow_mesh(0.9, 0.5)
+        handle = self.scene.add_batched_meshes_simple(
+            f"/{self.key}/arrows",
+            vertices,
+            faces,
+            batched_wxyzs=drawing.wxyz_from_yaw(poses[:, 2]),
+            batched_positions=np.column_stack([poses[:, :2], np.full(len(poses), 0.04)]),
+            batched_colors=(150, 40, 220),
+            side="double",
+            cast_shadow=False,
+            receive_shadow=False,
+        )
+        self._keep("arrows", handle)

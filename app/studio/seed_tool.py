@@ -1,0 +1,118 @@
+"""Click-to-seed, like RViz's "2D Pose Estimate": arm, click the position, click again for the heading.
+
+The click's ray (from viser's scene.on_click) is intersected with the ground plane z = 0; the pose goes
+to `Session.post_initial_pose` with a diagonal covariance of the chosen sigmas, which records it as an
+event on the timeline (so replays reproduce it). Defaults are RViz's: sigma 0.5 m, 0.5 m, pi/12 rad
+(rviz_default_plugins InitialPoseTool: covariance 0.25, 0.25, 0.06853892326654787).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from typing import Any
+
+import numpy as np
+
+from app.studio import drawing
+from app.studio.panel import Panel, user_callback
+
+RVIZ_SIGMA_XY_M = 0.5
+RVIZ_SIGMA_YAW_RAD = math.pi / 12
+
+
+def seed_covariance(sigma_x: float, sigma_y: float, sigma_yaw: float) -> np.ndarray:
+    """(3, 3) diagonal covariance over x, y, yaw from standard deviations (m, m, rad)."""
+    return np.diag([sigma_x**2, sigma_y**2, sigma_yaw**2])
+
+
+class PoseClickTool:
+    """Two clicks -> one pose; pure state machine, fed ground points, so tests need no browser."""
+
+    def __init__(self) -> None:
+        self.first: np.ndarray | None = None
+
+    def feed(self, ground_xy: np.ndarray) -> np.ndarray | None:
+        """Give one click's ground point; returns the pose after the second click, else None."""
+        if self.first is None:
+            self.first = np.asarray(ground_xy, dtype=float)
+            return None
+        pose = drawing.pose_from_clicks(self.first, ground_xy)
+        self.first = None
+        return pose
+
+
+class InitialPosePanel(Panel):
+    title = "Initial pose"
+
+    def __init__(self, studio) -> None:
+        super().__init__(studio)
+        gui = self.gui
+        with gui.add_folder(self.title):
+            self.arm = gui.add_button(
+                "Set initial pose", icon="map-pin", hint="Click the robot's position on the map, then a point it faces"
+            )
+            self.status = gui.add_markdown("")
+            self.sigma_xy = gui.add_slider(
+                "sigma x, y [m]", min=0.05, max=5.0, step=0.05, initial_value=RVIZ_SIGMA_XY_M
+            )
+            self.sigma_yaw = gui.add_slider(
+                "sigma yaw [rad]", min=0.01, max=math.pi, step=0.01, initial_value=round(RVIZ_SIGMA_YAW_RAD, 2)
+            )
+        self.arm.on_click(user_callback(self._on_arm))
+        self._tool = PoseClickTool()
+        self._armed = False
+        self._lock = threading.Lock()
+        self.last_pose: np.ndarray | None = None
+        self._marker = None
+
+    def _on_arm(self, _event) -> None:
+        with self._lock:
+            if self._armed:
+                self._disarm("cancelled")
+                return
+            self._armed = True
+            self._tool = PoseClickTool()
+        self.studio.server.scene.on_click()(self._on_click)
+        self.status.content = "click the robot's **position** on the map"
+        self.arm.label = "Cancel"
+
+    def _disarm(self, message: str) -> None:
+        self._armed = False
+        self.studio.server.scene.remove_click_callback(self._on_click)
+        self.status.content = message
+        self.arm.label = "Set initial pose"
+
+    def _on_click(self, event: Any) -> None:
+        self.handle_ray(np.array(event.ray_origin), np.array(event.ray_direction))
+
+    def handle_ray(self, origin: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
+        """One click's ray; after the second, posts the pose and returns it (for tests: no browser needed)."""
+        point = drawing.ray_ground_point(origin, direction)
+        if point is None:
+            self.status.content = "that click missed the ground: click on the map"
+            return None
+        with self._lock:
+            if not self._armed:
+                return None
+            pose = self._tool.feed(point)
+            if pose is None:
+                self._mark(point)
+                self.status.content = f"position ({point[0]:.2f}, {point[1]:.2f}) m: now click where it **faces**"
+                return None
+            self._disarm(f"seeded at ({pose[0]:.2f}, {pose[1]:.2f}) m, {math.degrees(pose[2]):.0f}°")
+        self._unmark()
+        sigma_xy, sigma_yaw = float(self.sigma_xy.value), float(self.sigma_yaw.value)
+        self.last_pose = pose
+        self.studio.post_initial_pose(pose, seed_covariance(sigma_xy, sigma_xy, sigma_yaw))
+        return pose
+
+    def _mark(self, point: np.ndarray) -> None:
+        self._marker = self.studio.server.scene.add_icosphere(
+            "/seeds/pending", radius=0.15, color=(150, 40, 220), position=(float(point[0]), float(point[1]), 0.05)
+        )
+
+    def _unmark(self) -> None:
+        if self._marker is not None:
+            self._marker.remove()
+            self._marker = None

@@ -1,0 +1,71 @@
+"""`python launch.py`: start the viser server on the bundled sample (or the user's map and log) and serve.
+
+viser binds 0.0.0.0 unless told otherwise and silently moves to the next free port: we pass the host
+(127.0.0.1 by default), print the port it really got, and say so when the user chose to listen on all
+interfaces.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+from pathlib import Path
+
+from app.studio.studio import Source, Studio
+
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+SAMPLE_MAP = PROJECT_ROOT / "maps" / "sample" / "map.yaml"
+SAMPLE_LOG = PROJECT_ROOT / "maps" / "sample" / "drive.mcap"
+ALL_INTERFACES = ("0.0.0.0", "::")
+
+
+def source_from_args(args: argparse.Namespace) -> Source:
+    """The map and log to open: the user's, else the bundled sample (its map only with its own log)."""
+    log = getattr(args, "log", None)
+    map_path = getattr(args, "map", None)
+    if log is None:
+        log = str(SAMPLE_LOG)
+        map_path = map_path or str(SAMPLE_MAP)
+    return Source(
+        log_path=str(log),
+        map_path=map_path,
+        backend=getattr(args, "backend", "laser2d") or "laser2d",
+        params_path=getattr(args, "params", None),
+        seed=int(getattr(args, "studio_seed", 0) or 0),
+    )
+
+
+def start_studio(host: str = "127.0.0.1", port: int = 8080, source: Source | None = None, verbose: bool = False):
+    """Start a server and a studio on it; returns (server, studio). The studio opens `source` in the background."""
+    import viser
+
+    server = viser.ViserServer(host=host, port=port, label="prism_loc studio", verbose=verbose)
+    server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
+    server.scene.set_up_direction("+z")
+    studio = Studio(server, source or Source(log_path="")).start()
+    if source is not None and source.log_path:
+        studio.open(source)
+    return server, studio
+
+
+def serve(args: argparse.Namespace) -> int:
+    source = source_from_args(args)
+    server, studio = start_studio(args.host, args.port, source)
+    url_host = "localhost" if args.host in ("127.0.0.1", "localhost") else args.host
+    print(f"prism_loc studio: http://{url_host}:{server.get_port()}  (Ctrl+C to stop)", flush=True)
+    if args.host in ALL_INTERFACES:
+        print(
+            f"listening on all interfaces ({args.host}), as asked with --host: anyone on the network can open it",
+            flush=True,
+        )
+    elif args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"listening on {args.host}, as asked with --host", flush=True)
+    print(f"opening log {source.log_path}" + (f" with map {source.map_path}" if source.map_path else ""), flush=True)
+    try:
+        threading.Event().wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        studio.close()
+        server.stop()
+    return 0

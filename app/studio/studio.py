@@ -1,0 +1,282 @@
+"""The studio: wires the Session (on the replay thread), the layers and panels (drawn by the renderer).
+
+Every GUI action goes through a method here that posts a function of the session to the replay thread
+(`controller.post`), so the Session is only ever touched by that thread. Frames are captured there and
+drawn by the renderer in one `server.atomic()` block. The scene and GUI are server-global, so every
+connected browser sees the same state.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.studio import params_io
+from app.studio.frame import Frame, as_path, history_from_arrays
+from app.studio.panel import quietly, user_callback
+from app.studio.registry import LAYERS, PANELS
+from app.studio.render import FrameRenderer
+from app.studio.replay import ReplayController, step_one_scan
+from prism_loc import params as P
+from prism_loc.errors import UserError
+
+
+@dataclass(frozen=True)
+class Source:
+    """What to open: paths as the user typed them."""
+
+    log_path: str
+    map_path: str | None = None
+    backend: str = "laser2d"
+    params_path: str | None = None
+    seed: int = 0
+
+    def with_paths(self, **changes: Any) -> Source:
+        return dataclasses.replace(self, **changes)
+
+
+def _copy_state(state: Any) -> Any:
+    """A copy of the arrays of an EstimatorState, so drawing never races the filter's in-place updates."""
+    changes = {
+        f.name: np.array(v) for f in dataclasses.fields(state) if isinstance(v := getattr(state, f.name), np.ndarray)
+    }
+    changes["diagnostics"] = dict(state.diagnostics or {})
+    return dataclasses.replace(state, **changes)
+
+
+class Studio:
+    def __init__(self, server: Any, source: Source, layers: tuple = LAYERS, panels: tuple = PANELS) -> None:
+        self.server = server
+        self.source = source
+        self.seed = int(source.seed)
+        self.lock = threading.Lock()  # guards params, seed, error and the texts below
+        self.params: Any = None
+        self.params_type: type | None = None
+        self.error = ""
+        self.summary = ""
+        self.tuning_status = ""
+        self.controller = ReplayController(self._capture, on_error=self.show_error)
+        self.renderer = FrameRenderer(self._draw)
+        self.layers = [cls(server) for cls in layers]
+        self.panels = [cls(self) for cls in panels]
+        self._build_layers_folder()
+
+    # --- lifecycle -------------------------------------------------------------------------------------
+    def start(self) -> Studio:
+        self.controller.start()
+        self.renderer.start()
+        return self
+
+    def close(self) -> None:
+        self.controller.stop()
+        self.renderer.stop()
+
+    def open(self, source: Source):
+        """Open a map + log on the replay thread; on a UserError the page shows it and the old session stays."""
+
+        def action(_old: Any) -> Any:
+            from prism_loc.backends import get_backend
+            from prism_loc.maps.load import load_map
+            from prism_loc.session import Session
+
+            if not source.log_path:
+                raise UserError("Log: expected the path of a ROS 2 .mcap, rosbag2 folder, .db3 or ROS 1 .bag")
+            grid = load_map(source.map_path) if source.map_path else None
+            params_type = get_backend(source.backend).Params
+            params = (
+                params_io.load_params(source.backend, params_type, source.params_path) if source.params_path else None
+            )
+            session = Session(source.log_path, grid=grid, backend=source.backend, params=params, seed=source.seed)
+            self.controller.playing = False
+            self.controller.session = session
+            with self.lock:
+                self.source, self.seed, self.error = source, int(source.seed), ""
+                self.params, self.params_type = session.params, type(session.params)
+                self.summary = self._summarize(session)
+            self._refresh_tuning_status()
+            for panel in self.panels:
+                getattr(panel, "on_open", lambda _p: None)(session.params)
+            self._frame_camera(session.grid)
+            return session
+
+        return self.controller.post(action)
+
+    # --- actions from the panels ------------------------------------------------------------------------
+    def step_scan(self):
+        return self.controller.post(
+            lambda s: s and step_one_scan(s, lambda r: r.topic in (s.topics["scan"], s.topics["points"]))
+        )
+
+    def post_initial_pose(self, pose: np.ndarray, covariance: np.ndarray):
+        return self.controller.post(lambda s: s and s.post_initial_pose(pose, covariance))
+
+    def set_param(self, name: str, value: Any):
+        """One control changed: validated now, applied from the estimator's next update."""
+        with self.lock:
+            current = self.params
+        if current is None:
+            return None
+        try:
+            params = P.replace(current, source="tuning", **{name: value})
+        except UserError as exc:
+            self.show_error(str(exc))
+            self._show_params(current)  # put the control back to the value in effect
+            return None
+        return self._apply(params)
+
+    def set_all_params(self, params: Any):
+        """Reset to defaults or a loaded file: every control follows, applied from the next update."""
+        P.validate(params, source="params")
+        self._show_params(params)
+        return self._apply(params)
+
+    def rerun_from_start(self, seed: int):
+        """Restart the log with the panel's parameters as the base (earlier parameter events dropped) and `seed`."""
+        with self.lock:
+            self.seed, params = int(seed), self.params
+
+        def action(session: Any) -> None:
+            session.events[:] = [e for e in session.events if e.kind != "params"]
+            session.restart(seed=int(seed), params=params)
+
+        self._refresh_tuning_status()
+        return self.controller.post(lambda s: s and action(s))
+
+    def rerun_from_here(self):
+        with self.lock:
+            params = self.params
+        return self.controller.post(lambda s: s and s.rerun_from_here(params))
+
+    def load_params_file(self, path: str):
+        return self._guarded(
+            lambda: self.set_all_params(params_io.load_params(self.source.backend, self.params_type, path))
+        )
+
+    def load_params_bytes(self, name: str, content: bytes):
+        return self._guarded(
+            lambda: self.set_all_params(
+                params_io.load_params_bytes(self.source.backend, self.params_type, name, content)
+            )
+        )
+
+    def save_params_file(self, path: str, nav2: bool):
+        def save() -> None:
+            written = params_io.save_params(self.params, self.source.backend, path, nav2)
+            self.notify("Parameters saved", str(written.resolve()))
+
+        return self._guarded(save)
+
+    def params_yaml_bytes(self) -> bytes:
+        return params_io.params_bytes(self.params, self.source.backend)
+
+    def show_error(self, message: str) -> None:
+        with self.lock:
+            self.error = message
+        self.notify("prism_loc", message, color="red")
+        self.controller.request_frame()
+
+    def notify(self, title: str, body: str, color: str | None = None) -> None:
+        """A toast in every connected browser (viser's notifications are per client)."""
+        for client in self.server.get_clients().values():
+            client.add_notification(title, body, color=color, auto_close_seconds=8.0)
+
+    @staticmethod
+    def backend_names() -> tuple[str, ...]:
+        try:
+            from prism_loc.backends import BACKENDS
+        except ImportError:
+            return ("laser2d",)
+        return tuple(BACKENDS)
+
+    # --- internals ---------------------------------------------------------------------------------------
+    def _apply(self, params: Any):
+        with self.lock:
+            self.params = params
+        self._refresh_tuning_status()
+        return self.controller.post(lambda s: s and s.set_params(params))
+
+    def _guarded(self, fn: Any) -> Any:
+        try:
+            return fn()
+        except UserError as exc:
+            self.show_error(str(exc))
+            return None
+
+    def _show_params(self, params: Any) -> None:
+        for panel in self.panels:
+            getattr(panel, "on_params", lambda _p: None)(params)
+
+    def _refresh_tuning_status(self) -> None:
+        with self.lock:
+            params, seed = self.params, self.seed
+        if params is None:
+            return
+        changed = [i.name for i in P.spec(params) if getattr(params, i.name) != i.default]
+        what = (
+            "defaults"
+            if not changed
+            else f"{len(changed)} changed: {', '.join(changed[:6])}{' ...' if len(changed) > 6 else ''}"
+        )
+        self.tuning_status = f"seed {seed} · {what}"
+        self.controller.request_frame()
+
+    @staticmethod
+    def _summarize(session: Any) -> str:
+        topics = ", ".join(f"{role} `{topic}`" for role, topic in session.topics.items() if topic)
+        grid = session.grid
+        size = f"{grid.width} x {grid.height} cells at {grid.resolution:g} m" if hasattr(grid, "width") else ""
+        return f"**{Path(session.log_path).name}** · {session.duration:.1f} s · {size}\n\n{topics}"
+
+    def _frame_camera(self, grid: Any) -> None:
+        """Look at the whole map from above and slightly south, for new and connected browsers."""
+        if not hasattr(grid, "extent"):
+            return
+        width, height = grid.extent
+        cx, cy = grid.origin[0] + width / 2, grid.origin[1] + height / 2
+        size = max(width, height)
+        position, look_at = (cx, cy - 0.35 * size, 1.0 * size), (cx, cy, 0.0)
+        self.server.initial_camera.position = position
+        self.server.initial_camera.look_at = look_at
+        for client in self.server.get_clients().values():
+            client.camera.position, client.camera.look_at = position, look_at
+
+    def _build_layers_folder(self) -> None:
+        with self.server.gui.add_folder("Layers", expand_by_default=False):
+            for layer in self.layers:
+                box = self.server.gui.add_checkbox(layer.label, layer.default_visible)
+                box.on_update(user_callback(lambda e, layer=layer: self._toggle(layer, bool(e.target.value))))
+
+    def _toggle(self, layer: Any, visible: bool) -> None:
+        layer.visible = visible
+        self.controller.request_frame()
+
+    def _capture(self, session: Any, controller: ReplayController) -> None:
+        """On the replay thread: copy what the frame needs and hand it to the renderer (never blocks)."""
+        with self.lock:
+            error = self.error
+        frame = Frame(
+            playing=controller.playing, speed=controller.speed, rate=controller.rate, loop=controller.loop, error=error
+        )
+        if session is not None:
+            frame.time, frame.start, frame.end, frame.done = session.time, session.start, session.end, session.done
+            frame.grid = session.grid if hasattr(session.grid, "data") else None
+            frame.state = _copy_state(session.estimator.state())
+            frame.history = history_from_arrays(session.update_arrays())
+            h = frame.history
+            frame.estimate_path = np.column_stack([h["t"], h["x"], h["y"], h["yaw"]])
+            frame.odometry_path = as_path(session.odometry_path())
+            frame.reference_path = as_path(session.reference_path())
+            frame.seeds = [np.asarray(e.payload[0]) for e in session.events if e.kind == "initial_pose"]
+        self.renderer.submit(frame)
+
+    def _draw(self, frame: Frame) -> None:
+        with self.server.atomic(), quietly():
+            for layer in self.layers:
+                layer.update(frame)
+            for panel in self.panels:
+                panel.update(frame)
