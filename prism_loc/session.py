@@ -1,0 +1,428 @@
+"""A replay session: one estimator driven over one log, with the user's actions on the same timeline.
+
+The timeline merges the log's messages (header-stamp order, `prism_loc.io.replay.Replay`) with the user's
+events (initial poses, parameter changes). An event at stamp s comes after every message with stamp <= s
+and before the first message with stamp > s, so any replay of the same log, events and seed reproduces
+the same estimates bit for bit.
+
+Seeking rests on snapshots: every `snapshot_interval` s of log time the session stores the estimator's
+`snapshot()` and the lengths of its histories, taken when everything with stamp <= S is processed and
+nothing later. `seek(t)` restores the latest snapshot S <= t and resumes with `Replay(start=S)`, whose
+contract is to yield exactly the messages of the full replay with stamp > S.
+
+Pure core: no viser, no threads; the app owns the thread and the lock.
+"""
+
+from __future__ import annotations
+
+import bisect
+import copy
+import math
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from prism_loc.backend import UpdateResult
+from prism_loc.backends import get_backend
+from prism_loc.errors import UserError
+from prism_loc.evaluation.history import PoseHistory, UpdateArrays, UpdateHistory
+from prism_loc.evaluation.reference import planar_pose_of
+from prism_loc.evaluation.topics import OdometrySource, find_odometry, resolve_topics
+from prism_loc.geometry import compose, inverse
+from prism_loc.io.log_reader import open_log
+from prism_loc.io.replay import LogMessage, Replay, stamp_of
+from prism_loc.maps.grid_message import grid_from_message
+from prism_loc.maps.occupancy import OccupancyGrid
+from prism_loc.messages import TFMessage
+from prism_loc.params import validate
+
+PLANAR = [0, 1, 5]  # x, y, yaw rows of a 6x6 pose covariance (x, y, z, roll, pitch, yaw)
+PROGRESS_EVERY = 200  # messages between progress callbacks in run_to_end
+
+
+@dataclass
+class Event:
+    """A user action on the timeline: kind "initial_pose" (payload (pose (3,), covariance (3, 3))) or "params"."""
+
+    stamp: float  # s
+    kind: str
+    payload: Any
+
+
+@dataclass
+class StepResult:
+    stamp: float  # s, header stamp of the message
+    topic: str
+    update: UpdateResult | None
+
+
+@dataclass
+class _Snapshot:
+    stamp: float  # everything with stamp <= this is in it, nothing later; -inf: before the first message
+    estimator: Any
+    lengths: tuple[int, int, int, int]  # updates, odometry, reference, map_to_odom
+    params: Any
+    counts: dict[str, int]
+
+
+class Session:
+    def __init__(
+        self,
+        log_path: str | Path,
+        grid: OccupancyGrid | None = None,
+        backend: str = "laser2d",
+        params: Any = None,
+        seed: int = 0,
+        topics: dict[str, str] | None = None,
+        use_log_initial_pose: bool = True,
+        snapshot_interval: float = 2.0,
+    ) -> None:
+        if not snapshot_interval > 0:
+            raise UserError(f"snapshot_interval: expected a positive number of seconds, got {snapshot_interval!r}")
+        self.log_path = str(log_path)
+        self.reader = open_log(log_path)
+        self.topics = resolve_topics(self.reader.index, topics or {}, self.log_path)
+        if self.topics["scan"] is None and self.topics["points"] is None:
+            raise UserError(f"{self.log_path}: no sensor_msgs/msg/LaserScan (or PointCloud2) topic to localize with")
+        self.grid = grid if grid is not None else self._map_from_log()
+        self.backend = backend
+        self._backend_cls = get_backend(backend)
+        self.params = params if params is not None else self._backend_cls.Params()
+        validate(self.params, source="params")
+        self.seed = int(seed)
+        self.use_log_initial_pose = use_log_initial_pose
+        self.snapshot_interval = float(snapshot_interval)
+        odom_frame = getattr(self.params, "odom_frame_id", "odom")  # a backend's frame parameter, if it has one
+        self.odometry: OdometrySource = find_odometry(self.reader, self.topics, self.log_path, odom_frame)
+        # /tf_static is latched at the start of a log: fed whole at every restart, so a cold start has the mounts.
+        self._static_transforms = self.reader.static_transforms()
+        self._roles: dict[str, list[str]] = {}
+        for role in ("tf_static", "tf", "odom", "initialpose", "reference", "scan", "points"):
+            topic = self.topics[role]
+            if topic is not None and (role != "initialpose" or use_log_initial_pose):
+                self._roles.setdefault(topic, []).append(role)
+        self.events: list[Event] = []
+        self.restart()
+
+    # --- the clock --------------------------------------------------------------------------------------
+    @property
+    def start(self) -> float:
+        return self.reader.index.start
+
+    @property
+    def end(self) -> float:
+        return self.reader.index.end
+
+    @property
+    def duration(self) -> float:
+        return self.reader.index.duration
+
+    @property
+    def time(self) -> float:
+        """s: the replay clock (the last stamp processed, or where run_until / seek stopped)."""
+        return max(self._clock, self._cursor)
+
+    @property
+    def progress(self) -> float:
+        if self.duration <= 0:
+            return 1.0 if self.done else 0.0
+        return float(min(max((self.time - self.start) / self.duration, 0.0), 1.0))
+
+    @property
+    def done(self) -> bool:
+        return self._peek() is None and self._applied == len(self.events)
+
+    @property
+    def estimator(self) -> Any:
+        return self._estimator
+
+    @property
+    def params_in_effect(self) -> Any:
+        """The parameters the estimator runs with now (the base params or the last applied "params" event)."""
+        return self._params_now
+
+    # --- stepping ---------------------------------------------------------------------------------------
+    def step(self) -> StepResult | None:
+        """Apply due events, then process one message; None at the end of the log."""
+        while True:
+            item = self._next_item()
+            if item is None:
+                return None
+            result = self._process(item)
+            if result is not None:
+                return result
+
+    def run_until(self, t: float) -> list[UpdateResult]:
+        """Process every message and event with stamp <= t; the filter updates that produced."""
+        updates = []
+        while (item := self._next_item()) is not None and self._stamp_of_item(item) <= t:
+            result = self._process(item)
+            if result is not None and result.update is not None:
+                updates.append(result.update)
+        self._clock = max(self._clock, float(t))
+        return updates
+
+    def run_to_end(self, progress_callback: Callable[[float], None] | None = None) -> list[UpdateResult]:
+        updates = []
+        processed = 0
+        while (item := self._next_item()) is not None:
+            result = self._process(item)
+            if result is not None and result.update is not None:
+                updates.append(result.update)
+            processed += 1
+            if progress_callback is not None and processed % PROGRESS_EVERY == 0:
+                progress_callback(self.progress)
+        self._clock = max(self._clock, self.end)
+        if progress_callback is not None:
+            progress_callback(1.0)
+        return updates
+
+    # --- events -----------------------------------------------------------------------------------------
+    def post_initial_pose(self, pose: np.ndarray, covariance: np.ndarray, stamp: float | None = None) -> Event:
+        pose = np.asarray(pose, dtype=float).reshape(3)
+        covariance = np.asarray(covariance, dtype=float).reshape(3, 3)
+        if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(covariance))):
+            raise UserError(f"initial pose: expected finite numbers, got pose {pose.tolist()}")
+        return self._insert(Event(self.time if stamp is None else float(stamp), "initial_pose", (pose, covariance)))
+
+    def set_params(self, params: Any, stamp: float | None = None) -> Event:
+        validate(params, source="params")
+        return self._insert(Event(self.time if stamp is None else float(stamp), "params", params))
+
+    def rerun_from_here(self, params: Any) -> Event:
+        """Run with `params` from the current time on: later parameter events are dropped, earlier ones kept."""
+        now = self.time
+        self.events = [e for e in self.events if not (e.kind == "params" and e.stamp > now)]
+        self._applied = min(self._applied, len(self.events))
+        return self.set_params(params, stamp=now)
+
+    def restart(self, seed: int | None = None, params: Any = None, keep_events: bool = True) -> None:
+        """Back to the start of the log with a fresh estimator (optionally another seed / base params)."""
+        if seed is not None:
+            self.seed = int(seed)
+        if params is not None:
+            validate(params, source="params")
+            self.params = params
+        if not keep_events:
+            self.events = []
+        self._estimator = self._backend_cls(self.params, self.grid, self.seed)
+        for transform in self._static_transforms:
+            self._estimator.add_transform(transform, static=True)
+        self._updates = UpdateHistory()
+        self._odom = PoseHistory()
+        self._reference = PoseHistory()
+        self._map_to_odom = PoseHistory()
+        self._params_now = self.params
+        self.counts: Counter[str] = Counter()
+        self._cursor = -math.inf
+        self._clock = self.start
+        self._applied = 0
+        self._open_replay(None)
+        self._snapshots: list[_Snapshot] = [self._take_snapshot(-math.inf)]
+
+    # --- seeking ----------------------------------------------------------------------------------------
+    def seek(self, t: float) -> None:
+        """Move the replay to time t (backwards or forwards); the result equals an uninterrupted replay."""
+        self._seek(float(t), force_restore=False)
+
+    def _seek(self, t: float, force_restore: bool) -> None:
+        # The latest snapshot <= t whose histories are still held (a snapshot ahead of the current state is
+        # restorable as long as no event discarded what was recorded after it).
+        usable = [
+            s
+            for s in self._snapshots
+            if s.stamp <= t and all(n <= h.capacity for n, h in zip(s.lengths, self._histories, strict=True))
+        ]
+        snapshot = usable[-1]
+        if force_restore or not (snapshot.stamp <= self._cursor <= t):
+            self._restore(snapshot)  # else the current state is already between the snapshot and t
+        self.run_until(t)
+        self._clock = t
+
+    # --- histories --------------------------------------------------------------------------------------
+    @property
+    def updates(self) -> list[UpdateResult]:
+        """Every filter update so far, in order (do not modify)."""
+        return self._updates.items()
+
+    def update_arrays(self) -> UpdateArrays:
+        return self._updates.arrays()
+
+    def odometry_path(self) -> np.ndarray:
+        """(K, 4) t, x, y, yaw: the odometry so far, placed in the map through the current map -> odom."""
+        stamps, poses = self._odom.arrays()
+        state_m2o = self._map_to_odom.latest_at(math.inf)
+        if state_m2o is not None:
+            poses = compose(state_m2o, poses)
+        return np.column_stack([stamps, poses]).reshape(-1, 4)
+
+    def reference_path(self) -> np.ndarray:
+        """(K, 4) t, x, y, yaw of the reference topic so far (empty without one)."""
+        stamps, poses = self._reference.arrays()
+        return np.column_stack([stamps, poses]).reshape(-1, 4)
+
+    def map_to_odom_at(self, t: float) -> np.ndarray | None:
+        return self._map_to_odom.latest_at(t)
+
+    def pose_at(self, t: float) -> np.ndarray | None:
+        """(3,) map -> base at t: the map -> odom published then (+) odometry at t; None before an estimate."""
+        map_to_odom = self._map_to_odom.latest_at(t)
+        odom = self._odom.at(t)
+        if map_to_odom is None or odom is None:
+            return None
+        return compose(map_to_odom, odom)
+
+    @property
+    def replay_stats(self) -> dict[str, Any]:
+        """What the current Replay dropped (zero stamps per topic) and found late; since the last restart/seek."""
+        return {
+            "dropped_zero_stamps": dict(self._replay.dropped_zero_stamps),
+            "late": copy.deepcopy(getattr(self._replay, "late", 0)),
+        }
+
+    # --- internals --------------------------------------------------------------------------------------
+    def _map_from_log(self) -> OccupancyGrid:
+        topic = self.topics["map"]
+        if topic is None:
+            raise UserError(f"{self.log_path}: no map given and the log has no nav_msgs/msg/OccupancyGrid topic")
+        for message in self.reader.messages([topic]):
+            return grid_from_message(message.msg)
+        raise UserError(f"{self.log_path}: topic {topic} holds no message to take the map from")
+
+    def _open_replay(self, start: float | None) -> None:
+        self._replay = Replay(self.reader, list(self._roles), start=start)
+        self._iterator = iter(self._replay)
+        self._next: LogMessage | None = None
+        self._exhausted = False
+
+    def _peek(self) -> LogMessage | None:
+        if self._next is None and not self._exhausted:
+            self._next = next(self._iterator, None)
+            self._exhausted = self._next is None
+        return self._next
+
+    def _next_item(self) -> Event | LogMessage | None:
+        message = self._peek()
+        event = self.events[self._applied] if self._applied < len(self.events) else None
+        if event is not None and (message is None or event.stamp < self._stamp_of_item(message)):
+            return event
+        return message
+
+    @staticmethod
+    def _stamp_of_item(item: Event | LogMessage) -> float:
+        """Where an item sits on the timeline; /tf_static is timeless (tf2 applies it at all times): due at once."""
+        if isinstance(item, Event):
+            return item.stamp
+        if isinstance(item.msg, TFMessage) and item.msg.static:
+            return -math.inf
+        return stamp_of(item.msg)
+
+    def _process(self, item: Event | LogMessage) -> StepResult | None:
+        stamp = self._stamp_of_item(item)
+        if stamp > self._cursor:
+            self._maybe_snapshot()
+        self._cursor = max(self._cursor, stamp)
+        if isinstance(item, Event):
+            self._applied += 1
+            self._apply_event(item)
+            return None
+        self._next = None
+        return self._dispatch(item, stamp_of(item.msg))
+
+    def _apply_event(self, event: Event) -> None:
+        if event.kind == "initial_pose":
+            pose, covariance = event.payload
+            self._estimator.set_initial_pose(event.stamp, pose, covariance)
+            self._record_map_to_odom(event.stamp)
+        elif event.kind == "params":
+            self._estimator.set_params(event.payload)
+            self._params_now = event.payload
+        else:
+            raise ValueError(f"unknown event kind {event.kind!r}")
+
+    def _dispatch(self, message: LogMessage, stamp: float) -> StepResult:
+        msg = message.msg
+        update = None
+        self.counts[message.topic] += 1
+        for role in self._roles[message.topic]:
+            if role in ("tf", "tf_static"):
+                for transform in msg.transforms:
+                    self._estimator.add_transform(transform, static=role == "tf_static")
+                    if self.odometry.matches(transform):
+                        self._odom.add(transform.stamp, planar_pose_of(transform))
+            elif role == "odom":
+                self._estimator.add_odometry(msg)
+                if self.odometry.topic == message.topic:
+                    self._odom.add(stamp, planar_pose_of(msg))
+            elif role == "initialpose":
+                covariance = np.asarray(msg.covariance, dtype=float).reshape(6, 6)[np.ix_(PLANAR, PLANAR)]
+                self._estimator.set_initial_pose(stamp, planar_pose_of(msg), covariance)
+                self._record_map_to_odom(stamp)
+            elif role == "reference":
+                self._reference.add(stamp, planar_pose_of(msg))
+            elif role == "scan":
+                update = self._estimator.add_scan(msg)
+            elif role == "points":
+                update = self._estimator.add_point_cloud(msg)
+        if any(role in ("scan", "points") for role in self._roles[message.topic]):
+            if update is None:
+                self.counts["sensor messages without update"] += 1
+            else:
+                self._updates.append(update)
+                self._record_map_to_odom(update.stamp, update.pose)
+        return StepResult(stamp=stamp, topic=message.topic, update=update)
+
+    def _record_map_to_odom(self, stamp: float, pose: np.ndarray | None = None) -> None:
+        """Keep the map -> odom the estimator publishes from `stamp` on (for pose_at and the odometry path)."""
+        map_to_odom = self._estimator.state().map_to_odom
+        if map_to_odom is None and pose is not None and len(self._odom):
+            map_to_odom = compose(pose, inverse(self._odom.at(stamp)))
+        if map_to_odom is not None:
+            self._map_to_odom.add(stamp, map_to_odom)
+
+    @property
+    def _histories(self) -> tuple[UpdateHistory, PoseHistory, PoseHistory, PoseHistory]:
+        return self._updates, self._odom, self._reference, self._map_to_odom
+
+    def _take_snapshot(self, stamp: float) -> _Snapshot:
+        lengths = tuple(len(history) for history in self._histories)
+        return _Snapshot(stamp, self._estimator.snapshot(), lengths, self._params_now, dict(self.counts))
+
+    def _maybe_snapshot(self) -> None:
+        """Called when everything with stamp <= cursor is processed and the next item is later."""
+        if math.isinf(self._cursor):
+            return
+        stamps = [s.stamp for s in self._snapshots]
+        index = bisect.bisect_right(stamps, self._cursor)
+        if self._cursor - stamps[index - 1] >= self.snapshot_interval or math.isinf(stamps[index - 1]):
+            self._snapshots.insert(index, self._take_snapshot(self._cursor))
+
+    def _restore(self, snapshot: _Snapshot) -> None:
+        self._estimator.restore(snapshot.estimator)  # the protocol: restore copies, a snapshot can be restored again
+        for history, length in zip(self._histories, snapshot.lengths, strict=True):
+            history.truncate(length)
+        self._params_now = snapshot.params
+        self.counts = Counter(snapshot.counts)
+        self._cursor = snapshot.stamp
+        self._clock = self.start
+        self._applied = bisect.bisect_right([e.stamp for e in self.events], snapshot.stamp)
+        self._open_replay(None if math.isinf(snapshot.stamp) else snapshot.stamp)
+
+    def _insert(self, event: Event) -> Event:
+        """Put an event on the timeline; snapshots that should contain it are dropped, and a past event replays."""
+        index = bisect.bisect_right([e.stamp for e in self.events], event.stamp)
+        self.events.insert(index, event)
+        self._snapshots = [s for s in self._snapshots if s.stamp < event.stamp]
+        if event.stamp < self._cursor:
+            self._seek(self.time, force_restore=True)  # already past its place: recompute from before it
+        else:
+            while isinstance(self._next_item(), Event):  # due now: apply it, so the app sees it at once
+                self._process(self._next_item())
+        # What was recorded beyond the current state and the remaining snapshots predates the event: drop it.
+        for i, history in enumerate(self._histories):
+            history.discard_after(max([len(history)] + [s.lengths[i] for s in self._snapshots]))
+        return event
