@@ -55,7 +55,7 @@ class RelocalizationParams:
         step=0.001,
     )
     bbs_scan_voxel: float = param(
-        0.15,
+        0.1,
         doc="voxel size of the scan subsample used by the search (one point per occupied voxel); 0 keeps all points",
         group=_GROUP,
         unit="m",
@@ -64,8 +64,8 @@ class RelocalizationParams:
         step=0.01,
     )
     bbs_max_points: int = param(
-        200,
-        doc="at most this many subsampled points per search (evenly strided); cost grows linearly with it",
+        100,
+        doc="at most this many subsampled points per search (evenly strided; Cartographer's loop closure keeps 100)",
         group=_GROUP,
         low=10,
         high=5000,
@@ -97,6 +97,14 @@ class RelocalizationParams:
     bbs_min_score: float = param(
         0.5,
         doc="a candidate needs at least this mean per-point score (0..1)",
+        group=_GROUP,
+        low=0.0,
+        high=1.0,
+        step=0.01,
+    )
+    bbs_min_score_ratio: float = param(
+        0.8,
+        doc="a candidate needs at least this fraction of the best candidate's score; it also ends the search early",
         group=_GROUP,
         low=0.0,
         high=1.0,
