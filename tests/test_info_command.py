@@ -1,0 +1,83 @@
+"""`python launch.py info PATH` on the shared real logs, maps and clouds, and on bad paths."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.commands.info import describe
+from app.entry import main
+from prism_loc import messages as m
+from prism_loc.io.mcap_writer import Ros2McapWriter
+
+
+def _row(lines: list[str], first: str) -> list[str]:
+    """The whitespace-split cells of the line starting with `first`."""
+    hits = [line.split() for line in lines if line.split()[:1] == [first]]
+    assert len(hits) == 1, f"{first}: {hits}"
+    return hits[0]
+
+
+def test_olin_mcap(shared_data: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["info", str(shared_data / "olin-mac-turtlebot4/macfirst_floor_take_2.mcap")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert _row(lines, "format") == ["format", "mcap"]
+    assert _row(lines, "duration") == ["duration", "46.203", "s"]
+    assert _row(lines, "messages") == ["messages", "2425"]
+    assert _row(lines, "start")[1:4] == ["1663967375.548411", "s", "(2022-09-23"]
+    assert _row(lines, "/scan") == ["/scan", "sensor_msgs/msg/LaserScan", "357", "7.7", "Hz"]  # 357 / 46.2 s
+    assert _row(lines, "/odom")[:3] == ["/odom", "nav_msgs/msg/Odometry", "920"]
+    assert _row(lines, "/tf_static")[2:4] == ["2", "0.043"]
+    assert _row(lines, "/robot_description")[-1] == "unsupported"
+    assert "unsupported, not read: /robot_description (std_msgs/msg/String, 1 message)" in lines
+
+
+def test_sqlite_folder_and_ros1_bag(shared_data: Path) -> None:
+    lines = describe(shared_data / "olin-mac-turtlebot4/rosbag2-sqlite")
+    assert _row(lines, "format") == ["format", "rosbag2-sqlite3"]
+    assert _row(lines, "/tf")[:3] == ["/tf", "tf2_msgs/msg/TFMessage", "953"]
+    lines = describe(shared_data / "robot-localization-bags/test1.bag")
+    assert _row(lines, "format") == ["format", "ros1-bag"]
+    assert _row(lines, "/fix") == ["/fix", "sensor_msgs/msg/NavSatFix", "989", "2.5", "Hz"]  # 989 / 395.3 s
+    assert _row(lines, "/imu/data")[2] == "11865"
+    assert not any(line.startswith("unsupported") for line in lines)
+
+
+def test_sim_time_log_has_no_date(shared_data: Path) -> None:
+    lines = describe(shared_data / "robot-localization-bags/jackal_test2.mcap")
+    assert _row(lines, "start") == ["start", "47.580000", "s"]  # stamps from 47.58 s: simulated clock, no date
+    assert _row(lines, "duration") == ["duration", "61.201", "s"]
+
+
+def test_nav2_map(shared_data: Path) -> None:
+    pytest.importorskip("prism_loc.maps.nav2_yaml")
+    lines = describe(shared_data / "nav2-maps/depot.yaml")
+    # depot.yaml: 604 x 307 pixels at 0.05 m -> 30.20 x 15.35 m; grey 205 counts as free at free_thresh 0.25.
+    assert _row(lines, "size") == ["size", "604", "x", "307", "cells,", "30.20", "x", "15.35", "m"]
+    assert _row(lines, "resolution") == ["resolution", "0.05", "m/cell"]
+    counts = {key: int(_row(lines, key)[1]) for key in ("free", "occupied", "unknown")}
+    assert sum(counts.values()) == 604 * 307 and counts["unknown"] == 0 and counts["occupied"] > 0
+
+
+def test_pcd_cloud(shared_data: Path) -> None:
+    pytest.importorskip("prism_loc.maps.pcd")
+    lines = describe(shared_data / "hdl-501-map/hdl_501_filtered_map.pcd")
+    assert _row(lines, "points") == ["points", "62863"]  # README: 62,863 points
+    assert _row(lines, "fields") == ["fields", "x", "y", "z", "intensity"]
+    assert _row(lines, "format") == ["format", "binary"]
+    lo, hi = (float(v) for v in re.findall(r"-?\d+\.\d+", " ".join(_row(lines, "x")))[:2])
+    assert lo < hi
+
+
+def test_written_log_and_bad_path(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "two.mcap"
+    with Ros2McapWriter(path) as writer:
+        for k in range(3):
+            writer.write("/cmd_vel", m.Twist(10.0 + k, np.zeros(3), np.zeros(3)))
+    lines = describe(path)
+    assert _row(lines, "/cmd_vel") == ["/cmd_vel", "geometry_msgs/msg/Twist", "3", "1.5", "Hz"]  # 3 in 2 s
+    assert main(["info", str(tmp_path / "nope.bag")]) == 2
+    assert capsys.readouterr().err.strip() == f"prism-loc: error: {tmp_path / 'nope.bag'}: no such log file or folder"
