@@ -235,3 +235,59 @@ def test_bad_files_are_one_line_user_errors(tmp_path: Path, long_log: Path) -> N
         open_log(tmp_path / "a.txt")
     with pytest.raises(UserError, match=r"rosbag2 folder with a metadata\.yaml"):
         open_log(tmp_path)
+
+
+def test_bad_bags_name_the_file(tmp_path: Path, shared_data: Path) -> None:
+    text = tmp_path / "x.bag"
+    text.write_text("hello\n")
+    with pytest.raises(UserError, match=r"x\.bag: cannot read this ros1-bag log \(File magic is invalid"):
+        open_log(text)
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes((shared_data / "robot-localization-bags/test1.bag").read_bytes()[:300_000])
+    with pytest.raises(UserError, match=r"cut\.bag: cannot read this ros1-bag log"):
+        open_log(cut)
+    db = tmp_path / "x.db3"
+    db.write_text("hello\n")
+    with pytest.raises(UserError, match=r"x\.db3: cannot read this sqlite3 log .*not a database"):
+        open_log(db)
+
+
+def test_rosbag2_folder_with_one_mcap_reads_the_mcap_directly(tmp_path: Path) -> None:
+    folder = tmp_path / "bag"
+    folder.mkdir()
+    with Ros2McapWriter(folder / "bag_0.mcap") as writer:
+        for k in range(3):
+            writer.write("/scan", _scan(5.0 + k, beams=4))
+    metadata = "rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n  relative_file_paths:\n    - bag_0.mcap\n"
+    (folder / "metadata.yaml").write_text(metadata)
+    for path in (folder, folder / "metadata.yaml"):
+        with open_log(path) as reader:
+            assert reader.index.format == "rosbag2-mcap" and reader.index.topics["/scan"].count == 3
+            assert [x.msg.stamp for x in reader.messages("/scan", start=6.0)] == [6.0, 7.0]
+    (folder / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  storage_identifier: leveldb\n")
+    with pytest.raises(UserError, match=r"metadata\.yaml: storage_identifier 'leveldb', expected sqlite3 or mcap"):
+        open_log(folder)
+
+
+def test_ros1_bag_written_with_noetic_types_reads_through_the_same_converters(tmp_path: Path) -> None:
+    from rosbags.rosbag1 import Writer as Ros1Writer
+
+    from prism_loc.io.mcap_writer import _MessageBuilder
+
+    typestore = get_typestore(Stores.ROS1_NOETIC)
+    builder = _MessageBuilder(typestore)
+    scan = _scan(1_400_000_000.5, beams=16, seed=4)
+    fields = to_ros_dict(scan)
+    fields["header"]["seq"] = 7  # ROS 1 headers carry a sequence number
+    path = tmp_path / "ros1.bag"
+    with Ros1Writer(path) as writer:
+        connection = writer.add_connection("/base_scan", "sensor_msgs/msg/LaserScan", typestore=typestore)
+        raw = typestore.serialize_ros1(builder.build("sensor_msgs/msg/LaserScan", fields), "sensor_msgs/msg/LaserScan")
+        writer.write(connection, 1_400_000_000_600_000_000, raw)
+    with open_log(path) as reader:
+        assert reader.index.topics["/base_scan"].ros_type == "sensor_msgs/msg/LaserScan"
+        assert reader.find_topic("sensor_msgs/LaserScan") == "/base_scan"
+        (message,) = list(reader.messages())
+    assert message.log_time == pytest.approx(1_400_000_000.6, abs=1e-6)
+    assert message.msg.stamp == pytest.approx(scan.stamp, abs=1e-6)
+    np.testing.assert_array_equal(message.msg.ranges, scan.ranges)

@@ -98,6 +98,8 @@ class LogReader:
 
         topics=None yields every supported topic; naming an unsupported or missing topic is a UserError.
         """
+        if isinstance(topics, str):
+            topics = [topics]
         if topics is None:
             wanted = [t for t in self.index.topics if t not in self.unsupported_topics]
         else:

@@ -100,7 +100,8 @@ class McapLogReader(LogReader):
         # A channel whose messages are not CDR with a ros2msg schema cannot be decoded here: give it a
         # type name that no converter claims, so it is listed and counted as unsupported.
         if schema is None or channel.message_encoding != "cdr" or schema.encoding != "ros2msg":
-            ros_type = f"{schema.name if schema else 'schemaless'} ({channel.message_encoding})"
+            described = f"{schema.name}, {schema.encoding} schema" if schema else "no schema"
+            ros_type = f"{described}, {channel.message_encoding or 'unknown'} encoding"
         else:
             ros_type = normalize_ros_type(schema.name)
         if channel.topic in topics:

@@ -67,8 +67,12 @@ class RosbagsLogReader(LogReader):
 
     def _decoded(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, Any]]:
         connections = [c for c in self._reader.connections if c.topic in topics]
+        if not connections:
+            return  # AnyReader.messages(()) would mean every connection
         try:
             for connection, log_ns, raw in self._reader.messages(connections, start=start_ns, stop=end_ns):
                 yield connection.topic, log_ns, self._reader.deserialize(raw, connection.msgtype)
-        except ROSBAGS_ERRORS as exc:
-            raise UserError(f"{self.path}: corrupt log data ({exc})") from exc
+        except Exception as exc:  # noqa: BLE001 - storage, sqlite and CDR errors each have their own types
+            raise UserError(
+                f"{self.path}: corrupt log data or a type that differs from ROS 2 Humble's ({exc})"
+            ) from exc
