@@ -1,0 +1,136 @@
+"""Sensor models on hand-made grids: golden likelihoods, beam selection, beam skipping, ray casting."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from prism_loc.laser2d.beam_model import BeamModel, RayCaster
+from prism_loc.laser2d.likelihood_field import LikelihoodFieldModel, LikelihoodFieldProbModel, obstacle_distance
+from prism_loc.laser2d.scan import ScanBeams, evenly_spaced, select_beams
+from prism_loc.maps.occupancy import OccupancyGrid
+from prism_loc.messages import LaserScan
+
+
+def five_by_five() -> OccupancyGrid:
+    """1 m cells, origin at (0, 0), one occupied cell at row 2, column 2 (centre (2.5, 2.5))."""
+    data = np.zeros((5, 5), dtype=np.int8)
+    data[2, 2] = 100
+    return OccupancyGrid(data, 1.0, np.zeros(3))
+
+
+def beams(ranges, bearings, range_max=10.0) -> ScanBeams:
+    return ScanBeams(np.array(ranges, float), np.array(bearings, float), range_max, 0.0, len(ranges), 0)
+
+
+# From the laser at (0.5, 2.5) facing +x, four beams end:
+#   2 m at 0      -> (2.5, 2.5), the occupied cell:            d = 0
+#   1 m at pi/2   -> (0.5, 3.5), cell (3, 0): d = sqrt(5), capped at max_dist 2
+#   1 m at pi     -> (-0.5, 2.5), off the map: scored at max_dist 2 (nav2)
+#   1 m at 0      -> (1.5, 2.5), cell (2, 1):                  d = 1
+# With z_hit = z_rand = 0.5, sigma = 1 m, range_max = 10 m: pz = 0.5 exp(-d^2 / 2) + 0.05, so
+#   pz(0) = 0.55, pz(2) = 0.5 e^-2 + 0.05 = 0.117668, pz(1) = 0.5 e^-0.5 + 0.05 = 0.353265.
+# likelihood_field:      p = 1 + 0.55^3 + 2 * 0.117668^3 + 0.353265^3 = 1.213720, log p = 0.193690
+# likelihood_field_prob: log p = ln 0.55 + 2 ln 0.117668 + ln 0.353265 = -5.918155
+# The second pose, (2.5, 0.5) facing +y, sees the same scene turned by 90 degrees: the same numbers.
+POSES = np.array([[0.5, 2.5, 0.0], [2.5, 0.5, np.pi / 2]])
+GOLDEN = beams([2.0, 1.0, 1.0, 1.0], [0.0, np.pi / 2, np.pi, 0.0])
+
+
+def test_likelihood_field_matches_the_hand_derived_number():
+    model = LikelihoodFieldModel(five_by_five(), z_hit=0.5, z_rand=0.5, sigma_hit=1.0, max_dist=2.0)
+    np.testing.assert_allclose(model.log_likelihood(POSES, GOLDEN), [0.193690, 0.193690], atol=2e-6)
+
+
+def test_likelihood_field_prob_matches_the_hand_derived_number():
+    model = LikelihoodFieldProbModel(five_by_five(), z_hit=0.5, z_rand=0.5, sigma_hit=1.0, max_dist=2.0)
+    np.testing.assert_allclose(model.log_likelihood(POSES, GOLDEN), [-5.918155, -5.918155], atol=2e-5)
+
+
+def test_distance_map_is_capped_euclidean():
+    d = obstacle_distance(five_by_five(), max_dist=2.0)
+    assert d[2, 2] == 0.0 and d[2, 1] == 1.0 and d[1, 1] == pytest.approx(math.sqrt(2))
+    assert d[0, 0] == 2.0  # sqrt(8) capped
+
+
+def test_beam_skipping_drops_beams_the_particles_disagree_with_once_converged():
+    model = LikelihoodFieldProbModel(
+        five_by_five(), 0.5, 0.5, 1.0, 2.0, do_beamskip=True, beam_skip_distance=0.5, beam_skip_threshold=0.3
+    )
+    pose = POSES[:1]
+    # Beam 1 ends on the obstacle (agrees), beam 2 one cell short (d = 1 >= 0.5: disagrees for every particle).
+    two = beams([2.0, 1.0], [0.0, 0.0])
+    assert model.log_likelihood(pose, two, converged=False)[0] == pytest.approx(
+        math.log(0.55) + math.log(0.353265), abs=1e-5
+    )
+    assert model.log_likelihood(pose, two, converged=True)[0] == pytest.approx(math.log(0.55), abs=1e-5)
+    assert model.last_skipped_beams == 1
+    # Both beams disagree: 2 skipped >= 0.9 * 2, so nav2 suspects a wrong convergence and integrates them all.
+    both_off = beams([1.0, 1.0], [0.0, np.pi / 2])
+    assert model.log_likelihood(pose, both_off, converged=True)[0] == pytest.approx(
+        math.log(0.353265) + math.log(0.117668), abs=1e-5
+    )
+    assert model.last_skip_fell_back
+
+
+def _scan(ranges, range_min=0.1, range_max=12.0) -> LaserScan:
+    r = np.array(ranges, dtype=np.float32)
+    return LaserScan(
+        0.0, "laser", 0.0, 0.1 * (len(r) - 1), 0.1, 0.0, 0.1, range_min, range_max, r, np.zeros(0, np.float32)
+    )
+
+
+RAW = [np.nan, 0.05, 1.0, np.inf, 12.0, 3.0, 4.0, 5.0, 6.0, 7.0]
+
+
+def test_max_beams_are_taken_evenly_from_the_valid_returns():
+    # Valid: indices 2, 5, 6, 7, 8, 9 (NaN, below range_min, inf and == range_max dropped). 3 of 6 evenly: 0, 2, 5.
+    selected = select_beams(_scan(RAW), max_beams=3, laser_min_range=-1.0, laser_max_range=-1.0)
+    np.testing.assert_allclose(selected.ranges, [1.0, 4.0, 7.0])
+    np.testing.assert_allclose(selected.bearings, [0.2, 0.6, 0.9])
+    assert (selected.valid_count, selected.skipped_invalid) == (6, 4)
+    # laser_max_range 5.5 narrows the scan's 12 m: valid 1, 3, 4, 5; 3 of 4 evenly: 0, 1, 3.
+    narrowed = select_beams(_scan(RAW), max_beams=3, laser_min_range=-1.0, laser_max_range=5.5)
+    np.testing.assert_allclose(narrowed.ranges, [1.0, 3.0, 5.0])
+    assert narrowed.range_max == 5.5
+    np.testing.assert_array_equal(evenly_spaced(5, 10), np.arange(5))
+
+
+def test_beam_model_keeps_max_range_readings_as_range_max():
+    selected = select_beams(_scan(RAW), max_beams=100, laser_min_range=-1.0, laser_max_range=-1.0, keep_max_range=True)
+    np.testing.assert_allclose(selected.ranges, [1.0, 12.0, 12.0, 3.0, 4.0, 5.0, 6.0, 7.0])
+
+
+def _corridor() -> OccupancyGrid:
+    """4 m x 4 m at 0.1 m: a wall filling column 30 (x in [3.0, 3.1)), unknown cells in row 35 and above."""
+    data = np.zeros((40, 40), dtype=np.int8)
+    data[:, 30] = 100
+    data[35:, :] = -1
+    return OccupancyGrid(data, 0.1, np.zeros(3))
+
+
+def test_ray_caster_stops_at_walls_unknown_cells_and_the_map_edge_within_half_a_cell():
+    caster = RayCaster(_corridor())
+    laser = np.array([[1.05, 2.05, 0.0]])
+    got = caster.cast(laser, np.array([0.0, np.pi / 2, np.pi, -np.pi / 2]), range_max=10.0)[0]
+    # Wall face at x = 3.0: 1.95 m; unknown from y = 3.5: 1.45 m; map edges x = 0 and y = 0: 1.05 m and 2.05 m.
+    expected = np.array([1.95, 1.45, 1.05, 2.05])
+    assert np.all(got >= expected - 1e-6) and np.all(got < expected + 0.05 + 1e-6), got
+    # Short of any obstacle the ray ends at range_max.
+    assert caster.cast(laser, np.array([0.0]), range_max=1.0)[0, 0] == 1.0
+
+
+def test_beam_model_prefers_the_pose_the_scan_was_taken_from():
+    grid = _corridor()
+    caster = RayCaster(grid)
+    truth = np.array([[1.05, 2.05, 0.0]])
+    bearings = np.linspace(-np.pi, np.pi, 36, endpoint=False)
+    ranges = caster.cast(truth, bearings, 10.0)[0]
+    model = BeamModel(grid, z_hit=0.5, z_short=0.05, z_max=0.05, z_rand=0.5, sigma_hit=0.2, lambda_short=0.1)
+    poses = np.array([[1.05, 2.05, 0.0], [1.35, 2.05, 0.0], [1.05, 2.05, 0.3]])
+    scores = model.log_likelihood(poses, ScanBeams(ranges, bearings, 10.0, 0.0, 36, 0))
+    # At the truth every beam has z = z*: pz = 0.5 + 0.05 (no z_short: z < z* is false), p = 1 + 36 * 0.55^3.
+    assert scores[0] == pytest.approx(math.log(1 + 36 * 0.55**3), abs=1e-9)
+    assert scores[0] > scores[1] and scores[0] > scores[2]
