@@ -14,6 +14,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from prism_loc import messages as m
+from prism_loc.errors import UserError
 from prism_loc.io.log_base import seconds
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.mcap_writer import Ros2McapWriter
@@ -325,3 +326,20 @@ def test_pointcloud_writer_layout_is_packed_xyz_intensity_time() -> None:
         ("time", 16, 8),
     ]
     assert d["point_step"] == 24 and d["row_step"] == 72 and d["data"].size == 72
+
+
+def test_pointcloud2_inconsistent_layouts_name_the_topic() -> None:
+    dtype = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    pts = np.zeros(2, dtype)
+    fields = [_pointfield("x", 0, 7), _pointfield("y", 4, 7), _pointfield("z", 8, 7)]
+    msg = _cloud_msg(pts, fields, 12)
+    msg.point_step = 8  # z at offset 8 cannot fit in an 8-byte point
+    with pytest.raises(UserError, match=r"PointCloud2 on /points: fields do not fit in point_step 8"):
+        from_ros("sensor_msgs/msg/PointCloud2", msg, topic="/points")
+    msg = _cloud_msg(pts, fields[:2], 12)
+    with pytest.raises(UserError, match=r"PointCloud2 on /points: no 'z' field \(fields: x, y\)"):
+        from_ros("sensor_msgs/msg/PointCloud2", msg, topic="/points")
+    msg = _cloud_msg(pts, fields, 12)
+    msg.data = msg.data[:20]
+    with pytest.raises(UserError, match=r"PointCloud2 on /points: 20 data bytes, expected 1 rows of 24 bytes"):
+        from_ros("sensor_msgs/msg/PointCloud2", msg, topic="/points")

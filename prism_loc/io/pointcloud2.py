@@ -42,7 +42,10 @@ def point_dtype(fields: list[Any], point_step: int, is_bigendian: bool, topic: s
         count = int(getattr(f, "count", 1) or 1)
         formats.append((order + code, (count,)) if count > 1 else order + code)
         offsets.append(int(f.offset))
-    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": int(point_step)})
+    try:
+        return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": int(point_step)})
+    except ValueError as exc:
+        raise UserError(f"PointCloud2 on {topic or '?'}: fields do not fit in point_step {point_step} ({exc})") from exc
 
 
 def _stamp_relative_time(values: np.ndarray, stamp: float) -> np.ndarray:
@@ -67,8 +70,13 @@ def cloud_from_ros(obj: Any, stamp: float, frame_id: str, topic: str = "") -> Po
     for axis in ("x", "y", "z"):
         if axis not in dtype.names:
             raise UserError(f"PointCloud2 on {topic or '?'}: no {axis!r} field (fields: {', '.join(dtype.names)})")
-    raw = np.frombuffer(memoryview(obj.data), dtype=np.uint8)
+    if isinstance(obj.data, bytes | bytearray | memoryview):
+        raw = np.frombuffer(obj.data, dtype=np.uint8)
+    else:  # rosbags gives a numpy uint8 array, hand-made messages may give a list
+        raw = np.asarray(obj.data, dtype=np.uint8).reshape(-1)
     n = height * width
+    if n and (row_step < width * point_step):
+        raise UserError(f"PointCloud2 on {topic or '?'}: row_step {row_step} < width {width} * point_step {point_step}")
     needed = (height - 1) * row_step + width * point_step if n else 0  # bytes
     if raw.size < needed:
         raise UserError(
