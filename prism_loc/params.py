@@ -13,6 +13,7 @@ Where nav2 has the parameter, its name is the alias (`nav2="alpha1"`), so a past
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -121,6 +122,8 @@ def coerce_value(info: ParamInfo, value: Any, source: str) -> Any:
             return value.lower() in ("true", "1", "yes")
         if isinstance(value, bool):
             return value
+        if isinstance(value, int) and value in (0, 1):  # `--set flag=1` parses as an int; "1" is accepted above
+            return bool(value)
         raise UserError(f"{where}: expected true or false, got {value!r}")
     if info.kind == "choice":
         value = str(value)
@@ -137,17 +140,16 @@ def coerce_value(info: ParamInfo, value: Any, source: str) -> Any:
         if isinstance(value, bool):
             raise ValueError
         number = float(value)
-        if info.kind == "int":
-            if not number.is_integer():
-                raise ValueError
-            number = int(number)
+        if info.kind == "int" and not number.is_integer():
+            raise ValueError
     except (TypeError, ValueError):
         raise UserError(
             f"{where}: expected {'an integer' if info.kind == 'int' else 'a number'}, got {value!r}"
         ) from None
+    # Range first, int() after: 1e300 for an int parameter is reported as 1e300, not as 301 digits.
     if not math.isfinite(number) or not (info.low <= number <= info.high):
-        raise UserError(f"{where}: {number!r} is outside [{info.low}, {info.high}] {info.unit}".rstrip())
-    return number
+        raise UserError(f"{where}: {value!r} is outside [{info.low}, {info.high}] {info.unit}".rstrip())
+    return int(number) if info.kind == "int" else number
 
 
 def _flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -169,8 +171,12 @@ def from_mapping(
     Keys in `ignored` (ROS plumbing such as `use_sim_time`) are accepted and dropped. Unknown keys,
     out-of-range and mistyped values raise a `UserError` naming them and `source`.
     """
+    where = f"{source}: " if source else ""
+    if not isinstance(mapping, Mapping):
+        raise UserError(f"{where}expected a mapping of parameter names to values, got {type(mapping).__name__}")
     table = _alias_table(params_type)
     values: dict[str, Any] = {}
+    given_as: dict[str, str] = {}
     unknown = []
     for key, value in _flatten(mapping).items():
         info = table.get(key)
@@ -178,11 +184,20 @@ def from_mapping(
             if key not in ignored:
                 unknown.append(key)
             continue
+        if info.name in given_as:  # both alpha1 and its descriptive name: which one was meant?
+            raise UserError(f"{where}{given_as[info.name]} and {key} both set {info.name}; give one of them")
+        given_as[info.name] = key
         values[info.name] = coerce_value(info, value, source)
     if unknown:
-        where = f"{source}: " if source else ""
-        raise UserError(f"{where}unknown parameter(s) {', '.join(sorted(unknown))} for {params_type.__name__}")
+        names = ", ".join(key + _hint(key, table) for key in sorted(unknown))
+        raise UserError(f"{where}unknown parameter(s) {names} for {params_type.__name__}")
     return params_type(**values)
+
+
+def _hint(key: str, table: Mapping[str, ParamInfo]) -> str:
+    """' (did you mean alpha?)' for a misspelt key, '' when nothing is close."""
+    close = difflib.get_close_matches(key, list(table), n=1)
+    return f" (did you mean {close[0]}?)" if close else ""
 
 
 def validate(params: Any, source: str = "") -> None:
@@ -198,19 +213,30 @@ def replace(params: Any, source: str = "", **changes: Any) -> Any:
     for key, value in changes.items():
         info = table.get(key)
         if info is None:
-            raise UserError(f"{source + ': ' if source else ''}unknown parameter {key} for {type(params).__name__}")
+            raise UserError(
+                f"{source + ': ' if source else ''}unknown parameter {key} for {type(params).__name__}{_hint(key, table)}"
+            )
         resolved[info.name] = coerce_value(info, value, source)
     return dataclasses.replace(params, **resolved)
 
 
 def with_overrides(params: Any, assignments: list[str], source: str = "--set") -> Any:
     """Apply `key=value` strings (the CLI's `--set`); values are parsed as YAML scalars."""
+    table = _alias_table(type(params))
     changes = {}
     for text in assignments:
         key, sep, raw = text.partition("=")
-        if not sep or not key.strip():
+        key, raw = key.strip(), raw.strip()
+        if not sep or not key:
             raise UserError(f"{source} {text!r}: expected key=value")
-        changes[key.strip()] = yaml.safe_load(raw) if raw.strip() else raw
+        info = table.get(key)
+        if info is not None and info.kind in ("str", "choice"):
+            changes[key] = raw  # `--set frame=123` means the text "123", not a number
+            continue
+        try:
+            changes[key] = yaml.safe_load(raw) if raw else raw
+        except yaml.YAMLError:
+            changes[key] = raw  # not a YAML scalar: coerce_value names the key and what it expected
     return replace(params, source=source, **changes)
 
 
@@ -240,10 +266,12 @@ def load_yaml(
         document = {}
     if not isinstance(document, Mapping):
         raise UserError(f"{path}: expected a mapping of parameters at the top level")
-    if nav2_node is not None and isinstance(document.get(nav2_node), Mapping):
-        node = document[nav2_node]
+    # rclcpp takes the node name with or without its leading slash, and "/**" for every node.
+    node_key = next((k for k in (nav2_node, f"/{nav2_node}", "/**") if nav2_node and k in document), None)
+    if node_key is not None and isinstance(document[node_key], Mapping):
+        node = document[node_key]
         if "ros__parameters" not in node:
-            raise UserError(f"{path}: {nav2_node}: expected ros__parameters")
+            raise UserError(f"{path}: {node_key}: expected ros__parameters")
         return from_mapping(params_type, node["ros__parameters"] or {}, source=str(path), ignored=ignored)
     if "params" in document:
         if document.get("backend", backend) != backend:

@@ -1,0 +1,211 @@
+"""The parameter spec: one declaration drives YAML, nav2 files, --set and validation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pytest
+
+from prism_loc import params as P
+from prism_loc.errors import UserError
+
+PLUGIN_ALIASES = {"nav2_amcl::OmniMotionModel": "omni"}
+
+
+@dataclass(frozen=True)
+class Toy:
+    """A small spec with one parameter of every kind, nav2 aliases and a nested nav2 key."""
+
+    rotation_noise: float = P.param(
+        0.2, doc="rotation from rotation", group="motion", low=0.0, high=1.0, step=0.01, nav2="alpha1"
+    )
+    particles: int = P.param(500, doc="particles", group="filter", low=10, high=10000, step=10, nav2="max_particles")
+    broadcast: bool = P.param(True, doc="publish TF", group="frames", nav2="tf_broadcast")
+    model: str = P.param(
+        "diff", doc="motion model", group="motion", choices=("diff", "omni"), choice_aliases=PLUGIN_ALIASES
+    )
+    frame: str = P.param("map", doc="global frame", group="frames", nav2="global_frame_id")
+    start_x: float = P.param(
+        0.0, doc="initial x", group="init", unit="m", low=-100.0, high=100.0, step=0.1, nav2="initial_pose.x"
+    )
+    quiet: bool = P.param(False, doc="no alias", group="misc")
+
+
+def test_spec_lists_every_field_with_its_declaration():
+    infos = P.spec(Toy)
+    assert [i.name for i in infos] == ["rotation_noise", "particles", "broadcast", "model", "frame", "start_x", "quiet"]
+    assert [i.kind for i in infos] == ["float", "int", "bool", "choice", "str", "float", "bool"]
+    start_x = infos[5]
+    assert (start_x.low, start_x.high, start_x.step, start_x.unit, start_x.nav2) == (
+        -100.0,
+        100.0,
+        0.1,
+        "m",
+        "initial_pose.x",
+    )
+    assert start_x.names == ("start_x", "initial_pose.x") and infos[6].names == ("quiet",)
+    assert P.spec(Toy()) == infos  # class or instance
+
+
+def test_param_declarations_are_checked():
+    with pytest.raises(TypeError, match="numeric parameters need low, high and step"):
+        P.param(1.0, doc="d", group="g")
+    with pytest.raises(TypeError, match="unsupported parameter default"):
+        P.param([1], doc="d", group="g")
+
+
+def test_our_names_and_nav2_aliases_load_alike():
+    ours = P.from_mapping(Toy, {"rotation_noise": 0.3, "particles": 2000, "frame": "world"})
+    theirs = P.from_mapping(Toy, {"alpha1": 0.3, "max_particles": 2000, "global_frame_id": "world"})
+    assert ours == theirs == Toy(rotation_noise=0.3, particles=2000, frame="world")
+    assert P.from_mapping(Toy, {"model": "nav2_amcl::OmniMotionModel"}).model == "omni"
+
+
+def test_nested_nav2_keys_are_joined_with_dots():
+    assert P.from_mapping(Toy, {"initial_pose": {"x": 2.5}}).start_x == 2.5
+    assert P.from_mapping(Toy, {"initial_pose.x": -1}).start_x == -1.0
+
+
+def test_unknown_keys_are_named_with_a_suggestion():
+    with pytest.raises(UserError) as caught:
+        P.from_mapping(Toy, {"alpah1": 0.1, "zzz": 1, "initial_pose": {"q": 0}}, source="p.yaml")
+    assert str(caught.value) == (
+        "p.yaml: unknown parameter(s) alpah1 (did you mean alpha1?), initial_pose.q (did you mean initial_pose.x?), zzz for Toy"
+    )
+    assert P.from_mapping(Toy, {"use_sim_time": True}, ignored=frozenset({"use_sim_time"})) == Toy()
+
+
+@pytest.mark.parametrize(
+    ("mapping", "message"),
+    [
+        ({"alpha1": 1.5}, "p.yaml: rotation_noise: 1.5 is outside [0.0, 1.0]"),
+        ({"rotation_noise": -0.1}, "p.yaml: rotation_noise: -0.1 is outside [0.0, 1.0]"),
+        ({"rotation_noise": float("nan")}, "p.yaml: rotation_noise: nan is outside [0.0, 1.0]"),
+        ({"start_x": 1e3}, "p.yaml: start_x: 1000.0 is outside [-100.0, 100.0] m"),
+        ({"particles": 5}, "p.yaml: particles: 5 is outside [10, 10000]"),
+        ({"particles": 1e300}, "p.yaml: particles: 1e+300 is outside [10, 10000]"),
+        ({"particles": 20.5}, "p.yaml: particles: expected an integer, got 20.5"),
+        ({"particles": True}, "p.yaml: particles: expected an integer, got True"),
+        ({"rotation_noise": "abc"}, "p.yaml: rotation_noise: expected a number, got 'abc'"),
+        ({"broadcast": "maybe"}, "p.yaml: broadcast: expected true or false, got 'maybe'"),
+        ({"broadcast": 2}, "p.yaml: broadcast: expected true or false, got 2"),
+        ({"model": "tank"}, "p.yaml: model: expected one of diff, omni, got 'tank'"),
+        ({"frame": 5}, "p.yaml: frame: expected a string, got 5"),
+        ({"alpha1": 0.1, "rotation_noise": 0.2}, "p.yaml: alpha1 and rotation_noise both set rotation_noise"),
+    ],
+)
+def test_bad_values_are_named(mapping, message):
+    with pytest.raises(UserError) as caught:
+        P.from_mapping(Toy, mapping, source="p.yaml")
+    assert str(caught.value).startswith(message)
+
+
+def test_accepted_spellings():
+    loaded = P.from_mapping(Toy, {"particles": 20.0, "rotation_noise": "0.5", "broadcast": "no", "quiet": 1})
+    assert (loaded.particles, loaded.rotation_noise, loaded.broadcast, loaded.quiet) == (20, 0.5, False, True)
+    assert isinstance(loaded.particles, int)
+
+
+def test_validate_checks_an_instance():
+    P.validate(Toy())
+    with pytest.raises(UserError, match=r"^here: particles: 3 is outside \[10, 10000\]$"):
+        P.validate(Toy(particles=3), source="here")
+
+
+def test_our_yaml_dump_then_load_is_the_identity(tmp_path):
+    params = Toy(rotation_noise=0.35, particles=1230, broadcast=False, model="omni", frame="123", start_x=-7.25)
+    path = tmp_path / "params.yaml"
+    P.dump_yaml(params, path, backend="toy")
+    assert path.read_text().startswith("backend: toy\nparams:\n  rotation_noise: 0.35\n")
+    assert P.load_yaml(Toy, path, backend="toy") == params
+    with pytest.raises(UserError, match=r"params\.yaml: backend: file is for 'toy', expected 'other'"):
+        P.load_yaml(Toy, path, backend="other")
+
+
+def test_nav2_dump_then_load_is_the_identity_for_aliased_fields(tmp_path):
+    params = Toy(rotation_noise=0.35, particles=1230, start_x=-7.25)
+    path = tmp_path / "nav2.yaml"
+    P.dump_nav2_yaml(params, path, nav2_node="amcl")
+    text = path.read_text()
+    assert "amcl:\n  ros__parameters:\n    alpha1: 0.35\n" in text and "initial_pose:\n      x: -7.25\n" in text
+    assert "quiet" not in text and "model" not in text  # no nav2 name: not written
+    assert P.load_yaml(Toy, path, backend="toy", nav2_node="amcl") == params
+
+
+def test_nav2_params_file(tmp_path):
+    path = tmp_path / "nav2_params.yaml"
+    path.write_text(
+        "amcl:\n  ros__parameters:\n    use_sim_time: true\n    alpha1: 0.4\n    max_particles: 3000\n"
+        "    initial_pose:\n      x: 1.5\n"
+        "map_server:\n  ros__parameters:\n    yaml_filename: map.yaml\n"  # another node: ignored
+    )
+    loaded = P.load_yaml(Toy, path, backend="toy", ignored=frozenset({"use_sim_time"}), nav2_node="amcl")
+    assert loaded == Toy(rotation_noise=0.4, particles=3000, start_x=1.5)
+    with pytest.raises(UserError, match=r"nav2_params\.yaml: unknown parameter\(s\) use_sim_time for Toy"):
+        P.load_yaml(Toy, path, backend="toy", nav2_node="amcl")
+    for node in ("/amcl", "/**"):  # rclcpp's other spellings of the node name
+        path.write_text(f"{node}:\n  ros__parameters:\n    alpha1: 0.6\n")
+        assert P.load_yaml(Toy, path, backend="toy", nav2_node="amcl").rotation_noise == 0.6
+    path.write_text("amcl:\n  params:\n    alpha1: 0.6\n")
+    with pytest.raises(UserError, match=r"nav2_params\.yaml: amcl: expected ros__parameters"):
+        P.load_yaml(Toy, path, backend="toy", nav2_node="amcl")
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("a: [\n", "not valid YAML (ParserError: while parsing a flow node)"),
+        ("- 1\n- 2\n", "expected a mapping of parameters at the top level"),
+        ("backend: toy\nparams: {}\nextra: 1\n", "unknown top-level key(s) extra; expected backend and params"),
+        ("backend: toy\nparams: [1]\n", "expected a mapping of parameter names to values, got list"),
+    ],
+)
+def test_bad_files_are_named(tmp_path, text, message):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(UserError) as caught:
+        P.load_yaml(Toy, path, backend="toy")
+    assert str(caught.value) == f"{path}: {message}"
+
+
+def test_missing_and_empty_files(tmp_path):
+    with pytest.raises(UserError, match=r"none\.yaml: parameter file not found"):
+        P.load_yaml(Toy, tmp_path / "none.yaml", backend="toy")
+    (tmp_path / "empty.yaml").write_text("")
+    assert P.load_yaml(Toy, tmp_path / "empty.yaml", backend="toy") == Toy()
+    (tmp_path / "flat.yaml").write_text("alpha1: 0.9\n")  # a bare mapping of parameters
+    assert P.load_yaml(Toy, tmp_path / "flat.yaml", backend="toy").rotation_noise == 0.9
+
+
+def test_set_parses_yaml_scalars_by_the_parameter_kind():
+    changed = P.with_overrides(
+        Toy(),
+        ["alpha1=0.3", "particles = 1e3", "broadcast=off", "quiet=1", "initial_pose.x=-2", "frame=123", "model=omni"],
+    )
+    assert changed == Toy(
+        rotation_noise=0.3, particles=1000, broadcast=False, quiet=True, start_x=-2.0, frame="123", model="omni"
+    )
+    assert P.with_overrides(Toy(), ["frame=true"]).frame == "true"  # a string parameter takes the text as it is
+
+
+@pytest.mark.parametrize(
+    ("assignment", "message"),
+    [
+        ("alpha1", "--set 'alpha1': expected key=value"),
+        ("=3", "--set '=3': expected key=value"),
+        ("alpah1=0.3", "--set: unknown parameter alpah1 for Toy (did you mean alpha1?)"),
+        ("alpha1=[1,", "--set: rotation_noise: expected a number, got '[1,'"),
+        ("alpha1=2", "--set: rotation_noise: 2 is outside [0.0, 1.0]"),
+    ],
+)
+def test_set_errors(assignment, message):
+    with pytest.raises(UserError) as caught:
+        P.with_overrides(Toy(), [assignment])
+    assert str(caught.value) == message
+
+
+def test_replace_validates_and_keeps_the_rest():
+    changed = P.replace(Toy(particles=700), max_particles=900)
+    assert changed == Toy(particles=900)
+    with pytest.raises(UserError, match=r"^gui: particles: 1 is outside"):
+        P.replace(Toy(), source="gui", particles=1)
