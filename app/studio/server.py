@@ -48,6 +48,10 @@ def start_studio(host: str = "127.0.0.1", port: int = 8080, source: Source | Non
     return server, studio
 
 
+def wait_until_interrupted() -> None:
+    threading.Event().wait()
+
+
 def serve(args: argparse.Namespace) -> int:
     source = source_from_args(args)
     server, studio = start_studio(args.host, args.port, source)
@@ -62,7 +66,7 @@ def serve(args: argparse.Namespace) -> int:
         print(f"listening on {args.host}, as asked with --host", flush=True)
     print(f"opening log {source.log_path}" + (f" with map {source.map_path}" if source.map_path else ""), flush=True)
     try:
-        threading.Event().wait()
+        wait_until_interrupted()
     except KeyboardInterrupt:
         pass
     finally:

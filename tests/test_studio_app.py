@@ -1,0 +1,226 @@
+"""The studio without a browser: a real viser server and a real Session on a simulated drive.
+
+GUI edits are made the way viser delivers them (assigning a handle's value from another thread than the
+renderer fires its callbacks), and the effect is read back through the replay thread (`controller.call`),
+which runs actions in order, so a read posted after an edit sees the edit applied.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+import viser
+from sim_fixtures import sim_world  # noqa: F401
+
+from app.studio.studio import Source, Studio
+from prism_loc.errors import UserError
+from prism_loc.io.mcap_writer import Ros2McapWriter
+from prism_loc.laser2d.params import Laser2dParams, load_laser2d_params
+from prism_loc.messages import Odometry
+from prism_loc.params import spec
+from prism_loc.session import Session
+
+
+def wait_for(predicate, timeout: float = 20.0, what: str = "condition"):
+    """Poll until predicate() is truthy (the replay and render threads work on their own)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def server():
+    server = viser.ViserServer(host="127.0.0.1", port=18400, verbose=False)
+    yield server
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def studio(server, sim_world):  # noqa: F811
+    studio = Studio(server, Source(log_path=str(sim_world.log_path), map_path=str(sim_world.map_yaml))).start()
+    yield studio
+    studio.close()
+
+
+@pytest.fixture
+def fresh(studio):
+    """The studio with a freshly opened session (earlier tests' events gone), paused 1 s into the log.
+
+    (Not at the start: an event posted at the first stamp comes after the first scan, by the Session's rule.)
+    """
+    studio.controller.playing = False
+    studio.open(studio.source).result(30)
+    studio.controller.call(lambda s: s.run_until(s.start + 1.0))
+    studio.error = ""
+    return studio
+
+
+def panel(studio, title):
+    return next(p for p in studio.panels if p.title == title)
+
+
+def test_every_parameter_of_the_spec_has_a_control_of_its_kind(fresh):
+    controls = panel(fresh, "Tuning").controls
+    infos = spec(Laser2dParams)
+    assert [i.name for i in infos] == list(controls)
+    expected = {"float": viser.GuiSliderHandle, "int": viser.GuiSliderHandle, "bool": viser.GuiCheckboxHandle}
+    expected |= {"choice": viser.GuiDropdownHandle, "str": viser.GuiTextHandle}
+    for info in infos:
+        handle = controls[info.name]
+        allowed = (expected[info.kind], viser.GuiNumberHandle) if info.kind in ("int", "float") else expected[info.kind]
+        assert isinstance(handle, allowed), info.name
+        assert handle.value == info.default, info.name
+        assert info.doc.rstrip(".")[:20] in handle.hint and (info.unit in handle.hint), info.name
+        if info.kind == "choice":
+            assert tuple(handle.options) == info.choices
+
+
+def test_a_slider_change_reaches_the_estimator_from_the_next_update(fresh):
+    slider = panel(fresh, "Tuning").controls["sigma_hit"]
+    assert slider.value == 0.2
+    slider.value = 0.35  # as a browser edit arrives: from a thread pool, not the renderer
+    assert fresh.params.sigma_hit == 0.35
+    events = fresh.controller.call(lambda s: [(e.kind, e.payload) for e in s.events])
+    assert events[-1][0] == "params" and events[-1][1].sigma_hit == 0.35
+    fresh.step_scan().result(10)  # the event applies when the replay passes its stamp, before the next update
+    assert fresh.controller.call(lambda s: s.estimator.params.sigma_hit) == 0.35
+    assert "sigma_hit" in fresh.tuning_status
+
+
+def test_an_inconsistent_value_is_refused_with_its_name_and_the_control_reverts(fresh):
+    controls = panel(fresh, "Tuning").controls
+    controls["min_particles"].value = 5000  # above max_particles = 2000
+    assert "min_particles" in fresh.error and "max_particles" in fresh.error
+    assert controls["min_particles"].value == 500
+    fresh.step_scan().result(10)
+    assert fresh.controller.call(lambda s: s.estimator.params.min_particles) == 500
+
+
+def test_save_reset_load_round_trips_ours_and_nav2(fresh, tmp_path):
+    controls = panel(fresh, "Tuning").controls
+    controls["sigma_hit"].value = 0.3
+    controls["max_beams"].value = 90
+    changed = fresh.params
+    ours, nav2 = tmp_path / "ours.yaml", tmp_path / "nav2.yaml"
+    fresh.save_params_file(str(ours), nav2=False)
+    fresh.save_params_file(str(nav2), nav2=True)
+    assert "amcl:" in nav2.read_text() and "ros__parameters" in nav2.read_text()
+    fresh.set_all_params(Laser2dParams())
+    assert controls["sigma_hit"].value == 0.2 and fresh.params == Laser2dParams()
+    for path in (ours, nav2):
+        fresh.load_params_file(str(path))
+        assert fresh.params.sigma_hit == 0.3 and fresh.params.max_beams == 90
+        assert controls["max_beams"].value == 90
+    assert load_laser2d_params(ours) == changed
+    fresh.step_scan().result(10)
+    assert fresh.controller.call(lambda s: s.estimator.params) == fresh.params
+    fresh.load_params_file(str(tmp_path / "missing.yaml"))
+    assert "missing.yaml" in fresh.error
+
+
+def test_the_replay_thread_advances_and_frames_get_drawn(fresh):
+    drawn_before = fresh.renderer.drawn
+    fresh.controller.speed = math.inf
+    fresh.controller.playing = True
+    start = fresh.controller.call(lambda s: s.start)
+    wait_for(lambda: fresh.controller.call(lambda s: s.time) > start + 5.0, what="5 s of replay")
+    fresh.controller.playing = False
+    wait_for(lambda: fresh.renderer.drawn > drawn_before + 1, what="frames drawn")
+    frame = wait_for(lambda: fresh.renderer.last_frame if fresh.renderer.last_frame.time > start + 5.0 else None)
+    assert frame.state.particles is not None and len(frame.history["t"]) > 10
+    particles = next(layer for layer in fresh.layers if layer.key == "particles")
+    assert particles.drawn == len(frame.state.particles)
+    fresh.controller.speed = 1.0
+
+
+def test_step_one_scan_stops_right_after_the_next_scan(fresh, sim_world):  # noqa: F811
+    fresh.controller.call(lambda s: s.seek(s.start + 3.0))
+    result = fresh.step_scan().result(10)
+    assert result.topic == "/scan"
+    # the scan's stamp is one of the written scans, and the first after 3 s
+    later = sim_world.scan_stamps[sim_world.scan_stamps > sim_world.start_stamp + 3.0]
+    assert result.stamp == later[0]
+
+
+def test_seek_back_then_forward_equals_an_uninterrupted_replay(fresh, sim_world):  # noqa: F811
+    start = fresh.controller.call(lambda s: s.start)
+    for offset in (12.0, 3.0, 12.0):
+        fresh.controller.seek(start + offset)
+        wait_for(lambda offset=offset: fresh.controller.call(lambda s: s.time) == start + offset, what="seek")
+    seeked = fresh.controller.call(lambda s: s.estimator.state())
+    straight = Session(sim_world.log_path, grid=fresh.controller.call(lambda s: s.grid))
+    straight.run_until(start + 12.0)
+    expected = straight.estimator.state()
+    np.testing.assert_array_equal(seeked.particles, expected.particles)
+    np.testing.assert_array_equal(seeked.weights, expected.weights)
+    np.testing.assert_array_equal(seeked.pose, expected.pose)
+
+
+def test_click_to_seed_reseeds_the_filter_where_the_rays_hit_the_ground(fresh):
+    tool = panel(fresh, "Initial pose")
+    tool._on_arm(None)
+    # camera at (2, -6, 10): the first ray hits (5, 4, 0), the second (5, 7, 0): heading +y
+    origin = np.array([2.0, -6.0, 10.0])
+    assert tool.handle_ray(origin, np.array([3.0, 10.0, -10.0])) is None
+    pose = tool.handle_ray(origin, np.array([3.0, 13.0, -10.0]))
+    np.testing.assert_allclose(pose, [5.0, 4.0, math.pi / 2])
+    state, events = fresh.controller.call(lambda s: (s.estimator.state(), list(s.events)))
+    assert events[-1].kind == "initial_pose"
+    np.testing.assert_allclose(events[-1].payload[0], pose)
+    np.testing.assert_allclose(np.diag(events[-1].payload[1]), [0.25, 0.25, 0.26**2])
+    # 2000 particles drawn with sigma 0.5 m / 0.26 rad: the mean is off by sigma / sqrt(2000) (0.011 m,
+    # 0.006 rad), so 5 standard errors give 0.06 m and 0.03 rad; the spread within 8 % (5 x 1 / sqrt(2 N))
+    particles = state.particles
+    assert len(particles) == 2000
+    np.testing.assert_allclose(particles[:, :2].mean(axis=0), [5.0, 4.0], atol=0.06)
+    assert abs(particles[:, 2].mean() - math.pi / 2) < 0.03
+    np.testing.assert_allclose(particles[:, :2].std(axis=0), [0.5, 0.5], rtol=0.08)
+    assert "seeded at (5.00, 4.00)" in tool.status.content
+    assert tool.handle_ray(origin, np.array([3.0, 10.0, -10.0])) is None  # disarmed after two clicks
+
+
+def test_a_click_that_misses_the_ground_says_so(fresh):
+    tool = panel(fresh, "Initial pose")
+    tool._on_arm(None)
+    assert tool.handle_ray(np.array([0.0, 0.0, 10.0]), np.array([0.0, 1.0, 0.5])) is None
+    assert "missed the ground" in tool.status.content
+    tool._on_arm(None)  # cancel
+    assert tool.status.content == "cancelled"
+
+
+def test_bad_input_shows_in_the_page_and_the_session_keeps_running(fresh, tmp_path):
+    before = fresh.controller.session
+    future = fresh.open(fresh.source.with_paths(map_path=str(tmp_path / "nowhere.yaml")))
+    with pytest.raises(UserError, match="nowhere.yaml"):
+        future.result(10)
+    assert "nowhere.yaml" in fresh.error and fresh.controller.session is before
+    data = panel(fresh, "Data")
+    wait_for(lambda: "nowhere.yaml" in data.error.content, what="the error in the Data panel")
+
+    only_odometry = tmp_path / "odom_only.mcap"
+    with Ros2McapWriter(only_odometry) as writer:
+        for k in range(3):
+            writer.write("/odom", Odometry(1.7e9 + k * 0.1, "odom", "base_link", np.zeros(3), np.array([0, 0, 0, 1.0]),
+                                           np.zeros((6, 6)), np.zeros(3), np.zeros(3), np.zeros((6, 6))))  # fmt: skip
+    with pytest.raises(UserError, match="LaserScan"):
+        fresh.open(fresh.source.with_paths(log_path=str(only_odometry))).result(10)
+    assert "LaserScan" in fresh.error and fresh.controller.session is before
+    fresh.open(fresh.source).result(30)  # a corrected path opens again
+    assert fresh.controller.session is not before
+
+
+def test_hiding_a_layer_hides_its_scene_nodes(fresh):
+    particles = next(layer for layer in fresh.layers if layer.key == "particles")
+    fresh.controller.call(lambda s: s.run_until(s.start + 2.0))
+    wait_for(lambda: "mesh" in particles._handles, what="particles drawn")
+    particles.visible = False
+    assert particles._handles["mesh"].visible is False
+    particles.visible = True
+    assert particles._handles["mesh"].visible is True
