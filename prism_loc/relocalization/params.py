@@ -138,8 +138,8 @@ class RelocalizationParams:
         step=1,
     )
     bbs_verify_max_scans: int = param(
-        15,
-        doc="counted scans after which an undecided verification is reported ambiguous",
+        40,
+        doc="counted scans after which an undecided verification is reported ambiguous (40: ~12 m or 2 turns of motion)",
         group=_GROUP,
         low=1,
         high=1000,
