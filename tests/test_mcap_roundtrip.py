@@ -343,3 +343,25 @@ def test_pointcloud2_inconsistent_layouts_name_the_topic() -> None:
     msg.data = msg.data[:20]
     with pytest.raises(UserError, match=r"PointCloud2 on /points: 20 data bytes, expected 1 rows of 24 bytes"):
         from_ros("sensor_msgs/msg/PointCloud2", msg, topic="/points")
+
+
+def test_same_messages_give_the_same_bytes(tmp_path: Path) -> None:
+    # The simulator's seeded determinism is checked by hashing its MCAP: the writer adds no wall-clock time.
+    paths = [tmp_path / "a.mcap", tmp_path / "b.mcap"]
+    for path in paths:
+        with Ros2McapWriter(path) as writer:
+            for topic, msg in sample_messages():
+                writer.write(topic, msg)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+
+
+def test_the_io_package_never_imports_the_gui() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, prism_loc.io.log_reader, prism_loc.io.replay, prism_loc.io.mcap_writer, "
+        "prism_loc.io.mcap_source, prism_loc.io.rosbags_source; print('viser' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

@@ -43,7 +43,7 @@ class McapLogReader(LogReader):
     def __init__(self, path: str, format: str = "mcap") -> None:
         self.path = str(path)
         check_mcap_file(self.path)
-        self._file = open(self.path, "rb")  # noqa: SIM115 - kept open for seeking; closed by close()
+        self._file = open(self.path, "rb")  # kept open for seeking; closed by close()
         self._reader = make_reader(self._file, decoder_factories=[DecoderFactory()])
         try:
             self.index = self._index_from_summary(format)
@@ -117,5 +117,5 @@ class McapLogReader(LogReader):
                 yield channel.topic, message.log_time, decoded
         except UserError:
             raise
-        except Exception as exc:  # noqa: BLE001 - mcap, zstd and the CDR decoder each raise their own types
+        except Exception as exc:  # mcap, zstd and the CDR decoder each raise their own types
             raise UserError(f"{self.path}: corrupt MCAP data ({type(exc).__name__}: {exc})") from exc

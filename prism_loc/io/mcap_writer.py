@@ -95,7 +95,7 @@ class Ros2McapWriter:
         self.path = Path(path)
         self._typestore = get_typestore(Stores.ROS2_HUMBLE)
         self._builder = _MessageBuilder(self._typestore)
-        self._file = open(self.path, "wb")  # noqa: SIM115 - closed by close()
+        self._file = open(self.path, "wb")  # closed by close()
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library="prism_loc Ros2McapWriter (mcap-python)")
         self._schemas: dict[str, int] = {}

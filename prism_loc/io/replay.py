@@ -13,7 +13,8 @@ Decisions (tests in tests/test_replay.py):
   estimators require, and seeking stays exact (below).
 - /tf_static messages (TFMessage.static) are timeless: tf2 applies a static transform at every time, and
   their stamps are often hours old or zero. They are passed on as they arrive, never dropped as late or
-  zero-stamped.
+  zero-stamped. After a seek those with stamp <= t are skipped like the rest: a consumer starting cold
+  takes them from `reader.static_transforms()`.
 - Seek: `Replay(reader, topics, start=t)` yields exactly the messages with stamp > t that the full replay
   yields, in the same order. Proof sketch: a message with stamp > t is released at a log time after
   t + window, and whether it is late depends only on released stamps above t; so the suffix depends only on
@@ -28,7 +29,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from prism_loc.io.log_base import LogMessage, LogReader
-from prism_loc.messages import TFMessage, Twist
+from prism_loc.messages import TFMessage
 
 # s; how far a header stamp may run ahead of its log time (clock offset between the robot's computers
 # and the recorder's) and still be replayed exactly after a seek. Olin bag: scan stamps lead by <= 1.2 ms.
@@ -39,9 +40,7 @@ def stamp_of(msg: Any) -> float:
     """The header stamp of a messages.py dataclass (s); TFMessage: its first transform's; Twist: its stamp."""
     if isinstance(msg, TFMessage):
         return msg.transforms[0].stamp if msg.transforms else 0.0
-    if isinstance(msg, Twist):
-        return msg.stamp
-    return msg.stamp
+    return msg.stamp  # every other dataclass has one; Twist's is its log time (ros_convert)
 
 
 def _is_static(msg: Any) -> bool:

@@ -72,7 +72,7 @@ class RosbagsLogReader(LogReader):
         try:
             for connection, log_ns, raw in self._reader.messages(connections, start=start_ns, stop=end_ns):
                 yield connection.topic, log_ns, self._reader.deserialize(raw, connection.msgtype)
-        except Exception as exc:  # noqa: BLE001 - storage, sqlite and CDR errors each have their own types
+        except Exception as exc:  # storage, sqlite and CDR errors each have their own types
             raise UserError(
                 f"{self.path}: corrupt log data or a type that differs from ROS 2 Humble's ({exc})"
             ) from exc
