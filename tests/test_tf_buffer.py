@@ -184,3 +184,25 @@ def test_shuffled_samples_interpolate_like_np_interp():
         buffer.add(tf(stamps[i], "odom", "base_link", [xs[i], 0.0, 0.0]))
     query = rng.uniform(stamps[0], stamps[-1], 50)
     np.testing.assert_allclose(buffer.lookup("odom", "base_link", query)[0][:, 0], np.interp(query, stamps, xs))
+
+
+def test_real_turtlebot_tf_tree_and_odometry_agree(shared_data):
+    from prism_loc.geometry import yaw_from_quaternion
+    from prism_loc.io.log_reader import open_log
+
+    buffer = TfBuffer(cache_time=1e6)  # the whole 46 s drive
+    with open_log(shared_data / "olin-mac-turtlebot4/macfirst_floor_take_2.mcap") as reader:
+        for message in reader.messages(["/tf", "/tf_static"]):
+            buffer.add_message(message.msg)
+        odometry = [message.msg for message in reader.messages(["/odom"])]
+    assert len(buffer.frames) == 38 and buffer.ignored == 0
+    # the README's mount: rplidar_link turned +1.571 rad on base_link
+    t, q = buffer.lookup("base_link", "rplidar_link", None)
+    np.testing.assert_allclose(t, [0.00393584, 0.0, 0.13949272], atol=1e-8)
+    np.testing.assert_allclose(q, [0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)], atol=1e-8)
+    first, last = buffer.span("odom", "base_link")
+    assert last - first == pytest.approx(50.85, abs=0.01)
+    # The robot publishes /odom and odom -> base_link from one source at the same stamps: they must agree.
+    stamps = np.array([o.stamp for o in odometry])
+    expected = np.array([[o.position[0], o.position[1], yaw_from_quaternion(o.orientation)] for o in odometry])
+    np.testing.assert_allclose(buffer.lookup_pose2d("odom", "base_link", stamps), expected, rtol=0, atol=1e-6)
