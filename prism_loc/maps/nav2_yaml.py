@@ -1,6 +1,8 @@
 """Nav2 map.yaml + image, read as nav2_map_server reads it and written as map_saver writes it.
 
-Reading follows nav2_map_server/src/map_io.cpp (`loadMapYaml`, `loadMapFromFile`, Kilted/Rolling, 2025):
+Reading follows nav2_map_server/src/map_io.cpp (`loadMapYaml`, `loadMapFromFile`) as on nav2's main branch
+since its Eigen rewrite (2025); older releases compared strictly (p > occupied_thresh, p < free_thresh),
+averaged R, G, B and, in trinary mode, averaged alpha in as a fourth channel. The rules:
 - `image` is relative to the YAML file's folder unless it starts with "/"; `resolution`, `origin` (3 numbers:
   x, y, yaw of the lower-left pixel), `negate` (int or bool), `occupied_thresh` and `free_thresh` are
   required; `mode` is trinary (default), scale or raw.
