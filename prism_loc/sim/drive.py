@@ -143,12 +143,10 @@ def simulate_drive(
         if t < stand_still:
             v = w = 0.0
         v_cmd[k], w_cmd[k] = v, w
-        # Exact unicycle step (Thrun et al. eq. 5.9), straight-line limit for w -> 0.
-        if abs(w) > 1e-9:
-            x += v / w * (np.sin(yaw + w * STEP_S) - np.sin(yaw))
-            y += v / w * (np.cos(yaw) - np.cos(yaw + w * STEP_S))
-        else:
-            x += v * STEP_S * np.cos(yaw)
-            y += v * STEP_S * np.sin(yaw)
+        # Exact unicycle step (Thrun et al. eq. 5.9) written as a chord, which stays exact for w -> 0:
+        # length 2 v/w sin(w dt / 2) = v dt sinc(w dt / 2 pi), at the mean heading of the step.
+        chord = v * STEP_S * float(np.sinc(w * STEP_S / (2.0 * np.pi)))
+        x += chord * np.cos(yaw + 0.5 * w * STEP_S)
+        y += chord * np.sin(yaw + 0.5 * w * STEP_S)
         yaw += w * STEP_S
     return Drive(np.arange(steps) * STEP_S, pose, v_cmd, w_cmd, visited, skipped)

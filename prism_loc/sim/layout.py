@@ -210,8 +210,9 @@ def rooms_layout(rng: np.random.Generator) -> Building:
 def twin_rooms_layout(rng: np.random.Generator) -> Building:
     """Two identical 6 x 6 m rooms side by side (same furniture, same door offset); the rest differs.
 
-    The robot starts in `twin_a`; the route leads out through its door to the large room `hall` (pillars,
-    a notch) and the furnished room `south1`, which no part of the twins resembles.
+    The robot starts in `twin_a`; the route leads out through its door along the corridor (whose closed
+    end is 2 m from twin_a's door but 8 m from twin_b's) into `south0` across the corridor, then to the
+    large room `hall` (pillars, a notch) and `south1`, none of which resembles the twins.
     """
     height, width, corridor = _frame(rows_below=130, rows_above=140)
     c0 = corridor[1]
@@ -262,7 +263,7 @@ def twin_rooms_layout(rng: np.random.Generator) -> Building:
         corridor,
         tuple(pillars),
         "twin_a",
-        ("hall", "south1"),
+        ("south0", "hall", "south1"),
         ("twin_a", "twin_b"),
     )
 

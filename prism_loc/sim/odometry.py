@@ -20,8 +20,8 @@ from prism_loc.geometry import between
 
 @dataclass(frozen=True)
 class OdometryNoise:
-    translation_scale_error: tuple[float, float] = (0.01, 0.02)  # |fraction| of distance, drawn once, random sign
-    heading_drift_deg_per_m: tuple[float, float] = (0.2, 0.4)  # |deg per m driven|, drawn once, random sign
+    translation_scale_error: tuple[float, float] = (0.005, 0.015)  # |fraction| of distance, drawn once, random sign
+    heading_drift_deg_per_m: tuple[float, float] = (0.15, 0.3)  # |deg per m driven|, drawn once, random sign
     rotation_scale_error: tuple[float, float] = (0.002, 0.008)  # |fraction| of the angle turned, drawn once
     translation_walk_std: float = 0.01  # m per sqrt(m driven)
     heading_walk_std_deg: float = 0.3  # deg per sqrt(m driven)
@@ -31,8 +31,8 @@ class OdometryNoise:
 @dataclass
 class DriftingOdometry:
     pose: np.ndarray  # (N, 3) odom -> base_footprint, starting at (0, 0, 0); yaw continuous
-    v: np.ndarray  # (N,) m/s measured forward speed over [t_k, t_k+1)
-    w: np.ndarray  # (N,) rad/s measured turn rate
+    v: np.ndarray  # (N,) m/s reported forward speed over [t_k, t_k+1)
+    w: np.ndarray  # (N,) rad/s reported turn rate
     translation_scale: float  # the drawn systematic errors, for tests and the summary
     heading_drift_per_m: float  # rad / m
     rotation_scale: float
@@ -70,6 +70,8 @@ def simulate_odometry(
     c, s = np.cos(yaw[:-1]), np.sin(yaw[:-1])
     x = np.concatenate([[0.0], np.cumsum(c * dx - s * dy)])
     y = np.concatenate([[0.0], np.cumsum(s * dx + c * dy)])
-    v = np.append(dx / step, 0.0)
-    w = np.append(dyaw / step, 0.0)
+    # The reported twist: wheel speeds with the systematic errors, without the random walk (a controller
+    # averages encoder ticks; the walk is what accumulates between the poses).
+    v = np.append(delta[:, 0] * (1.0 + scale) / step, 0.0)
+    w = np.append((delta[:, 2] * (1.0 + rot_scale) + drift * dist) / step, 0.0)
     return DriftingOdometry(np.stack([x, y, yaw], axis=-1), v, w, scale, drift, rot_scale)
