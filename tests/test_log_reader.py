@@ -291,3 +291,18 @@ def test_ros1_bag_written_with_noetic_types_reads_through_the_same_converters(tm
     assert message.log_time == pytest.approx(1_400_000_000.6, abs=1e-6)
     assert message.msg.stamp == pytest.approx(scan.stamp, abs=1e-6)
     np.testing.assert_array_equal(message.msg.ranges, scan.ranges)
+
+
+def test_two_live_iterators_on_one_reader_do_not_disturb_each_other(long_log: Path) -> None:
+    # The app reads a map or static TF while a replay is suspended mid-file; each chunk read seeks first.
+    with open_log(long_log) as reader:
+        scans = [x.log_time for x in reader.messages(["/scan"])]
+        odoms = [x.log_time for x in reader.messages(["/odom"], start=120.0)]
+        a, b = reader.messages(["/scan"]), reader.messages(["/odom"], start=120.0)
+        mixed_a, mixed_b = [], []
+        for item in a:
+            mixed_a.append(item.log_time)
+            other = next(b, None)
+            if other is not None:
+                mixed_b.append(other.log_time)
+    assert mixed_a == scans and mixed_b == odoms and len(odoms) == 150
