@@ -118,8 +118,9 @@ class _DynamicEdge:
             return np.repeat(self.translations[self.start : self.end], k, 0), np.repeat(
                 self.rotations[self.start : self.end], k, 0
             )
-        clamped = np.clip(stamps, first, last)
-        i = np.clip(np.searchsorted(live, clamped, side="right") - 1, 0, len(live) - 2)
+        # minimum/maximum rather than np.clip: a third of the cost on the one-stamp lookups done per scan
+        clamped = np.minimum(np.maximum(stamps, first), last)
+        i = np.minimum(np.maximum(np.searchsorted(live, clamped, side="right") - 1, 0), len(live) - 2)
         t0, t1 = live[i], live[i + 1]
         s = (clamped - t0) / (t1 - t0)
         i += self.start
@@ -143,7 +144,7 @@ class TfBuffer:
     def __init__(self, cache_time: float = 30.0) -> None:
         self.cache_time = float(cache_time)  # s of dynamic history kept per edge, behind its newest sample
         self._parent: dict[str, str] = {}  # child -> parent
-        self._static: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # child -> (t (3,), q (4,))
+        self._static: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # child -> (t (1, 3), q (1, 4))
         self._dynamic: dict[str, _DynamicEdge] = {}  # child -> samples
         self._chains: dict[tuple[str, str], tuple[list[str], list[str]]] = {}  # (target, source) -> (up, down)
         self.ignored = 0  # samples dropped as repeated or too old (tf2 warns about each)
@@ -164,7 +165,7 @@ class TfBuffer:
         rotation = np.asarray(transform.rotation, dtype=float).reshape(4)
         if static:
             self._dynamic.pop(child, None)
-            self._static[child] = (translation, rotation / np.linalg.norm(rotation))
+            self._static[child] = (translation[None], (rotation / np.linalg.norm(rotation))[None])
             return
         self._static.pop(child, None)
         edge = self._dynamic.get(child)
@@ -219,12 +220,10 @@ class TfBuffer:
 
     def _to_ancestor(self, children: list[str], stamps: np.ndarray, tolerance: float):
         """T_ancestor_frame for the frame at the start of `children` (K stamps); None for no edge (identity)."""
-        k = len(stamps)
         pose = None
         for child in children:
             if child in self._static:
-                t, q = self._static[child]
-                edge = (np.broadcast_to(t, (k, 3)), np.broadcast_to(q, (k, 4)))
+                edge = self._static[child]  # (1, 3), (1, 4): broadcasts against the K stamps
             else:
                 edge = self._dynamic[child].sample(stamps, tolerance)
             pose = edge if pose is None else _compose(edge, pose)
@@ -255,8 +254,9 @@ class TfBuffer:
             pose = _invert(ancestor_target)
             pose = pose if ancestor_source is None else _compose(pose, ancestor_source)
         if pose is None:  # target == source
-            pose = (np.zeros((len(stamps), 3)), np.tile([0.0, 0.0, 0.0, 1.0], (len(stamps), 1)))
-        translation, rotation = np.array(pose[0]), np.array(pose[1])
+            pose = (np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+        k = len(stamps)  # static-only chains come out with one row: give every stamp its own (writable) copy
+        translation, rotation = np.broadcast_to(pose[0], (k, 3)).copy(), np.broadcast_to(pose[1], (k, 4)).copy()
         if np.ndim(stamp) == 0:
             return translation[0], rotation[0]
         return translation, rotation
