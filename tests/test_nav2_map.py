@@ -254,3 +254,14 @@ def test_real_maps(shared_data, name):
     grid = load_map_yaml(shared_data / name)
     assert grid.data.shape == shape
     assert grid.counts() == {"free": free, "occupied": occupied, "unknown": unknown}
+
+
+def test_pgm_with_another_maxval_is_scaled_to_8_bits(tmp_path):
+    # maxval 15 (P2) and 65535 (P5, 2 bytes big-endian): 15/15 and 65535/65535 are white (254.9... -> 255),
+    # 0 is black, 6/15 = 0.4 of white -> v = 102 -> p = 0.6: unknown under 0.65 / 0.25
+    (tmp_path / "low.pgm").write_text("P2\n3 1\n15\n0 6 15\n")
+    grid = load_map_yaml(write_yaml(tmp_path, image="low.pgm"))
+    np.testing.assert_array_equal(grid.data, [[100, -1, 0]])
+    wide = np.array([[0, 26214, 65535]], dtype=">u2")  # 26214 / 65535 = 0.4
+    (tmp_path / "wide.pgm").write_bytes(b"P5\n3 1\n65535\n" + wide.tobytes())
+    np.testing.assert_array_equal(load_map_yaml(write_yaml(tmp_path, image="wide.pgm")).data, [[100, -1, 0]])

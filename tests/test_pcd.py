@@ -155,3 +155,17 @@ def test_lzf_agrees_with_open3d_on_pcl_room_scan(shared_data):
     path = shared_data / "pcl-room-scans/room_scan1.pcd"
     reference = np.asarray(o3d.io.read_point_cloud(str(path)).points).astype(np.float32)
     np.testing.assert_array_equal(read_pcd(path).xyz, reference)
+
+
+def test_organized_ascii_cloud_with_nan_points(tmp_path):
+    # a 2 x 2 organized cloud as PCL writes it for a depth camera: one point without a return
+    body = b"1 2 3\nnan nan nan\n4 5 6\n7 8 9\n"
+    cloud = read_pcd(write_header(tmp_path / "o.pcd", "ascii", 4, body=body))
+    assert (len(cloud), cloud.dropped_nan) == (3, 1)
+    np.testing.assert_array_equal(cloud.xyz, [[1, 2, 3], [4, 5, 6], [7, 8, 9]])
+    text = (tmp_path / "o.pcd").read_text().replace("WIDTH 4\nHEIGHT 1", "WIDTH 2\nHEIGHT 2")
+    (tmp_path / "o.pcd").write_text(text)
+    assert len(read_pcd(tmp_path / "o.pcd")) == 3
+    (tmp_path / "o.pcd").write_text(text.replace("HEIGHT 2", "HEIGHT 3"))
+    with pytest.raises(UserError, match=r"o\.pcd: POINTS 4 is not WIDTH x HEIGHT = 2 x 3"):
+        read_pcd(tmp_path / "o.pcd")
