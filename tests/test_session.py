@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from sim_fixtures import make_sim_world
 
 import prism_loc.session as session_module
 from prism_loc.backend import EstimatorState, UpdateResult
@@ -24,15 +25,14 @@ from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.messages import LaserScan, OccupancyGridMsg, Odometry, TFMessage, Transform
 from prism_loc.params import param
 from prism_loc.session import Session
-from prism_loc.sim.simulate import simulate2d
 
 T0 = 1_700_000_000.0  # s
 
 
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
-    """A 20 s seeded drive (scans 10 Hz, odometry and ground truth 30 Hz, /initialpose at the start)."""
-    return simulate2d(tmp_path_factory.mktemp("session_world"), seed=5, duration=20.0)
+    """The shared default simulated drive (seed 0, 30 s; scans 10 Hz, odometry and ground truth 30 Hz)."""
+    return make_sim_world(tmp_path_factory)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,128 @@
+"""`evaluate`: replay a log through a backend as fast as it runs and write trajectory.tum, metrics.json and
+params.yaml; `--params OUT/params.yaml` with the same seed reproduces trajectory.tum byte for byte."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from app.studio import params_io
+from prism_loc import params as P
+from prism_loc.backends import get_backend
+from prism_loc.errors import UserError
+from prism_loc.evaluation.metrics import compute_metrics
+from prism_loc.evaluation.reference import ReferencePath
+from prism_loc.evaluation.tum import write_tum
+from prism_loc.maps.load import load_map
+from prism_loc.maps.occupancy import OccupancyGrid
+from prism_loc.session import Session
+
+HELP = "replay a log through a backend and write trajectory.tum, metrics.json and params.yaml"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--map", help="map.yaml (Nav2); default: the log's /map")
+    parser.add_argument("--log", required=True, help="ROS 2 .mcap / rosbag2 folder / .db3 / ROS 1 .bag")
+    parser.add_argument("--backend", default="laser2d", help="estimator backend (default laser2d)")
+    parser.add_argument("--params", help="parameter YAML (ours, e.g. a previous OUT/params.yaml, or nav2's)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a parameter")
+    parser.add_argument("--reference", help="reference pose topic (default /ground_truth when the log has it)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--out", required=True, help="output folder (created)")
+
+
+def load_params(backend_cls: type, backend: str, path: str | None, assignments: list[str]) -> Any:
+    """The backend's defaults, or its parameter file (ours or nav2's, read as the studio reads it), then --set."""
+    params = backend_cls.Params() if path is None else params_io.load_params(backend, backend_cls.Params, path)
+    return P.with_overrides(params, assignments) if assignments else params
+
+
+def evaluate(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the evaluation of `args` (the command's options) and write its files; returns the metrics."""
+    backend_cls = get_backend(args.backend)
+    params = load_params(backend_cls, args.backend, args.params, args.set)
+    grid = None
+    if args.map is not None:
+        grid = load_map(args.map)
+        if not isinstance(grid, OccupancyGrid):
+            raise UserError(f"{args.map}: backend {args.backend} needs a 2D map.yaml, got a point cloud")
+    topics = {"reference": args.reference} if args.reference else {}
+    session = Session(args.log, grid=grid, backend=args.backend, params=params, seed=args.seed, topics=topics)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with tqdm(total=1000, desc="evaluate", unit="‰", file=sys.stderr, leave=False) as bar:
+
+        def advance(progress: float) -> None:
+            bar.update(int(progress * 1000) - bar.n)
+
+        session.run_to_end(progress_callback=advance)
+    updates = session.update_arrays()
+    write_tum(out / "trajectory.tum", updates.stamp, updates.pose)
+    P.dump_yaml(session.params, out / "params.yaml", backend=args.backend)
+    reference = session.reference_path()
+    metrics = compute_metrics(
+        updates.stamp,
+        updates.pose,
+        updates.particle_count,
+        updates.update_ms,
+        reference=ReferencePath(reference[:, 0], reference[:, 1:]) if len(reference) else None,
+        start=session.start,
+    )
+    metrics["reference_topic"] = session.topics["reference"]
+    metrics["run"] = {
+        "backend": args.backend,
+        "seed": args.seed,
+        "log": str(Path(args.log).resolve()),
+        "map": None if args.map is None else str(Path(args.map).resolve()),
+        "params": None if args.params is None else str(Path(args.params).resolve()),
+        "overrides": list(args.set),
+        "topics": session.topics,
+    }
+    metrics["skipped"] = {
+        "replay": session.replay_stats,
+        "sensor_messages_without_update": session.counts["sensor messages without update"],
+        "unsupported_topics": dict(session.reader.unsupported_topics),
+        "messages_per_topic": {k: v for k, v in session.counts.items() if k.startswith("/")},
+    }
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n")
+    return metrics
+
+
+def _format(value: float | None, unit: str, digits: int = 3) -> str:
+    return "n/a" if value is None else f"{value:.{digits}f} {unit}"
+
+
+def summary(metrics: dict[str, Any], out: str) -> str:
+    lines = [f"updates: {metrics['updates']}"]
+    if metrics.get("reference"):
+        position = metrics["position_error_m"]["all"] or {}
+        settled = metrics["position_error_m"]["after_settle"] or {}
+        yaw = metrics["yaw_error_rad"]["all"] or {}
+        lines += [
+            f"reference {metrics['reference_topic']}: {metrics['reference']['matched_updates']} updates matched, "
+            f"{metrics['reference']['unmatched_updates']} unmatched",
+            f"position error: mean {_format(position.get('mean'), 'm')}, rmse {_format(position.get('rmse'), 'm')}, "
+            f"max {_format(position.get('max'), 'm')}; after {metrics['settle_time_s']:g} s: "
+            f"max {_format(settled.get('max'), 'm')}",
+            f"yaw error: mean {_format(yaw.get('mean'), 'rad')}, max {_format(yaw.get('max'), 'rad')}",
+            f"time to converge: {_format(metrics['time_to_converge_s'], 's', 1)}",
+        ]
+    else:
+        lines.append("no reference topic: errors not computed (--reference TOPIC)")
+    if metrics["update_ms"]:
+        lines.append(
+            f"update time: median {metrics['update_ms']['median']:.2f} ms, p95 {metrics['update_ms']['p95']:.2f} ms"
+        )
+    lines.append(f"wrote {out}/trajectory.tum, metrics.json, params.yaml")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    metrics = evaluate(args)
+    print(summary(metrics, args.out))
+    return 0
