@@ -26,6 +26,7 @@ PLAN_CLEARANCE_M = 0.4  # m; the trajectory must stay >= 0.3 m from walls, this 
 TURN_IN_PLACE_RAD = 0.35  # rad: larger heading errors are turned away before driving on
 VERTEX_REACHED_M = 0.03  # m
 LOOK_AROUND_RAD = (0.5 * np.pi, 1.5 * np.pi)  # rad, range of the turn in place at each visited room
+GOAL_CLEARANCE_M = 0.8  # m of room around a goal inside a room
 NEAREST_ROOMS = 3  # the next room is drawn among this many nearest ones: more rooms per minute
 
 
@@ -49,17 +50,19 @@ class Drive:
 
 
 def room_goal(building: Building, planner: Planner, reachable: np.ndarray, name: str) -> np.ndarray | None:
-    """A central reachable point of a room (world xy), or None when none of the room is reachable.
+    """The reachable point nearest the middle of a room with GOAL_CLEARANCE_M of room (world xy), or None.
 
-    The centroid of the roomiest cells (at least half the room's best clearance), moved to the nearest
-    of them: inside the room proper rather than at the door, away from furniture.
+    The middle of the room's rectangle draws the robot well inside, past the door; asking for more room
+    than the planner's minimum keeps it off the furniture. Rooms too cramped for that take their roomiest
+    reachable point.
     """
     r0, c0, r1, c1 = building.room(name).box
     clearance = np.where(reachable[r0:r1, c0:c1], planner.clearance[r0:r1, c0:c1], -1.0)
     if clearance.max() < planner.min_clearance:
         return None
-    roomy = np.argwhere(clearance >= max(planner.min_clearance, 0.5 * clearance.max()))
-    nearest = roomy[int(np.argmin(np.sum((roomy - roomy.mean(axis=0)) ** 2, axis=1)))]
+    roomy = np.argwhere(clearance >= min(GOAL_CLEARANCE_M, clearance.max()))
+    middle = np.array([(r1 - r0) / 2.0, (c1 - c0) / 2.0])
+    nearest = roomy[int(np.argmin(np.sum((roomy - middle) ** 2, axis=1)))]  # first minimum: deterministic
     return building.grid.cell_to_world(nearest + np.array([r0, c0]))
 
 
