@@ -24,7 +24,7 @@ from typing import Protocol
 import numpy as np
 from scipy import ndimage
 
-from prism_loc.laser2d.scan import GridIndexer, ScanBeams
+from prism_loc.laser2d.scan import GridIndexer, ScanBeams, particle_blocks
 from prism_loc.maps.occupancy import OccupancyGrid
 
 
@@ -75,6 +75,19 @@ class _EndpointTableModel:
     def _make_table(self, pz: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def _row_sums(self, laser_poses: np.ndarray, beams: ScanBeams, keep: np.ndarray | None = None) -> np.ndarray:
+        """(N,) float64 sum over beams (all, or where `keep`) of the table values at the endpoints, block by block."""
+        table = self._table(beams.range_max)
+        offsets = self.indexer.beam_offsets(beams)
+        if keep is not None:
+            offsets = offsets[keep]
+        out = np.empty(len(laser_poses))
+        for block in particle_blocks(len(laser_poses), len(offsets)):
+            out[block] = np.take(table, self.indexer.flat_indices(laser_poses[block], offsets)).sum(
+                axis=1, dtype=np.float64
+            )
+        return out
+
 
 class LikelihoodFieldModel(_EndpointTableModel):
     """nav2's `likelihood_field`: p = 1 + sum pz^3."""
@@ -85,9 +98,7 @@ class LikelihoodFieldModel(_EndpointTableModel):
     def log_likelihood(self, laser_poses: np.ndarray, beams: ScanBeams, converged: bool = False) -> np.ndarray:
         if len(beams.ranges) == 0:
             return np.zeros(len(laser_poses))
-        idx = self.indexer.flat_indices(laser_poses, beams)
-        cubes = np.take(self._table(beams.range_max), idx)
-        return np.log1p(cubes.sum(axis=1, dtype=np.float64))
+        return np.log1p(self._row_sums(laser_poses, beams))
 
 
 class LikelihoodFieldProbModel(_EndpointTableModel):
@@ -125,18 +136,20 @@ class LikelihoodFieldProbModel(_EndpointTableModel):
         self.last_skipped_beams, self.last_skip_fell_back = 0, False
         if len(beams.ranges) == 0:
             return np.zeros(len(laser_poses))
-        idx = self.indexer.flat_indices(laser_poses, beams)
-        log_pz = np.take(self._table(beams.range_max), idx)
         # nav2 skips beams only once the filter has converged (pf_update_converged: all particles within 0.5 m).
         if not (self.do_beamskip and converged):
-            return log_pz.sum(axis=1, dtype=np.float64)
-        agree_fraction = np.take(self._agree, idx).mean(axis=0)
-        keep = agree_fraction > self.beam_skip_threshold
+            return self._row_sums(laser_poses, beams)
+        # First pass: per beam, how many particles see its endpoint near an obstacle.
+        offsets = self.indexer.beam_offsets(beams)
+        agree = np.zeros(len(offsets), dtype=np.int64)
+        for block in particle_blocks(len(laser_poses), len(offsets)):
+            agree += np.take(self._agree, self.indexer.flat_indices(laser_poses[block], offsets)).sum(axis=0)
+        keep = agree / len(laser_poses) > self.beam_skip_threshold
         skipped = int(len(keep) - keep.sum())
         if skipped >= len(keep) * self.beam_skip_error_threshold:
             # "Over x% of the observations were not in the map - pf may have converged to wrong pose -
             # integrating all observations" (nav2): fall back to every beam.
             self.last_skip_fell_back = True
-            return log_pz.sum(axis=1, dtype=np.float64)
+            return self._row_sums(laser_poses, beams)
         self.last_skipped_beams = skipped
-        return log_pz[:, keep].sum(axis=1, dtype=np.float64)
+        return self._row_sums(laser_poses, beams, keep)
