@@ -42,6 +42,10 @@ from prism_loc.params import validate
 
 PLANAR = [0, 1, 5]  # x, y, yaw rows of a 6x6 pose covariance (x, y, z, roll, pitch, yaw)
 PROGRESS_EVERY = 200  # messages between progress callbacks in run_to_end
+# s of log time the replay holds messages to put them in stamp order. Real logs need more than Replay's
+# 0.1 s default: in the Olin TurtleBot 4 bag /odom lags its log time by up to 0.32 s, and a 0.1 s window
+# drops 92 /tf and /odom messages as late, 0.5 s none.
+REORDER_WINDOW = 0.5
 
 
 @dataclass
@@ -70,6 +74,15 @@ class _Snapshot:
 
 
 class Session:
+    """Drives `backend` over the log at `log_path` (see the module docstring for the timeline).
+
+    Topics are found by type unless named in `topics` (role -> topic; roles in `evaluation.topics.ROLES`);
+    the map is `grid` or the log's first OccupancyGrid. Clock: `time`, `start`, `end`, `duration`,
+    `progress`, `done`; `step()`, `run_until(t)`, `run_to_end()`, `seek(t)`. Events: `post_initial_pose`,
+    `set_params`, `rerun_from_here`, `restart`. Histories: `updates`, `update_arrays()`,
+    `odometry_path()`, `reference_path()` ((K, 4) t, x, y, yaw), `pose_at(t)`.
+    """
+
     def __init__(
         self,
         log_path: str | Path,
@@ -80,6 +93,7 @@ class Session:
         topics: dict[str, str] | None = None,
         use_log_initial_pose: bool = True,
         snapshot_interval: float = 2.0,
+        reorder_window: float = REORDER_WINDOW,
     ) -> None:
         if not snapshot_interval > 0:
             raise UserError(f"snapshot_interval: expected a positive number of seconds, got {snapshot_interval!r}")
@@ -96,6 +110,7 @@ class Session:
         self.seed = int(seed)
         self.use_log_initial_pose = use_log_initial_pose
         self.snapshot_interval = float(snapshot_interval)
+        self.reorder_window = float(reorder_window)
         odom_frame = getattr(self.params, "odom_frame_id", "odom")  # a backend's frame parameter, if it has one
         self.odometry: OdometrySource = find_odometry(self.reader, self.topics, self.log_path, odom_frame)
         # /tf_static is latched at the start of a log: fed whole at every restart, so a cold start has the mounts.
@@ -294,7 +309,7 @@ class Session:
         raise UserError(f"{self.log_path}: topic {topic} holds no message to take the map from")
 
     def _open_replay(self, start: float | None) -> None:
-        self._replay = Replay(self.reader, list(self._roles), start=start)
+        self._replay = Replay(self.reader, list(self._roles), start=start, reorder_window=self.reorder_window)
         self._iterator = iter(self._replay)
         self._next: LogMessage | None = None
         self._exhausted = False
