@@ -39,7 +39,7 @@ class Drive:
     v: np.ndarray  # (N,) m/s, commanded forward speed held over [t_k, t_k+1)
     w: np.ndarray  # (N,) rad/s, commanded turn rate held over [t_k, t_k+1)
     visited: list[str]  # rooms reached, in order
-    skipped: list[str]  # rooms with no reachable place (never chosen as goals)
+    skipped: list[str]  # rooms with no reachable place, or no path from where the robot was
 
     def at(self, times: np.ndarray) -> np.ndarray:
         """(..., 3) poses interpolated at `times` (s since start), yaw wrapped to [-pi, pi)."""
@@ -112,7 +112,7 @@ def simulate_drive(
             if path is None and turn_target is None:
                 name = next(sequence)
                 path = planner.path(np.array([x, y]), goals[name])
-                visited.append(name)
+                (skipped if path is None else visited).append(name)  # None: stay put, try the next room
                 vertex = 1
             if turn_target is not None:
                 error = turn_target - yaw

@@ -18,6 +18,7 @@ from prism_loc.maps.occupancy import OccupancyGrid
 
 STRIDE = 2  # plan on every 2nd cell (0.1 m nodes): 4x fewer nodes than the map
 PREFER_CENTRE_M = 0.5  # m, weight of the wall-avoiding term in the edge cost
+SNAP_M = 0.3  # m, how far a start or goal may be from the nearest planning node
 SHORTCUT_CLEARANCE_M = 0.6  # m, a straight shortcut needs this much room, or as much as the run it replaces
 
 
@@ -68,10 +69,16 @@ class Planner:
         ).tocsr()
 
     def _node(self, xy: np.ndarray) -> int:
+        """The planning node of `xy`, or the nearest one within SNAP_M (a robot a few cm off its path may
+        stand on a node just below the clearance); -1 when there is none."""
         r, c = self.grid.world_to_cell(np.asarray(xy, dtype=float)) // STRIDE
-        if not (0 <= r < self.shape[0] and 0 <= c < self.shape[1]):
+        if 0 <= r < self.shape[0] and 0 <= c < self.shape[1] and self.index[r, c] >= 0:
+            return int(self.index[r, c])
+        if self.rows.size == 0:
             return -1
-        return int(self.index[r, c])
+        distance = np.hypot(self.rows - r, self.cols - c) * STRIDE * self.grid.resolution
+        nearest = int(np.argmin(distance))
+        return nearest if distance[nearest] <= SNAP_M else -1
 
     def _node_xy(self, nodes: np.ndarray) -> np.ndarray:
         rc = np.stack([self.rows[nodes], self.cols[nodes]], axis=-1) * STRIDE + (STRIDE - 1) / 2.0
