@@ -134,12 +134,16 @@ def test_named_topics_are_checked(world, recording):
     assert s.topics["reference"] == "/odom" and s.topics["odom"] == "/odom"
 
 
-def _write_log(path, with_scan=True, with_odom=True, with_map=True):
+def _write_log(path, with_scan=True, with_odom=True, with_map=True, odom_tf=False):
     scan = LaserScan(
         T0 + 0.1, "laser", -1.0, 1.0, 1.0, 0.0, 0.1, 0.1, 10.0, np.ones(3, np.float32), np.zeros(0, np.float32)
     )
     grid = OccupancyGridMsg(T0, "map", 0.5, 2, 2, np.zeros(3), np.array([0, 0, 0, 1.0]), np.zeros((2, 2), np.int8))
     tf = TFMessage([Transform(T0 + 0.1, "map", "odom", np.zeros(3), quaternion_from_yaw(0.0))], static=False)
+    if odom_tf:
+        tf.transforms.append(
+            Transform(T0 + 0.1, "odom", "base_link", np.array([1.0, 2.0, 0]), quaternion_from_yaw(0.5))
+        )
     with Ros2McapWriter(path) as w:
         if with_map:
             w.write("/map", grid)
@@ -177,6 +181,25 @@ def test_log_errors_name_what_is_missing(tmp_path, recording):
     assert (s.grid.width, s.grid.height, s.grid.resolution) == (2, 2, 0.5)
     with pytest.raises(UserError, match="backend 'nope' is unknown; known backends: laser2d"):
         Session(tmp_path / "ok.mcap", backend="nope")
+
+
+def test_odometry_from_tf_when_there_is_no_odometry_topic(tmp_path, recording):
+    s = Session(_write_log(tmp_path / "tf_odom.mcap", with_odom=False, odom_tf=True), backend="recording")
+    assert (s.odometry.topic, s.odometry.parent, s.odometry.child) == (None, "odom", "base_link")
+    s.run_to_end()
+    np.testing.assert_allclose(s.odometry_path(), [[T0 + 0.1, 1.0, 2.0, 0.5]])
+
+
+def test_step_walks_the_log_in_stamp_order(world, recording):
+    s = _session(world)
+    results = []
+    while (result := s.step()) is not None:
+        results.append(result)
+    assert s.done and s.progress == 1.0 and s.step() is None
+    stamps = np.array([r.stamp for r in results if r.topic != "/tf_static"])
+    assert np.all(np.diff(stamps) >= 0)
+    assert [r.topic for r in results].count("/scan") == len(world.scan_stamps)
+    assert sum(r.update is not None for r in results) == len(s.updates) > 0
 
 
 def test_an_event_comes_after_the_messages_of_its_stamp_and_before_later_ones(world, recording):
