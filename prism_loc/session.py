@@ -16,7 +16,6 @@ Pure core: no viser, no threads; the app owns the thread and the lock.
 from __future__ import annotations
 
 import bisect
-import copy
 import math
 from collections import Counter
 from collections.abc import Callable
@@ -296,7 +295,7 @@ class Session:
         """What the current Replay dropped (zero stamps per topic) and found late; since the last restart/seek."""
         return {
             "dropped_zero_stamps": dict(self._replay.dropped_zero_stamps),
-            "late": copy.deepcopy(getattr(self._replay, "late", 0)),
+            "late": dict(self._replay.late),
         }
 
     # --- internals --------------------------------------------------------------------------------------
