@@ -59,7 +59,7 @@ class Building:
         return self.grid.data[r0 - WALL_CELLS : r1 + WALL_CELLS, c0 - WALL_CELLS : c1 + WALL_CELLS]
 
 
-def _fill(mask: np.ndarray, box: Box, value: bool = True) -> None:
+def _fill(mask: np.ndarray, box: Box, value: bool | int = True) -> None:
     r0, c0, r1, c1 = box
     mask[r0:r1, c0:c1] = value
 
@@ -81,7 +81,7 @@ def _rasterise(height: int, width: int, rooms: list[Room], corridor: Box, pillar
     data[free] = 0
     data[walls] = 100
     for box in [b for room in rooms for b in room.furniture] + pillars:
-        _fill(data, box, 100)  # type: ignore[arg-type]
+        _fill(data, box, 100)
     return data
 
 

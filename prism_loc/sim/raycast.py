@@ -43,8 +43,8 @@ def cast_rays(grid: OccupancyGrid, origins: np.ndarray, angles: np.ndarray, max_
     start_hit = np.zeros(len(angles), dtype=bool)
     start_hit[inside] = occupied[row[inside], col[inside]]
     ranges[start_hit] = 0.0
-    # Rays starting outside the grid are only followed if they can still enter it; keep it simple and
-    # follow them for at most `limit` cells of travel like every other ray.
+    # A ray starting outside the grid is followed like any other until it has entered and left again,
+    # or travelled `limit`: simple, and rare (a sensor is normally on the map).
     live = np.flatnonzero(~start_hit)
     col, row, next_c, next_r = col[live], row[live], next_c[live], next_r[live]
     step_c, step_r, delta_c, delta_r = step_c[live], step_r[live], delta_c[live], delta_r[live]
