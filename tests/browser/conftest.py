@@ -1,0 +1,103 @@
+"""Browser fixtures: Debian's chromium driven by Playwright's sync API, and a studio served in-process.
+
+Never `playwright install`: the system chromium at /usr/bin/chromium renders WebGL headless with
+swiftshader. The studio runs on a free port on 127.0.0.1 over a short simulated drive, so the scene is
+small on 2 cores.
+"""
+
+from __future__ import annotations
+
+import socket
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: sim_fixtures
+from sim_fixtures import make_sim_world  # noqa: E402
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--no-first-run",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
+VIEWPORT = {"width": 1280, "height": 800}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_until(predicate, timeout: float = 30.0, what: str = "condition"):
+    """Poll the server side (the page is polled with page.wait_for_timeout in the tests)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture(scope="session")
+def chromium():
+    if not CHROMIUM.exists():
+        pytest.skip(f"{CHROMIUM} not found (.ci/install_browser.sh installs it)")
+    playwright_api = pytest.importorskip("playwright.sync_api")
+    with playwright_api.sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        yield browser
+        browser.close()
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    """(server, studio, url) on a 20 s simulated drive, opened and paused at the start."""
+    from app.studio.server import start_studio
+    from app.studio.studio import Source
+
+    world = make_sim_world(tmp_path_factory, duration=20.0)
+    source = Source(log_path=str(world.log_path), map_path=str(world.map_yaml))
+    server, studio = start_studio("127.0.0.1", free_port(), None)
+    studio.open(source).result(60)
+    yield server, studio, f"http://127.0.0.1:{server.get_port()}", world
+    studio.close()
+    server.stop()
+
+
+@pytest.fixture
+def page(chromium, served):
+    server, studio, url, _ = served
+    before = set(server.get_clients())
+    page = chromium.new_page(viewport=VIEWPORT)
+    page.goto(url)
+    wait_until(lambda: set(server.get_clients()) - before, what="the page to connect")
+    page.wait_for_selector("canvas", timeout=30000)
+    page.wait_for_timeout(2500)  # the scene and GUI arrive over the websocket
+    yield page
+    page.close()
+
+
+def client_of(server, known: set[int]):
+    """The client handle of the page that connected after `known`."""
+    return server.get_clients()[max(set(server.get_clients()) - known)]
+
+
+def canvas_pixels(page, path: Path) -> np.ndarray:
+    """Screenshot (saved to `path` for a human to look at) as an (H, W, 3) array of the 3D view."""
+    from PIL import Image
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(path))
+    image = np.asarray(Image.open(path).convert("RGB"))
+    return image[:, : int(0.68 * image.shape[1])]  # left of the control panel

@@ -1,0 +1,164 @@
+"""The studio in a real browser: the page renders the map and particles, play advances time in every
+open page, a slider edit reaches the estimator, click-to-seed re-seeds the filter where the user clicked,
+and seeking back then forward gives the same estimate as an uninterrupted replay.
+
+Everything the browser does is checked through the server's state (the Session on the replay thread),
+and the screenshots are checked with pixel statistics; they are kept in pytest's tmp_path for a human.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+from conftest import canvas_pixels, client_of, wait_until
+
+from prism_loc.session import Session
+
+pytestmark = pytest.mark.browser
+
+CANVAS_CENTER = (640, 400)  # the 3D canvas fills the 1280 x 800 viewport; the panel sits on the right
+
+
+def control(page, handle):
+    """The element of a GUI handle: viser gives it the handle's uuid as its id."""
+    return page.locator(f'[id="{handle._impl.uuid}"]')
+
+
+def number_input(page, handle):
+    """The number box beside a slider."""
+    return page.locator(f'xpath=//*[@id="{handle._impl.uuid}"]/following-sibling::*//input')
+
+
+def panel(studio, title):
+    return next(p for p in studio.panels if p.title == title)
+
+
+def look_at(client, xy, height: float, south: float) -> None:
+    """Camera `south` m south of and `height` m above xy, looking at it: screen right is world +x.
+
+    Position first: viser's position setter moves look_at along by the same offset.
+    """
+    client.camera.position = (float(xy[0]), float(xy[1]) - south, height)
+    client.camera.look_at = (float(xy[0]), float(xy[1]), 0.0)
+
+
+def near(image: np.ndarray, rgb, tolerance: int = 12) -> float:
+    """Fraction of pixels within `tolerance` of a colour in every channel."""
+    return float(np.mean(np.all(np.abs(image.astype(int) - np.asarray(rgb)) <= tolerance, axis=-1)))
+
+
+def test_the_page_renders_the_map_and_the_particles(page, served, tmp_path):
+    server, studio, _, world = served
+    studio.controller.call(lambda s: s.seek(s.start + 3.0))
+    known = set(server.get_clients()) - {max(server.get_clients())}
+    client = client_of(server, known)
+    width, height = world.grid.extent
+    centre = world.grid.origin[:2] + [width / 2, height / 2]
+    look_at(client, centre, height=1.1 * max(width, height), south=0.2 * height)
+    page.wait_for_timeout(2500)
+    whole = canvas_pixels(page, tmp_path / "map.png")
+    # Not blank, and the map's three states are all on screen (colours of app/studio/drawing.py)
+    assert whole.std() > 20
+    assert near(whole, (250, 250, 250)) > 0.05, "free space"
+    assert near(whole, (20, 20, 28), 30) > 0.003, "walls"
+    assert near(whole, (176, 186, 204)) > 0.01, "unknown space"
+
+    pose = studio.controller.call(lambda s: s.estimator.state().pose)
+    look_at(client, pose[:2], height=4.0, south=1.0)
+    page.wait_for_timeout(2500)
+    with_particles = canvas_pixels(page, tmp_path / "particles.png")
+    particles = next(layer for layer in studio.layers if layer.key == "particles")
+    assert particles.drawn >= 500
+    particles.visible = False
+    page.wait_for_timeout(1500)
+    without = canvas_pixels(page, tmp_path / "no_particles.png")
+    particles.visible = True
+    changed = np.any(np.abs(with_particles.astype(int) - without.astype(int)) > 30, axis=-1)
+    # hundreds of arrows ~0.2 m long seen from 4 m: thousands of pixels change when they are hidden
+    assert changed.sum() > 2000, f"only {changed.sum()} pixels show particles ({tmp_path})"
+
+
+def clock_text(page) -> str:
+    return page.get_by_text(re.compile(r"\d:\d\d\.\d / 0:20\.\d")).first.inner_text()
+
+
+def test_play_advances_time_and_every_browser_sees_the_same(page, chromium, served):
+    _, studio, url, _ = served
+    studio.controller.call(lambda s: s.seek(s.start))
+    second = chromium.new_context(viewport={"width": 1280, "height": 800}).new_page()  # another browser
+    second.goto(url)
+    second.wait_for_selector("canvas")
+    page.get_by_role("button", name="Play").click()
+    page.wait_for_timeout(2000)
+    page.get_by_role("button", name="Pause").click()
+    elapsed = studio.controller.call(lambda s: s.time - s.start)
+    assert elapsed > 0.5 and not studio.controller.playing
+    # the paused clock, m:ss.s, in both pages (software WebGL on 2 cores can take a few seconds to catch up)
+    expected = f"t {int(elapsed // 60)}:{elapsed % 60:04.1f} / 0:20.0"
+    for _ in range(50):
+        texts = [clock_text(p) for p in (page, second)]
+        if all(t.startswith(expected) and "paused" in t for t in texts):
+            break
+        page.wait_for_timeout(200)
+    assert all(t.startswith(expected) and "paused" in t for t in texts), (expected, texts)
+    second.context.close()
+
+
+def test_a_slider_edit_in_the_page_reaches_the_estimator(page, served):
+    _, studio, _, _ = served
+    studio.controller.call(lambda s: s.seek(s.start + 1.0))
+    page.get_by_text("Tuning", exact=True).click()
+    page.get_by_text("Sensor", exact=True).click()
+    box = number_input(page, panel(studio, "Tuning").controls["sigma_hit"])
+    box.fill("0.35")
+    box.press("Enter")
+    wait_until(lambda: studio.params.sigma_hit == 0.35, what="sigma_hit from the page")
+    studio.step_scan().result(10)
+    assert studio.controller.call(lambda s: s.estimator.params.sigma_hit) == 0.35
+    studio.set_all_params(type(studio.params)())
+
+
+def test_click_to_seed_reseeds_the_filter_where_the_user_clicked(page, served):
+    server, studio, _, world = served
+    studio.controller.call(lambda s: s.seek(s.start + 2.0))
+    client = client_of(server, set(server.get_clients()) - {max(server.get_clients())})
+    target = world.truth_pose[len(world.truth_pose) // 2, :2]  # a free place on the drive
+    look_at(client, target, height=12.0, south=4.0)
+    page.wait_for_timeout(1500)
+    page.get_by_role("button", name="Set initial pose").click()
+    page.wait_for_timeout(800)
+    page.mouse.click(*CANVAS_CENTER)  # the camera looks at `target`: the ray through the centre hits it
+    page.wait_for_timeout(800)
+    page.mouse.click(CANVAS_CENTER[0] + 150, CANVAS_CENTER[1])  # same screen row, to the right: heading +x
+    events = wait_until(
+        lambda: [e for e in studio.controller.call(lambda s: list(s.events)) if e.kind == "initial_pose"],
+        what="the initial pose event",
+    )
+    pose = events[-1].payload[0]
+    # one pixel is ~2 * 12.6 m * tan(37.5 deg) / 800 px = 0.024 m here: within 0.1 m of the target
+    np.testing.assert_allclose(pose[:2], target, atol=0.1)
+    assert abs(pose[2]) < 0.02
+    particles = studio.controller.call(lambda s: s.estimator.state().particles)
+    np.testing.assert_allclose(particles[:, :2].mean(axis=0), pose[:2], atol=0.06)  # 5 x 0.5 / sqrt(2000)
+    assert "seeded at" in panel(studio, "Initial pose").status.content
+
+
+def test_seek_back_then_forward_in_the_page_equals_an_uninterrupted_replay(page, served):
+    _, studio, _, world = served
+    studio.open(studio.source).result(60)  # no events from the tests before
+    timeline = number_input(page, panel(studio, "Replay").timeline)
+    start = studio.controller.call(lambda s: s.start)
+    for offset in ("12", "3", "12"):
+        timeline.fill(offset)
+        timeline.press("Enter")
+        wait_until(lambda o=offset: studio.controller.call(lambda s: s.time) == start + float(o), what=f"seek {offset}")
+        page.wait_for_timeout(300)
+    seeked = studio.controller.call(lambda s: s.estimator.state())
+    straight = Session(world.log_path, grid=world.grid)
+    straight.run_until(start + 12.0)
+    np.testing.assert_array_equal(seeked.particles, straight.estimator.state().particles)
+    np.testing.assert_array_equal(seeked.pose, straight.estimator.state().pose)
+    assert math.isfinite(seeked.pose[0])
