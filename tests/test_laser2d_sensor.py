@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from prism_loc.laser2d.beam_model import BeamModel, RayCaster
+from prism_loc.laser2d.deskew import deskew_beams
 from prism_loc.laser2d.likelihood_field import LikelihoodFieldModel, LikelihoodFieldProbModel, obstacle_distance
 from prism_loc.laser2d.scan import ScanBeams, evenly_spaced, select_beams
 from prism_loc.maps.occupancy import OccupancyGrid
@@ -134,3 +135,22 @@ def test_beam_model_prefers_the_pose_the_scan_was_taken_from():
     # At the truth every beam has z = z*: pz = 0.5 + 0.05 (no z_short: z < z* is false), p = 1 + 36 * 0.55^3.
     assert scores[0] == pytest.approx(math.log(1 + 36 * 0.55**3), abs=1e-9)
     assert scores[0] > scores[1] and scores[0] > scores[2]
+
+
+def test_importance_factor_scales_the_log_likelihood():
+    model = LikelihoodFieldProbModel(five_by_five(), 0.5, 0.5, 1.0, 2.0, importance_factor=0.2)
+    np.testing.assert_allclose(model.log_likelihood(POSES, GOLDEN), [0.2 * -5.918155] * 2, atol=1e-5)
+
+
+def test_deskew_moves_each_beam_to_the_pose_at_the_stamp():
+    # A 1 ms time increment: beam i is taken i ms after the stamp. The base turns at 2 rad/s and drives 1 m/s ahead.
+    # Turning only: the beam at bearing b, taken tau later, looks along b + 2 tau in the base frame at the stamp.
+    raw = ScanBeams(np.full(3, 2.0), np.array([0.0, 0.5, 1.0]), 10.0, 0.0, 3, 0, indices=np.array([0, 50, 100]))
+    turned = deskew_beams(raw, np.zeros(3), np.array([0.0, 0.0, 2.0]), 0.001)
+    np.testing.assert_allclose(turned.bearings, [0.0, 0.5 + 0.1, 1.0 + 0.2], atol=1e-12)
+    np.testing.assert_allclose(turned.ranges, 2.0, atol=1e-12)
+    # Driving only, laser mounted backwards at x = 0.2: the beam at bearing 0 (pointing backwards), taken 0.1 s late,
+    # ended 2 m behind a laser that had moved 0.1 m ahead since the stamp: 1.9 m behind where it was then.
+    back = ScanBeams(np.array([2.0]), np.array([0.0]), 10.0, 0.0, 1, 0, indices=np.array([100]))
+    moved = deskew_beams(back, np.array([0.2, 0.0, np.pi]), np.array([1.0, 0.0, 0.0]), 0.001)
+    np.testing.assert_allclose([moved.ranges[0], moved.bearings[0]], [1.9, 0.0], atol=1e-12)

@@ -115,8 +115,10 @@ class LikelihoodFieldProbModel(_EndpointTableModel):
         beam_skip_distance: float = 0.5,
         beam_skip_threshold: float = 0.3,
         beam_skip_error_threshold: float = 0.9,
+        importance_factor: float = 1.0,
     ) -> None:
         super().__init__(grid, z_hit, z_rand, sigma_hit, max_dist)
+        self.importance_factor = importance_factor
         self.do_beamskip = do_beamskip
         self.beam_skip_threshold = beam_skip_threshold
         self.beam_skip_error_threshold = beam_skip_error_threshold
@@ -130,7 +132,8 @@ class LikelihoodFieldProbModel(_EndpointTableModel):
         self.last_skip_fell_back = False
 
     def _make_table(self, pz: np.ndarray) -> np.ndarray:
-        return np.log(pz)
+        # nav2: log_p += log(pz) * importance_factor ("According to Probabilistic Robotics, 6.3.4").
+        return np.log(pz) * self.importance_factor
 
     def log_likelihood(self, laser_poses: np.ndarray, beams: ScanBeams, converged: bool = False) -> np.ndarray:
         self.last_skipped_beams, self.last_skip_fell_back = 0, False

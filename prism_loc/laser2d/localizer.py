@@ -22,6 +22,7 @@ from prism_loc.errors import UserError
 from prism_loc.geometry import compose, inverse, quaternion_to_matrix, transform_points, wrap_angle
 from prism_loc.laser2d.beam_model import BeamModel
 from prism_loc.laser2d.clustering import cluster_particles
+from prism_loc.laser2d.deskew import base_velocity, deskew_beams
 from prism_loc.laser2d.likelihood_field import LikelihoodFieldModel, LikelihoodFieldProbModel, SensorModel
 from prism_loc.laser2d.motion import make_motion_model
 from prism_loc.laser2d.params import SENSOR_FIELDS, Laser2dParams
@@ -55,6 +56,7 @@ def make_sensor_model(params: Laser2dParams, grid: OccupancyGrid) -> SensorModel
             params.beam_skip_distance,
             params.beam_skip_threshold,
             params.beam_skip_error_threshold,
+            params.importance_factor,
         )
     return LikelihoodFieldModel(grid, params.z_hit, params.z_rand, params.sigma_hit, params.laser_likelihood_max_dist)
 
@@ -195,6 +197,10 @@ class Laser2dLocalizer:
         beams = select_beams(scan, p.max_beams, p.laser_min_range, p.laser_max_range, p.laser_model_type == "beam")
         if mirrored:  # an upside-down laser sweeps the other way (nav2 turns angle_min / increment into the base)
             beams.bearings = -beams.bearings
+        if p.deskew_scan and scan.time_increment != 0.0:
+            velocity = base_velocity(self.tf, p.odom_frame_id, base, scan.stamp, p.transform_tolerance)
+            if velocity is not None:
+                beams = deskew_beams(beams, laser_pose, velocity, scan.time_increment)
         first = f.pf_odom_pose is None
         if not (first or f.force_update) and not moved_enough(
             f.pf_odom_pose, odom_pose, p.update_min_d, p.update_min_a

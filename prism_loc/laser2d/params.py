@@ -51,6 +51,7 @@ SENSOR_FIELDS = (
     "z_short",
     "z_max",
     "lambda_short",
+    "importance_factor",
     "do_beamskip",
     "beam_skip_distance",
     "beam_skip_threshold",
@@ -96,9 +97,15 @@ class Laser2dParams(RelocalizationParams):
         choice_aliases=ROBOT_MODEL_ALIASES,
     )
     # --- sensor (nav2_amcl/src/sensors/laser/*.cpp)
+    # Our one default that is not nav2's (nav2: likelihood_field). nav2's sum of cubes, p = 1 + sum pz^3, spans at
+    # most 1 .. 1 + max_beams * 0.16: with nav2's alphas (0.2) the cloud spreads faster than it sharpens, and on the
+    # seeded simulated drives the mean error stays near 0.06 m (tests/test_laser2d_accuracy.py asks <= 0.05 m); the
+    # product of beam likelihoods (Thrun et al. table 6.3) gives 0.016 m there, and 88-100 % of the Olin TurtleBot 4
+    # scan endpoints within 0.1 m of a wall against 67-97 %. A nav2 params file names its model and gets it.
     laser_model_type: str = P.param(
-        "likelihood_field",
-        doc="Laser model: likelihood_field (nav2's sum of cubes), beam (ray casting) or likelihood_field_prob (log-likelihood, beam skipping)",
+        "likelihood_field_prob",
+        doc="Laser model: likelihood_field_prob (sum of log pz, beam skipping; nav2's default is likelihood_field, "
+        "its sum of cubes), likelihood_field or beam (ray casting)",
         group="sensor",
         nav2="laser_model_type",
         choices=LASER_MODELS,
@@ -132,6 +139,11 @@ class Laser2dParams(RelocalizationParams):
         high=100.0,
         step=0.05,
         nav2="laser_min_range",
+    )
+    deskew_scan: bool = P.param(
+        True,
+        doc="Move each beam to the pose at the scan's stamp with the odometry velocity (nav2 does not: off = nav2)",
+        group="sensor",
     )
     max_beams: int = P.param(
         60,
@@ -191,6 +203,19 @@ class Laser2dParams(RelocalizationParams):
         high=10.0,
         step=0.01,
         nav2="lambda_short",
+    )
+    # Not nav2's value (nav2 hard-codes 1 in amcl_node.cpp). With 1, sixty beams treated as independent make one
+    # update collapse the cloud: on the seeded simulated drive the first update keeps an ESS of 0.9 % of the
+    # particles (tests/test_laser2d_accuracy.py wants > 5 %); 0.2 keeps 8 % with the same accuracy (mean error
+    # 0.016 -> 0.018 m) and on the Olin TurtleBot 4 log 87-100 % of the endpoints stay within 0.1 m of a wall.
+    importance_factor: float = P.param(
+        0.2,
+        doc="likelihood_field_prob: exponent on each beam's likelihood (Thrun et al. sec. 6.3.4); below 1 it undoes "
+        "part of the independence assumption between neighbouring beams (nav2 fixes it at 1)",
+        group="sensor",
+        low=0.01,
+        high=1.0,
+        step=0.01,
     )
     do_beamskip: bool = P.param(
         False,

@@ -28,6 +28,9 @@ class ScanBeams:
     range_min: float  # m
     valid_count: int  # valid returns before subsampling
     skipped_invalid: int  # returns dropped as NaN / inf / out of range
+    indices: np.ndarray | None = (
+        None  # (B,) the beams' positions in the scan (their time is stamp + i * time_increment)
+    )
 
     def points(self) -> np.ndarray:
         """(B, 2) endpoints in the laser frame, m."""
@@ -74,6 +77,7 @@ def select_beams(
         range_min=range_min,
         valid_count=len(valid),
         skipped_invalid=len(ranges) - len(valid),
+        indices=chosen,
     )
 
 

@@ -1,0 +1,53 @@
+"""Scan deskewing: every beam seen from the base pose at the scan's stamp, not from where the robot was.
+
+A LaserScan's stamp is its first beam; beam i is taken at stamp + i * time_increment (prism_loc/messages.py).
+nav2_amcl scores every beam from the pose at the stamp, so a robot turning at 0.5 rad/s with a 10 Hz lidar bends
+its own scan by up to 0.05 rad and the fit lands near the mid-scan heading. We move each endpoint into the base
+frame at the stamp with the odometry's recent velocity, held constant over the scan (first order in the beam's
+time offset: at 0.5 m/s and 0.5 rad/s the neglected term is below 1 mm over 0.1 s).
+
+The velocity comes from TF (odom -> base) over the `window` before the newest sample at or before the stamp, so
+it needs no odometry from after the scan's first beam (which a replay in stamp order has not delivered yet).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from prism_loc.geometry import between, compose, inverse
+from prism_loc.laser2d.scan import ScanBeams
+from prism_loc.tf_buffer import TfBuffer, TransformError
+
+VELOCITY_WINDOW = 0.1  # s of odometry the velocity is averaged over
+
+
+def base_velocity(
+    tf: TfBuffer, odom_frame: str, base_frame: str, stamp: float, tolerance: float, window: float = VELOCITY_WINDOW
+) -> np.ndarray | None:
+    """(3,) vx, vy (m/s, base frame) and yaw rate (rad/s) just before `stamp`; None without enough odometry."""
+    span = tf.span(odom_frame, base_frame)
+    end = stamp if span is None else min(stamp, span[1])
+    try:
+        before = tf.lookup_pose2d(odom_frame, base_frame, end - window, 0.0)
+        after = tf.lookup_pose2d(odom_frame, base_frame, end, tolerance)
+    except TransformError:
+        return None
+    return between(before, after) / window
+
+
+def deskew_beams(beams: ScanBeams, laser_pose: np.ndarray, velocity: np.ndarray, time_increment: float) -> ScanBeams:
+    """The beams as seen from the laser at the scan's stamp, given the base's velocity (3,) during the scan."""
+    if beams.indices is None or len(beams.indices) == 0 or not np.any(velocity) or time_increment == 0.0:
+        return beams
+    offsets = beams.indices * time_increment  # (B,) s after the stamp
+    points = np.column_stack([beams.points(), np.zeros(len(offsets))])
+    in_base_then = compose(laser_pose, points)  # each endpoint in the base frame at its beam's time
+    motion = velocity[None, :] * offsets[:, None]  # base pose at the beam's time, in the base frame at the stamp
+    in_laser_now = compose(inverse(laser_pose), compose(motion, in_base_then))
+    return replace(
+        beams,
+        ranges=np.hypot(in_laser_now[:, 0], in_laser_now[:, 1]),
+        bearings=np.arctan2(in_laser_now[:, 1], in_laser_now[:, 0]),
+    )
