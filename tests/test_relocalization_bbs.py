@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,8 +11,8 @@ import pytest
 from prism_loc.errors import UserError
 from prism_loc.geometry import wrap_angle
 from prism_loc.maps.occupancy import OccupancyGrid
-from prism_loc.relocalization.bbs import BranchAndBoundMatcher, angular_step_for, subsample_scan
-from prism_loc.relocalization.likelihood_pyramid import SCORE_MAX, likelihood_field, max_pooled_stack
+from prism_loc.relocalization.bbs import BranchAndBoundMatcher, angular_step_for, subsample_scan, yaw_groups
+from prism_loc.relocalization.likelihood_pyramid import SCORE_MAX, block_max, likelihood_field
 from prism_loc.relocalization.params import RelocalizationParams
 from prism_loc.sim.raycast import cast_rays
 
@@ -91,7 +92,7 @@ def brute_force_candidates(scores: np.ndarray, yaws: np.ndarray, params: Relocal
 
 EXACT_PARAMS = RelocalizationParams(
     bbs_depth=4,
-    bbs_angular_step=0.05,  # 126 yaws keep the brute force to ~30 M lookups
+    bbs_angular_step=0.05,
     bbs_max_points=60,
     bbs_min_score=0.3,
     bbs_min_score_ratio=0.0,
@@ -101,30 +102,39 @@ EXACT_PARAMS = RelocalizationParams(
 )
 
 
-def test_best_pose_and_top_k_equal_brute_force_on_the_finest_grid():
+@pytest.mark.parametrize(
+    ("angular_step", "yaw_count", "groups"),
+    [
+        # The scan reaches ~2.7 m = 54 cells: 0.05 rad moves it 2.7 cells per step, so only the root level
+        # groups yaws (2 per node); at 0.0125 rad (0.7 cells per step) levels 2, 3 and 4 hold 2, 4 and 8.
+        (0.05, 126, (1, 1, 1, 1, 2)),  # ceil(2 pi / 0.05) yaws
+        (0.0125, 503, (1, 1, 2, 4, 8)),  # ceil(2 pi / 0.0125)
+    ],
+)
+def test_best_pose_and_top_k_equal_brute_force_on_the_finest_grid(angular_step, yaw_count, groups):
     grid = small_map()
     points = scan_from(grid, np.array([0.3, 0.4, 0.7]))
-    result = BranchAndBoundMatcher(EXACT_PARAMS, grid).match(points)
-    used = subsample_scan(points, EXACT_PARAMS.bbs_scan_voxel, EXACT_PARAMS.bbs_max_points)
+    params = dataclasses.replace(EXACT_PARAMS, bbs_angular_step=angular_step)
+    result = BranchAndBoundMatcher(params, grid).match(points)
+    used = subsample_scan(points, params.bbs_scan_voxel, params.bbs_max_points)
     assert result.points_used == len(used) == 60
+    reach_cells = np.hypot(used[:, 0], used[:, 1]).max() / RES
+    assert yaw_groups(4, reach_cells * 2 * math.pi / yaw_count)[0] == groups
     yaws = np.arange(result.yaw_count) * (2 * math.pi / result.yaw_count)
-    assert result.yaw_count == 126  # ceil(2 pi / 0.05)
-    brute = brute_force_scores(grid, EXACT_PARAMS, used, yaws)
+    assert result.yaw_count == yaw_count
+    brute = brute_force_scores(grid, params, used, yaws)
     full_raw = len(used) * SCORE_MAX
-    # The maximum, to the last integer of the uint16 sums.
+    # The maximum, to the last integer of the sums.
     assert round(result.scores[0] * full_raw) == brute.max()
-    best = np.unravel_index(np.argmax(brute), brute.shape)
-    assert np.count_nonzero(brute == brute.max()) == 1
-    expected_pose = [-1.0 + (best[2] + 0.5) * RES, -0.5 + (best[1] + 0.5) * RES, yaws[best[0]]]
-    np.testing.assert_allclose(result.poses[0], expected_pose, atol=1e-9)
-    # Every candidate: same cells, same order, same scores as the obvious greedy search over all leaves.
-    expected = brute_force_candidates(brute, yaws, EXACT_PARAMS, full_raw)
-    assert len(expected) == EXACT_PARAMS.bbs_top_k
+    # Every candidate (the first is the maximum; ties go to the lowest yaw, row, column): same cells, same
+    # order, same scores as the obvious greedy search over all leaves.
+    expected = brute_force_candidates(brute, yaws, params, full_raw)
+    assert len(expected) == params.bbs_top_k
     cells = np.array([[-1.0 + (x + 0.5) * RES, -0.5 + (y + 0.5) * RES, wrap_angle(yaws[a])] for a, y, x, _ in expected])
     np.testing.assert_allclose(result.poses[:, :2], cells[:, :2], atol=1e-9)
     np.testing.assert_allclose(wrap_angle(result.poses[:, 2] - cells[:, 2]), 0.0, atol=1e-9)
     np.testing.assert_array_equal(np.round(result.scores * full_raw), [e[3] for e in expected])
-    # The search pruned: fewer nodes than the 126 x 3600 leaves alone.
+    # The search pruned: fewer nodes than half the leaves alone.
     assert result.nodes_evaluated < 0.5 * brute.size
 
 
@@ -211,20 +221,15 @@ def test_likelihood_field_and_pyramid_golden():
     data = np.zeros((5, 7), dtype=np.int8)
     data[2, 3] = 100
     field = likelihood_field(OccupancyGrid(data, 0.05, np.zeros(3)), std=0.1)
-    assert field[2, 3] == SCORE_MAX
-    # Two cells (0.1 m) from the wall with std 0.1 m: exp(-0.5) * 65535 = 39748.99 -> 39749.
-    assert field[2, 5] == 39749
-    # Diagonal neighbour: d = 0.05 * sqrt(2), exp(-0.25) * 65535 = 51038.76 -> 51039.
-    assert field[1, 2] == 51039
-    values = np.random.default_rng(3).integers(0, 1000, (13, 11)).astype(np.uint16)
-    levels = max_pooled_stack(values, depth=3, pad=8)
-    padded = np.pad(values, 8)
-    for h, level in enumerate(levels):
-        size = 2**h
-        expected = np.array(
-            [[padded[r : r + size, c : c + size].max() for c in range(padded.shape[1])] for r in range(padded.shape[0])]
-        )
-        np.testing.assert_array_equal(level, expected)
+    assert field[2, 3] == SCORE_MAX == 255
+    # Two cells (0.1 m) from the wall with std 0.1 m: exp(-0.5) * 255 = 154.67 -> 155.
+    assert field[2, 5] == 155
+    # Diagonal neighbour: d = 0.05 * sqrt(2), exp(-0.25) * 255 = 198.59 -> 199.
+    assert field[1, 2] == 199
+    values = np.random.default_rng(3).integers(0, 255, (13, 11)).astype(np.uint8)
+    for size in (1, 2, 3, 4, 6, 8, 12):
+        expected = np.array([[values[r : r + size, c : c + size].max() for c in range(11)] for r in range(13)])
+        np.testing.assert_array_equal(block_max(values, size), expected)
 
 
 def test_angular_step_follows_hess_eq_7_and_subsampling_is_one_point_per_voxel():

@@ -6,15 +6,19 @@ Hess eq. 7 unless given), positions `(x0 + ix * r, y0 + iy * r)` in the map's gr
 resolution). A pose's score is the sum of the likelihood field over the cells of its scan points, where a
 point's cell is `floor((R(yaw) p + (x0, y0)) / r) + (iy, ix)`: the rotated scan is rasterised once per
 yaw and translations are integer cell offsets (Hess sec. V-A), so the score of a block of 2^h x 2^h
-translations is bounded from above, exactly, by the same sum on the level-h max-pooled grid (eq. 14).
+translations is bounded from above, exactly, by the same sum on the block-maximum table (eq. 14).
 
-Instead of one best-first queue (a Python heap of millions of nodes), the tree is cut level by level
-against a falling threshold T: every node whose bound is >= T is expanded, all children of all such
-nodes at once (nodes x points integer lookups), and nodes below T wait until T falls past them. After a
-round, every leaf scoring >= T is known, which is enough to pick, best first, the local maxima that are
-separated from better ones (Hess's best-first search gives the same answer, one node at a time). T falls
-until K candidates are found or it reaches the minimum score, so the first candidate is the true maximum
-of the score on the finest grid.
+Two departures from Hess, both keeping the bounds exact:
+- A node of the upper levels also spans several consecutive yaws (`yaw_groups`): Cartographer grows one
+  tree per yaw, and a whole-map search then spends most of its time on top levels whose bounds prune
+  nothing. Spanning yaws costs a few cells of slack in the block size and cuts the nodes 7x on 100 m maps.
+- Instead of a best-first queue (a Python heap of millions of nodes), the tree is cut level by level
+  against a falling threshold T: every node whose bound is >= T is expanded, all children of all such
+  nodes at once (points x nodes integer lookups), and nodes below T wait until T falls past them. After a
+  round every leaf scoring >= T is known, which is enough to pick, best first, the local maxima that are
+  separated from better ones (what best-first search gives, one node at a time). T falls until K
+  candidates are found or it reaches the minimum score, so the first candidate is the true maximum of the
+  score on the finest grid.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from prism_loc.relocalization.candidates import LeafTable, pick_candidates
 from prism_loc.relocalization.likelihood_pyramid import SCORE_MAX, LikelihoodPyramid
 from prism_loc.relocalization.params import RelocalizationParams
 
-_THRESHOLD_STEP = 0.05  # mean per-point score the threshold falls per round: few rounds, few surplus leaves
+_THRESHOLD_STEP = 0.02  # mean per-point score the threshold falls per round: few rounds, few surplus leaves
 _LOOKUP_CHUNK = 1 << 21  # (nodes x points) elements per batch, ~16 MB of int64 indices
 _REACH_STEP = 4.0  # m: the pyramid's frame grows in steps of this, so scans of similar range share it
 
@@ -77,17 +81,18 @@ def angular_step_for(points: np.ndarray, resolution: float) -> float:
 class _PoseGrid:
     """The finest grid of poses of one search and the rasterised scan at each of its yaws."""
 
-    yaws: np.ndarray  # (A,) grid-frame yaws
+    yaws: np.ndarray  # (A,) grid-frame yaws of the leaves
+    step: float  # rad between consecutive yaws
     full_circle: bool
     corner: np.ndarray  # (2,) grid-frame x, y of offset (0, 0)
     nx: int
     ny: int
     pose_row: int  # padded-frame cell of the pose at offset (0, 0)
     pose_col: int
-    point_rows: np.ndarray  # (A, M) padded-frame rows of the points at offset (0, 0)
-    point_cols: np.ndarray  # (A, M)
-    point_flat: np.ndarray  # (A, M) flat padded-frame index, valid when `inside`
-    inside: bool  # every point of every pose of the grid lands inside the padded frame: no clipping
+    point_rows: np.ndarray  # (A + G_depth, M) padded-frame rows of the points at offset (0, 0), yaws continued past A
+    point_cols: np.ndarray  # (A + G_depth, M)
+    group: tuple[int, ...]  # yaws per node at each tree level (see yaw_groups)
+    radius: tuple[int, ...]  # cells of rasterisation slack at each tree level
 
 
 class BranchAndBoundMatcher:
@@ -102,7 +107,15 @@ class BranchAndBoundMatcher:
     def _build(self, reach: float) -> LikelihoodPyramid:
         p = self.params
         reach = _REACH_STEP * math.ceil(reach / _REACH_STEP)
-        return LikelihoodPyramid.build(self.grid, p.bbs_depth, p.bbs_likelihood_std, p.bbs_require_free, reach)
+        pyramid = LikelihoodPyramid.build(self.grid, p.bbs_depth, p.bbs_likelihood_std, p.bbs_require_free, reach)
+        if p.bbs_angular_step == 0.0:
+            # With Hess eq. 7 the farthest point moves just over one cell per yaw step whatever the range, so
+            # every scan needs the same block sizes: make them now, with the map, not in the first search.
+            group, radius = yaw_groups(p.bbs_depth, 1.0 + 1e-9)
+            for h in range(p.bbs_depth + 1):
+                pyramid.scores(2**h + 2 * radius[h])
+                pyramid.valid(2**h)
+        return pyramid
 
     def match(
         self,
@@ -131,7 +144,7 @@ class BranchAndBoundMatcher:
         if len(points) == 0:
             raise UserError("scan: no finite point to match against the map")
         reach = float(np.max(np.hypot(points[:, 0], points[:, 1])))
-        if math.ceil(reach / self.pyramid.resolution) + 2 > self.pyramid.pad:
+        if math.ceil(reach / self.pyramid.resolution) + 2 + 2 ** (p.bbs_depth + 1) > self.pyramid.pad:
             self.pyramid = self._build(reach)
         step = p.bbs_angular_step if p.bbs_angular_step > 0.0 else angular_step_for(points, self.pyramid.resolution)
         poses = self._pose_grid(points, center, window_linear, window_angular, step)
@@ -144,7 +157,7 @@ class BranchAndBoundMatcher:
             poses=compose(self.grid.origin, local).reshape(-1, 3),
             scores=raw / float(len(points) * SCORE_MAX),
             points_used=len(points),
-            angular_step=float(poses.yaws[1] - poses.yaws[0]) if len(poses.yaws) > 1 else step,
+            angular_step=poses.step,
             yaw_count=len(poses.yaws),
             nodes_evaluated=search.nodes_evaluated,
             leaves_above_threshold=len(search.leaves),
@@ -163,32 +176,56 @@ class BranchAndBoundMatcher:
             half = int(math.floor(window_linear / res + 1e-9))
             corner = local_center[:2] - half * res
             nx = ny = 2 * half + 1
-        if window_angular >= math.pi:
+        full_circle = window_angular >= math.pi
+        if full_circle:
             count = math.ceil(2.0 * math.pi / step - 1e-9)
-            yaws = local_center[2] + np.arange(count) * (2.0 * math.pi / count)
+            step, first = 2.0 * math.pi / count, 0
         else:
-            half_count = math.ceil(window_angular / step - 1e-9)
-            yaws = local_center[2] + np.arange(-half_count, half_count + 1) * step
-        c, s = np.cos(yaws)[:, None], np.sin(yaws)[:, None]
+            first = -math.ceil(window_angular / step - 1e-9)
+            count = 1 - 2 * first
+        depth = min(self.params.bbs_depth, max(0, math.ceil(math.log2(max(nx, ny)))))
+        reach_cells = float(np.max(np.hypot(points[:, 0], points[:, 1]))) / res
+        group, radius = yaw_groups(depth, reach_cells * step)
+        # Yaw groups of the upper levels may run past the last yaw: rasterise that margin too.
+        steps = np.arange(first, first + count + group[-1])
+        extended = local_center[2] + steps * step
+        c, s = np.cos(extended)[:, None], np.sin(extended)[:, None]
         qx = c * points[:, 0] - s * points[:, 1] + corner[0]
         qy = s * points[:, 0] + c * points[:, 1] + corner[1]
-        rows = np.floor(qy / res).astype(np.int64) + pyr.pad
-        cols = np.floor(qx / res).astype(np.int64) + pyr.pad
-        height, width = pyr.padded_shape
-        inside = rows.min() >= 0 and rows.max() + ny - 1 < height and cols.min() >= 0 and cols.max() + nx - 1 < width
         return _PoseGrid(
-            yaws=yaws,
-            full_circle=window_angular >= math.pi,
+            yaws=extended[:count],
+            step=step,
+            full_circle=full_circle,
             corner=corner,
             nx=int(nx),
             ny=int(ny),
             pose_row=int(math.floor(corner[1] / res)) + pyr.pad,
             pose_col=int(math.floor(corner[0] / res)) + pyr.pad,
-            point_rows=rows,
-            point_cols=cols,
-            point_flat=(rows * width + cols).astype(np.int32 if height * width < 2**31 else np.int64),
-            inside=bool(inside),
+            point_rows=np.floor(qy / res).astype(np.int64) + pyr.pad,
+            point_cols=np.floor(qx / res).astype(np.int64) + pyr.pad,
+            group=group,
+            radius=radius,
         )
+
+
+def yaw_groups(depth: int, cells_per_step: float) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """Per tree level h = 0..depth: yaws per node G_h and the rasterisation slack r_h (cells) it costs.
+
+    A node of level h spans 2^h x 2^h translations and G_h consecutive yaws. Its points are rasterised at the
+    group's middle yaw; turning by up to G_h / 2 steps moves a point at d cells from the sensor by at most
+    d * G_h / 2 * step cells, so its cell moves by at most r_h = ceil(that) in x and y, and the node's
+    score is bounded by the block maximum over 2^h + 2 r_h cells. G_h is the largest power of two keeping
+    r_h <= 2^h / 4, so the upper levels hold far fewer nodes (Cartographer keeps one tree per yaw and
+    spends most of a global search on the loose top levels) at a modest loss of tightness; G_0 = 1.
+    """
+    group, radius = [], []
+    for h in range(depth + 1):
+        allowed = 2 ** (h - 1) / max(cells_per_step, 1e-12)  # G such that cells_per_step * G / 2 <= 2^h / 4
+        g = 2 ** max(0, math.floor(math.log2(allowed))) if h > 0 and allowed >= 2 else 1
+        g = min(g, 2 * group[-1]) if group else 1
+        group.append(g)
+        radius.append(math.ceil(cells_per_step * (g // 2) + 1e-6) if g > 1 else 0)
+    return tuple(group), tuple(radius)
 
 
 @dataclass
@@ -215,16 +252,28 @@ class _Search:
         self.pyramid = pyramid
         self.poses = poses
         self.full_raw = point_count * SCORE_MAX
-        self.depth = min(pyramid.depth, max(0, math.ceil(math.log2(max(poses.nx, poses.ny)))))
+        self.depth = len(poses.group) - 1
         self.nodes_evaluated = 0
         self.leaves = LeafTable(len(poses.yaws), poses.ny, poses.nx, poses.full_circle)
         self.threshold_raw = self.full_raw
+        height, width = pyramid.padded_shape
+        slack = max(poses.radius)
+        rows, cols = poses.point_rows, poses.point_cols
+        # Fast path: no lookup of this search can leave the frame, so no clipping (see likelihood_pyramid).
+        self.inside = bool(
+            rows.min() - slack >= 0
+            and rows.max() + poses.ny - 1 < height
+            and cols.min() - slack >= 0
+            and cols.max() + poses.nx - 1 < width
+        )
+        index_type = np.int32 if height * width < 2**31 else np.int64
+        self.flat_t = np.ascontiguousarray((rows * width + cols).T).astype(index_type)  # (M, A + G_depth)
 
     def run(self, top_k: int, min_score: float, min_ratio: float, separation_distance: float, separation_angle: float):
         """(ia, iy, ix, raw score) of the accepted candidates, best first."""
         size = 2**self.depth
         ia, iy, ix = np.meshgrid(
-            np.arange(len(self.poses.yaws)),
+            np.arange(0, len(self.poses.yaws), self.poses.group[self.depth]),
             np.arange(0, self.poses.ny, size),
             np.arange(0, self.poses.nx, size),
             indexing="ij",
@@ -269,34 +318,44 @@ class _Search:
         return ready
 
     def _children(self, nodes: _Nodes, level: int) -> _Nodes:
+        """Split each block into its four quarters and, where the next level has smaller yaw groups, its yaws in two."""
         half = 2 ** (level - 1)
-        dy = np.array([0, 0, half, half])
-        dx = np.array([0, half, 0, half])
-        ia = np.repeat(nodes.ia, 4)
+        child_group = self.poses.group[level - 1]
+        splits = self.poses.group[level] // child_group  # 1 or 2
+        da = np.repeat(np.arange(splits) * child_group, 4)
+        dy = np.tile([0, 0, half, half], splits)
+        dx = np.tile([0, half, 0, half], splits)
+        ia = (nodes.ia[:, None] + da).ravel()
         iy = (nodes.iy[:, None] + dy).ravel()
         ix = (nodes.ix[:, None] + dx).ravel()
-        inside = (iy < self.poses.ny) & (ix < self.poses.nx)
+        inside = (ia < len(self.poses.yaws)) & (iy < self.poses.ny) & (ix < self.poses.nx)
         return self._evaluate(level - 1, ia[inside], iy[inside], ix[inside])
 
     def _evaluate(self, level: int, ia: np.ndarray, iy: np.ndarray, ix: np.ndarray) -> _Nodes:
-        """Nodes of `level` holding an allowed pose, with their exact upper bound (the score at level 0)."""
+        """Nodes of `level` holding an allowed pose, with an upper bound of their leaves' scores (exact at level 0)."""
         pyr, poses = self.pyramid, self.poses
-        allowed = pyr.lookup(level, poses.pose_row + iy, poses.pose_col + ix, table="valid")
+        size = 2**level
+        allowed = pyr.lookup(pyr.valid(size), poses.pose_row + iy, poses.pose_col + ix)
         ia, iy, ix = ia[allowed], iy[allowed], ix[allowed]
+        radius = poses.radius[level]
+        table = pyr.scores(size + 2 * radius)
+        middle = ia + poses.group[level] // 2  # the yaw the group's points are rasterised at
         bound = np.empty(len(ia), dtype=np.int64)
         rows_per_chunk = max(1, _LOOKUP_CHUNK // poses.point_rows.shape[1])
         width = pyr.padded_shape[1]
         for s in range(0, len(ia), rows_per_chunk):
             chunk = slice(s, s + rows_per_chunk)
-            if poses.inside:
-                flat = poses.point_flat[ia[chunk]]
-                flat += (iy[chunk] * width + ix[chunk]).astype(flat.dtype)[:, None]
-                values = pyr.lookup_flat(level, flat)
+            # (points, nodes) order: for one point, consecutive nodes (same yaws, neighbouring blocks) read
+            # neighbouring cells, so the gather streams through the table rather than jumping about it.
+            if self.inside:
+                flat = self.flat_t[:, middle[chunk]]
+                flat += ((iy[chunk] - radius) * width + ix[chunk] - radius).astype(flat.dtype)
+                values = table.ravel()[flat]
             else:
-                rows = poses.point_rows[ia[chunk]] + iy[chunk, None]
-                cols = poses.point_cols[ia[chunk]] + ix[chunk, None]
-                values = pyr.lookup(level, rows, cols)
-            bound[chunk] = values.sum(axis=1, dtype=np.int64)
+                rows = poses.point_rows.T[:, middle[chunk]] + (iy[chunk] - radius)
+                cols = poses.point_cols.T[:, middle[chunk]] + (ix[chunk] - radius)
+                values = pyr.lookup(table, rows, cols)
+            bound[chunk] = values.sum(axis=0, dtype=np.int64)
         self.nodes_evaluated += len(ia)
         return _Nodes(ia, iy, ix, bound)
 

@@ -1,22 +1,23 @@
-"""The score grid of the search and its stack of max-pooled grids, precomputed once per map.
+"""The score grid of the search and its block-maximum tables, built once per map (and cached per block size).
 
 The score of a pose is the sum over scan points of a Gaussian likelihood field (Thrun et al. sec. 6.4):
 exp(-d^2 / (2 std^2)) with d the distance from the point's cell to the nearest occupied cell. It is
-stored as uint16 (full scale `SCORE_MAX`) so that sums are exact integers: branch and bound then compares
+stored as uint8 (full scale `SCORE_MAX`) so that sums are exact integers: branch and bound then compares
 bounds and scores without rounding, and a brute force search over the same grid agrees to the last bit.
+(uint8 rather than uint16: the tables are gathered at random, and half the bytes is 1.5x faster.)
 
-Level h of the stack holds, at cell (r, c), the maximum of the score over the 2^h x 2^h block of cells
-[r, r + 2^h) x [c, c + 2^h) (Hess et al. 2016, sec. V-C, eq. 12-14). All levels share one padded frame:
-`pad` >= 2^depth empty cells on every side. When the pad also exceeds the scan's range, no point of a
-pose on the map can fall off the frame and lookups need no clipping (the fast path); otherwise points
-are clipped onto the outermost cells, which are zero on every level (the block of index 0 lies entirely
+The table of block size S holds, at cell (r, c), the maximum of the score over the S x S block of cells
+[r, r + S) x [c, c + S): Hess et al. 2016 (sec. V-C, eq. 12-14) precompute these for S = 2^h; the search
+also needs S = 2^h + 2 r to bound a node that spans several yaws (see bbs.py). All tables share one padded
+frame of `pad` >= every S empty cells on each side. When the pad also exceeds the scan's range, no point of
+a pose on the map can fall off the frame and lookups need no clipping (the fast path); otherwise points
+are clipped onto the outermost cells, which are zero in every table (the block of index 0 lies entirely
 before the map, the one of the last index entirely after it).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import distance_transform_edt
@@ -24,79 +25,104 @@ from scipy.ndimage import distance_transform_edt
 from prism_loc.errors import UserError
 from prism_loc.maps.occupancy import OccupancyGrid
 
-SCORE_MAX = 65535  # uint16 full scale: a point on an occupied cell scores this
+SCORE_MAX = 255  # uint8 full scale: a point on an occupied cell scores this
 
 
 def likelihood_field(grid: OccupancyGrid, std: float) -> np.ndarray:
-    """(H, W) uint16 Gaussian likelihood field of the occupied cells, std in m."""
+    """(H, W) uint8 Gaussian likelihood field of the occupied cells, std in m."""
     occupied = grid.occupied
     if not occupied.any():
         raise UserError(f"map ({grid.width} x {grid.height} cells): no occupied cell, nothing to match a scan against")
     distance = distance_transform_edt(~occupied) * grid.resolution  # m to the nearest occupied cell centre
     field = np.exp(-0.5 * (distance / std) ** 2)
-    return np.rint(field * SCORE_MAX).astype(np.uint16)
+    return np.rint(field * SCORE_MAX).astype(np.uint8)
 
 
-def _max_pool_step(level: np.ndarray, shift: int) -> np.ndarray:
-    """Block maximum doubling: blocks of 2s from blocks of s = `shift`, zero beyond the array."""
-    rows = level.copy()
-    np.maximum(level[:-shift, :], level[shift:, :], out=rows[:-shift, :])
-    out = rows.copy()
-    np.maximum(rows[:, :-shift], rows[:, shift:], out=out[:, :-shift])
+def _shift_max(values: np.ndarray, shift: int, axis: int) -> np.ndarray:
+    """out[i] = max(values[i], values[i + shift]) along `axis`, zero beyond the array."""
+    if shift == 0:
+        return values
+    out = values.copy()
+    head = [slice(None)] * values.ndim
+    tail = [slice(None)] * values.ndim
+    head[axis], tail[axis] = slice(None, -shift), slice(shift, None)
+    np.maximum(values[tuple(head)], values[tuple(tail)], out=out[tuple(head)])
     return out
 
 
-def max_pooled_stack(values: np.ndarray, depth: int, pad: int) -> tuple[np.ndarray, ...]:
-    """Levels 0..depth of block maxima of `values` (H, W) in a frame of `pad` >= 2^depth cells on each side."""
-    height, width = values.shape
-    level = np.zeros((height + 2 * pad, width + 2 * pad), dtype=values.dtype)
-    level[pad : pad + height, pad : pad + width] = values
-    levels = [level]
-    for h in range(1, depth + 1):
-        levels.append(_max_pool_step(levels[-1], 2 ** (h - 1)))
-    return tuple(levels)
+def _power_block_max(values: np.ndarray, k: int) -> np.ndarray:
+    """Block maximum over 2^k x 2^k blocks by doubling (Hess et al. 2016, sec. V-C)."""
+    for h in range(k):
+        values = _shift_max(_shift_max(values, 2**h, 0), 2**h, 1)
+    return values
 
 
-@dataclass(frozen=True)
+def _widen(power: np.ndarray, k: int, size: int) -> np.ndarray:
+    """Blocks of `size` in [2^k, 2^(k+1)) from blocks of 2^k: two overlapping blocks cover it (a sparse table)."""
+    return _shift_max(_shift_max(power, size - 2**k, 0), size - 2**k, 1)
+
+
+def block_max(values: np.ndarray, size: int) -> np.ndarray:
+    """out[r, c] = max(values[r : r + size, c : c + size]), zero beyond the array."""
+    k = int(math.floor(math.log2(size)))
+    return _widen(_power_block_max(values, k), k, size)
+
+
 class LikelihoodPyramid:
-    """Score and valid-pose grids at every branch-and-bound depth, in one padded frame."""
+    """Score and valid-pose block maxima in one padded frame; tables are made on first use and kept."""
 
-    scores: tuple[np.ndarray, ...]  # depth + 1 arrays (Hp, Wp) uint16: block max of the likelihood field
-    valid: tuple[np.ndarray, ...]  # depth + 1 arrays (Hp, Wp) bool: the block holds a cell a pose may occupy
-    pad: int  # cells before the map in the padded frame
-    resolution: float  # m / cell
-    map_shape: tuple[int, int]  # (H, W) of the map
-
-    @property
-    def depth(self) -> int:
-        return len(self.scores) - 1
-
-    @property
-    def padded_shape(self) -> tuple[int, int]:
-        return self.scores[0].shape
+    def __init__(self, grid: OccupancyGrid, std: float, require_free: bool, pad: int) -> None:
+        field = likelihood_field(grid, std)
+        allowed = grid.free if require_free else np.ones(grid.data.shape, dtype=bool)
+        if not allowed.any():
+            raise UserError(f"map ({grid.width} x {grid.height} cells): no free cell for the robot to stand in")
+        self.pad = int(pad)  # cells before (and after) the map in the padded frame
+        self.resolution = float(grid.resolution)  # m / cell
+        self.map_shape = (grid.height, grid.width)
+        self._field = np.pad(field, self.pad)
+        self._allowed = np.pad(allowed, self.pad)
+        self._scores: dict[int, np.ndarray] = {1: self._field}
+        self._valid: dict[int, np.ndarray] = {1: self._allowed}
 
     @classmethod
     def build(
         cls, grid: OccupancyGrid, depth: int, std: float, require_free: bool, reach: float = 0.0
     ) -> LikelihoodPyramid:
-        """`reach` (m): scan range the frame should cover without clipping (it costs memory, 2 bytes/cell/level)."""
-        field = likelihood_field(grid, std)
-        allowed = grid.free if require_free else np.ones(grid.data.shape, dtype=bool)
-        if not allowed.any():
-            raise UserError(f"map ({grid.width} x {grid.height} cells): no free cell for the robot to stand in")
-        pad = max(2**depth, math.ceil(reach / grid.resolution) + 2)
-        scores = max_pooled_stack(field, depth, pad)
-        valid = max_pooled_stack(allowed, depth, pad)
-        return cls(scores, valid, pad, float(grid.resolution), (grid.height, grid.width))
+        """A frame wide enough for blocks of 2^(depth + 1) cells and, unclipped, for scans of `reach` (m)."""
+        return cls(grid, std, require_free, pad=2 ** (depth + 1) + math.ceil(reach / grid.resolution) + 2)
 
-    def lookup_flat(self, level: int, flat: np.ndarray) -> np.ndarray:
-        """Scores at flat padded-frame indices known to be inside the frame (the fast path)."""
-        return self.scores[level].ravel()[flat]
+    @property
+    def padded_shape(self) -> tuple[int, int]:
+        return self._field.shape
 
-    def lookup(self, level: int, rows: np.ndarray, cols: np.ndarray, table: str = "scores") -> np.ndarray:
-        """Values at padded-frame (rows, cols), clipped onto the zero border when they fall off."""
-        height, width = self.padded_shape
+    def scores(self, size: int) -> np.ndarray:
+        """(Hp, Wp) uint8 block maximum of the likelihood field over size x size blocks."""
+        if size > self.pad:
+            raise ValueError(f"block of {size} cells exceeds the frame's pad of {self.pad}")
+        if size not in self._scores:
+            k = int(math.floor(math.log2(size)))
+            self._scores[size] = _widen(self._power(self._scores, self._field, k), k, size)
+        return self._scores[size]
+
+    def valid(self, size: int) -> np.ndarray:
+        """(Hp, Wp) bool: the size x size block holds a cell a pose may occupy."""
+        if size not in self._valid:
+            k = int(math.floor(math.log2(size)))
+            self._valid[size] = _widen(self._power(self._valid, self._allowed, k), k, size)
+        return self._valid[size]
+
+    @staticmethod
+    def _power(cache: dict[int, np.ndarray], base: np.ndarray, k: int) -> np.ndarray:
+        """The 2^k table, doubled up from the largest power of two already in `cache`."""
+        have = max(h for h in range(k + 1) if 2**h in cache)
+        table = cache[2**have]
+        for h in range(have, k):
+            table = cache[2 ** (h + 1)] = _shift_max(_shift_max(table, 2**h, 0), 2**h, 1)
+        return table
+
+    def lookup(self, table: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Values of `table` at padded-frame (rows, cols), clipped onto the zero border when they fall off."""
+        height, width = table.shape
         rows = np.clip(rows, 0, height - 1)
         cols = np.clip(cols, 0, width - 1)
-        array = self.scores[level] if table == "scores" else self.valid[level]
-        return array.ravel()[rows * width + cols]
+        return table.ravel()[rows * width + cols]

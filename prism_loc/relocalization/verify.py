@@ -62,7 +62,8 @@ class HypothesisVerifier:
             axis=-1,
         )
         cells = self.matcher.grid.world_to_cell(world) + self.matcher.pyramid.pad
-        return self.matcher.pyramid.lookup(0, cells[..., 0], cells[..., 1]) / float(SCORE_MAX)
+        pyramid = self.matcher.pyramid
+        return pyramid.lookup(pyramid.scores(1), cells[..., 0], cells[..., 1]) / float(SCORE_MAX)
 
     def log_likelihood(self, poses: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N,) scan log-likelihoods of `poses` and (N,) their mean per-point scores."""
