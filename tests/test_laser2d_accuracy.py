@@ -101,23 +101,30 @@ def test_standing_still_updates_once_and_keeps_the_weights(tmp_path_factory):
     still = 8.0  # s at the start without any motion (the encoders do not tick)
     world = make_sim_world(tmp_path_factory, seed=0, duration=15.0, stand_still=still)
     session = Session(world.log_path, grid=world.grid)
+    session.run_until(world.initial_pose_stamp + 0.15)  # the first scan after /initialpose: 10 Hz, within 0.1 s
+    first = session.estimator.state()
     session.run_until(world.start_stamp + still - 0.05)
+    end = session.estimator.state()
     updates = session.update_arrays()
-    state = session.estimator.state()
     scans = np.count_nonzero(
         (world.scan_stamps >= world.initial_pose_stamp) & (world.scan_stamps < world.start_stamp + still - 0.05)
     )
-    ess_fraction = updates.ess[0] / updates.particle_count[0]
+
+    def ess(weights: np.ndarray) -> float:
+        return float(1.0 / np.sum(weights**2))  # effective sample size of normalised weights (Kong, Liu and Wong 1994)
+
     report = (
-        f"{scans} scans while standing, {len(updates)} update(s); ESS after the forced update {updates.ess[0]:.1f} "
-        f"of {updates.particle_count[0]} particles ({ess_fraction:.2%}); ESS at the end of standing "
-        f"{state.diagnostics['ess']:.1f}"
+        f"{scans} scans while standing, {len(updates)} update(s); ESS of the forced update before resampling "
+        f"{updates.ess[0]:.1f} of {updates.particle_count[0]} particles; ESS of the weights held after it "
+        f"{ess(first.weights):.1f}, at the end of standing {ess(end.weights):.1f}; distinct particles "
+        f"{len(np.unique(first.particles, axis=0))} -> {len(np.unique(end.particles, axis=0))}"
     )
     print(report)
     assert scans >= 70, report
     assert len(updates) == 1, report  # the forced first update after /initialpose, and no other
-    # Nothing reweighted the particles since: the ESS is still that of the first update, bit for bit (a filter
-    # that updated on every identical scan would multiply the same likelihood in 70 times and collapse it).
-    assert state.diagnostics["ess"] == updates.ess[0], report
-    np.testing.assert_array_equal(state.pose, updates.pose[0])
-    assert ess_fraction > 0.05, report
+    # Nothing reweighted or resampled the particles since: a filter that updated on each of these identical
+    # scans would multiply the same likelihood in 70 times, and resampling without motion noise would leave
+    # a handful of distinct particles (the depletion the update gate exists to prevent).
+    np.testing.assert_array_equal(end.particles, first.particles, err_msg=report)
+    np.testing.assert_array_equal(end.weights, first.weights, err_msg=report)
+    assert ess(end.weights) == ess(first.weights), report

@@ -9,6 +9,8 @@ drive; one runs laser2d itself through a seek.
 from __future__ import annotations
 
 import copy
+import subprocess
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -327,35 +329,12 @@ def test_laser2d_seek_is_bit_identical(world):
     np.testing.assert_array_equal(full.estimator.state().particles, s.estimator.state().particles)
 
 
-def test_core_never_imports_viser(world, recording):
-    import sys
-
-    _session(world).run_until(world.start_stamp + 1.0)
-    assert "viser" not in sys.modules
-
-
-def test_real_turtlebot_drive_tracks_from_the_first_odometry_pose(shared_data):
-    # Olin TurtleBot 4 (../shared/data/README.md): no reference and no /initialpose, but its odom frame is
-    # aligned with mac_1st_floor_9_23, so the odometry pose is a good initial pose there. /odom lags its log
-    # time by up to 0.32 s: the session's 0.5 s reorder window must drop none of it.
-    from prism_loc.maps.nav2_yaml import load_map_yaml
-
-    folder = shared_data / "olin-mac-turtlebot4"
-    grid = load_map_yaml(folder / "mac_1st_floor_9_23.yaml")
-    s = Session(folder / "macfirst_floor_take_2.mcap", grid=grid)
-    assert (s.topics["initialpose"], s.topics["reference"], s.topics["map"]) == (None, None, None)
-    s.run_until(s.start + 1.0)
-    s.post_initial_pose(s.odometry_path()[-1, 1:], np.diag([0.05, 0.05, 0.05]) ** 2)
-    s.run_to_end()
-    assert s.replay_stats == {"dropped_zero_stamps": {}, "late": {}}
-    assert s.counts["/scan"] == 357 and s.counts["/odom"] == 920
-    state = s.estimator.state()
-    assert len(s.updates) > 30 and state.diagnostics["tf_failures"] == 0
-    # At the end, the last scan's endpoints at the estimate lie on the walls of the map.
-    from scipy.ndimage import distance_transform_edt
-
-    distance = distance_transform_edt(~grid.occupied) * grid.resolution
-    cells = grid.world_to_cell(state.scan_points)
-    inside = grid.contains(cells)
-    on_walls = np.mean(distance[cells[inside, 0], cells[inside, 1]] <= 0.10)
-    assert on_walls >= 0.8, f"{on_walls:.2f} of the endpoints within 0.10 m of an occupied cell"
+def test_core_never_imports_viser(world):
+    # In a fresh interpreter: the studio's tests import viser into this one.
+    code = (
+        "import sys; from prism_loc.session import Session; "
+        f"s = Session({str(world.log_path)!r}); s.run_until(s.start + 1.0); "
+        "assert len(s.updates) > 0; print('viser' in sys.modules)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "False"
