@@ -23,14 +23,20 @@ Z_PATHS = 0.03
 
 
 class ParticleLayer(Layer):
-    """Particles as small arrows (position + heading) coloured by weight, one batched mesh."""
+    """Particles as small arrows (position + heading) coloured by weight, one batched mesh.
+
+    KLD sampling changes the particle count at every update, and re-creating the node costs ~1.5 ms
+    server-side (viser builds the props anew), so instances are allocated in blocks of CAPACITY_BLOCK and
+    the unused ones drawn with scale 0: a count change within the capacity is a plain array update.
+    """
 
     key = "particles"
     label = "Particles"
+    CAPACITY_BLOCK = 1024  # instances
 
     def __init__(self, server: Any) -> None:
         super().__init__(server)
-        self._count = -1
+        self._capacity = 0
         self._grid = None
         self.drawn = 0
         self.arrow_m = PARTICLE_ARROW_MIN_M
@@ -39,29 +45,40 @@ class ParticleLayer(Layer):
         particles, weights = frame.state.particles, frame.state.weights
         if particles is None or len(particles) == 0:
             self._drop("mesh")
-            self._count, self.drawn = -1, 0
+            self._capacity, self.drawn = 0, 0
             return
         if not self.visible:
             return  # hidden: skip the encoding work entirely
-        particles = np.asarray(particles, dtype=np.float64)
-        if weights is None or len(weights) != len(particles):
-            weights = np.full(len(particles), 1.0 / len(particles))
-        positions = np.column_stack([particles[:, :2], np.full(len(particles), Z_PARTICLES)]).astype(np.float32)
-        wxyzs = drawing.wxyz_from_yaw(particles[:, 2]).astype(np.float32)
-        colors = drawing.weight_colors(weights)
+        n = len(particles)
+        if weights is None or len(weights) != n:
+            weights = np.full(n, 1.0 / n)
         handle = self._handles.get("mesh")
         if frame.grid is not self._grid:
             self._grid, handle = frame.grid, None  # arrow size follows the map's size
             if frame.grid is not None:
                 size = PARTICLE_ARROW_FRACTION * max(frame.grid.extent)
                 self.arrow_m = float(np.clip(size, PARTICLE_ARROW_MIN_M, PARTICLE_ARROW_MAX_M))
-        if handle is None or len(particles) != self._count:
-            # KLD sampling changes the count; a new node keeps the instance arrays consistent on the client.
+        capacity = (
+            self._capacity
+            if handle is not None and n <= self._capacity
+            else -(-n // self.CAPACITY_BLOCK) * self.CAPACITY_BLOCK
+        )
+        poses = np.zeros((capacity, 3))
+        poses[:n] = particles
+        poses[n:] = particles[0]
+        positions = np.column_stack([poses[:, :2], np.full(capacity, Z_PARTICLES)]).astype(np.float32)
+        wxyzs = drawing.wxyz_from_yaw(poses[:, 2]).astype(np.float32)
+        colors = np.zeros((capacity, 3), dtype=np.uint8)
+        colors[:n] = drawing.weight_colors(weights)
+        scales = np.zeros(capacity, dtype=np.float32)
+        scales[:n] = 1.0
+        if handle is None or capacity != self._capacity:
             handle = self.scene.add_batched_meshes_simple(
                 f"/{self.key}/mesh",
                 *drawing.arrow_mesh(self.arrow_m, 0.55 * self.arrow_m),
                 batched_wxyzs=wxyzs,
                 batched_positions=positions,
+                batched_scales=scales,
                 batched_colors=colors,
                 lod="off",
                 side="double",
@@ -71,12 +88,13 @@ class ParticleLayer(Layer):
                 receive_shadow=False,
             )
             self._keep("mesh", handle)
-            self._count = len(particles)
+            self._capacity = capacity
         else:
             handle.batched_positions = positions
             handle.batched_wxyzs = wxyzs
+            handle.batched_scales = scales
             handle.batched_colors = colors
-        self.drawn = len(particles)
+        self.drawn = n
 
 
 class EstimateLayer(Layer):
