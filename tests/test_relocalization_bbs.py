@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -249,3 +252,8 @@ def test_empty_map_or_scan_is_a_user_error():
     matcher = BranchAndBoundMatcher(RelocalizationParams(bbs_depth=4), small_map())
     with pytest.raises(UserError, match="scan: no finite point"):
         matcher.match(np.full((5, 2), np.nan))
+
+
+def test_the_core_imports_no_gui():
+    code = "import sys, prism_loc.relocalization; assert 'viser' not in sys.modules and 'app' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parents[1])

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from prism_loc.backend import EstimatorState
 from prism_loc.geometry import between, compose, wrap_angle
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.replay import Replay
@@ -176,3 +177,39 @@ def test_motion_gate_counts_only_moved_scans_and_too_few_points_are_skipped(twin
     assert localizer.skipped_reasons["waiting for motion"] == 2
     assert localizer.add_scan(0.4, scan.points, compose(scan.odom, [0.0, 0.0, 0.31])) == "verifying 1/3"
     assert localizer.scans_used == 2 and localizer.scans_skipped == 3
+
+
+def test_state_carries_candidates_for_the_studio(twin_world):
+    world, scans = twin_world
+    localizer = GlobalLocalizer(RelocalizationParams(), world.grid)
+    localizer.start(world.start_stamp)
+    run(localizer, scans[:5])
+    state = EstimatorState()
+    localizer.fill_state(state)
+    assert state.relocalization == "pending: waiting for motion"
+    assert state.candidates.shape == (len(state.candidate_scores), 3) and len(state.candidate_scores) >= 2
+    assert state.candidate_posteriors.sum() == pytest.approx(1.0)
+    # The twins explain the same scan equally well: about half the posterior each (summed scores differ by noise).
+    assert sorted(state.candidate_posteriors)[-2] > 0.3
+    assert state.message == "relocalization pending: waiting for motion"
+
+
+def test_prior_window_limits_the_search_and_then_needs_no_twin_to_die(twin_world):
+    world, scans = twin_world
+    params = RelocalizationParams(bbs_window_linear=1.0, bbs_window_angular=0.5)
+    localizer = GlobalLocalizer(params, world.grid)
+    truth = world.truth_at(scans[0].stamp)
+    prior = truth + np.array([0.4, -0.3, 0.2])
+    localizer.start(world.start_stamp, prior=prior)
+    committed_at = None
+    for scan in scans:
+        if localizer.add_scan(scan.stamp, scan.points, scan.odom) == "committed":
+            committed_at = scan.stamp
+            break
+    search = localizer.last_search
+    assert np.abs(search.poses[:, :2] - prior[:2]).max() <= 1.0 + 1e-9
+    assert np.abs(wrap_angle(search.poses[:, 2] - prior[2])).max() <= 0.5 + search.angular_step
+    # One room in the window: committed after bbs_verify_scans counted scans, still inside twin_a.
+    assert committed_at is not None and localizer.scans_used == 1 + 3
+    assert in_room(world, world.truth_at(committed_at)[:2], "twin_a")
+    assert_close(localizer.committed_pose, world.truth_at(committed_at))

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from prism_loc.backend import EstimatorState
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.relocalization.bbs import BranchAndBoundMatcher, MatchResult
 from prism_loc.relocalization.params import RelocalizationParams
@@ -30,6 +31,7 @@ MIN_SEARCH_POINTS = 10  # fewer subsampled points cannot pin down x, y and yaw; 
 class _State:
     status: str = "searching"
     started: float | None = None  # s, stamp given to start()
+    prior: np.ndarray | None = None  # (3,) centre of a windowed search, map frame
     last_stamp: float | None = None
     search: MatchResult | None = None
     search_odom: np.ndarray | None = None  # (3,) odometry at the last search attempt
@@ -50,12 +52,23 @@ class GlobalLocalizer:
         self.verifier = HypothesisVerifier(self.matcher)
         self._s = _State()
 
-    def start(self, stamp: float) -> None:
-        """Forget everything and search again at the next scan."""
-        self._s = _State(started=float(stamp))
+    def start(self, stamp: float, prior: np.ndarray | None = None) -> None:
+        """Forget everything and search again at the next scan.
+
+        With a `prior` pose (3,) (map frame) and bbs_window_linear > 0 the search covers only that square
+        (and bbs_window_angular around the prior's yaw); otherwise the whole map and every heading.
+        """
+        self._s = _State(
+            started=float(stamp), prior=None if prior is None else np.asarray(prior, dtype=float).reshape(3)
+        )
 
     def add_scan(self, stamp: float, points_base: np.ndarray, odom_pose: np.ndarray) -> str:
-        """Feed one scan: valid endpoints (M, 2) in the base frame and the odometry pose (3,) at its stamp."""
+        """Feed one scan: valid endpoints (M, 2) in the base frame and the odometry pose (3,) at its stamp.
+
+        The endpoints should be de-skewed to the stamp (each beam moved by the odometry between its own time
+        and the stamp): a robot turning at 1 rad/s sweeps 0.1 rad during a 10 Hz scan, which would otherwise
+        bias every yaw by half of that.
+        """
         s = self._s
         s.last_stamp = float(stamp)
         odom_pose = np.asarray(odom_pose, dtype=float).reshape(3)
@@ -84,7 +97,7 @@ class GlobalLocalizer:
             # A failed search is retried only once the robot has moved: the same view gives the same answer.
             s.skipped["waiting for motion"] += 1
             return
-        s.search = self.matcher.match(points)
+        s.search = self.matcher.match(points, center=s.prior)
         s.search_odom = odom_pose.copy()
         s.searches += 1
         s.scans_used += 1
@@ -154,6 +167,20 @@ class GlobalLocalizer:
     @property
     def skipped_reasons(self) -> dict[str, int]:
         return dict(self._s.skipped)
+
+    def fill_state(self, state: EstimatorState) -> None:
+        """Copy what the studio draws (candidates, scores, posteriors, status) into a backend's state."""
+        state.candidates = self.candidates
+        state.candidate_scores = self.scores
+        state.candidate_posteriors = self.posteriors
+        state.relocalization = self.status
+        if self.status == "ambiguous":
+            state.level = "WARN"
+            state.message = (
+                f"relocalization ambiguous after {self.scans_used} scans: best posterior {self.posteriors.max():.2f}"
+            )
+        elif self.status != "committed":
+            state.message = f"relocalization {self.status}"
 
     def snapshot(self) -> _State:
         """A deep copy of all state; `restore` of it, then the same scans, gives identical results."""
