@@ -30,6 +30,7 @@ from prism_loc.backends import get_backend
 from prism_loc.errors import UserError
 from prism_loc.evaluation.history import PoseHistory, UpdateArrays, UpdateHistory
 from prism_loc.evaluation.reference import planar_pose_of
+from prism_loc.evaluation.snapshots import Snapshot, SnapshotStore
 from prism_loc.evaluation.topics import OdometrySource, find_odometry, resolve_topics
 from prism_loc.geometry import compose, inverse
 from prism_loc.io.log_reader import open_log
@@ -61,15 +62,6 @@ class StepResult:
     stamp: float  # s, header stamp of the message
     topic: str
     update: UpdateResult | None
-
-
-@dataclass
-class _Snapshot:
-    stamp: float  # everything with stamp <= this is in it, nothing later; -inf: before the first message
-    estimator: Any
-    lengths: tuple[int, int, int, int]  # updates, odometry, reference, map_to_odom
-    params: Any
-    counts: dict[str, int]
 
 
 class Session:
@@ -236,7 +228,7 @@ class Session:
         self._clock = self.start
         self._applied = 0
         self._open_replay(None)
-        self._snapshots: list[_Snapshot] = [self._take_snapshot(-math.inf)]
+        self._snapshots = SnapshotStore(self._take_snapshot(-math.inf), self.snapshot_interval)
 
     # --- seeking ----------------------------------------------------------------------------------------
     def seek(self, t: float) -> None:
@@ -244,14 +236,8 @@ class Session:
         self._seek(float(t), force_restore=False)
 
     def _seek(self, t: float, force_restore: bool) -> None:
-        # The latest snapshot <= t whose histories are still held (a snapshot ahead of the current state is
-        # restorable as long as no event discarded what was recorded after it).
-        usable = [
-            s
-            for s in self._snapshots
-            if s.stamp <= t and all(n <= h.capacity for n, h in zip(s.lengths, self._histories, strict=True))
-        ]
-        snapshot = usable[-1]
+        # A snapshot ahead of the current state is restorable while its histories are still held.
+        snapshot = self._snapshots.latest_usable(t, [history.capacity for history in self._histories])
         if force_restore or not (snapshot.stamp <= self._cursor <= t):
             self._restore(snapshot)  # else the current state is already between the snapshot and t
         self.run_until(t)
@@ -402,20 +388,16 @@ class Session:
     def _histories(self) -> tuple[UpdateHistory, PoseHistory, PoseHistory, PoseHistory]:
         return self._updates, self._odom, self._reference, self._map_to_odom
 
-    def _take_snapshot(self, stamp: float) -> _Snapshot:
+    def _take_snapshot(self, stamp: float) -> Snapshot:
         lengths = tuple(len(history) for history in self._histories)
-        return _Snapshot(stamp, self._estimator.snapshot(), lengths, self._params_now, dict(self.counts))
+        return Snapshot(stamp, self._estimator.snapshot(), lengths, self._params_now, dict(self.counts))
 
     def _maybe_snapshot(self) -> None:
         """Called when everything with stamp <= cursor is processed and the next item is later."""
-        if math.isinf(self._cursor):
-            return
-        stamps = [s.stamp for s in self._snapshots]
-        index = bisect.bisect_right(stamps, self._cursor)
-        if self._cursor - stamps[index - 1] >= self.snapshot_interval or math.isinf(stamps[index - 1]):
-            self._snapshots.insert(index, self._take_snapshot(self._cursor))
+        if not math.isinf(self._cursor) and self._snapshots.due(self._cursor):
+            self._snapshots.add(self._take_snapshot(self._cursor))
 
-    def _restore(self, snapshot: _Snapshot) -> None:
+    def _restore(self, snapshot: Snapshot) -> None:
         self._estimator.restore(snapshot.estimator)  # the protocol: restore copies, a snapshot can be restored again
         for history, length in zip(self._histories, snapshot.lengths, strict=True):
             history.truncate(length)
@@ -430,13 +412,13 @@ class Session:
         """Put an event on the timeline; snapshots that should contain it are dropped, and a past event replays."""
         index = bisect.bisect_right([e.stamp for e in self.events], event.stamp)
         self.events.insert(index, event)
-        self._snapshots = [s for s in self._snapshots if s.stamp < event.stamp]
+        self._snapshots.drop_from(event.stamp)
         if event.stamp < self._cursor:
             self._seek(self.time, force_restore=True)  # already past its place: recompute from before it
         else:
             while isinstance(self._next_item(), Event):  # due now: apply it, so the app sees it at once
                 self._process(self._next_item())
         # What was recorded beyond the current state and the remaining snapshots predates the event: drop it.
-        for i, history in enumerate(self._histories):
-            history.discard_after(max([len(history)] + [s.lengths[i] for s in self._snapshots]))
+        for history, kept in zip(self._histories, self._snapshots.latest_lengths(), strict=True):
+            history.discard_after(max(len(history), kept))
         return event

@@ -338,3 +338,18 @@ def test_core_never_imports_viser(world):
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "False"
+
+
+def test_snapshot_store_due_usable_and_dropped():
+    from prism_loc.evaluation.snapshots import Snapshot, SnapshotStore
+
+    store = SnapshotStore(Snapshot(-np.inf, None, (0,), None, {}), interval=2.0)
+    assert store.due(5.0)  # only the one before the first message: take one at once
+    store.add(Snapshot(5.0, None, (10,), None, {}))
+    assert not store.due(6.9) and store.due(7.0)  # 2 s of log time after the last one
+    store.add(Snapshot(7.0, None, (30,), None, {}))
+    assert store.latest_usable(8.0, [30]).stamp == 7.0
+    assert store.latest_usable(8.0, [29]).stamp == 5.0  # its histories were discarded: the one before
+    assert store.latest_usable(4.0, [30]).stamp == -np.inf
+    store.drop_from(5.0)  # an event at 5.0 is in neither
+    assert [s.stamp for s in store] == [-np.inf]
