@@ -11,6 +11,7 @@ from prism_loc.backend import EstimatorState
 from prism_loc.geometry import between, compose, wrap_angle
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.replay import Replay
+from prism_loc.maps.nav2_yaml import load_map_yaml
 from prism_loc.relocalization.global_localizer import GlobalLocalizer
 from prism_loc.relocalization.params import RelocalizationParams
 from prism_loc.sim.simulate import simulate2d
@@ -27,8 +28,12 @@ class LoggedScan:
     odom: np.ndarray  # (3,) odom -> base_footprint at the stamp
 
 
-def read_scans(log_path) -> list[LoggedScan]:
-    """The log's scans as a session would hand them over: endpoints in the base frame and odometry via TF."""
+def read_scans(log_path, base: str = "base_footprint") -> list[LoggedScan]:
+    """The log's scans as a session would hand them over: endpoints in the base frame and odometry via TF.
+
+    Scans whose beams are not all inside the TF's time span are left out (a real log starts its scans a
+    little before its odometry).
+    """
     tf = TfBuffer(cache_time=1e6)  # the whole log at once: lookups below need every sample
     scans = []
     for item in Replay(open_log(log_path), ["/tf", "/tf_static", "/scan"]):
@@ -38,16 +43,19 @@ def read_scans(log_path) -> list[LoggedScan]:
             tf.add_message(item.msg)
     out = []
     for scan in scans:
+        end = scan.stamp + scan.time_increment * len(scan.ranges)
+        if not (tf.can_transform("odom", base, scan.stamp) and tf.can_transform("odom", base, end)):
+            continue
         ok = scan.valid_mask()
         laser_xy = np.stack(
             [scan.ranges[ok] * np.cos(scan.angles[ok]), scan.ranges[ok] * np.sin(scan.angles[ok])], axis=-1
         )
-        mount = tf.lookup_pose2d("base_footprint", scan.frame_id, scan.stamp)
-        odom = tf.lookup_pose2d("odom", "base_footprint", scan.stamp)
+        mount = tf.lookup_pose2d(base, scan.frame_id, scan.stamp)
+        odom = tf.lookup_pose2d("odom", base, scan.stamp)
         # De-skew: beam i was taken at stamp + i * time_increment; turning at 1 rad/s a 0.1 s scan is 0.1 rad
         # wide, so express every endpoint in the base frame at the stamp through the odometry at its beam time.
         beam_times = scan.stamp + scan.time_increment * np.flatnonzero(ok)
-        base_at_beam = between(odom, tf.lookup_pose2d("odom", "base_footprint", beam_times))
+        base_at_beam = between(odom, tf.lookup_pose2d("odom", base, beam_times))
         sensor = compose(base_at_beam, mount)  # (B, 3) laser at each beam, in base at the stamp
         c, s = np.cos(sensor[:, 2]), np.sin(sensor[:, 2])
         points = np.stack(
@@ -213,3 +221,18 @@ def test_prior_window_limits_the_search_and_then_needs_no_twin_to_die(twin_world
     assert committed_at is not None and localizer.scans_used == 1 + 3
     assert in_room(world, world.truth_at(committed_at)[:2], "twin_a")
     assert_close(localizer.committed_pose, world.truth_at(committed_at))
+
+
+def test_real_turtlebot_log_is_found_in_its_map_with_no_prior(shared_data):
+    """Olin TurtleBot 4: README says odom is aligned with mac_1st_floor_9_23 (91 % of endpoints within 0.1 m of
+    an occupied cell at the odom pose), so the first odom pose is the reference; 0.2 m / 0.05 rad as the brief."""
+    folder = shared_data / "olin-mac-turtlebot4"
+    grid = load_map_yaml(folder / "mac_1st_floor_9_23.yaml")
+    scans = read_scans(folder / "macfirst_floor_take_2.mcap")
+    localizer = GlobalLocalizer(RelocalizationParams(), grid)
+    localizer.start(scans[0].stamp)
+    assert localizer.add_scan(scans[0].stamp, scans[0].points, scans[0].odom) == "pending: waiting for motion"
+    assert_close(localizer.candidates[0], scans[0].odom)  # the lidar's +pi/2 mount came through TF
+    assert localizer.scores[0] > 0.9
+    # The building has no twin: the runner-up (if any) is far below the best.
+    assert len(localizer.scores) == 1 or localizer.scores[1] < 0.9 * localizer.scores[0]
