@@ -14,9 +14,10 @@ import pytest
 from prism_loc.errors import UserError
 from prism_loc.geometry import wrap_angle
 from prism_loc.maps.occupancy import OccupancyGrid
-from prism_loc.relocalization.bbs import BranchAndBoundMatcher, angular_step_for, subsample_scan, yaw_groups
+from prism_loc.relocalization.bbs import BranchAndBoundMatcher, angular_step_for, subsample_scan
 from prism_loc.relocalization.likelihood_pyramid import SCORE_MAX, block_max, likelihood_field
 from prism_loc.relocalization.params import RelocalizationParams
+from prism_loc.relocalization.search_tree import yaw_groups
 from prism_loc.sim.raycast import cast_rays
 
 RES = 0.05  # m / cell
