@@ -255,3 +255,27 @@ def test_an_upside_down_laser_sweeps_the_other_way():
     loc.set_initial_pose(0.0, START + [0.1, -0.1, 0.05], np.diag([0.2**2, 0.2**2, 0.1**2]))
     results = [drive.step(0.1 * (k + 1), pose) for k, pose in enumerate(path(8))]
     assert np.hypot(*(results[-1].pose[:2] - path(8)[-1][:2])) < 0.1
+
+
+def test_a_kidnapped_robot_gets_random_particles():
+    # Tracking at the truth, then the scans come from 2 m away: the fast likelihood average drops below the slow
+    # one (w_fast loses 10 % of its lead per update with alpha_fast 0.1, so it takes a few), and resampling then
+    # injects 1 - w_fast / w_slow of the particles uniformly over the free space.
+    loc, drive = started(recovery_alpha_slow=0.001, recovery_alpha_fast=0.1)
+    poses = path(12)
+    for k, pose in enumerate(poses[:4]):
+        drive.step(0.1 * (k + 1), pose)
+    # While tracking w_fast wanders around w_slow, so an odd particle may already come in (1 here, seed 0).
+    before = loc.state().diagnostics["random_injected"]
+    elsewhere = np.array([6.5, 1.5, 0.0])  # right of the inner wall
+    for k, pose in enumerate(poses[4:]):  # odometry goes on along the path, the laser sees the other room
+        drive.step(0.1 * (k + 5), pose, scan_mount=compose(inverse(pose), compose(elsewhere, MOUNT)))
+    assert loc.state().diagnostics["random_injected"] >= before + 10
+
+
+def test_prism_loc_does_not_import_the_web_layer():
+    import subprocess
+    import sys
+
+    code = "import sys, prism_loc.backends, prism_loc.laser2d; assert 'viser' not in sys.modules, 'viser imported'"
+    subprocess.run([sys.executable, "-c", code], check=True)

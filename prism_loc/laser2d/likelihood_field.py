@@ -133,7 +133,8 @@ class LikelihoodFieldProbModel(_EndpointTableModel):
 
     def _make_table(self, pz: np.ndarray) -> np.ndarray:
         # nav2: log_p += log(pz) * importance_factor ("According to Probabilistic Robotics, 6.3.4").
-        return np.log(pz) * self.importance_factor
+        # A zero pz (z_rand = 0 and an endpoint far beyond sigma_hit) would make log p -inf for every particle.
+        return np.log(np.maximum(pz, 1e-300)) * self.importance_factor
 
     def log_likelihood(self, laser_poses: np.ndarray, beams: ScanBeams, converged: bool = False) -> np.ndarray:
         self.last_skipped_beams, self.last_skip_fell_back = 0, False

@@ -217,9 +217,13 @@ class Laser2dLocalizer:
             f.particles = self._motion.sample(f.particles, f.pf_odom_pose, odom_pose, self.rng)
         log_w = np.log(f.weights) + self._sensor.log_likelihood(compose(f.particles, laser_pose), beams, f.converged)
         total = logsumexp(log_w)
-        # nav2 averages the unnormalised weights w_i * p_i over the particles (pf_update_sensor).
-        f.recovery.update(float(np.exp(total - np.log(len(log_w)))), p.recovery_alpha_slow, p.recovery_alpha_fast)
-        f.weights = np.exp(log_w - total)
+        if np.isfinite(total):
+            # nav2 averages the unnormalised weights w_i * p_i over the particles (pf_update_sensor).
+            f.recovery.update(float(np.exp(total - np.log(len(log_w)))), p.recovery_alpha_slow, p.recovery_alpha_fast)
+            f.weights = np.exp(log_w - total)
+        else:  # nav2's "Handle zero total": every particle equally (un)likely
+            c["zero_likelihood_updates"] += 1
+            f.weights = np.full(len(log_w), 1.0 / len(log_w))
         ess = effective_sample_size(f.weights)
         if f.resample_every(p.resample_interval):
             self._resample()
@@ -297,6 +301,7 @@ class Laser2dLocalizer:
             gated_scans=0,
             tf_failures=0,
             empty_scans=0,
+            zero_likelihood_updates=0,
             random_injected=0,
             ess=nan,
             update_ms=nan,
