@@ -200,6 +200,8 @@ def test_state_carries_candidates_for_the_studio(twin_world):
     # The twins explain the same scan equally well: about half the posterior each (summed scores differ by noise).
     assert sorted(state.candidate_posteriors)[-2] > 0.3
     assert state.message == "relocalization pending: waiting for motion"
+    assert state.diagnostics["reloc_scans_used"] == 1 and state.diagnostics["reloc_scans_skipped"] == 4
+    assert state.diagnostics["reloc_search_s"] > 0.0
 
 
 def test_prior_window_limits_the_search_and_then_needs_no_twin_to_die(twin_world):
@@ -236,3 +238,36 @@ def test_real_turtlebot_log_is_found_in_its_map_with_no_prior(shared_data):
     assert localizer.scores[0] > 0.9
     # The building has no twin: the runner-up (if any) is far below the best.
     assert len(localizer.scores) == 1 or localizer.scores[1] < 0.9 * localizer.scores[0]
+
+
+def drifted(scans: list[LoggedScan], scale: float, yaw_per_m: float) -> list[LoggedScan]:
+    """The same scans with odometry that overstates distance by `scale` and turns `yaw_per_m` rad per metre."""
+    out, pose = [], scans[0].odom.copy()
+    for before, scan in zip([scans[0], *scans[:-1]], scans, strict=True):
+        step = between(before.odom, scan.odom)
+        distance = np.hypot(step[0], step[1])
+        pose = compose(pose, [step[0] * scale, step[1] * scale, step[2] + yaw_per_m * distance])
+        out.append(LoggedScan(scan.stamp, scan.points, pose.copy()))
+    return out
+
+
+def first_decision(localizer: GlobalLocalizer, scans: list[LoggedScan]) -> tuple[str, float]:
+    for scan in scans:
+        status = localizer.add_scan(scan.stamp, scan.points, scan.odom)
+        if status in ("committed", "ambiguous"):
+            return status, scan.stamp
+    return localizer.status, scans[-1].stamp
+
+
+def test_small_rematch_keeps_the_right_twin_alive_under_odometry_drift(twin_world):
+    world, scans = twin_world
+    bad_odometry = drifted(scans, scale=1.08, yaw_per_m=0.05)  # 8 % and 3 deg/m: a poorly calibrated base
+    with_rematch = GlobalLocalizer(RelocalizationParams(), world.grid)
+    status, stamp = first_decision(with_rematch, bad_odometry)
+    assert status == "committed"
+    assert_close(with_rematch.committed_pose, world.truth_at(stamp))
+    # Without it the hypotheses slide off the walls: the best one stops fitting and nothing is committed.
+    no_rematch = GlobalLocalizer(
+        RelocalizationParams(bbs_verify_window_linear=0.0, bbs_verify_window_angular=0.0), world.grid
+    )
+    assert first_decision(no_rematch, bad_odometry)[0] == "ambiguous"

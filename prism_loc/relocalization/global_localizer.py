@@ -174,6 +174,12 @@ class GlobalLocalizer:
         state.candidate_scores = self.scores
         state.candidate_posteriors = self.posteriors
         state.relocalization = self.status
+        state.diagnostics["reloc_search_s"] = self.search_time_s
+        state.diagnostics["reloc_scans_used"] = float(self.scans_used)
+        state.diagnostics["reloc_scans_skipped"] = float(self.scans_skipped)
+        hypotheses = self._s.hypotheses
+        if hypotheses is not None and hypotheses.shifts:
+            state.diagnostics["reloc_rematch_shift_m"] = hypotheses.shifts[-1]
         if self.status == "ambiguous":
             state.level = "WARN"
             state.message = (
