@@ -224,3 +224,20 @@ def test_hiding_a_layer_hides_its_scene_nodes(fresh):
     assert particles._handles["mesh"].visible is False
     particles.visible = True
     assert particles._handles["mesh"].visible is True
+
+
+def test_a_4000_by_4000_map_is_drawn_as_a_downsampled_texture_of_the_same_size(server):
+    from app.studio.frame import Frame
+    from app.studio.layers import MapLayer
+    from prism_loc.maps.occupancy import OccupancyGrid
+
+    data = np.zeros((4000, 4000), dtype=np.int8)
+    data[::100, :] = 100  # one-cell walls every 5 m
+    data[:, :50] = -1
+    layer = MapLayer(server)
+    layer.update(Frame(grid=OccupancyGrid(data, resolution=0.05, origin=np.array([-100.0, -100.0, 0.0]))))
+    image = layer._handles["image"]
+    # 4000 cells > 2048 px: factor 2, 2000 x 2000 px still covering 4000 x 0.05 = 200 m each way
+    assert layer.texture_shape == (2000, 2000)
+    assert (image.render_width, image.render_height) == (200.0, 200.0)
+    np.testing.assert_allclose(image.position, [0.0, 0.0, -0.002])

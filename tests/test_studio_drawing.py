@@ -30,10 +30,10 @@ def test_arrow_mesh_points_along_x_with_its_tip_at_half_the_length():
 
 def test_weight_colors_run_from_lightest_to_heaviest_and_uniform_is_heaviest():
     colors = drawing.weight_colors(np.array([0.0, 0.5, 1.0]))
-    np.testing.assert_array_equal(colors, [[110, 170, 255], [255, 170, 40], [230, 30, 30]])
-    # 0.25 of the max is half way between the first two stops: (110+255)/2 = 182.5 -> 182 (round half even)
-    np.testing.assert_array_equal(drawing.weight_colors(np.array([0.25, 1.0]))[0], [182, 170, 148])
-    np.testing.assert_array_equal(drawing.weight_colors(np.full(4, 0.25)), np.tile([230, 30, 30], (4, 1)))
+    np.testing.assert_array_equal(colors, [[30, 60, 200], [235, 130, 0], [190, 0, 0]])
+    # 0.25 of the max is half way between the first two stops: (30+235)/2 = 132.5 -> 132 (round half even)
+    np.testing.assert_array_equal(drawing.weight_colors(np.array([0.25, 1.0]))[0], [132, 95, 100])
+    np.testing.assert_array_equal(drawing.weight_colors(np.full(4, 0.25)), np.tile([190, 0, 0], (4, 1)))
     assert drawing.weight_colors(np.zeros(0)).shape == (0, 3)
 
 

@@ -43,7 +43,7 @@ def arrow_mesh(length: float = 1.0, width: float = 0.55) -> tuple[np.ndarray, np
 
 
 def weight_colors(weights: np.ndarray) -> np.ndarray:
-    """(N, 3) uint8 colours from particle weights: light blue (lightest) -> orange -> red (heaviest).
+    """(N, 3) uint8 colours from particle weights: blue (lightest) -> orange -> red (heaviest).
 
     Weights are scaled by their maximum, so the colour shows relative support even right after a resample
     (all equal: all the heaviest colour, which is what a uniform set means).
@@ -53,7 +53,8 @@ def weight_colors(weights: np.ndarray) -> np.ndarray:
         return np.zeros((0, 3), dtype=np.uint8)
     top = w.max()
     t = w / top if top > 0 else np.ones_like(w)
-    stops = np.array([[110, 170, 255], [255, 170, 40], [230, 30, 30]], dtype=np.float64)
+    # Darker than they look: the scene's lighting brightens instance colours a lot (seen in the browser).
+    stops = np.array([[30, 60, 200], [235, 130, 0], [190, 0, 0]], dtype=np.float64)
     pos = np.clip(t, 0.0, 1.0) * (len(stops) - 1)
     lower = np.minimum(pos.astype(np.int64), len(stops) - 2)
     frac = (pos - lower)[:, None]

@@ -82,7 +82,7 @@ class ParticleLayer(Layer):
                 batched_colors=colors,
                 lod="off",
                 side="double",
-                material="standard",
+                material="toon3",  # banded shading keeps the weight colours saturated under the lights
                 flat_shading=True,
                 cast_shadow=False,
                 receive_shadow=False,
