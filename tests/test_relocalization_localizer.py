@@ -168,6 +168,12 @@ def test_snapshot_restore_replays_bit_identically(twin_world):
     assert first == second
     for a, b in zip(first_state, (localizer.candidates, localizer.posteriors, localizer.committed_pose), strict=True):
         np.testing.assert_array_equal(a, b)
+    # And a fresh localizer over the whole log lands on the same numbers: nothing depends on history or chance.
+    fresh = GlobalLocalizer(RelocalizationParams(), world.grid)
+    fresh.start(world.start_stamp)
+    run(fresh, scans)
+    np.testing.assert_array_equal(fresh.posteriors, localizer.posteriors)
+    np.testing.assert_array_equal(fresh.committed_pose, localizer.committed_pose)
 
 
 def test_motion_gate_counts_only_moved_scans_and_too_few_points_are_skipped(twin_world):
