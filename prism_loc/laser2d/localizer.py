@@ -19,16 +19,16 @@ from scipy.special import logsumexp
 
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.errors import UserError
-from prism_loc.geometry import compose, inverse, quaternion_to_matrix, transform_points, wrap_angle
-from prism_loc.laser2d.beam_model import BeamModel
+from prism_loc.geometry import compose, inverse, quaternion_to_matrix, transform_points
 from prism_loc.laser2d.clustering import cluster_particles
 from prism_loc.laser2d.deskew import base_velocity, deskew_beams
-from prism_loc.laser2d.likelihood_field import LikelihoodFieldModel, LikelihoodFieldProbModel, SensorModel
+from prism_loc.laser2d.models import make_sensor_model
 from prism_loc.laser2d.motion import make_motion_model
 from prism_loc.laser2d.params import SENSOR_FIELDS, Laser2dParams
 from prism_loc.laser2d.policies import AugmentedRecovery, EveryN, FreeSpaceSampler, moved_enough
 from prism_loc.laser2d.resample import effective_sample_size, kld_resample
 from prism_loc.laser2d.scan import select_beams
+from prism_loc.laser2d.seeding import gaussian_particles, planar_covariance
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
 from prism_loc.tf_buffer import TfBuffer, TransformError
@@ -37,48 +37,6 @@ CONVERGED_DISTANCE = (
     0.5  # m; nav2 pf->dist_threshold: converged when every particle is this close to the mean in x and y
 )
 WAITING_MESSAGE = "waiting for initial pose"
-
-
-def make_sensor_model(params: Laser2dParams, grid: OccupancyGrid) -> SensorModel:
-    """The model named by `params.laser_model_type`."""
-    if params.laser_model_type == "beam":
-        return BeamModel(
-            grid, params.z_hit, params.z_short, params.z_max, params.z_rand, params.sigma_hit, params.lambda_short
-        )
-    if params.laser_model_type == "likelihood_field_prob":
-        return LikelihoodFieldProbModel(
-            grid,
-            params.z_hit,
-            params.z_rand,
-            params.sigma_hit,
-            params.laser_likelihood_max_dist,
-            params.do_beamskip,
-            params.beam_skip_distance,
-            params.beam_skip_threshold,
-            params.beam_skip_error_threshold,
-            params.importance_factor,
-        )
-    return LikelihoodFieldModel(grid, params.z_hit, params.z_rand, params.sigma_hit, params.laser_likelihood_max_dist)
-
-
-def gaussian_particles(mean: np.ndarray, covariance: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
-    """(count, 3) poses from N(mean, covariance) via its eigen-decomposition (nav2 pf_pdf_gaussian_sample)."""
-    values, vectors = np.linalg.eigh(covariance)
-    draws = rng.standard_normal((count, 3)) * np.sqrt(np.maximum(values, 0.0))
-    poses = np.asarray(mean, dtype=float) + draws @ vectors.T
-    poses[:, 2] = wrap_angle(poses[:, 2])
-    return poses
-
-
-def planar_covariance(covariance: np.ndarray) -> np.ndarray:
-    """(3, 3) over x, y, yaw from a (3, 3) or a ROS (6, 6) covariance (x, y, z, roll, pitch, yaw)."""
-    cov = np.asarray(covariance, dtype=float)
-    if cov.shape == (6, 6):
-        keep = [0, 1, 5]
-        cov = cov[np.ix_(keep, keep)]
-    if cov.shape != (3, 3) or not np.all(np.isfinite(cov)):
-        raise UserError(f"initial pose: covariance must be finite 3x3 (x, y, yaw) or 6x6, got shape {cov.shape}")
-    return cov
 
 
 @dataclass
