@@ -6,7 +6,8 @@ largest particle count that still updates at 10 Hz (median under 100 ms, searche
 (min_particles = max_particles) so KLD sampling does not change it between updates.
 
 The world: a 30 m x 20 m map at 0.05 m with walls and boxes, a 720-beam scan ray cast from the true pose, the
-particles spread 0.5 m / 0.26 rad around it, and the robot driving 0.3 m between scans so every scan updates.
+particles spread 0.5 m / 0.26 rad around it, and the robot driving 0.4 m between scans so every scan passes
+nav2's per-axis 0.25 m gate.
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ def time_updates(grid: OccupancyGrid, particles: int, beams: int, repeats: int, 
         result = loc.add_scan(make_scan(caster, pose, stamp))
         if k > 0 and result is not None:  # the first update has no motion step
             times.append(result.update_ms)
-        pose = compose(pose, np.array([0.3, 0.0, 0.05]))
+        pose = compose(pose, np.array([0.4, 0.0, 0.05]))
     return np.array(times)
 
 

@@ -64,7 +64,7 @@ def test_kld_prefix_keeps_every_particle_s_expected_share():
     runs = 300
     counts = np.zeros((runs, 4))
     for seed in range(runs):
-        kept, injected = kld_resample(
+        kept, injected, _ = kld_resample(
             particles, w, np.random.default_rng(seed), min_particles=100, max_particles=1000, pf_err=0.05, pf_z=0.99
         )
         assert len(kept) == 101 and injected == 0
@@ -79,11 +79,12 @@ def test_random_injection_replaces_candidates_with_the_given_poses():
     particles = np.zeros((10, 3))
     w = np.full(10, 0.1)
     far = lambda count, rng: np.column_stack([np.full(count, 50.0), rng.random(count), np.zeros(count)])  # noqa: E731
-    kept, injected = kld_resample(
+    kept, injected, bins = kld_resample(
         particles, w, np.random.default_rng(0), min_particles=10, max_particles=10, pf_err=0.05, pf_z=0.99,
         random_fraction=1.0, random_poses=far,
     )  # fmt: skip
     assert injected == 10 and np.all(kept[:, 0] == 50.0)
+    np.testing.assert_array_equal(bins, bin_coordinates(kept))  # handed on to the clustering
 
 
 def test_recovery_averages_follow_nav2():

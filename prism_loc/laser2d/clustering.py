@@ -61,9 +61,9 @@ def bin_cluster_labels(bins: np.ndarray) -> tuple[np.ndarray, int]:
     return bin_labels[inverse], int(count)
 
 
-def cluster_particles(poses: np.ndarray, weights: np.ndarray) -> Clusters:
-    """Cluster statistics of a weighted particle set (weights sum to 1)."""
-    labels, count = bin_cluster_labels(bin_coordinates(poses))
+def cluster_particles(poses: np.ndarray, weights: np.ndarray, bins: np.ndarray | None = None) -> Clusters:
+    """Cluster statistics of a weighted particle set (weights sum to 1); `bins` if already known."""
+    labels, count = bin_cluster_labels(bin_coordinates(poses) if bins is None else bins)
     w = np.bincount(labels, weights, minlength=count)
     safe = np.where(w > 0.0, w, 1.0)
     mx = np.bincount(labels, weights * poses[:, 0], minlength=count) / safe

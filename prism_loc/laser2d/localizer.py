@@ -183,13 +183,12 @@ class Laser2dLocalizer:
             c["zero_likelihood_updates"] += 1
             f.weights = np.full(len(log_w), 1.0 / len(log_w))
         ess = effective_sample_size(f.weights)
-        if f.resample_every(p.resample_interval):
-            self._resample()
+        bins = self._resample() if f.resample_every(p.resample_interval) else None
         f.pf_odom_pose = odom_pose
         f.force_update = False
         update_ms = (time.perf_counter() - start) * 1e3
 
-        clusters = cluster_particles(f.particles, f.weights)
+        clusters = cluster_particles(f.particles, f.weights, bins)
         f.pose, f.covariance = clusters.means[0], clusters.covariances[0]
         f.map_to_odom = compose(f.pose, inverse(odom_pose))
         f.scan_points = transform_points(compose(f.pose, laser_pose), beams.points())
@@ -295,10 +294,11 @@ class Laser2dLocalizer:
         f.map_to_odom = None if f.pf_odom_pose is None else compose(f.pose, inverse(f.pf_odom_pose))
         f.level, f.message = "OK", f"{why}: {len(particles)} particles, waiting for a scan"
 
-    def _resample(self) -> None:
+    def _resample(self) -> np.ndarray:
+        """Resample in place; returns the new particles' KLD bins."""
         f, p = self._f, self.params
         fraction = f.recovery.random_fraction()
-        f.particles, injected = kld_resample(
+        f.particles, injected, bins = kld_resample(
             f.particles,
             f.weights,
             self.rng,
@@ -316,6 +316,7 @@ class Laser2dLocalizer:
         # nav2 pf_update_converged: every particle within dist_threshold of the mean, in x and in y.
         spread = np.abs(f.particles[:, :2] - f.particles[:, :2].mean(axis=0))
         f.converged = bool(np.all(spread <= CONVERGED_DISTANCE))
+        return bins
 
     def _base_frame(self) -> tuple[str, str]:
         """The base frame to use, and a warning when it is not the configured one."""

@@ -41,8 +41,9 @@ def kld_resample(
     pf_z: float,
     random_fraction: float = 0.0,
     random_poses: Callable[[int, np.random.Generator], np.ndarray] | None = None,
-) -> tuple[np.ndarray, int]:
-    """A new, equally weighted particle set of KLD-adaptive size, and how many of its particles are random.
+) -> tuple[np.ndarray, int, np.ndarray]:
+    """A new, equally weighted particle set of KLD-adaptive size, how many of its particles are random, and their
+    KLD bins (n, 3) (the clustering of the estimate reuses them).
 
     `random_fraction` is augmented MCL's max(0, 1 - w_fast / w_slow) (Thrun et al. table 8.3): each candidate is
     replaced by a random pose from `random_poses(count, rng)` with that probability, as nav2 does per sample.
@@ -54,6 +55,6 @@ def kld_resample(
         injected = rng.random(max_particles) < random_fraction
         if injected.any():
             candidates[injected] = random_poses(int(injected.sum()), rng)
-    keys = encode_bins(bin_coordinates(candidates))
-    n = kld_sample_count(keys, pf_err, pf_z, min_particles, max_particles)
-    return candidates[:n], int(injected[:n].sum())
+    bins = bin_coordinates(candidates)
+    n = kld_sample_count(encode_bins(bins), pf_err, pf_z, min_particles, max_particles)
+    return candidates[:n], int(injected[:n].sum()), bins[:n]
