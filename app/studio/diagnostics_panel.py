@@ -66,12 +66,18 @@ def diagnostics_markdown(frame: Frame, scan_rate: float | None) -> str:
         stamp = d.get(key)
         value = "—" if stamp is None or not np.isfinite(stamp) else f"{frame.time - stamp:.2f}"
         lines.append(f"| {label} | {value} |")
-    shown = {k for k, _, _ in KNOWN} | {"last_scan_stamp", "last_update_stamp"}
-    for key in sorted(set(d) - shown):
-        value = d[key]
-        if isinstance(value, (int, float, np.floating, np.integer)):
-            lines.append(f"| {key} | {float(value):.4g} |")
     return "\n".join(lines)
+
+
+def other_diagnostics_markdown(diagnostics: dict) -> str:
+    """Whatever else the backend reports (counters, recovery weights, ...), as a table."""
+    shown = {k for k, _, _ in KNOWN} | {"last_scan_stamp", "last_update_stamp"}
+    rows = [
+        f"| {key} | {float(value):.4g} |"
+        for key, value in sorted(diagnostics.items())
+        if key not in shown and isinstance(value, (int, float, np.floating, np.integer))
+    ]
+    return "\n".join(["| | |", "|---|---|", *rows]) if rows else "nothing else reported"
 
 
 class DiagnosticsPanel(Panel):
@@ -84,23 +90,26 @@ class DiagnosticsPanel(Panel):
         gui = self.gui
         empty = np.zeros(0)
         x_axis = up.Series(label="t (s)")
+        seconds = {"x": up.Scale(time=False), "y": up.Scale(auto=True)}  # log seconds, not dates
         with gui.add_folder(self.title):
             self.values = gui.add_markdown("waiting for data")
+            with gui.add_folder("All diagnostics", expand_by_default=False):
+                self.others = gui.add_markdown("")
             self.error_plot = gui.add_uplot(
                 (empty, empty, empty),
                 (x_axis, up.Series(label="position error (m)", stroke="#1e5aff", width=2),
                  up.Series(label="yaw error (rad)", stroke="#ff9600", width=2)),
-                title="error vs reference", height=150, visible=False,
+                title="error vs reference", height=150, visible=False, scales=seconds,
             )  # fmt: skip
             self.ess_plot = gui.add_uplot(
                 (empty, empty, empty),
                 (x_axis, up.Series(label="ESS", stroke="#00aa50", width=2),
                  up.Series(label="particles", stroke="#7a3cdc", width=2)),
-                title="ESS and particle count", height=150,
+                title="ESS and particle count", height=150, scales=seconds,
             )  # fmt: skip
             self.time_plot = gui.add_uplot(
                 (empty, empty), (x_axis, up.Series(label="update (ms)", stroke="#dc143c", width=2)),
-                title="update time", height=130,
+                title="update time", height=130, scales=seconds,
             )  # fmt: skip
         self._scan_rate = ScanRate()
         self._last_plot = 0.0
@@ -109,7 +118,10 @@ class DiagnosticsPanel(Panel):
     def update(self, frame: Frame) -> None:
         scans = (frame.state.diagnostics or {}).get("scans_received")
         rate = None if scans is None else self._scan_rate.add(frame.time, float(scans))
+        if rate is None and scans is not None and frame.time - frame.start > SCAN_RATE_WINDOW_S:
+            rate = float(scans) / (frame.time - frame.start)  # just after a seek: the average since the start
         self.values.content = diagnostics_markdown(frame, rate)
+        self.others.content = other_diagnostics_markdown(frame.state.diagnostics or {})
         now = time.monotonic()
         history = frame.history
         if not history or now - self._last_plot < PLOT_PERIOD_S or len(history["t"]) == self._plotted_len:

@@ -143,7 +143,7 @@ class ScanLayer(Layer):
         handle = self._handles.get("points")
         if handle is None:
             handle = self.scene.add_point_cloud(
-                f"/{self.key}/points", xyz, (0, 200, 60), point_size=0.09, point_shape="circle", precision="float32"
+                f"/{self.key}/points", xyz, (0, 200, 60), point_size=0.06, point_shape="circle", precision="float32"
             )
             self._keep("points", handle)
         else:
@@ -156,6 +156,9 @@ class TrajectoryLayer(Layer):
     key = "trajectories"
     label = "Trajectories"
     COLORS = {"estimate": (30, 90, 255), "odometry": (255, 150, 0), "reference": (0, 170, 80)}
+    # The reference is drawn widest and lowest, the estimate thinnest and highest, so where they agree
+    # (the usual case) all three stay visible as nested stripes instead of z-fighting (m).
+    STYLE = {"estimate": (0.03, Z_PATHS + 0.02), "odometry": (0.05, Z_PATHS + 0.01), "reference": (0.08, Z_PATHS)}
     MAX_POINTS = 4000  # per path; longer paths are decimated evenly (the browser draws ~12k segments fast)
 
     def update(self, frame: Frame) -> None:
@@ -166,8 +169,8 @@ class TrajectoryLayer(Layer):
                 continue
             if len(path) > self.MAX_POINTS:
                 path = path[np.linspace(0, len(path) - 1, self.MAX_POINTS).astype(np.int64)]
-            segments = drawing.polyline_segments(path[:, 1:3], Z_PATHS)
-            self._segments(name, segments, self.COLORS[name], thickness=0.035)
+            thickness, z = self.STYLE[name]
+            self._segments(name, drawing.polyline_segments(path[:, 1:3], z), self.COLORS[name], thickness=thickness)
 
 
 class SeedLayer(Layer):

@@ -55,7 +55,7 @@ def wait_until_interrupted() -> None:
 def serve(args: argparse.Namespace) -> int:
     source = source_from_args(args)
     server, studio = start_studio(args.host, args.port, source)
-    url_host = "localhost" if args.host in ("127.0.0.1", "localhost") else args.host
+    url_host = "localhost" if args.host in ALL_INTERFACES else args.host
     print(f"prism_loc studio: http://{url_host}:{server.get_port()}  (Ctrl+C to stop)", flush=True)
     if args.host in ALL_INTERFACES:
         print(
