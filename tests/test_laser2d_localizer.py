@@ -279,3 +279,11 @@ def test_prism_loc_does_not_import_the_web_layer():
 
     code = "import sys, prism_loc.backends, prism_loc.laser2d; assert 'viser' not in sys.modules, 'viser imported'"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_freespace_downsampling_draws_from_every_other_cell():
+    loc, _ = started(freespace_downsampling=True)
+    loc.start_global_localization()
+    rc = loc.grid.world_to_cell(loc.state().particles[:, :2])
+    # Within a cell anywhere, but only cells with even row and column (nav2 steps the free-space loop by 2).
+    assert np.all(rc % 2 == 0)

@@ -65,6 +65,8 @@ NAV2_FILE = textwrap.dedent(
           yaw: 0.7
         bond_heartbeat_period: 0.1
         introspection_mode: "disabled"
+        first_map_only: false
+        freespace_downsampling: true
     amcl_map_client:
       ros__parameters:
         use_sim_time: True
@@ -86,7 +88,7 @@ def test_nav2_params_file_loads_with_nav2_names_and_plugin_names(tmp_path):
     assert params.base_frame_id == "base_link"
     assert (params.recovery_alpha_slow, params.recovery_alpha_fast) == (0.001, 0.1)
     assert (params.initial_pose_x, params.initial_pose_y, params.initial_pose_yaw) == (1.5, -2.0, 0.7)
-    assert params.set_initial_pose is True
+    assert params.set_initial_pose is True and params.freespace_downsampling is True
     assert {"use_sim_time", "bond_heartbeat_period", "introspection_mode"} <= NAV2_IGNORED_KEYS
 
 

@@ -75,7 +75,7 @@ class Laser2dLocalizer:
         self.tf = TfBuffer()
         self._tf_edges: set[tuple[str, str]] = set()  # dynamic edges seen on /tf (odometry does not duplicate them)
         self._odom_child: str | None = None
-        self._free_space = FreeSpaceSampler(grid)
+        self._free_space = FreeSpaceSampler(grid, params.freespace_downsampling)
         self._motion = make_motion_model(params)
         self._sensor = make_sensor_model(params, grid)
         self._f = _Filter()
@@ -94,6 +94,8 @@ class Laser2dLocalizer:
             raise UserError(f"laser2d: expected Laser2dParams, got {type(params).__name__}")
         if any(getattr(params, name) != getattr(self.params, name) for name in SENSOR_FIELDS):
             self._sensor = make_sensor_model(params, self.grid)
+        if params.freespace_downsampling != self.params.freespace_downsampling:
+            self._free_space = FreeSpaceSampler(self.grid, params.freespace_downsampling)
         self._motion = make_motion_model(params)
         self.params = params
 

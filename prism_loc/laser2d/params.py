@@ -331,6 +331,12 @@ class Laser2dParams(RelocalizationParams):
         step=0.001,
         nav2="recovery_alpha_fast",
     )
+    freespace_downsampling: bool = P.param(
+        False,
+        doc="Draw random particles from every other free cell in x and y only (nav2: saves memory on large maps)",
+        group="recovery",
+        nav2="freespace_downsampling",
+    )
     # --- frames
     base_frame_id: str = P.param("base_footprint", doc="Robot base frame", group="frames", nav2="base_frame_id")
     odom_frame_id: str = P.param("odom", doc="Odometry frame", group="frames", nav2="odom_frame_id")
@@ -401,7 +407,8 @@ class Laser2dParams(RelocalizationParams):
         step=0.01,
         nav2="initial_pose.yaw",
     )
-    # RViz's "2D Pose Estimate" sends these standard deviations (0.5 m, 0.5 m, pi/12 rad); nav2 has no such parameter.
+    # The spread nav2 starts from without a known pose (amcl_node.cpp, initOdometry: init_cov_ = 0.5^2, 0.5^2,
+    # (pi/12)^2), the same as RViz's "2D Pose Estimate"; nav2 has no parameter for it.
     initial_std_x: float = P.param(
         0.5,
         doc="Std of x of the initial particle cloud",

@@ -59,9 +59,13 @@ class AugmentedRecovery:
 class FreeSpaceSampler:
     """Poses uniform over the free cells of the map, yaw uniform (nav2's uniformPoseGenerator, NEW_UNIFORM_SAMPLING)."""
 
-    def __init__(self, grid: OccupancyGrid) -> None:
+    def __init__(self, grid: OccupancyGrid, downsample: bool = False) -> None:
         self.grid = grid
-        self.cells = np.argwhere(grid.free)  # (F, 2) row, col
+        free = grid.free.copy()
+        if downsample:  # nav2 createFreeSpaceVector with freespace_downsampling: every other cell in x and y
+            free[1::2, :] = False
+            free[:, 1::2] = False
+        self.cells = np.argwhere(free)  # (F, 2) row, col
 
     def __call__(self, count: int, rng: np.random.Generator) -> np.ndarray:
         if len(self.cells) == 0:
