@@ -201,8 +201,8 @@ def test_bad_input_shows_in_the_page_and_the_session_keeps_running(fresh, tmp_pa
     with pytest.raises(UserError, match="nowhere.yaml"):
         future.result(10)
     assert "nowhere.yaml" in fresh.error and fresh.controller.session is before
-    data = panel(fresh, "Data")
-    wait_for(lambda: "nowhere.yaml" in data.error.content, what="the error in the Data panel")
+    banner = panel(fresh, "Error")
+    wait_for(lambda: "nowhere.yaml" in banner.text.content and banner.text.visible, what="the error banner")
 
     only_odometry = tmp_path / "odom_only.mcap"
     with Ros2McapWriter(only_odometry) as writer:
@@ -212,8 +212,9 @@ def test_bad_input_shows_in_the_page_and_the_session_keeps_running(fresh, tmp_pa
     with pytest.raises(UserError, match="LaserScan"):
         fresh.open(fresh.source.with_paths(log_path=str(only_odometry))).result(10)
     assert "LaserScan" in fresh.error and fresh.controller.session is before
-    fresh.open(fresh.source).result(30)  # a corrected path opens again
-    assert fresh.controller.session is not before
+    fresh.open(fresh.source).result(30)  # a corrected path opens again, and the banner goes
+    assert fresh.controller.session is not before and fresh.error == ""
+    wait_for(lambda: not banner.text.visible, what="the banner to hide")
 
 
 def test_hiding_a_layer_hides_its_scene_nodes(fresh):
@@ -241,3 +242,45 @@ def test_a_4000_by_4000_map_is_drawn_as_a_downsampled_texture_of_the_same_size(s
     assert layer.texture_shape == (2000, 2000)
     assert (image.render_width, image.render_height) == (200.0, 200.0)
     np.testing.assert_allclose(image.position, [0.0, 0.0, -0.002])
+
+
+def test_rerun_from_start_takes_the_seed_and_the_panel_parameters_as_the_base(fresh):
+    controls = panel(fresh, "Tuning").controls
+    controls["max_particles"].value = 1000
+    fresh.rerun_from_start(7).result(10)
+    seed, time_, start, events, base = fresh.controller.call(
+        lambda s: (s.seed, s.time, s.start, list(s.events), s.params)
+    )
+    assert seed == 7 and time_ == start and base.max_particles == 1000
+    assert [e.kind for e in events] == []  # the slider's parameter event became the base, not a later event
+    assert "seed 7" in fresh.tuning_status
+
+
+def test_rerun_from_here_replaces_later_parameter_changes(fresh):
+    controls = panel(fresh, "Tuning").controls
+    now = fresh.controller.call(lambda s: s.time)
+    controls["z_hit"].value = 0.6
+    fresh.rerun_from_here().result(10)
+    events = fresh.controller.call(lambda s: [(e.stamp, e.kind, e.payload.z_hit) for e in s.events])
+    assert events[-1] == (now, "params", 0.6)
+
+
+def test_an_uploaded_nav2_file_sets_the_controls(fresh):
+    nav2 = b"amcl:\n  ros__parameters:\n    use_sim_time: true\n    alpha1: 0.4\n    max_particles: 3000\n"
+    fresh.load_params_bytes("robot_nav2.yaml", nav2)
+    controls = panel(fresh, "Tuning").controls
+    assert fresh.params.rot_noise_from_rot == 0.4 and controls["max_particles"].value == 3000
+    fresh.load_params_bytes("typo.yaml", b"amcl:\n  ros__parameters:\n    alpha9: 1.0\n")
+    assert "typo.yaml" in fresh.error and "alpha9" in fresh.error and fresh.params.rot_noise_from_rot == 0.4
+
+
+def test_loop_starts_the_log_again_at_its_end(fresh):
+    end = fresh.controller.call(lambda s: s.end)
+    fresh.controller.call(lambda s: s.seek(end - 0.5))
+    fresh.controller.loop = True
+    fresh.controller.speed = math.inf
+    fresh.controller.playing = True
+    wait_for(lambda: fresh.controller.call(lambda s: s.time) < end - 1.0, what="the replay to wrap around")
+    fresh.controller.playing = False
+    fresh.controller.loop = False
+    fresh.controller.speed = 1.0

@@ -89,10 +89,11 @@ class StaticGridLayer(Layer):
         if self._grid is self._drawn_for or (self.lazy and not self.visible):
             return
         self._drawn_for = self._grid
-        for name in list(self._handles):
-            self._drop(name)
-        if self._grid is not None:
-            self.draw(self._grid)
+        if self._grid is None:
+            for name in list(self._handles):
+                self._drop(name)
+        else:
+            self.draw(self._grid)  # the new nodes replace the old ones of the same names
 
     def draw(self, grid: Any) -> None:
         raise NotImplementedError

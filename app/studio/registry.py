@@ -12,7 +12,7 @@ from app.studio.layers import LikelihoodFieldLayer, MapLayer, MetricGridLayer
 from app.studio.replay_panel import ReplayPanel
 from app.studio.robot_layers import EstimateLayer, ParticleLayer, ScanLayer, SeedLayer, TrajectoryLayer
 from app.studio.seed_tool import InitialPosePanel
-from app.studio.source_panel import SourcePanel
+from app.studio.source_panel import ErrorBanner, SourcePanel
 from app.studio.tuning_panel import TuningPanel
 
 # Drawn in this order every frame (static layers skip work when their input did not change).
@@ -29,6 +29,7 @@ LAYERS = (
 
 # Folders in the side panel, top to bottom (the Layers folder, built from LAYERS, comes last).
 PANELS = (
+    ErrorBanner,
     ReplayPanel,
     InitialPosePanel,
     DiagnosticsPanel,

@@ -1,13 +1,30 @@
-"""What is open: map, log, backend and parameter file as editable paths, plus the last error, readable.
+"""What is open: map, log, backend and parameter file as editable paths; and the error banner.
 
 Bad input (a wrong map, a log without scans, odometry missing) raises a UserError while opening; the
-message appears here and as a notification, the previous session (if any) keeps running, and the user
-can correct a path and press Open again.
+message appears in the banner at the top of the panel and as a notification, the previous session (if
+any) keeps running, and the user can correct a path under Data and press Open again.
 """
 
 from __future__ import annotations
 
 from app.studio.panel import Panel, user_callback
+
+
+class ErrorBanner(Panel):
+    """The last user error, above everything else, until dismissed or a data set opens."""
+
+    title = "Error"
+
+    def __init__(self, studio) -> None:
+        super().__init__(studio)
+        self.text = self.gui.add_markdown("", visible=False)
+        self.dismiss = self.gui.add_button("Dismiss", color="red", visible=False)
+        self.dismiss.on_click(user_callback(lambda _e: studio.clear_error()))
+
+    def update(self, frame) -> None:
+        message = frame.error
+        self.text.content = f"<span style='color:#c00'>**Error:** {message}</span>" if message else ""
+        self.text.visible = self.dismiss.visible = bool(message)
 
 
 class SourcePanel(Panel):
@@ -18,7 +35,6 @@ class SourcePanel(Panel):
         gui = self.gui
         source = studio.source
         with gui.add_folder(self.title, expand_by_default=False):
-            self.error = gui.add_markdown("")
             self.map = gui.add_text("Map", source.map_path or "", hint="Nav2 map.yaml; empty: the log's /map topic")
             self.log = gui.add_text(
                 "Log", source.log_path or "", hint="ROS 2 .mcap, rosbag2 folder, .db3 or ROS 1 .bag"
@@ -42,6 +58,4 @@ class SourcePanel(Panel):
         )
 
     def update(self, frame) -> None:
-        message = frame.error
-        self.error.content = f"<span style='color:#c00'>**Error:** {message}</span>" if message else ""
         self.summary.content = self.studio.summary

@@ -180,6 +180,11 @@ class Studio:
         self.notify("prism_loc", message, color="red")
         self.controller.request_frame()
 
+    def clear_error(self) -> None:
+        with self.lock:
+            self.error = ""
+        self.controller.request_frame()
+
     def notify(self, title: str, body: str, color: str | None = None) -> None:
         """A toast in every connected browser (viser's notifications are per client)."""
         for client in self.server.get_clients().values():
