@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.special import logsumexp
 
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.errors import UserError
@@ -176,7 +175,8 @@ class Laser2dLocalizer:
         if not first:
             f.particles = self._motion.sample(f.particles, f.pf_odom_pose, odom_pose, self.rng)
         log_w = np.log(f.weights) + self._sensor.log_likelihood(compose(f.particles, laser_pose), beams, f.converged)
-        total = logsumexp(log_w)
+        peak = log_w.max()
+        total = peak + np.log(np.sum(np.exp(log_w - peak))) if np.isfinite(peak) else peak  # log sum w_i p_i
         if np.isfinite(total):
             # nav2 averages the unnormalised weights w_i * p_i over the particles (pf_update_sensor).
             f.recovery.update(float(np.exp(total - np.log(len(log_w)))), p.recovery_alpha_slow, p.recovery_alpha_fast)
