@@ -153,6 +153,12 @@ class Laser2dLocalizer:
             c["tf_failures"] += 1
             f.level, f.message = "WARN", f"scan at {scan.stamp:.3f} s skipped: {exc}"
             return None
+        first = f.pf_odom_pose is None
+        if not (first or f.force_update) and not moved_enough(
+            f.pf_odom_pose, odom_pose, p.update_min_d, p.update_min_a
+        ):
+            c["gated_scans"] += 1
+            return None
         beams = select_beams(scan, p.max_beams, p.laser_min_range, p.laser_max_range, p.laser_model_type == "beam")
         if mirrored:  # an upside-down laser sweeps the other way (nav2 turns angle_min / increment into the base)
             beams.bearings = -beams.bearings
@@ -160,12 +166,6 @@ class Laser2dLocalizer:
             velocity = base_velocity(self.tf, p.odom_frame_id, base, scan.stamp, p.transform_tolerance)
             if velocity is not None:
                 beams = deskew_beams(beams, laser_pose, velocity, scan.time_increment)
-        first = f.pf_odom_pose is None
-        if not (first or f.force_update) and not moved_enough(
-            f.pf_odom_pose, odom_pose, p.update_min_d, p.update_min_a
-        ):
-            c["gated_scans"] += 1
-            return None
         if len(beams.ranges) < 2:
             c["empty_scans"] += 1
             f.level, f.message = "WARN", f"scan at {scan.stamp:.3f} s has {len(beams.ranges)} valid returns: no update"
