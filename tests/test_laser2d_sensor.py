@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from prism_loc.geometry import compose
 from prism_loc.laser2d.beam_model import BeamModel, RayCaster
 from prism_loc.laser2d.deskew import deskew_beams
 from prism_loc.laser2d.likelihood_field import LikelihoodFieldModel, LikelihoodFieldProbModel, obstacle_distance
@@ -154,3 +155,12 @@ def test_deskew_moves_each_beam_to_the_pose_at_the_stamp():
     back = ScanBeams(np.array([2.0]), np.array([0.0]), 10.0, 0.0, 1, 0, indices=np.array([100]))
     moved = deskew_beams(back, np.array([0.2, 0.0, np.pi]), np.array([1.0, 0.0, 0.0]), 0.001)
     np.testing.assert_allclose([moved.ranges[0], moved.bearings[0]], [1.9, 0.0], atol=1e-12)
+
+
+def test_a_map_origin_with_yaw_gives_the_same_likelihoods():
+    # The 5 x 5 map placed at (10, -3) turned by 90 degrees: poses expressed in the map frame through that origin.
+    grid = five_by_five()
+    origin = np.array([10.0, -3.0, np.pi / 2])
+    turned = OccupancyGrid(grid.data, grid.resolution, origin)
+    model = LikelihoodFieldModel(turned, z_hit=0.5, z_rand=0.5, sigma_hit=1.0, max_dist=2.0)
+    np.testing.assert_allclose(model.log_likelihood(compose(origin, POSES), GOLDEN), [0.193690] * 2, atol=2e-6)
