@@ -164,3 +164,37 @@ def test_a_map_origin_with_yaw_gives_the_same_likelihoods():
     turned = OccupancyGrid(grid.data, grid.resolution, origin)
     model = LikelihoodFieldModel(turned, z_hit=0.5, z_rand=0.5, sigma_hit=1.0, max_dist=2.0)
     np.testing.assert_allclose(model.log_likelihood(compose(origin, POSES), GOLDEN), [0.193690] * 2, atol=2e-6)
+
+
+def _nav2_reference(grid, distance, max_dist, poses, ranges, bearings, range_max, combine):
+    """nav2's per-particle, per-beam loop (likelihood_field_model.cpp), written out in plain Python."""
+    out = []
+    for x, y, yaw in poses:
+        p = 1.0 if combine == "cubes" else 0.0
+        for r, b in zip(ranges, bearings, strict=True):
+            hx, hy = x + r * math.cos(yaw + b), y + r * math.sin(yaw + b)
+            col = math.floor((hx - grid.origin[0]) / grid.resolution)
+            row = math.floor((hy - grid.origin[1]) / grid.resolution)
+            on_map = 0 <= row < grid.height and 0 <= col < grid.width
+            z = distance[row, col] if on_map else max_dist
+            pz = 0.5 * math.exp(-(z * z) / (2 * 0.2**2)) + 0.5 / range_max
+            p = p + pz**3 if combine == "cubes" else p + math.log(pz)
+        out.append(math.log(p) if combine == "cubes" else p)
+    return np.array(out)
+
+
+def test_vectorised_models_agree_with_nav2_s_loop_on_a_random_map():
+    rng = np.random.default_rng(7)
+    data = np.where(rng.random((30, 40)) < 0.08, 100, 0).astype(np.int8)
+    grid = OccupancyGrid(data, 0.1, np.array([-1.0, 2.0, 0.0]))
+    # Poses over the map and a margin around it, so some endpoints fall off the map.
+    poses = np.column_stack([rng.uniform(-1.5, 3.5, 200), rng.uniform(1.5, 5.5, 200), rng.uniform(-np.pi, np.pi, 200)])
+    scan = beams(rng.uniform(0.1, 3.0, 30), np.linspace(-np.pi, np.pi, 30, endpoint=False), range_max=8.0)
+    distance = obstacle_distance(grid, 1.0).astype(np.float64)
+    for model, combine in [
+        (LikelihoodFieldModel(grid, 0.5, 0.5, 0.2, 1.0), "cubes"),
+        (LikelihoodFieldProbModel(grid, 0.5, 0.5, 0.2, 1.0), "logs"),
+    ]:
+        expected = _nav2_reference(grid, distance, 1.0, poses, scan.ranges, scan.bearings, 8.0, combine)
+        # float32 tables and coordinates: 1e-6 relative per beam.
+        np.testing.assert_allclose(model.log_likelihood(poses, scan), expected, rtol=1e-5, atol=1e-5)
