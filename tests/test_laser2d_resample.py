@@ -136,3 +136,18 @@ def test_effective_sample_size():
     assert effective_sample_size(np.full(50, 0.02)) == pytest.approx(50.0)
     assert effective_sample_size(np.array([0.5, 0.5, 0.0, 0.0])) == pytest.approx(2.0)
     assert effective_sample_size(np.array([1.0, 0.0])) == pytest.approx(1.0)
+
+
+def test_kld_count_agrees_with_nav2_s_sample_by_sample_loop():
+    # pf_update_resample: insert one sample at a time, stop once count > pf_resample_limit(leaf count).
+    rng = np.random.default_rng(11)
+    poses = np.column_stack([rng.normal(0, 1.5, 5000), rng.normal(0, 1.5, 5000), rng.uniform(-np.pi, np.pi, 5000)])
+    keys = encode_bins(bin_coordinates(poses))
+    for err, z, lo, hi in [(0.05, 0.99, 100, 5000), (0.01, 2.326, 500, 5000), (0.2, 0.99, 10, 300)]:
+        seen, count = set(), 0
+        for key in keys[:hi]:
+            seen.add(int(key))
+            count += 1
+            if count > kld_sample_limit(len(seen), err, z, lo, hi):
+                break
+        assert kld_sample_count(keys[:hi], err, z, lo, hi) == count
