@@ -141,8 +141,9 @@ def test_effective_sample_size():
 def test_kld_count_agrees_with_nav2_s_sample_by_sample_loop():
     # pf_update_resample: insert one sample at a time, stop once count > pf_resample_limit(leaf count).
     rng = np.random.default_rng(11)
-    poses = np.column_stack([rng.normal(0, 1.5, 5000), rng.normal(0, 1.5, 5000), rng.uniform(-np.pi, np.pi, 5000)])
+    poses = np.column_stack([rng.normal(0, 0.4, 5000), rng.normal(0, 0.4, 5000), rng.normal(0, 0.2, 5000)])
     keys = encode_bins(bin_coordinates(poses))
+    # The cases stop at 1439, at the cap 5000 and at 162 samples.
     for err, z, lo, hi in [(0.05, 0.99, 100, 5000), (0.01, 2.326, 500, 5000), (0.2, 0.99, 10, 300)]:
         seen, count = set(), 0
         for key in keys[:hi]:
