@@ -10,7 +10,9 @@ from __future__ import annotations
 import socket
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -75,22 +77,24 @@ def served(tmp_path_factory):
     server.stop()
 
 
-@pytest.fixture
-def page(chromium, served):
-    server, studio, url, _ = served
+@dataclass
+class Viewer:
+    page: Any  # playwright Page
+    client: Any  # its viser ClientHandle (camera control)
+
+
+@pytest.fixture(scope="module")
+def viewer(chromium, served):
+    """One page for the module (a page load costs seconds of software WebGL on 2 cores)."""
+    server, _, url, _ = served
     before = set(server.get_clients())
     page = chromium.new_page(viewport=VIEWPORT)
     page.goto(url)
-    wait_until(lambda: set(server.get_clients()) - before, what="the page to connect")
+    new = wait_until(lambda: set(server.get_clients()) - before, what="the page to connect")
     page.wait_for_selector("canvas", timeout=30000)
     page.wait_for_timeout(2500)  # the scene and GUI arrive over the websocket
-    yield page
+    yield Viewer(page, server.get_clients()[max(new)])
     page.close()
-
-
-def client_of(server, known: set[int]):
-    """The client handle of the page that connected after `known`."""
-    return server.get_clients()[max(set(server.get_clients()) - known)]
 
 
 def canvas_pixels(page, path: Path) -> np.ndarray:

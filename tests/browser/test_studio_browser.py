@@ -13,7 +13,7 @@ import re
 
 import numpy as np
 import pytest
-from conftest import canvas_pixels, client_of, wait_until
+from conftest import canvas_pixels, wait_until
 
 from prism_loc.session import Session
 
@@ -50,11 +50,10 @@ def near(image: np.ndarray, rgb, tolerance: int = 12) -> float:
     return float(np.mean(np.all(np.abs(image.astype(int) - np.asarray(rgb)) <= tolerance, axis=-1)))
 
 
-def test_the_page_renders_the_map_and_the_particles(page, served, tmp_path):
-    server, studio, _, world = served
+def test_the_page_renders_the_map_and_the_particles(viewer, served, tmp_path):
+    _, studio, _, world = served
+    page, client = viewer.page, viewer.client
     studio.controller.call(lambda s: s.seek(s.start + 3.0))
-    known = set(server.get_clients()) - {max(server.get_clients())}
-    client = client_of(server, known)
     width, height = world.grid.extent
     centre = world.grid.origin[:2] + [width / 2, height / 2]
     look_at(client, centre, height=1.1 * max(width, height), south=0.2 * height)
@@ -85,8 +84,9 @@ def clock_text(page) -> str:
     return page.get_by_text(re.compile(r"\d:\d\d\.\d / 0:20\.\d")).first.inner_text()
 
 
-def test_play_advances_time_and_every_browser_sees_the_same(page, chromium, served):
+def test_play_advances_time_and_every_browser_sees_the_same(viewer, chromium, served):
     _, studio, url, _ = served
+    page = viewer.page
     studio.controller.call(lambda s: s.seek(s.start))
     second = chromium.new_context(viewport={"width": 1280, "height": 800}).new_page()  # another browser
     second.goto(url)
@@ -107,8 +107,9 @@ def test_play_advances_time_and_every_browser_sees_the_same(page, chromium, serv
     second.context.close()
 
 
-def test_a_slider_edit_in_the_page_reaches_the_estimator(page, served):
+def test_a_slider_edit_in_the_page_reaches_the_estimator(viewer, served):
     _, studio, _, _ = served
+    page = viewer.page
     studio.controller.call(lambda s: s.seek(s.start + 1.0))
     page.get_by_text("Tuning", exact=True).click()
     page.get_by_text("Sensor", exact=True).click()
@@ -121,10 +122,10 @@ def test_a_slider_edit_in_the_page_reaches_the_estimator(page, served):
     studio.set_all_params(type(studio.params)())
 
 
-def test_click_to_seed_reseeds_the_filter_where_the_user_clicked(page, served):
-    server, studio, _, world = served
+def test_click_to_seed_reseeds_the_filter_where_the_user_clicked(viewer, served):
+    _, studio, _, world = served
+    page, client = viewer.page, viewer.client
     studio.controller.call(lambda s: s.seek(s.start + 2.0))
-    client = client_of(server, set(server.get_clients()) - {max(server.get_clients())})
     target = world.truth_pose[len(world.truth_pose) // 2, :2]  # a free place on the drive
     look_at(client, target, height=12.0, south=4.0)
     page.wait_for_timeout(1500)
@@ -146,8 +147,9 @@ def test_click_to_seed_reseeds_the_filter_where_the_user_clicked(page, served):
     assert "seeded at" in panel(studio, "Initial pose").status.content
 
 
-def test_seek_back_then_forward_in_the_page_equals_an_uninterrupted_replay(page, served):
+def test_seek_back_then_forward_in_the_page_equals_an_uninterrupted_replay(viewer, served):
     _, studio, _, world = served
+    page = viewer.page
     studio.open(studio.source).result(60)  # no events from the tests before
     timeline = number_input(page, panel(studio, "Replay").timeline)
     start = studio.controller.call(lambda s: s.start)
