@@ -23,6 +23,8 @@ class ErrorBanner(Panel):
 
     def update(self, frame) -> None:
         message = frame.error
+        if message and frame.grid is None:
+            message += " · correct the paths under **Data** and press Open"
         self.text.content = f"<span style='color:#c00'>**Error:** {message}</span>" if message else ""
         self.text.visible = self.dismiss.visible = bool(message)
 

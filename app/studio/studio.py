@@ -207,6 +207,8 @@ class Studio:
 
     def _guarded(self, fn: Any) -> Any:
         try:
+            if self.params is None:
+                raise UserError("no data set is open: open a map and a log under Data first")
             return fn()
         except UserError as exc:
             self.show_error(str(exc))
