@@ -39,7 +39,7 @@ class ReplayPanel(Panel):
         gui = self.gui
         with gui.add_folder(self.title):
             self.clock = gui.add_markdown("**t** 0:00.0 / 0:00.0")
-            self.play = gui.add_button("Play", icon="player-play", hint="Start or pause the replay (space)")
+            self.play = gui.add_button("Play", icon="player-play", hint="Start or pause the replay")
             self.step = gui.add_button("Step one scan", icon="player-track-next", hint="Replay up to the next scan")
             self.speed = gui.add_dropdown(
                 "Speed", (*SPEEDS, MAX_SPEED_LABEL), initial_value="1x", hint="Replay speed, x real time"

@@ -7,17 +7,15 @@ small on 2 cores.
 
 from __future__ import annotations
 
-import socket
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: sim_fixtures
+from browser_helpers import free_port, wait_until  # noqa: E402
 from sim_fixtures import make_sim_world  # noqa: E402
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -32,23 +30,6 @@ CHROMIUM_ARGS = [
     "--enable-unsafe-swiftshader",
 ]
 VIEWPORT = {"width": 1280, "height": 800}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_until(predicate, timeout: float = 30.0, what: str = "condition"):
-    """Poll the server side (the page is polled with page.wait_for_timeout in the tests)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture(scope="session")
@@ -95,13 +76,3 @@ def viewer(chromium, served):
     page.wait_for_timeout(2500)  # the scene and GUI arrive over the websocket
     yield Viewer(page, server.get_clients()[max(new)])
     page.close()
-
-
-def canvas_pixels(page, path: Path) -> np.ndarray:
-    """Screenshot (saved to `path` for a human to look at) as an (H, W, 3) array of the 3D view."""
-    from PIL import Image
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(path))
-    image = np.asarray(Image.open(path).convert("RGB"))
-    return image[:, : int(0.68 * image.shape[1])]  # left of the control panel

@@ -13,7 +13,7 @@ import re
 
 import numpy as np
 import pytest
-from conftest import canvas_pixels, wait_until
+from browser_helpers import canvas_pixels, wait_until
 
 from prism_loc.session import Session
 
