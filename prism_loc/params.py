@@ -44,10 +44,16 @@ class ParamInfo:
     choices: tuple[str, ...] | None = None
     # Other spellings accepted for a choice, e.g. nav2's plugin names: {"nav2_amcl::OmniMotionModel": "omnidirectional"}.
     choice_aliases: Mapping[str, str] | None = None
+    # nav2's default where ours differs on purpose (the doc says why); None: same as `default` (or no nav2 name).
+    nav2_default: Any = None
 
     @property
     def names(self) -> tuple[str, ...]:
         return (self.name,) if self.nav2 is None else (self.name, self.nav2)
+
+    @property
+    def differs_from_nav2(self) -> bool:
+        return self.nav2_default is not None and self.nav2_default != self.default
 
 
 def param(
@@ -62,8 +68,15 @@ def param(
     nav2: str | None = None,
     choices: tuple[str, ...] | None = None,
     choice_aliases: Mapping[str, str] | None = None,
+    nav2_default: Any = None,
 ) -> Any:
-    """A dataclass field carrying its `ParamInfo` (the name is filled in by `spec`)."""
+    """A dataclass field carrying its `ParamInfo` (the name is filled in by `spec`).
+
+    `nav2_default` is given only where our default deliberately differs from nav2's; `nav2_defaults()`
+    builds the configuration a nav2_amcl user would get.
+    """
+    if nav2_default is not None and nav2 is None:
+        raise TypeError("nav2_default needs the nav2 name")
     if choices is not None:
         kind = "choice"
     elif isinstance(default, bool):
@@ -90,6 +103,7 @@ def param(
         nav2=nav2,
         choices=choices,
         choice_aliases=choice_aliases,
+        nav2_default=nav2_default,
     )
     return field(default=default, metadata={_META_KEY: info})
 
@@ -104,6 +118,11 @@ def spec(params_type: type | Any) -> tuple[ParamInfo, ...]:
             raise TypeError(f"{cls.__name__}.{f.name} is not declared with param()")
         infos.append(ParamInfo(name=f.name, **meta))
     return tuple(infos)
+
+
+def nav2_defaults(params_type: type) -> Any:
+    """An instance with nav2's default wherever ours differs: nav2_amcl's behaviour, for comparison."""
+    return params_type(**{info.name: info.nav2_default for info in spec(params_type) if info.differs_from_nav2})
 
 
 def _alias_table(params_type: type) -> dict[str, ParamInfo]:

@@ -209,3 +209,31 @@ def test_replace_validates_and_keeps_the_rest():
     assert changed == Toy(particles=900)
     with pytest.raises(UserError, match=r"^gui: particles: 1 is outside"):
         P.replace(Toy(), source="gui", particles=1)
+
+
+@dataclass(frozen=True)
+class Tuned:
+    """One parameter whose default departs from nav2's on purpose, one that keeps nav2's."""
+
+    model: str = P.param(
+        "prob", doc="model", group="sensor", nav2="laser_model_type", choices=("prob", "cubes"), nav2_default="cubes"
+    )
+    beams: int = P.param(60, doc="beams", group="sensor", low=1, high=720, step=1, nav2="max_beams")
+
+
+def test_nav2_defaults_restore_nav2_where_ours_differ():
+    infos = {i.name: i for i in P.spec(Tuned)}
+    assert infos["model"].differs_from_nav2 and not infos["beams"].differs_from_nav2
+    assert P.nav2_defaults(Tuned) == Tuned(model="cubes", beams=60)
+    with pytest.raises(TypeError, match="nav2_default needs the nav2 name"):
+        P.param(1, doc="d", group="g", low=0, high=2, step=1, nav2_default=2)
+
+
+def test_laser2d_departs_from_nav2_defaults_only_where_documented():
+    from prism_loc.laser2d.params import Laser2dParams
+
+    # The one deliberate departure: nav2's sum-of-cubes likelihood_field tracks the sample drive at 0.07 m mean
+    # error, likelihood_field_prob at 0.02 m (README, "Differences from nav2_amcl"). Any other is a bug.
+    departures = {i.name: (i.default, i.nav2_default) for i in P.spec(Laser2dParams) if i.differs_from_nav2}
+    assert departures == {"laser_model_type": ("likelihood_field_prob", "likelihood_field")}
+    assert P.nav2_defaults(Laser2dParams).laser_model_type == "likelihood_field"

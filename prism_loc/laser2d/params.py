@@ -104,11 +104,12 @@ class Laser2dParams(RelocalizationParams):
     # scan endpoints within 0.1 m of a wall against 67-97 %. A nav2 params file names its model and gets it.
     laser_model_type: str = P.param(
         "likelihood_field_prob",
-        doc="Laser model: likelihood_field_prob (sum of log pz, beam skipping; nav2's default is likelihood_field, "
-        "its sum of cubes), likelihood_field or beam (ray casting)",
+        doc="Laser model: likelihood_field_prob (sum of log pz, beam skipping), likelihood_field (nav2's default, "
+        "its sum of cubes: 0.07 m mean error on the sample drive against 0.02 m) or beam (ray casting)",
         group="sensor",
         nav2="laser_model_type",
         choices=LASER_MODELS,
+        nav2_default="likelihood_field",
     )
     laser_likelihood_max_dist: float = P.param(
         2.0,
