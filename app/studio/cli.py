@@ -15,7 +15,9 @@ def add_studio_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
     # dest differs from the headless commands' own --seed, which a subcommand would otherwise overwrite
-    parser.add_argument("--seed", dest="studio_seed", type=int, default=0, help="random seed of the filter (default 0)")
+    parser.add_argument(
+        "--seed", dest="studio_seed", metavar="N", type=int, default=0, help="random seed of the filter (default 0)"
+    )
 
 
 def run_studio(args: argparse.Namespace) -> int:

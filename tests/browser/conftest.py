@@ -45,15 +45,18 @@ def chromium():
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory):
-    """(server, studio, url) on a 20 s simulated drive, opened and paused at the start."""
-    from app.studio.server import start_studio
+    """(server, studio, url, source) on the bundled sample (else a 20 s simulated drive), paused at the start."""
+    from app.studio.server import SAMPLE_LOG, SAMPLE_MAP, start_studio
     from app.studio.studio import Source
 
-    world = make_sim_world(tmp_path_factory, duration=20.0)
-    source = Source(log_path=str(world.log_path), map_path=str(world.map_yaml))
+    if SAMPLE_LOG.exists() and SAMPLE_MAP.exists():
+        source = Source(log_path=str(SAMPLE_LOG), map_path=str(SAMPLE_MAP))
+    else:
+        world = make_sim_world(tmp_path_factory, duration=20.0)
+        source = Source(log_path=str(world.log_path), map_path=str(world.map_yaml))
     server, studio = start_studio("127.0.0.1", free_port(), None)
     studio.open(source).result(60)
-    yield server, studio, f"http://127.0.0.1:{server.get_port()}", world
+    yield server, studio, f"http://127.0.0.1:{server.get_port()}", source
     studio.close()
     server.stop()
 

@@ -1,4 +1,4 @@
-"""The studio in a real browser: the page renders the map and particles, play advances time in every
+"""The studio in a real browser, on the bundled sample: the page renders the map and particles, play advances time in every
 open page, a slider edit reaches the estimator, click-to-seed re-seeds the filter where the user clicked,
 and seeking back then forward gives the same estimate as an uninterrupted replay.
 
@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from browser_helpers import canvas_pixels, wait_until
 
+from app.studio.replay_panel import format_clock
 from prism_loc.session import Session
 
 pytestmark = pytest.mark.browser
@@ -51,11 +52,11 @@ def near(image: np.ndarray, rgb, tolerance: int = 12) -> float:
 
 
 def test_the_page_renders_the_map_and_the_particles(viewer, served, tmp_path):
-    _, studio, _, world = served
+    _, studio, _, _ = served
     page, client = viewer.page, viewer.client
-    studio.controller.call(lambda s: s.seek(s.start + 3.0))
-    width, height = world.grid.extent
-    centre = world.grid.origin[:2] + [width / 2, height / 2]
+    grid = studio.controller.call(lambda s: s.seek(s.start + 3.0) or s.grid)
+    width, height = grid.extent
+    centre = grid.origin[:2] + [width / 2, height / 2]
     look_at(client, centre, height=1.1 * max(width, height), south=0.2 * height)
     page.wait_for_timeout(2500)
     whole = canvas_pixels(page, tmp_path / "map.png")
@@ -81,7 +82,7 @@ def test_the_page_renders_the_map_and_the_particles(viewer, served, tmp_path):
 
 
 def clock_text(page) -> str:
-    return page.get_by_text(re.compile(r"\d:\d\d\.\d / 0:20\.\d")).first.inner_text()
+    return page.get_by_text(re.compile(r"\d:\d\d\.\d / \d:\d\d\.\d")).first.inner_text()
 
 
 def test_play_advances_time_and_every_browser_sees_the_same(viewer, chromium, served):
@@ -97,7 +98,8 @@ def test_play_advances_time_and_every_browser_sees_the_same(viewer, chromium, se
     elapsed = studio.controller.call(lambda s: s.time - s.start)
     assert elapsed > 0.5 and not studio.controller.playing
     # the paused clock, m:ss.s, in both pages (software WebGL on 2 cores can take a few seconds to catch up)
-    expected = f"t {int(elapsed // 60)}:{elapsed % 60:04.1f} / 0:20.0"
+    duration = studio.controller.call(lambda s: s.duration)
+    expected = f"t {format_clock(elapsed)} / {format_clock(duration)}"
     for _ in range(50):
         texts = [clock_text(p) for p in (page, second)]
         if all(t.startswith(expected) and "paused" in t for t in texts):
@@ -123,10 +125,11 @@ def test_a_slider_edit_in_the_page_reaches_the_estimator(viewer, served):
 
 
 def test_click_to_seed_reseeds_the_filter_where_the_user_clicked(viewer, served):
-    _, studio, _, world = served
+    _, studio, _, _ = served
     page, client = viewer.page, viewer.client
-    studio.controller.call(lambda s: s.seek(s.start + 2.0))
-    target = world.truth_pose[len(world.truth_pose) // 2, :2]  # a free place on the drive
+    # a free place: where the robot was (the reference, or else the estimate) 2 s in
+    path = studio.controller.call(lambda s: s.seek(s.start + 2.0) or s.reference_path())
+    target = path[-1, 1:3] if len(path) else studio.controller.call(lambda s: s.estimator.state().pose[:2])
     look_at(client, target, height=12.0, south=4.0)
     page.wait_for_timeout(1500)
     page.get_by_role("button", name="Set initial pose").click()
@@ -148,7 +151,7 @@ def test_click_to_seed_reseeds_the_filter_where_the_user_clicked(viewer, served)
 
 
 def test_seek_back_then_forward_in_the_page_equals_an_uninterrupted_replay(viewer, served):
-    _, studio, _, world = served
+    _, studio, _, source = served
     page = viewer.page
     studio.open(studio.source).result(60)  # no events from the tests before
     timeline = number_input(page, panel(studio, "Replay").timeline)
@@ -159,7 +162,7 @@ def test_seek_back_then_forward_in_the_page_equals_an_uninterrupted_replay(viewe
         wait_until(lambda o=offset: studio.controller.call(lambda s: s.time) == start + float(o), what=f"seek {offset}")
         page.wait_for_timeout(300)
     seeked = studio.controller.call(lambda s: s.estimator.state())
-    straight = Session(world.log_path, grid=world.grid)
+    straight = Session(source.log_path, grid=studio.controller.call(lambda s: s.grid))
     straight.run_until(start + 12.0)
     np.testing.assert_array_equal(seeked.particles, straight.estimator.state().particles)
     np.testing.assert_array_equal(seeked.pose, straight.estimator.state().pose)
