@@ -1,6 +1,6 @@
-"""The studio in a real browser, on the bundled sample: the page renders the map and particles, play advances time in every
-open page, a slider edit reaches the estimator, click-to-seed re-seeds the filter where the user clicked,
-and seeking back then forward gives the same estimate as an uninterrupted replay.
+"""The studio in a real browser, on the bundled sample: the page renders the map and particles, play
+advances time in every open page, a slider edit reaches the estimator, click-to-seed re-seeds the filter
+where the user clicked, and seeking back then forward gives the same estimate as an uninterrupted replay.
 
 Everything the browser does is checked through the server's state (the Session on the replay thread),
 and the screenshots are checked with pixel statistics; they are kept in pytest's tmp_path for a human.
