@@ -284,3 +284,13 @@ def test_loop_starts_the_log_again_at_its_end(fresh):
     fresh.controller.playing = False
     fresh.controller.loop = False
     fresh.controller.speed = 1.0
+
+
+def test_play_at_the_end_of_the_log_plays_it_again(fresh):
+    replay = panel(fresh, "Replay")
+    end = fresh.controller.call(lambda s: s.run_to_end() and s.end)
+    wait_for(lambda: getattr(fresh.renderer.last_frame, "done", False), what="a frame at the end")
+    replay._on_play(None)
+    assert fresh.controller.playing
+    wait_for(lambda: fresh.controller.call(lambda s: s.time) < end - 1.0, what="the replay to start over")
+    fresh.controller.playing = False

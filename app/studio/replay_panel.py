@@ -55,9 +55,14 @@ class ReplayPanel(Panel):
         self.loop.on_update(user_callback(self._on_loop))
         self.timeline.on_update(user_callback(self._on_timeline))
         self._start = 0.0
+        self._done = False
 
     def _on_play(self, _event) -> None:
-        self.studio.controller.playing = not self.studio.controller.playing
+        controller = self.studio.controller
+        if not controller.playing and self._done:
+            controller.seek(self._start)  # Play at the end of the log plays it again, as media players do
+            self._done = False
+        controller.playing = not controller.playing
 
     def _on_step(self, _event) -> None:
         self.studio.controller.playing = False
@@ -73,7 +78,7 @@ class ReplayPanel(Panel):
         self.studio.controller.seek(self._start + float(self.timeline.value))
 
     def update(self, frame: Frame) -> None:
-        self._start = frame.start
+        self._start, self._done = frame.start, frame.done
         length = max(frame.duration, TIMELINE_STEP_S)
         if self.timeline.max != length:
             self.timeline.max = float(math.ceil(length / TIMELINE_STEP_S) * TIMELINE_STEP_S)
