@@ -294,3 +294,29 @@ def test_play_at_the_end_of_the_log_plays_it_again(fresh):
     assert fresh.controller.playing
     wait_for(lambda: fresh.controller.call(lambda s: s.time) < end - 1.0, what="the replay to start over")
     fresh.controller.playing = False
+
+
+def test_a_slow_renderer_skips_frames_never_filter_updates(fresh, sim_world):  # noqa: F811
+    """Drawing takes 0.2 s here (a slow link): the replay still runs every update, the renderer drops frames."""
+    renderer = fresh.renderer
+    draw, skipped_before, submitted_before = renderer._draw, renderer.skipped, renderer.submitted
+
+    def slow_draw(frame):
+        time.sleep(0.2)
+        draw(frame)
+
+    renderer._draw = slow_draw
+    try:
+        fresh.controller.call(lambda s: s.seek(s.start + 2.0))
+        fresh.controller.speed = math.inf
+        fresh.controller.playing = True
+        wait_for(lambda: not fresh.controller.playing, what="the end of the log")
+    finally:
+        renderer._draw = draw
+        fresh.controller.speed = 1.0
+    updates = fresh.controller.call(lambda s: s.update_arrays().stamp.copy())
+    straight = Session(sim_world.log_path, grid=fresh.controller.call(lambda s: s.grid))
+    straight.run_to_end()
+    np.testing.assert_array_equal(updates, straight.update_arrays().stamp)
+    assert renderer.submitted - submitted_before >= 3, "the replay published frames while it ran"
+    assert renderer.skipped > skipped_before
