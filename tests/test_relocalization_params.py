@@ -13,8 +13,11 @@ from prism_loc.relocalization.params import RelocalizationParams
 
 def test_every_field_is_a_bbs_parameter_of_the_relocalization_group_with_a_valid_default():
     infos = P.spec(RelocalizationParams)
-    assert len(infos) == len(dataclasses.fields(RelocalizationParams)) == 22
-    assert all(i.name.startswith("bbs_") and i.group == "relocalization" and i.doc for i in infos)
+    assert len(infos) == len(dataclasses.fields(RelocalizationParams)) == 23
+    assert all(i.group == "relocalization" and i.doc for i in infos)
+    # The search's fields are prefixed; the one trigger is named for what it does.
+    assert [i.name for i in infos if not i.name.startswith("bbs_")] == ["global_localization_at_start"]
+    assert RelocalizationParams().global_localization_at_start is False
     P.validate(RelocalizationParams())
     assert RelocalizationParams().bbs_verify_min_translation == 0.3  # the brief's motion gate
     assert RelocalizationParams().bbs_verify_min_rotation == 0.3

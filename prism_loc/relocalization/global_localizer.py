@@ -25,6 +25,9 @@ from prism_loc.relocalization.params import RelocalizationParams
 from prism_loc.relocalization.verify import Hypotheses, HypothesisVerifier, moved_enough
 
 MIN_SEARCH_POINTS = 10  # fewer subsampled points cannot pin down x, y and yaw; such scans are skipped
+# The parameters the matcher's likelihood tables are built from: changing one rebuilds them (0.07 s for a
+# 30 m x 20 m map at 0.05 m, 0.8 s for 100 m x 100 m); the others are read at each search.
+TABLE_FIELDS = ("bbs_depth", "bbs_likelihood_std", "bbs_require_free")
 
 
 @dataclass
@@ -51,6 +54,13 @@ class GlobalLocalizer:
         self.matcher = BranchAndBoundMatcher(params, grid)
         self.verifier = HypothesisVerifier(self.matcher)
         self._s = _State()
+
+    def set_params(self, params: RelocalizationParams) -> None:
+        """New parameters from the next scan on; a running verification keeps its hypotheses and evidence."""
+        if any(getattr(params, name) != getattr(self.params, name) for name in TABLE_FIELDS):
+            self.matcher = BranchAndBoundMatcher(params, self.matcher.grid)
+            self.verifier = HypothesisVerifier(self.matcher)
+        self.params = self.matcher.params = self.verifier.params = params
 
     def start(self, stamp: float, prior: np.ndarray | None = None) -> None:
         """Forget everything and search again at the next scan.
@@ -148,6 +158,11 @@ class GlobalLocalizer:
         return self._s.committed_stamp
 
     @property
+    def started_stamp(self) -> float | None:
+        """The stamp given to the last `start()`; None before the first."""
+        return self._s.started
+
+    @property
     def search_time_s(self) -> float:
         return 0.0 if self._s.search is None else self._s.search.search_time_s
 
@@ -170,16 +185,22 @@ class GlobalLocalizer:
 
     def fill_state(self, state: EstimatorState) -> None:
         """Copy what the studio draws (candidates, scores, posteriors, status) into a backend's state."""
+        s, d, nan = self._s, state.diagnostics, float("nan")
         state.candidates = self.candidates
         state.candidate_scores = self.scores
         state.candidate_posteriors = self.posteriors
         state.relocalization = self.status
-        state.diagnostics["reloc_search_s"] = self.search_time_s
-        state.diagnostics["reloc_scans_used"] = float(self.scans_used)
-        state.diagnostics["reloc_scans_skipped"] = float(self.scans_skipped)
-        hypotheses = self._s.hypotheses
-        if hypotheses is not None and hypotheses.shifts:
-            state.diagnostics["reloc_rematch_shift_m"] = hypotheses.shifts[-1]
+        d["reloc_search_s"] = self.search_time_s
+        d["reloc_scans_used"] = float(self.scans_used)
+        d["reloc_scans_skipped"] = float(self.scans_skipped)
+        for reason, count in sorted(s.skipped.items()):
+            d[f"reloc_skipped: {reason}"] = float(count)
+        d["reloc_started_stamp"] = nan if s.started is None else s.started
+        d["reloc_committed_stamp"] = nan if s.committed_stamp is None else s.committed_stamp
+        # Which of `candidates` was committed (-1: none), so a reader needs no other accessor for its pose.
+        d["reloc_committed_index"] = -1.0 if s.committed_index is None else float(s.committed_index)
+        if s.hypotheses is not None and s.hypotheses.shifts:
+            d["reloc_rematch_shift_m"] = s.hypotheses.shifts[-1]
         if self.status == "ambiguous":
             state.level = "WARN"
             state.message = (

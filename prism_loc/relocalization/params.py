@@ -1,8 +1,9 @@
 """The tuning surface of global relocalization: branch-and-bound search and multi-scan verification.
 
-All fields are prefixed `bbs_` so a backend's parameter class can subclass `RelocalizationParams` and
-carry these next to its own fields without clashes (every field has a default, as dataclass
-inheritance requires). Defaults follow Hess et al. 2016 (Cartographer, sec. V: depth 7) where the
+The fields of the search are prefixed `bbs_` so a backend's parameter class can subclass
+`RelocalizationParams` and carry these next to its own fields without clashes (every field has a
+default, as dataclass inheritance requires); `global_localization_at_start` is the one trigger, for every
+backend that subclasses it. Defaults follow Hess et al. 2016 (Cartographer, sec. V: depth 7) where the
 paper gives a value; the rest are ours, with the reason beside them.
 """
 
@@ -18,6 +19,12 @@ _GROUP = "relocalization"
 
 @dataclass(frozen=True)
 class RelocalizationParams:
+    # --- when ---
+    global_localization_at_start: bool = param(
+        False,
+        doc="without an initial pose, localize globally from the first scan (an initial pose cancels it)",
+        group=_GROUP,
+    )
     # --- the search (branch and bound over x, y, yaw) ---
     bbs_window_linear: float = param(
         0.0,
