@@ -1,7 +1,7 @@
 """A replay session: one estimator driven over one log, with the user's actions on the same timeline.
 
 The timeline merges the log's messages (header-stamp order, `prism_loc.io.replay.Replay`) with the user's
-events (initial poses, parameter changes). An event at stamp s comes after every message with stamp <= s
+events (initial poses, parameter changes, global localization starts). An event at stamp s comes after every message with stamp <= s
 and before the first message with stamp > s, so any replay of the same log, events and seed reproduces
 the same estimates bit for bit.
 
@@ -50,7 +50,8 @@ REORDER_WINDOW = 0.5
 
 @dataclass
 class Event:
-    """A user action on the timeline: kind "initial_pose" (payload (pose (3,), covariance (3, 3))) or "params"."""
+    """A user action on the timeline: kind "initial_pose" (payload (pose (3,), covariance (3, 3))), "params"
+    (payload the parameters) or "global_localization" (payload None)."""
 
     stamp: float  # s
     kind: str
@@ -70,7 +71,7 @@ class Session:
     Topics are found by type unless named in `topics` (role -> topic; roles in `evaluation.topics.ROLES`);
     the map is `grid` or the log's first OccupancyGrid. Clock: `time`, `start`, `end`, `duration`,
     `progress`, `done`; `step()`, `run_until(t)`, `run_to_end()`, `seek(t)`. Events: `post_initial_pose`,
-    `set_params`, `rerun_from_here`, `restart`. Histories: `updates`, `update_arrays()`,
+    `start_global_localization`, `set_params`, `rerun_from_here`, `restart`. Histories: `updates`, `update_arrays()`,
     `odometry_path()`, `reference_path()` ((K, 4) t, x, y, yaw), `pose_at(t)`.
     """
 
@@ -194,6 +195,12 @@ class Session:
         if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(covariance))):
             raise UserError(f"initial pose: expected finite numbers, got pose {pose.tolist()}")
         return self._insert(Event(self.time if stamp is None else float(stamp), "initial_pose", (pose, covariance)))
+
+    def start_global_localization(self, stamp: float | None = None) -> Event:
+        """Find the robot on the map from the next scan after `stamp` (default now), with no prior pose."""
+        if not callable(getattr(self._estimator, "start_global_localization", None)):
+            raise UserError(f"backend {self.backend}: has no global localization")
+        return self._insert(Event(self.time if stamp is None else float(stamp), "global_localization", None))
 
     def set_params(self, params: Any, stamp: float | None = None) -> Event:
         validate(params, source="params")
@@ -341,6 +348,8 @@ class Session:
         elif event.kind == "params":
             self._estimator.set_params(event.payload)
             self._params_now = event.payload
+        elif event.kind == "global_localization":
+            self._estimator.start_global_localization(event.stamp)
         else:
             raise ValueError(f"unknown event kind {event.kind!r}")
 

@@ -227,9 +227,9 @@ def test_seed_from_hypotheses_splits_the_particles():
     assert len(particles) == 300 and near_first.sum() == 150
 
 
-def test_global_localization_spreads_particles_over_free_space():
+def test_uniform_global_localization_spreads_particles_over_free_space():
     loc, _ = started()
-    loc.start_global_localization()
+    loc.start_global_localization(uniform=True)
     particles = loc.state().particles
     rc = loc.grid.world_to_cell(particles[:, :2])
     assert loc.grid.free[rc[:, 0], rc[:, 1]].all()
@@ -283,7 +283,7 @@ def test_prism_loc_does_not_import_the_web_layer():
 
 def test_freespace_downsampling_draws_from_every_other_cell():
     loc, _ = started(freespace_downsampling=True)
-    loc.start_global_localization()
+    loc.start_global_localization(uniform=True)
     rc = loc.grid.world_to_cell(loc.state().particles[:, :2])
     # Within a cell anywhere, but only cells with even row and column (nav2 steps the free-space loop by 2).
     assert np.all(rc % 2 == 0)

@@ -5,6 +5,8 @@ One scan update, as beluga composes it (beluga/algorithm/amcl_core.hpp):
   -> resample every resample_interval updates (low-variance + KLD + random injection) -> estimate (heaviest
   cluster) -> map -> odom = estimate (-) odom pose.
 The first scan after an initial pose always updates, without motion, as nav2 does (its pf_init_ flag).
+Without an initial pose, global relocalization (relocalize.py) takes the scans until it commits to a pose;
+the filter is then seeded there and tracks from that scan on.
 """
 
 from __future__ import annotations
@@ -25,8 +27,9 @@ from prism_loc.laser2d.models import make_sensor_model
 from prism_loc.laser2d.motion import make_motion_model
 from prism_loc.laser2d.params import SENSOR_FIELDS, Laser2dParams
 from prism_loc.laser2d.policies import AugmentedRecovery, EveryN, FreeSpaceSampler, moved_enough
+from prism_loc.laser2d.relocalize import LaserRelocalization
 from prism_loc.laser2d.resample import effective_sample_size, kld_resample
-from prism_loc.laser2d.scan import select_beams
+from prism_loc.laser2d.scan import ScanBeams, select_beams
 from prism_loc.laser2d.seeding import gaussian_particles, planar_covariance
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
@@ -77,13 +80,12 @@ class Laser2dLocalizer:
         self._free_space = FreeSpaceSampler(grid, params.freespace_downsampling)
         self._motion = make_motion_model(params)
         self._sensor = make_sensor_model(params, grid)
+        self._reloc = LaserRelocalization(params, grid)
         self._f = _Filter()
         self._reset_counters()
         if params.set_initial_pose:
-            cov = np.diag([params.initial_std_x**2, params.initial_std_y**2, params.initial_std_yaw**2])
-            self.set_initial_pose(
-                None, np.array([params.initial_pose_x, params.initial_pose_y, params.initial_pose_yaw]), cov
-            )
+            pose = np.array([params.initial_pose_x, params.initial_pose_y, params.initial_pose_yaw])
+            self.set_initial_pose(None, pose, self._initial_covariance())
 
     # -- inputs -------------------------------------------------------------------------------------------
 
@@ -96,19 +98,23 @@ class Laser2dLocalizer:
         if params.freespace_downsampling != self.params.freespace_downsampling:
             self._free_space = FreeSpaceSampler(self.grid, params.freespace_downsampling)
         self._motion = make_motion_model(params)
+        self._reloc.set_params(params)
         self.params = params
 
     def set_initial_pose(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray) -> None:
-        """Re-seed max_particles from N(pose, covariance) (nav2 handleInitialPose + pf_init); the next scan updates."""
-        pose = np.asarray(pose, dtype=float).reshape(3)
-        particles = gaussian_particles(pose, planar_covariance(covariance), self.params.max_particles, self.rng)
-        self._reinitialise(particles, stamp, "initial pose")
+        """Re-seed max_particles from N(pose, covariance) (nav2 handleInitialPose + pf_init); the next scan updates.
+
+        A running global relocalization is cancelled: the user's pose wins.
+        """
+        self._reloc.cancel()
+        self._seed(stamp, pose, covariance, "initial pose")
 
     def seed_from_hypotheses(self, poses: np.ndarray, covariance: np.ndarray, stamp: float | None = None) -> None:
         """Re-seed max_particles split evenly over K hypotheses (K, 3), each N(pose_k, covariance (3,3) or (K,3,3)).
 
-        The hook for global relocalization: a matcher's candidates become the particle cloud.
+        Like an initial pose, it cancels a running global relocalization.
         """
+        self._reloc.cancel()
         poses = np.atleast_2d(np.asarray(poses, dtype=float))
         covs = np.asarray(covariance, dtype=float)
         covs = np.broadcast_to(covs, (len(poses), 3, 3)) if covs.ndim == 2 else covs
@@ -118,9 +124,18 @@ class Laser2dLocalizer:
         )
         self._reinitialise(particles, stamp, f"seeded from {len(poses)} hypotheses")
 
-    def start_global_localization(self, stamp: float | None = None) -> None:
-        """Particles uniform over the free space (nav2's global_localization service, pf_init_model)."""
-        self._reinitialise(self._free_space(self.params.max_particles, self.rng), stamp, "global localization")
+    def start_global_localization(self, stamp: float | None = None, uniform: bool = False) -> None:
+        """Find the robot on the whole map from the next scan on (branch-and-bound search, then verification).
+
+        The filter stops until the search commits (see relocalize.py). `uniform=True` is plain MCL instead:
+        particles uniform over the free space (nav2's global_localization service, pf_init_model).
+        """
+        if uniform:
+            self._reloc.cancel()
+            self._reinitialise(self._free_space(self.params.max_particles, self.rng), stamp, "global localization")
+            return
+        self._reloc.start(float("nan") if stamp is None else float(stamp))
+        self._f = _Filter(counters=self._f.counters, stamp=stamp, message="relocalization searching")
 
     def add_transform(self, transform: Transform, static: bool) -> None:
         self.tf.add(transform, static)
@@ -142,7 +157,10 @@ class Laser2dLocalizer:
         f, p, c = self._f, self.params, self._f.counters
         c["scans_received"] += 1
         c["last_scan_stamp"] = float(scan.stamp)
-        if f.particles is None:
+        if f.particles is None and p.global_localization_at_start and not self._reloc.ever_started:
+            self.start_global_localization(float(scan.stamp))
+            f = self._f
+        if f.particles is None and not self._reloc.active:
             f.level, f.message = "OK", WAITING_MESSAGE
             return None
         try:
@@ -153,19 +171,17 @@ class Laser2dLocalizer:
             c["tf_failures"] += 1
             f.level, f.message = "WARN", f"scan at {scan.stamp:.3f} s skipped: {exc}"
             return None
+        if self._reloc.active:
+            if not self._relocalize(scan, base, odom_pose, laser_pose, mirrored):
+                return None
+            f = self._f  # committed: seeded at the committed pose, and this scan is its first update
         first = f.pf_odom_pose is None
         if not (first or f.force_update) and not moved_enough(
             f.pf_odom_pose, odom_pose, p.update_min_d, p.update_min_a
         ):
             c["gated_scans"] += 1
             return None
-        beams = select_beams(scan, p.max_beams, p.laser_min_range, p.laser_max_range, p.laser_model_type == "beam")
-        if mirrored:  # an upside-down laser sweeps the other way (nav2 turns angle_min / increment into the base)
-            beams.bearings = -beams.bearings
-        if p.deskew_scan and scan.time_increment != 0.0:
-            velocity = base_velocity(self.tf, p.odom_frame_id, base, scan.stamp, p.transform_tolerance)
-            if velocity is not None:
-                beams = deskew_beams(beams, laser_pose, velocity, scan.time_increment)
+        beams = self._beams(scan, p.max_beams, p.laser_model_type == "beam", base, laser_pose, mirrored)
         if len(beams.ranges) < 2:
             c["empty_scans"] += 1
             f.level, f.message = "WARN", f"scan at {scan.stamp:.3f} s has {len(beams.ranges)} valid returns: no update"
@@ -218,6 +234,7 @@ class Laser2dLocalizer:
                 "tf_edges": self._tf_edges,
                 "odom_child": self._odom_child,
                 "params": self.params,
+                "relocalization": self._reloc.snapshot(),
             }
         )
 
@@ -227,6 +244,7 @@ class Laser2dLocalizer:
         self._f = s["filter"]
         self.rng.bit_generator.state = s["rng"]
         self.tf, self._tf_edges, self._odom_child = s["tf"], s["tf_edges"], s["odom_child"]
+        self._reloc.restore(s["relocalization"])
 
     def state(self) -> EstimatorState:
         f, c = self._f, self._f.counters
@@ -236,7 +254,7 @@ class Laser2dLocalizer:
         diagnostics["cov_trace_xy"] = float("nan") if cov is None else float(cov[0, 0] + cov[1, 1])
         diagnostics["yaw_var"] = float("nan") if cov is None else float(cov[2, 2])
         diagnostics["w_slow"], diagnostics["w_fast"] = f.recovery.w_slow, f.recovery.w_fast
-        return EstimatorState(
+        state = EstimatorState(
             stamp=f.stamp,
             initialized=f.particles is not None,
             pose=None if f.pose is None else f.pose.copy(),
@@ -249,8 +267,50 @@ class Laser2dLocalizer:
             message=f.message,
             diagnostics=diagnostics,
         )
+        self._reloc.fill_state(state)  # candidates, scores, posteriors, status; reloc_* diagnostics
+        return state
 
     # -- internals ----------------------------------------------------------------------------------------
+
+    def _initial_covariance(self) -> np.ndarray:
+        p = self.params
+        return np.diag([p.initial_std_x**2, p.initial_std_y**2, p.initial_std_yaw**2])
+
+    def _seed(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray, why: str) -> None:
+        pose = np.asarray(pose, dtype=float).reshape(3)
+        particles = gaussian_particles(pose, planar_covariance(covariance), self.params.max_particles, self.rng)
+        self._reinitialise(particles, stamp, why)
+
+    def _beams(
+        self, scan: LaserScan, count: int, keep_max_range: bool, base: str, laser_pose: np.ndarray, mirrored: bool
+    ) -> ScanBeams:
+        """`count` valid beams of the scan, in the laser frame, mirrored and deskewed as configured."""
+        p = self.params
+        beams = select_beams(scan, count, p.laser_min_range, p.laser_max_range, keep_max_range)
+        if mirrored:  # an upside-down laser sweeps the other way (nav2 turns angle_min / increment into the base)
+            beams.bearings = -beams.bearings
+        if p.deskew_scan and scan.time_increment != 0.0:
+            velocity = base_velocity(self.tf, p.odom_frame_id, base, scan.stamp, p.transform_tolerance)
+            if velocity is not None:
+                beams = deskew_beams(beams, laser_pose, velocity, scan.time_increment)
+        return beams
+
+    def _relocalize(
+        self, scan: LaserScan, base: str, odom_pose: np.ndarray, laser_pose: np.ndarray, mirrored: bool
+    ) -> bool:
+        """Feed the scan to the global search; True when it committed and the filter is seeded at its pose.
+
+        The search gets every valid beam (it subsamples them itself to bbs_max_points), not max_beams.
+        """
+        beams = self._beams(scan, len(scan.ranges), False, base, laser_pose, mirrored)
+        status = self._reloc.add_scan(float(scan.stamp), beams, laser_pose, odom_pose)
+        self._f.stamp = float(scan.stamp)
+        if status != "committed":
+            return False
+        # Seeded as an initial pose at the scan's stamp (initial_std_*: nav2's RViz spread), so the forced first
+        # update below integrates no motion and weighs this very scan.
+        self._seed(float(scan.stamp), self._reloc.committed_pose, self._initial_covariance(), "relocalized")
+        return True
 
     def _reset_counters(self) -> None:
         nan = float("nan")
