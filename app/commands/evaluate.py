@@ -1,5 +1,10 @@
 """`evaluate`: replay a log through a backend as fast as it runs and write trajectory.tum, metrics.json and
-params.yaml; `--params OUT/params.yaml` with the same seed reproduces trajectory.tum byte for byte."""
+params.yaml; `--params OUT/params.yaml` with the same seed reproduces trajectory.tum byte for byte.
+
+`--global` starts with no initial pose (an /initialpose in the log is not read): the backend localizes itself
+globally from the first scan (global_localization_at_start), trajectory.tum holds the poses from its commit on,
+and metrics.json reports the relocalization; "after settling" then counts from the commit, not the start.
+"""
 
 from __future__ import annotations
 
@@ -17,6 +22,7 @@ from prism_loc.backends import get_backend
 from prism_loc.errors import UserError
 from prism_loc.evaluation.metrics import compute_metrics
 from prism_loc.evaluation.reference import ReferencePath
+from prism_loc.evaluation.relocalization import relocalization_metrics
 from prism_loc.evaluation.tum import write_tum
 from prism_loc.maps.load import load_map
 from prism_loc.maps.occupancy import OccupancyGrid
@@ -33,6 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a parameter")
     parser.add_argument("--reference", help="reference pose topic (default /ground_truth when the log has it)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument(
+        "--global",
+        dest="global_localization",
+        action="store_true",
+        help="start without an initial pose (the log's /initialpose is ignored) and localize globally",
+    )
     parser.add_argument("--out", required=True, help="output folder (created)")
 
 
@@ -51,8 +63,21 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         grid = load_map(args.map)
         if not isinstance(grid, OccupancyGrid):
             raise UserError(f"{args.map}: backend {args.backend} needs a 2D map.yaml, got a point cloud")
+    global_start = bool(getattr(args, "global_localization", False))
+    if global_start:
+        if "global_localization_at_start" not in {info.name for info in P.spec(params)}:
+            raise UserError(f"--global: backend {args.backend} has no global localization")
+        params = P.replace(params, source="--global", global_localization_at_start=True)
     topics = {"reference": args.reference} if args.reference else {}
-    session = Session(args.log, grid=grid, backend=args.backend, params=params, seed=args.seed, topics=topics)
+    session = Session(
+        args.log,
+        grid=grid,
+        backend=args.backend,
+        params=params,
+        seed=args.seed,
+        topics=topics,
+        use_log_initial_pose=not global_start,
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with tqdm(total=1000, desc="evaluate", unit="‰", file=sys.stderr, leave=False) as bar:
@@ -64,15 +89,20 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     updates = session.update_arrays()
     write_tum(out / "trajectory.tum", updates.stamp, updates.pose)
     P.dump_yaml(session.params, out / "params.yaml", backend=args.backend)
-    reference = session.reference_path()
+    reference_rows = session.reference_path()
+    reference = ReferencePath(reference_rows[:, 0], reference_rows[:, 1:]) if len(reference_rows) else None
+    relocalization = relocalization_metrics(session.estimator.state(), session.start, reference)
+    commit = None if relocalization is None else relocalization["commit_stamp"]
     metrics = compute_metrics(
         updates.stamp,
         updates.pose,
         updates.particle_count,
         updates.update_ms,
-        reference=ReferencePath(reference[:, 0], reference[:, 1:]) if len(reference) else None,
-        start=session.start,
+        reference=reference,
+        start=session.start if commit is None else commit,
     )
+    metrics["settle_from"] = "start" if commit is None else "relocalization commit"
+    metrics["relocalization"] = relocalization
     metrics["reference_topic"] = session.topics["reference"]
     metrics["run"] = {
         "backend": args.backend,
@@ -81,6 +111,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "map": None if args.map is None else str(Path(args.map).resolve()),
         "params": None if args.params is None else str(Path(args.params).resolve()),
         "overrides": list(args.set),
+        "global": global_start,
+        "log_initial_pose_used": session.use_log_initial_pose and session.topics["initialpose"] is not None,
         "topics": session.topics,
     }
     metrics["skipped"] = {
@@ -97,8 +129,21 @@ def _format(value: float | None, unit: str, digits: int = 3) -> str:
     return "n/a" if value is None else f"{value:.{digits}f} {unit}"
 
 
+def _relocalization_summary(report: dict[str, Any]) -> str:
+    line = f"relocalization: {report['state']} after {report['scans_used']} scans ({report['scans_skipped']} skipped)"
+    if report["commit_time_s"] is not None:
+        x, y, yaw = report["committed_pose"]
+        line += f" at {report['commit_time_s']:.2f} s, pose ({x:.3f} m, {y:.3f} m, {yaw:.3f} rad)"
+    check = report["commit_check"]
+    if check is not None and check["right"] is not None:
+        line += f"; {'right' if check['right'] else 'WRONG'}: {check['position_error_m']:.3f} m off"
+    return line + f"; search {report['search_time_s']:.3f} s"
+
+
 def summary(metrics: dict[str, Any], out: str) -> str:
     lines = [f"updates: {metrics['updates']}"]
+    if metrics.get("relocalization"):
+        lines.append(_relocalization_summary(metrics["relocalization"]))
     if metrics.get("reference"):
         position = metrics["position_error_m"]["all"] or {}
         settled = metrics["position_error_m"]["after_settle"] or {}
