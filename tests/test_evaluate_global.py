@@ -4,6 +4,7 @@ numbers checked against the simulator's truth, an ambiguous run, and byte-for-by
 
 from __future__ import annotations
 
+import argparse
 import json
 from dataclasses import dataclass
 
@@ -13,6 +14,7 @@ from sim_fixtures import make_sim_world
 from test_evaluate import _run  # the command parsed and run as on the command line
 from test_global_localization import STAND_STILL, TWIN_WORLD
 
+from app.commands import evaluate
 from prism_loc import backends
 from prism_loc.errors import UserError
 from prism_loc.evaluation.reference import pose_errors
@@ -124,3 +126,20 @@ def test_global_needs_a_backend_that_can(twin, tmp_path, monkeypatch):
     monkeypatch.setitem(backends.BACKENDS, "nosearch", NoSearch)
     with pytest.raises(UserError, match="--global: backend nosearch has no global localization"):
         _run(twin, tmp_path / "x", "--global", "--backend", "nosearch")
+
+
+def test_real_turtlebot_log_commits_to_the_right_place(shared_data, tmp_path):
+    """Olin TurtleBot 4, no initial pose: README says its odom frame is aligned with mac_1st_floor_9_23, so /odom
+    is the reference here; the commit must be "right" by the report's own bound (0.5 m, 0.2 rad)."""
+    folder = shared_data / "olin-mac-turtlebot4"
+    args = ["--map", str(folder / "mac_1st_floor_9_23.yaml"), "--log", str(folder / "macfirst_floor_take_2.mcap")]
+    parser = argparse.ArgumentParser()
+    evaluate.add_arguments(parser)
+    evaluate.run(parser.parse_args([*args, "--out", str(tmp_path), "--global", "--reference", "/odom"]))
+    reloc = json.loads((tmp_path / "metrics.json").read_text())["relocalization"]
+    assert reloc["state"] == "committed" and reloc["commit_check"]["right"] is True, reloc["commit_check"]
+    # The odometry first moves 10.5 s into the log: the scans until then (357 scans in 46.2 s, 7.7 Hz, so about
+    # 80) are all skipped for want of motion, and three counted ones once it drives commit.
+    assert reloc["skipped_reasons"] == {"waiting for motion": reloc["scans_skipped"]}
+    assert reloc["scans_skipped"] >= 75 and reloc["commit_time_s"] > 10.5
+    assert reloc["scans_used"] == 1 + 3
