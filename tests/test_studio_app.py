@@ -320,3 +320,23 @@ def test_a_slow_renderer_skips_frames_never_filter_updates(fresh, sim_world):  #
     np.testing.assert_array_equal(updates, straight.update_arrays().stamp)
     assert renderer.submitted - submitted_before >= 3, "the replay published frames while it ran"
     assert renderer.skipped > skipped_before
+
+
+def test_global_localization_button_draws_the_candidates_it_finds(fresh):
+    if not hasattr(Session, "start_global_localization"):
+        pytest.skip("Session.start_global_localization has not landed")
+    fresh.start_global_localization().result(10)
+    events = fresh.controller.call(lambda s: [e.kind for e in s.events])
+    assert events[-1] == "global_localization"
+    for _ in range(40):  # the search runs on the next scans
+        fresh.step_scan().result(10)
+        state = fresh.controller.call(lambda s: s.estimator.state())
+        if state.candidates is not None and len(state.candidates):
+            break
+    assert state.candidates is not None and len(state.candidates) > 0, state.relocalization
+    layer = next(layer for layer in fresh.layers if layer.key == "candidates")
+    wait_for(lambda: "arrows" in layer._handles, what="the candidate arrows")
+    labels = [name for name in layer._handles if name.startswith("label_")]
+    assert len(labels) == len(layer._handles["arrows"].batched_positions) >= 1
+    status = panel(fresh, "Global localization").status
+    wait_for(lambda: "status" in status.content, what="the relocalization status")

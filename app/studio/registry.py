@@ -1,8 +1,8 @@
 """What the studio shows, in order: scene layers and GUI panels.
 
-Adding a view is one class and one line here: e.g. a global-localization candidate layer
-(`CandidateLayer(Layer)` drawing `state.candidates` / `candidate_posteriors`) goes in LAYERS, and its
-"Global localization" button panel (`Panel` subclass posting an action to `studio.controller`) in PANELS.
+Adding a view is one class and one line here, as `CandidateLayer` (drawing `state.candidates` and
+`candidate_posteriors`) and `GlobalLocalizationPanel` (a button posting `Session.start_global_localization`
+to the replay thread) were added.
 """
 
 from __future__ import annotations
@@ -10,8 +10,15 @@ from __future__ import annotations
 from app.studio.diagnostics_panel import DiagnosticsPanel
 from app.studio.layers import LikelihoodFieldLayer, MapLayer, MetricGridLayer
 from app.studio.replay_panel import ReplayPanel
-from app.studio.robot_layers import EstimateLayer, ParticleLayer, ScanLayer, SeedLayer, TrajectoryLayer
-from app.studio.seed_tool import InitialPosePanel
+from app.studio.robot_layers import (
+    CandidateLayer,
+    EstimateLayer,
+    ParticleLayer,
+    ScanLayer,
+    SeedLayer,
+    TrajectoryLayer,
+)
+from app.studio.seed_tool import GlobalLocalizationPanel, InitialPosePanel
 from app.studio.source_panel import ErrorBanner, SourcePanel
 from app.studio.tuning_panel import TuningPanel
 
@@ -25,6 +32,7 @@ LAYERS = (
     ScanLayer,
     EstimateLayer,
     SeedLayer,
+    CandidateLayer,
 )
 
 # Folders in the side panel, top to bottom (the Layers folder, built from LAYERS, comes last).
@@ -32,6 +40,7 @@ PANELS = (
     ErrorBanner,
     ReplayPanel,
     InitialPosePanel,
+    GlobalLocalizationPanel,
     DiagnosticsPanel,
     TuningPanel,
     SourcePanel,

@@ -204,3 +204,52 @@ class SeedLayer(Layer):
             receive_shadow=False,
         )
         self._keep("arrows", handle)
+
+
+class CandidateLayer(Layer):
+    """Global-relocalization candidates: large arrows coloured by posterior (else score), with a label each."""
+
+    key = "candidates"
+    label = "Relocalization candidates"
+    ARROW_M = 0.9
+
+    def __init__(self, server: Any) -> None:
+        super().__init__(server)
+        self._shown: tuple | None = None
+
+    def update(self, frame: Frame) -> None:
+        state = frame.state
+        candidates = state.candidates
+        support = state.candidate_posteriors if state.candidate_posteriors is not None else state.candidate_scores
+        key = (
+            None
+            if candidates is None
+            else (np.asarray(candidates).tobytes(), None if support is None else np.asarray(support).tobytes())
+        )
+        if key == self._shown:
+            return  # candidates change a few times per search: resend only then
+        self._shown = key
+        for name in list(self._handles):
+            self._drop(name)
+        if candidates is None or len(candidates) == 0:
+            return
+        poses = np.asarray(candidates, dtype=float).reshape(-1, 3)
+        values = np.ones(len(poses)) if support is None else np.asarray(support, dtype=float).reshape(-1)
+        kind = "p" if state.candidate_posteriors is not None else "score"
+        handle = self.scene.add_batched_meshes_simple(
+            f"/{self.key}/arrows",
+            *drawing.arrow_mesh(self.ARROW_M, 0.5 * self.ARROW_M),
+            batched_wxyzs=drawing.wxyz_from_yaw(poses[:, 2]),
+            batched_positions=np.column_stack([poses[:, :2], np.full(len(poses), Z_SCAN)]),
+            batched_colors=drawing.weight_colors(values),
+            side="double",
+            material="toon3",
+            cast_shadow=False,
+            receive_shadow=False,
+        )
+        self._keep("arrows", handle)
+        for i, (pose, value) in enumerate(zip(poses, values, strict=True)):
+            label = self.scene.add_label(
+                f"/{self.key}/label_{i}", f"{i + 1}: {kind} {value:.2f}", position=(pose[0], pose[1], 0.3)
+            )
+            self._keep(f"label_{i}", label)

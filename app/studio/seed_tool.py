@@ -116,3 +116,26 @@ class InitialPosePanel(Panel):
         if self._marker is not None:
             self._marker.remove()
             self._marker = None
+
+
+class GlobalLocalizationPanel(Panel):
+    """One button: search the whole map for the pose (branch-and-bound + verification in the backend).
+
+    Posted as a Session event, like an initial pose, so seeking and replays reproduce it. A backend without
+    global localization answers with a UserError, shown in the banner.
+    """
+
+    title = "Global localization"
+
+    def __init__(self, studio) -> None:
+        super().__init__(studio)
+        with self.gui.add_folder(self.title, expand_by_default=False):
+            self.start = self.gui.add_button(
+                "Localize globally", icon="world-search", hint="Forget the pose and search the whole map for it"
+            )
+            self.status = self.gui.add_markdown("")
+        self.start.on_click(user_callback(lambda _e: studio.start_global_localization()))
+
+    def update(self, frame) -> None:
+        status = frame.state.relocalization
+        self.status.content = f"**status** {status}" if status else ""

@@ -115,6 +115,9 @@ class Studio:
     def post_initial_pose(self, pose: np.ndarray, covariance: np.ndarray):
         return self.controller.post(lambda s: s and s.post_initial_pose(pose, covariance))
 
+    def start_global_localization(self):
+        return self.controller.post(lambda s: s and s.start_global_localization())
+
     def set_param(self, name: str, value: Any):
         """One control changed: validated now, applied from the estimator's next update."""
         with self.lock:
