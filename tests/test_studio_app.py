@@ -340,3 +340,18 @@ def test_global_localization_button_draws_the_candidates_it_finds(fresh):
     assert len(labels) == len(layer._handles["arrows"].batched_positions) >= 1
     status = panel(fresh, "Global localization").status
     wait_for(lambda: "status" in status.content, what="the relocalization status")
+
+
+def test_without_an_initial_pose_the_page_says_to_set_one(fresh):
+    def open_ignoring_the_logs_initial_pose(session):
+        fresh.controller.session = Session(session.log_path, grid=session.grid, use_log_initial_pose=False)
+        fresh.controller.session.run_until(fresh.controller.session.start + 2.0)
+
+    tool = panel(fresh, "Initial pose")
+    assert not tool.waiting.visible  # the sample drive has /initialpose
+    try:
+        fresh.controller.call(open_ignoring_the_logs_initial_pose)
+        wait_for(lambda: tool.waiting.visible, what="the hint to set an initial pose")
+        assert "waiting for an initial pose" in tool.waiting.content
+    finally:
+        fresh.open(fresh.source).result(30)

@@ -53,6 +53,7 @@ class InitialPosePanel(Panel):
                 "Set initial pose", icon="map-pin", hint="Click the robot's position on the map, then a point it faces"
             )
             self.status = gui.add_markdown("")
+            self.waiting = gui.add_markdown("", visible=False)
             self.sigma_xy = gui.add_slider(
                 "sigma x, y [m]", min=0.05, max=5.0, step=0.05, initial_value=RVIZ_SIGMA_XY_M
             )
@@ -106,6 +107,12 @@ class InitialPosePanel(Panel):
         self.last_pose = pose
         self.studio.post_initial_pose(pose, seed_covariance(sigma_xy, sigma_xy, sigma_yaw))
         return pose
+
+    def update(self, frame) -> None:
+        # A log without /initialpose leaves the filter waiting: say what to do, where the button is.
+        waiting = frame.grid is not None and not frame.state.initialized and frame.state.relocalization is None
+        self.waiting.content = "the filter is **waiting for an initial pose**: set one on the map" if waiting else ""
+        self.waiting.visible = waiting
 
     def _mark(self, point: np.ndarray) -> None:
         self._marker = self.studio.server.scene.add_icosphere(
