@@ -355,3 +355,17 @@ def test_without_an_initial_pose_the_page_says_to_set_one(fresh):
         assert "waiting for an initial pose" in tool.waiting.content
     finally:
         fresh.open(fresh.source).result(30)
+
+
+def test_shift_drag_on_the_map_seeds_from_the_press_towards_the_release(fresh):
+    from types import SimpleNamespace
+
+    tool = panel(fresh, "Initial pose")
+    camera = SimpleNamespace(camera=SimpleNamespace(position=(0.0, 0.0, 10.0)))
+    tool._on_drag(SimpleNamespace(phase="start", start_position=(3.0, 2.0, 0.0), client=camera))
+    tool._on_drag(SimpleNamespace(phase="update", end_position=(2.0, 1.5, 5.0), client=camera))
+    tool._on_drag(SimpleNamespace(phase="end", end_position=(3.0, 2.0, 5.0), client=camera))
+    # the ray from (0, 0, 10) through (3, 2, 5) meets the ground at (6, 4): heading atan2(2, 3)
+    event = fresh.controller.call(lambda s: s.events[-1])
+    assert event.kind == "initial_pose"
+    np.testing.assert_allclose(event.payload[0], [3.0, 2.0, math.atan2(2.0, 3.0)])

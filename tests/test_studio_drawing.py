@@ -138,3 +138,12 @@ def test_errors_against_reference_interpolate_and_never_extrapolate():
     assert math.isclose(errors["position_error"][0], 0.5)
     assert errors["yaw_error"][0] < 1e-3
     assert np.isnan(errors["position_error"][1]) and np.isnan(errors["yaw_error"][1])
+
+
+def test_a_drag_ends_where_the_cameras_ray_through_its_end_meets_the_ground():
+    from app.studio.seed_tool import drag_pose
+
+    # camera at (0, 0, 10); the drag's end (2, 1, 5) lies half way down: the ray meets z = 0 at (4, 2)
+    pose = drag_pose(np.array([1.0, 1.0]), np.array([2.0, 1.0, 5.0]), np.array([0.0, 0.0, 10.0]))
+    np.testing.assert_allclose(pose, [1.0, 1.0, math.atan2(1.0, 3.0)])
+    assert drag_pose(np.array([1.0, 1.0]), np.array([2.0, 1.0, 12.0]), np.array([0.0, 0.0, 10.0])) is None

@@ -1,4 +1,5 @@
-"""Click-to-seed, like RViz's "2D Pose Estimate": arm, click the position, click again for the heading.
+"""Click-to-seed, like RViz's "2D Pose Estimate": arm, click the position, click again for the heading;
+or, without arming, shift + drag on the map from the position towards the heading (RViz's press-and-drag).
 
 The click's ray (from viser's scene.on_click) is intersected with the ground plane z = 0; the pose goes
 to `Session.post_initial_pose` with a diagonal covariance of the chosen sigmas, which records it as an
@@ -42,6 +43,17 @@ class PoseClickTool:
         return pose
 
 
+def drag_pose(start_xy: np.ndarray, end_position: np.ndarray, camera_position: np.ndarray) -> np.ndarray | None:
+    """(3,) pose of a drag that started on the ground at `start_xy` and ends at `end_position`.
+
+    viser reports the drag's end on a camera-facing plane through the grab point, so the ground point under
+    the pointer is where the camera's ray through `end_position` meets z = 0.
+    """
+    camera = np.asarray(camera_position, dtype=float)
+    end = drawing.ray_ground_point(camera, np.asarray(end_position, dtype=float) - camera)
+    return None if end is None else drawing.pose_from_clicks(np.asarray(start_xy, dtype=float)[:2], end)
+
+
 class InitialPosePanel(Panel):
     title = "Initial pose"
 
@@ -50,7 +62,9 @@ class InitialPosePanel(Panel):
         gui = self.gui
         with gui.add_folder(self.title):
             self.arm = gui.add_button(
-                "Set initial pose", icon="map-pin", hint="Click the robot's position on the map, then a point it faces"
+                "Set initial pose",
+                icon="map-pin",
+                hint="Click the robot's position on the map, then a point it faces (or shift + drag on the map)",
             )
             self.status = gui.add_markdown("")
             self.waiting = gui.add_markdown("", visible=False)
@@ -66,6 +80,8 @@ class InitialPosePanel(Panel):
         self._lock = threading.Lock()
         self.last_pose: np.ndarray | None = None
         self._marker = None
+        self._plane_grid = None
+        self._drag_start: np.ndarray | None = None
 
     def _on_arm(self, _event) -> None:
         with self._lock:
@@ -101,14 +117,53 @@ class InitialPosePanel(Panel):
                 self._mark(point)
                 self.status.content = f"position ({point[0]:.2f}, {point[1]:.2f}) m: now click where it **faces**"
                 return None
-            self._disarm(f"seeded at ({pose[0]:.2f}, {pose[1]:.2f}) m, {math.degrees(pose[2]):.0f}°")
+            self._disarm("")
         self._unmark()
-        sigma_xy, sigma_yaw = float(self.sigma_xy.value), float(self.sigma_yaw.value)
-        self.last_pose = pose
-        self.studio.post_initial_pose(pose, seed_covariance(sigma_xy, sigma_xy, sigma_yaw))
+        self._post(pose)
         return pose
 
+    def _on_drag(self, event: Any) -> None:
+        if event.phase == "start":
+            self._drag_start = np.array(event.start_position[:2], dtype=float)
+            return
+        if event.phase != "end" or self._drag_start is None:
+            return
+        pose = drag_pose(self._drag_start, np.array(event.end_position), np.array(event.client.camera.position))
+        self._drag_start = None
+        if pose is not None:
+            self._post(pose)
+
+    def _post(self, pose: np.ndarray) -> None:
+        sigma_xy, sigma_yaw = float(self.sigma_xy.value), float(self.sigma_yaw.value)
+        self.last_pose = pose
+        self.status.content = f"seeded at ({pose[0]:.2f}, {pose[1]:.2f}) m, {math.degrees(pose[2]):.0f}°"
+        self.studio.post_initial_pose(pose, seed_covariance(sigma_xy, sigma_xy, sigma_yaw))
+
+    def _ensure_drag_plane(self, grid: Any) -> None:
+        """An invisible quad over the map that catches shift + drag (plain drags still orbit the camera)."""
+        if grid is self._plane_grid or not hasattr(grid, "extent"):
+            return
+        self._plane_grid = grid
+        width, height = grid.extent
+        x0, y0, yaw = grid.origin
+        corners = np.array([[0.0, 0.0], [width, 0.0], [width, height], [0.0, height]])
+        c, s = np.cos(yaw), np.sin(yaw)
+        xy = corners @ np.array([[c, s], [-s, c]]) + [x0, y0]
+        plane = self.studio.server.scene.add_mesh_simple(
+            "/seeds/drag_plane",
+            # just above the map texture (z = -0.002) and below everything else, so that its (invisible) depth
+            # never hides a layer
+            np.column_stack([xy, np.full(4, -0.001)]).astype(np.float32),
+            np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32),
+            opacity=0.0,
+            side="double",
+            cast_shadow=False,
+            receive_shadow=False,
+        )
+        plane.on_drag("left", modifier="shift")(self._on_drag)
+
     def update(self, frame) -> None:
+        self._ensure_drag_plane(frame.grid)
         # A log without /initialpose leaves the filter waiting: say what to do, where the button is.
         waiting = frame.grid is not None and not frame.state.initialized and frame.state.relocalization is None
         self.waiting.content = "the filter is **waiting for an initial pose**: set one on the map" if waiting else ""

@@ -150,6 +150,31 @@ def test_click_to_seed_reseeds_the_filter_where_the_user_clicked(viewer, served)
     assert "seeded at" in panel(studio, "Initial pose").status.content
 
 
+def test_shift_drag_on_the_map_reseeds_from_the_press_towards_the_release(viewer, served):
+    _, studio, _, _ = served
+    page, client = viewer.page, viewer.client
+    path = studio.controller.call(lambda s: s.seek(s.start + 4.0) or s.reference_path())
+    target = path[-1, 1:3] if len(path) else studio.controller.call(lambda s: s.estimator.state().pose[:2])
+    look_at(client, target, height=12.0, south=4.0)
+    page.wait_for_timeout(1500)
+    count = len([e for e in studio.controller.call(lambda s: list(s.events)) if e.kind == "initial_pose"])
+    page.keyboard.down("Shift")
+    page.mouse.move(*CANVAS_CENTER)
+    page.mouse.down()
+    for step in range(1, 11):  # towards the top of the screen: world +y, heading pi/2
+        page.mouse.move(CANVAS_CENTER[0], CANVAS_CENTER[1] - 15 * step)
+        page.wait_for_timeout(50)
+    page.mouse.up()
+    page.keyboard.up("Shift")
+    events = wait_until(
+        lambda: [e for e in studio.controller.call(lambda s: list(s.events)) if e.kind == "initial_pose"][count:],
+        what="the dragged initial pose",
+    )
+    pose = events[-1].payload[0]
+    np.testing.assert_allclose(pose[:2], target, atol=0.1)  # the press at the centre, as for a click
+    assert abs(pose[2] - math.pi / 2) < 0.02
+
+
 def test_seek_back_then_forward_in_the_page_equals_an_uninterrupted_replay(viewer, served):
     _, studio, _, source = served
     page = viewer.page
