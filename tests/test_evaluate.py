@@ -111,6 +111,17 @@ def test_bad_input_is_a_user_error(world, tmp_path):
         _run(world, tmp_path / "e3", "--reference", "/scan")
 
 
+def test_a_point_cloud_map_is_refused_by_the_2d_backend(world, tmp_path):
+    from prism_loc.maps.pcd import write_pcd
+
+    cloud = write_pcd(tmp_path / "map.pcd", np.zeros((4, 3), dtype=np.float32))
+    parser = argparse.ArgumentParser()
+    evaluate.add_arguments(parser)
+    args = parser.parse_args(["--map", str(cloud), "--log", str(world.log_path), "--out", str(tmp_path / "o")])
+    with pytest.raises(UserError, match=r"map\.pcd: backend laser2d needs a 2D occupancy map \(a Nav2 map\.yaml\)"):
+        evaluate.run(args)
+
+
 def test_a_nav2_params_file_is_accepted(world, tmp_path):
     nav2 = tmp_path / "nav2_params.yaml"
     nav2.write_text(

@@ -24,8 +24,7 @@ from prism_loc.evaluation.metrics import compute_metrics
 from prism_loc.evaluation.reference import ReferencePath
 from prism_loc.evaluation.relocalization import relocalization_metrics
 from prism_loc.evaluation.tum import write_tum
-from prism_loc.maps.load import load_map
-from prism_loc.maps.occupancy import OccupancyGrid
+from prism_loc.maps.load import load_occupancy_grid
 from prism_loc.session import Session
 
 HELP = "replay a log through a backend and write trajectory.tum, metrics.json and params.yaml"
@@ -60,9 +59,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     params = load_params(backend_cls, args.backend, args.params, args.set)
     grid = None
     if args.map is not None:
-        grid = load_map(args.map)
-        if not isinstance(grid, OccupancyGrid):
-            raise UserError(f"{args.map}: backend {args.backend} needs a 2D map.yaml, got a point cloud")
+        grid = load_occupancy_grid(args.map, needed_by=f"backend {args.backend}")
     global_start = bool(getattr(args, "global_localization", False))
     if global_start:
         if "global_localization_at_start" not in {info.name for info in P.spec(params)}:

@@ -81,12 +81,13 @@ class Studio:
 
         def action(_old: Any) -> Any:
             from prism_loc.backends import get_backend
-            from prism_loc.maps.load import load_map
+            from prism_loc.maps.load import load_occupancy_grid
             from prism_loc.session import Session
 
             if not source.log_path:
                 raise UserError("Log: expected the path of a ROS 2 .mcap, rosbag2 folder, .db3 or ROS 1 .bag")
-            grid = load_map(source.map_path) if source.map_path else None
+            needed_by = f"backend {source.backend}"
+            grid = load_occupancy_grid(source.map_path, needed_by) if source.map_path else None
             params_type = get_backend(source.backend).Params
             params = (
                 params_io.load_params(source.backend, params_type, source.params_path) if source.params_path else None

@@ -19,3 +19,11 @@ def load_map(path: str | Path) -> OccupancyGrid | PcdCloud:
     if reader is None:
         raise UserError(f"{path}: unknown map kind {path.suffix!r}: expected a Nav2 map .yaml / .yml or a .pcd")
     return reader(path)
+
+
+def load_occupancy_grid(path: str | Path, needed_by: str) -> OccupancyGrid:
+    """`load_map` for a 2D backend: a point cloud is an error naming the file and who needed the grid."""
+    grid = load_map(path)
+    if not isinstance(grid, OccupancyGrid):
+        raise UserError(f"{path}: {needed_by} needs a 2D occupancy map (a Nav2 map.yaml), got a point cloud")
+    return grid
