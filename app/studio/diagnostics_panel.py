@@ -105,11 +105,11 @@ class DiagnosticsPanel(Panel):
                 (empty, empty, empty),
                 (x_axis, up.Series(label="ESS", stroke="#00aa50", width=2),
                  up.Series(label="particles", stroke="#7a3cdc", width=2)),
-                title="ESS and particle count", height=150, scales=seconds,
+                title="ESS and particle count", height=150, visible=False, scales=seconds,
             )  # fmt: skip
             self.time_plot = gui.add_uplot(
                 (empty, empty), (x_axis, up.Series(label="update (ms)", stroke="#dc143c", width=2)),
-                title="update time", height=130, scales=seconds,
+                title="update time", height=130, visible=False, scales=seconds,
             )  # fmt: skip
         self._scan_rate = ScanRate()
         self._last_plot = 0.0
@@ -124,14 +124,24 @@ class DiagnosticsPanel(Panel):
         self.others.content = other_diagnostics_markdown(frame.state.diagnostics or {})
         now = time.monotonic()
         history = frame.history
-        if not history or now - self._last_plot < PLOT_PERIOD_S or len(history["t"]) == self._plotted_len:
+        count = len(history["t"]) if history else 0
+        if now - self._last_plot < PLOT_PERIOD_S or count == self._plotted_len:
             return
-        self._last_plot, self._plotted_len = now, len(history["t"])
+        self._last_plot, self._plotted_len = now, count
+        plots = (self.ess_plot, self.time_plot, self.error_plot)
+        if count < 2:
+            # viser 1.1.1's uPlot fixes its x range when it is mounted: mounted on fewer than two distinct times
+            # (empty, or after a restart) it never draws what it is sent later (seen in chromium). So a plot is
+            # hidden until it has two points, and shown (mounted afresh) with its data.
+            for plot in plots:
+                plot.visible = False
+            return
         t = history["t"] - frame.start
         self.ess_plot.data = decimate((t, history["ess"], history["particle_count"]))
         self.time_plot.data = decimate((t, history["update_ms"]))
+        self.ess_plot.visible = self.time_plot.visible = True
         has_reference = len(frame.reference_path) >= 2
-        self.error_plot.visible = has_reference
         if has_reference:
             errors = errors_against_reference(history, frame.reference_path)
             self.error_plot.data = decimate((t, errors["position_error"], errors["yaw_error"]))
+        self.error_plot.visible = has_reference

@@ -14,6 +14,7 @@ import re
 import numpy as np
 import pytest
 from browser_helpers import canvas_pixels, wait_until
+from PIL import Image
 
 from app.studio.replay_panel import format_clock
 from prism_loc.session import Session
@@ -85,7 +86,7 @@ def clock_text(page) -> str:
     return page.get_by_text(re.compile(r"\d:\d\d\.\d / \d:\d\d\.\d")).first.inner_text()
 
 
-def test_play_advances_time_and_every_browser_sees_the_same(viewer, chromium, served):
+def test_play_advances_time_and_every_browser_sees_the_same(viewer, chromium, served, tmp_path):
     _, studio, url, _ = served
     page = viewer.page
     studio.controller.call(lambda s: s.seek(s.start))
@@ -107,6 +108,20 @@ def test_play_advances_time_and_every_browser_sees_the_same(viewer, chromium, se
         page.wait_for_timeout(200)
     assert all(t.startswith(expected) and "paused" in t for t in texts), (expected, texts)
     second.context.close()
+    # The live plot draws its series: pixels of the ESS stroke (#00aa50) inside the plot's box. viser 1.1.1's
+    # uPlot mounted on empty data never drew later data (blank plots until the panel hid plots without data).
+    ess_stroke = np.array([0x00, 0xAA, 0x50])
+    title = page.get_by_text("ESS and particle count", exact=True)
+    plot = page.locator("div", has=title).filter(has=page.locator("canvas")).last
+    for _ in range(25):
+        if plot.is_visible():
+            break
+        page.wait_for_timeout(200)
+    shot = tmp_path / "ess_plot.png"
+    plot.screenshot(path=str(shot))
+    pixels = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+    stroke = np.count_nonzero(np.abs(pixels - ess_stroke).max(axis=-1) < 40)
+    assert stroke > 50, f"{stroke} pixels of the ESS line in {shot}"
 
 
 def test_a_slider_edit_in_the_page_reaches_the_estimator(viewer, served):
