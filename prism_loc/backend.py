@@ -79,3 +79,9 @@ class Estimator(Protocol):
     def restore(self, snapshot: Any) -> None: ...
 
     def state(self) -> EstimatorState: ...
+
+    def measurement_field(self) -> np.ndarray | None:
+        """(H, W) float32 in [0, 1] aligned with the map grid: how well a measurement ending in each cell scores
+        under the current parameters, for drawing; the same array object until the parameters change it.
+        None when the model has no such field."""
+        ...

@@ -101,15 +101,31 @@ def test_grid_center_pose_rotates_the_half_extent_with_the_origin_yaw():
     np.testing.assert_allclose(wxyz, drawing.wxyz_from_yaw(math.pi / 2))
 
 
-def test_likelihood_image_is_opaque_red_on_walls_and_fades_as_the_gaussian():
+def test_likelihood_image_colours_the_estimators_field_and_keeps_block_maxima():
+    field = np.array([[1.0, 0.5, 0.0, 0.25]], dtype=np.float32)
+    image, width, height = drawing.likelihood_image(field, resolution=0.1)
+    assert (width, height) == (0.4, 0.1)
+    # alpha = 200 * field: opaque red where a beam endpoint scores best, transparent where it scores nothing
+    np.testing.assert_array_equal(image[0, :, 3], [200, 100, 0, 50])
+    np.testing.assert_array_equal(image[0, :, 1], [0, 60, 120, 90])
+    # a 4000-cell-wide field shrinks by 2 to fit 2048 px; a lone 1.0 survives as its block's maximum
+    wide = np.zeros((1, 4000), dtype=np.float32)
+    wide[0, 3001] = 1.0
+    reduced, width, _ = drawing.likelihood_image(wide, resolution=0.05)
+    assert reduced.shape[:2] == (1, 2000) and width == 200.0 and reduced[0, 1500, 3] == 200
+
+
+def test_the_likelihood_layer_draws_the_estimators_own_field(tmp_path_factory):
+    from prism_loc.laser2d.localizer import Laser2dLocalizer
+    from prism_loc.laser2d.params import Laser2dParams
+
     data = np.zeros((1, 11), dtype=np.int8)
     data[0, 0] = 100
     grid = OccupancyGrid(data, resolution=0.1, origin=np.zeros(3))
-    image, width, _ = drawing.likelihood_image(grid, sigma=0.2)
-    assert width == 1.1
-    # cell 2 is 0.2 m (one sigma) from the wall: alpha = 200 exp(-1/2) = 121.3
-    assert image[0, 0, 3] == 200 and image[0, 2, 3] == round(200 * math.exp(-0.5))
-    assert image[0, 10, 3] == 0  # 1 m = 5 sigma: exp(-12.5) * 200 < 0.5
+    field = Laser2dLocalizer(Laser2dParams(sigma_hit=0.2), grid).measurement_field()
+    # cell 2 is 0.2 m (one sigma_hit) from the wall: exp(-1/2); cell 10 is 1 m = 5 sigma: exp(-12.5)
+    np.testing.assert_allclose(field[0, [0, 2, 10]], [1.0, np.exp(-0.5), np.exp(-12.5)], rtol=1e-6)
+    assert Laser2dLocalizer(Laser2dParams(laser_model_type="beam"), grid).measurement_field() is None
 
 
 def test_click_ray_meets_the_ground_or_misses_it():

@@ -138,27 +138,25 @@ def grid_center_pose(grid: OccupancyGrid, width_m: float, height_m: float) -> tu
 
 
 def likelihood_image(
-    grid: OccupancyGrid, sigma: float, max_px: int = MAX_TEXTURE_PX
+    field: np.ndarray, resolution: float, max_px: int = MAX_TEXTURE_PX
 ) -> tuple[np.ndarray, float, float]:
-    """RGBA image of exp(-d^2 / 2 sigma^2), d = distance to the nearest occupied cell (Thrun et al. sec. 6.4).
+    """RGBA image of an estimator's (H, W) measurement field in [0, 1] (row 0 at the origin, like the grid).
 
-    A view of the map for judging sigma_hit-like widths, computed from the grid alone: the app draws,
-    the estimator keeps its own field. Transparent where the field is ~0 so the map shows through.
+    The estimator computes the field; this only colours it: red, opaque where the field is 1, transparent
+    where it is 0 so the map shows through. Blocks keep their maximum, so thin walls survive the downsampling.
     Returns the image and its size in metres, like `occupancy_texture`.
     """
-    from scipy.ndimage import distance_transform_edt
-
-    data, factor = downsample_occupancy(grid.data, max_px)
-    size_m = (data.shape[1] * factor * grid.resolution, data.shape[0] * factor * grid.resolution)
-    occupied = data >= 65
-    if not occupied.any():
-        return np.zeros((*data.shape, 4), dtype=np.uint8), *size_m
-    d = distance_transform_edt(~occupied) * grid.resolution * factor
-    field = np.exp(-(d**2) / (2.0 * sigma**2))
-    rgba = np.zeros((*data.shape, 4), dtype=np.uint8)
+    h, w = field.shape
+    factor = max(1, int(np.ceil(max(h, w) / max_px)))
+    hp, wp = -(-h // factor) * factor, -(-w // factor) * factor
+    padded = np.zeros((hp, wp), dtype=np.float32)
+    padded[:h, :w] = field
+    reduced = padded.reshape(hp // factor, factor, wp // factor, factor).max(axis=(1, 3))
+    size_m = (reduced.shape[1] * factor * resolution, reduced.shape[0] * factor * resolution)
+    rgba = np.zeros((*reduced.shape, 4), dtype=np.uint8)
     rgba[..., 0] = 255
-    rgba[..., 1] = np.round(120 * (1 - field)).astype(np.uint8)
-    rgba[..., 3] = np.round(200 * field).astype(np.uint8)
+    rgba[..., 1] = np.round(120 * (1 - reduced)).astype(np.uint8)
+    rgba[..., 3] = np.round(200 * reduced).astype(np.uint8)
     return np.ascontiguousarray(rgba), *size_m
 
 

@@ -30,6 +30,7 @@ class Frame:
     loop: bool = False
     done: bool = False
     grid: OccupancyGrid | None = None
+    measurement_field: np.ndarray | None = None  # (H, W) the estimator's, aligned with `grid`
     state: EstimatorState = field(default_factory=EstimatorState)
     estimate_path: np.ndarray = field(default_factory=lambda: EMPTY_PATH)  # (K, 4): t, x, y, yaw
     odometry_path: np.ndarray = field(default_factory=lambda: EMPTY_PATH)  # (K, 4)

@@ -160,14 +160,31 @@ class MetricGridLayer(StaticGridLayer):
 
 
 class LikelihoodFieldLayer(StaticGridLayer):
-    """exp(-d^2 / 2 sigma^2) of the distance to the nearest wall, drawn over the map (off by default)."""
+    """The estimator's measurement field (for laser2d exp(-d^2 / 2 sigma_hit^2)) over the map, off by default.
+
+    Redrawn when the estimator hands over a new field (a sensor parameter changed), not every frame.
+    """
 
     key = "likelihood"
     label = "Likelihood field"
     default_visible = False
-    lazy = True  # the distance transform of a 4000 x 4000 map takes ~1 s: only when shown
-    sigma_m = 0.2  # nav2_amcl's sigma_hit default
+    lazy = True  # colouring a 4000 x 4000 field costs ~1 s: only when shown
 
-    def draw(self, grid: Any) -> None:
-        image, width_m, height_m = drawing.likelihood_image(grid, self.sigma_m)
-        self._ground_image("image", grid, image, width_m, height_m, z=0.004)
+    def __init__(self, server: Any) -> None:
+        super().__init__(server)
+        self._field = None
+
+    def update(self, frame: Frame) -> None:
+        self._field = frame.measurement_field if frame.grid is not None else None
+        super().update(frame)
+
+    def _redraw(self) -> None:
+        if self._field is self._drawn_for or (self.lazy and not self.visible):
+            return
+        self._drawn_for = self._field
+        if self._field is None:
+            for name in list(self._handles):
+                self._drop(name)
+        else:
+            image, width_m, height_m = drawing.likelihood_image(self._field, self._grid.resolution)
+            self._ground_image("image", self._grid, image, width_m, height_m, z=0.004)

@@ -276,6 +276,8 @@ class Studio:
         if session is not None:
             frame.time, frame.start, frame.end, frame.done = session.time, session.start, session.end, session.done
             frame.grid = session.grid if hasattr(session.grid, "data") else None
+            measurement_field = getattr(session.estimator, "measurement_field", None)
+            frame.measurement_field = measurement_field() if measurement_field is not None else None
             frame.state = _copy_state(session.estimator.state())
             frame.history = history_from_arrays(session.update_arrays())
             h = frame.history

@@ -59,6 +59,13 @@ class _EndpointTableModel:
         self.distance = self.indexer.pad(distance, max_dist)
         self._tables: dict[float, np.ndarray] = {}
 
+    def hit_field(self) -> np.ndarray:
+        """(H, W) float32 in [0, 1]: exp(-d^2 / 2 sigma_hit^2) per cell, row 0 at the origin (for drawing)."""
+        if getattr(self, "_hit_field", None) is None:
+            rows, cols = self.indexer.padded_shape
+            self._hit_field = self._hit.reshape(rows, cols)[1:-1, 1:-1].astype(np.float32)
+        return self._hit_field
+
     def beam_probability(self, range_max: float) -> np.ndarray:
         """Padded flat table of pz per cell (float64) for scans of this range_max."""
         return self.z_hit * self._hit + self.z_rand / range_max

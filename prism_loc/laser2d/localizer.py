@@ -246,6 +246,12 @@ class Laser2dLocalizer:
         self.tf, self._tf_edges, self._odom_child = s["tf"], s["tf_edges"], s["odom_child"]
         self._reloc.restore(s["relocalization"])
 
+    def measurement_field(self) -> np.ndarray | None:
+        """(H, W) float32 in [0, 1], aligned with the grid: the hit likelihood of a beam endpoint in each cell
+        under the current sensor parameters; the same array until they change. None for the beam model."""
+        hit_field = getattr(self._sensor, "hit_field", None)
+        return None if hit_field is None else hit_field()
+
     def state(self) -> EstimatorState:
         f, c = self._f, self._f.counters
         cov = f.covariance
