@@ -85,11 +85,16 @@ class StaticGridLayer(Layer):
         self._grid = frame.grid
         self._redraw()
 
+    def _drawn_from(self) -> Any:
+        """The object whose change calls for a redraw (None: nothing to draw)."""
+        return self._grid
+
     def _redraw(self) -> None:
-        if self._grid is self._drawn_for or (self.lazy and not self.visible):
+        source = self._drawn_from()
+        if source is self._drawn_for or (self.lazy and not self.visible):
             return
-        self._drawn_for = self._grid
-        if self._grid is None:
+        self._drawn_for = source
+        if source is None:
             for name in list(self._handles):
                 self._drop(name)
         else:
@@ -178,13 +183,9 @@ class LikelihoodFieldLayer(StaticGridLayer):
         self._field = frame.measurement_field if frame.grid is not None else None
         super().update(frame)
 
-    def _redraw(self) -> None:
-        if self._field is self._drawn_for or (self.lazy and not self.visible):
-            return
-        self._drawn_for = self._field
-        if self._field is None:
-            for name in list(self._handles):
-                self._drop(name)
-        else:
-            image, width_m, height_m = drawing.likelihood_image(self._field, self._grid.resolution)
-            self._ground_image("image", self._grid, image, width_m, height_m, z=0.004)
+    def _drawn_from(self) -> Any:
+        return self._field
+
+    def draw(self, grid: Any) -> None:
+        image, width_m, height_m = drawing.likelihood_image(self._field, grid.resolution)
+        self._ground_image("image", grid, image, width_m, height_m, z=0.004)
