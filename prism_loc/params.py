@@ -133,9 +133,14 @@ def _alias_table(params_type: type) -> dict[str, ParamInfo]:
     return table
 
 
-def coerce_value(info: ParamInfo, value: Any, source: str) -> Any:
-    """Convert `value` to the parameter's type and check its range; errors name `source` and the key."""
-    where = f"{source}: {info.name}" if source else info.name
+def coerce_value(info: ParamInfo, value: Any, source: str, key: str | None = None) -> Any:
+    """Convert `value` to the parameter's type and check its range; errors name `source` and the key.
+
+    `key` is the name the user wrote: a nav2 alias is named as written, with our name beside it
+    ("alpha1 (rot_noise_from_rot)"), so a nav2 user finds the line of their file.
+    """
+    label = info.name if key is None or key == info.name else f"{key} ({info.name})"
+    where = f"{source}: {label}" if source else label
     if info.kind == "bool":
         if isinstance(value, str) and value.lower() in ("true", "false", "1", "0", "yes", "no"):
             return value.lower() in ("true", "1", "yes")
@@ -206,7 +211,7 @@ def from_mapping(
         if info.name in given_as:  # both alpha1 and its descriptive name: which one was meant?
             raise UserError(f"{where}{given_as[info.name]} and {key} both set {info.name}; give one of them")
         given_as[info.name] = key
-        values[info.name] = coerce_value(info, value, source)
+        values[info.name] = coerce_value(info, value, source, key)
     if unknown:
         names = ", ".join(key + _hint(key, table) for key in sorted(unknown))
         raise UserError(f"{where}unknown parameter(s) {names} for {params_type.__name__}")
@@ -235,7 +240,7 @@ def replace(params: Any, source: str = "", **changes: Any) -> Any:
             raise UserError(
                 f"{source + ': ' if source else ''}unknown parameter {key} for {type(params).__name__}{_hint(key, table)}"
             )
-        resolved[info.name] = coerce_value(info, value, source)
+        resolved[info.name] = coerce_value(info, value, source, key)
     return dataclasses.replace(params, **resolved)
 
 

@@ -78,7 +78,7 @@ def test_unknown_keys_are_named_with_a_suggestion():
 @pytest.mark.parametrize(
     ("mapping", "message"),
     [
-        ({"alpha1": 1.5}, "p.yaml: rotation_noise: 1.5 is outside [0.0, 1.0]"),
+        ({"alpha1": 1.5}, "p.yaml: alpha1 (rotation_noise): 1.5 is outside [0.0, 1.0]"),
         ({"rotation_noise": -0.1}, "p.yaml: rotation_noise: -0.1 is outside [0.0, 1.0]"),
         ({"rotation_noise": float("nan")}, "p.yaml: rotation_noise: nan is outside [0.0, 1.0]"),
         ({"start_x": 1e3}, "p.yaml: start_x: 1000.0 is outside [-100.0, 100.0] m"),
@@ -194,8 +194,8 @@ def test_set_parses_yaml_scalars_by_the_parameter_kind():
         ("alpha1", "--set 'alpha1': expected key=value"),
         ("=3", "--set '=3': expected key=value"),
         ("alpah1=0.3", "--set: unknown parameter alpah1 for Toy (did you mean alpha1?)"),
-        ("alpha1=[1,", "--set: rotation_noise: expected a number, got '[1,'"),
-        ("alpha1=2", "--set: rotation_noise: 2 is outside [0.0, 1.0]"),
+        ("alpha1=[1,", "--set: alpha1 (rotation_noise): expected a number, got '[1,'"),
+        ("alpha1=2", "--set: alpha1 (rotation_noise): 2 is outside [0.0, 1.0]"),
     ],
 )
 def test_set_errors(assignment, message):
