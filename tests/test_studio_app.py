@@ -323,8 +323,6 @@ def test_a_slow_renderer_skips_frames_never_filter_updates(fresh, sim_world):  #
 
 
 def test_global_localization_button_draws_the_candidates_it_finds(fresh):
-    if not hasattr(Session, "start_global_localization"):
-        pytest.skip("Session.start_global_localization has not landed")
     fresh.start_global_localization().result(10)
     events = fresh.controller.call(lambda s: [e.kind for e in s.events])
     assert events[-1] == "global_localization"
@@ -338,8 +336,23 @@ def test_global_localization_button_draws_the_candidates_it_finds(fresh):
     wait_for(lambda: "arrows" in layer._handles, what="the candidate arrows")
     labels = [name for name in layer._handles if name.startswith("label_")]
     assert len(labels) == len(layer._handles["arrows"].batched_positions) >= 1
+    # Issue 5: each candidate is labelled with its score and its posterior (the state's own numbers).
+    first = layer._handles["label_0"].text
+    assert first == f"1: score {state.candidate_scores[0]:.2f} p {state.candidate_posteriors[0]:.2f}", first
+    # ... and the state and the search time are on screen, in the panel and in the diagnostics table.
+    search = f"{state.diagnostics['reloc_search_s']:.3f}"
     status = panel(fresh, "Global localization").status
-    wait_for(lambda: "status" in status.content, what="the relocalization status")
+    wait_for(lambda: state.relocalization in status.content and search in status.content, what="the status line")
+    values = panel(fresh, "Diagnostics").values
+    wait_for(lambda: f"| search time (s) | {search} |" in values.content, what="the search time row")
+    assert f"| relocalization | {state.relocalization} |" in values.content
+
+
+def test_candidate_labels_carry_the_score_then_the_posterior_once_there_is_one():
+    from app.studio.robot_layers import candidate_label
+
+    assert candidate_label(0, 0.934, None) == "1: score 0.93"
+    assert candidate_label(2, 0.5, 0.046) == "3: score 0.50 p 0.05"
 
 
 def test_without_an_initial_pose_the_page_says_to_set_one(fresh):

@@ -53,6 +53,21 @@ class ScanRate:
         return (s1 - s0) / (t1 - t0) if t1 - t0 > 0.5 else None
 
 
+def relocalization_rows(state) -> list[tuple[str, str]]:
+    """(label, value) rows of a global relocalization: its state, search time and scans (none when idle)."""
+    if not state.relocalization:
+        return []
+    d = state.diagnostics or {}
+    rows = [("relocalization", state.relocalization)]
+    search_s = d.get("reloc_search_s")
+    if search_s is not None and np.isfinite(search_s) and search_s > 0.0:
+        rows.append(("search time (s)", f"{search_s:.3f}"))
+    if d.get("reloc_scans_used") is not None:
+        used, skipped = int(d["reloc_scans_used"]), int(d.get("reloc_scans_skipped", 0))
+        rows.append(("scans used / skipped", f"{used} / {skipped}"))
+    return rows
+
+
 def diagnostics_markdown(frame: Frame, scan_rate: float | None) -> str:
     state = frame.state
     d = state.diagnostics or {}
@@ -66,6 +81,7 @@ def diagnostics_markdown(frame: Frame, scan_rate: float | None) -> str:
         stamp = d.get(key)
         value = "—" if stamp is None or not np.isfinite(stamp) else f"{frame.time - stamp:.2f}"
         lines.append(f"| {label} | {value} |")
+    lines.extend(f"| {label} | {value} |" for label, value in relocalization_rows(state))
     return "\n".join(lines)
 
 

@@ -206,8 +206,18 @@ class SeedLayer(Layer):
         self._keep("arrows", handle)
 
 
+def candidate_label(index: int, score: float | None, posterior: float | None) -> str:
+    """A candidate's label: its rank, its search score and (once verification has begun) its posterior."""
+    parts = [f"{index + 1}:"]
+    if score is not None:
+        parts.append(f"score {score:.2f}")
+    if posterior is not None:
+        parts.append(f"p {posterior:.2f}")
+    return " ".join(parts)
+
+
 class CandidateLayer(Layer):
-    """Global-relocalization candidates: large arrows coloured by posterior (else score), with a label each."""
+    """Global-relocalization candidates: large arrows coloured by posterior (else score), labelled with both."""
 
     key = "candidates"
     label = "Relocalization candidates"
@@ -220,11 +230,14 @@ class CandidateLayer(Layer):
     def update(self, frame: Frame) -> None:
         state = frame.state
         candidates = state.candidates
-        support = state.candidate_posteriors if state.candidate_posteriors is not None else state.candidate_scores
+        scores, posteriors = (
+            _per_candidate(state.candidate_scores, candidates),
+            _per_candidate(state.candidate_posteriors, candidates),
+        )
         key = (
             None
             if candidates is None
-            else (np.asarray(candidates).tobytes(), None if support is None else np.asarray(support).tobytes())
+            else tuple(None if a is None else np.asarray(a).tobytes() for a in (candidates, scores, posteriors))
         )
         if key == self._shown:
             return  # candidates change a few times per search: resend only then
@@ -234,8 +247,8 @@ class CandidateLayer(Layer):
         if candidates is None or len(candidates) == 0:
             return
         poses = np.asarray(candidates, dtype=float).reshape(-1, 3)
-        values = np.ones(len(poses)) if support is None else np.asarray(support, dtype=float).reshape(-1)
-        kind = "p" if state.candidate_posteriors is not None else "score"
+        support = posteriors if posteriors is not None else scores
+        values = np.ones(len(poses)) if support is None else support
         handle = self.scene.add_batched_meshes_simple(
             f"/{self.key}/arrows",
             *drawing.arrow_mesh(self.ARROW_M, 0.5 * self.ARROW_M),
@@ -248,8 +261,17 @@ class CandidateLayer(Layer):
             receive_shadow=False,
         )
         self._keep("arrows", handle)
-        for i, (pose, value) in enumerate(zip(poses, values, strict=True)):
-            label = self.scene.add_label(
-                f"/{self.key}/label_{i}", f"{i + 1}: {kind} {value:.2f}", position=(pose[0], pose[1], 0.3)
+        for i, pose in enumerate(poses):
+            text = candidate_label(
+                i, None if scores is None else scores[i], None if posteriors is None else posteriors[i]
             )
+            label = self.scene.add_label(f"/{self.key}/label_{i}", text, position=(pose[0], pose[1], 0.3))
             self._keep(f"label_{i}", label)
+
+
+def _per_candidate(values: np.ndarray | None, candidates: np.ndarray | None) -> np.ndarray | None:
+    """(K,) floats when `values` has one per candidate, else None (e.g. scores of an older search)."""
+    if values is None or candidates is None:
+        return None
+    values = np.asarray(values, dtype=float).reshape(-1)
+    return values if len(values) == len(np.asarray(candidates).reshape(-1, 3)) else None

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from app.studio import drawing
+from app.studio.diagnostics_panel import relocalization_rows
 from app.studio.panel import Panel, user_callback
 
 RVIZ_SIGMA_XY_M = 0.5
@@ -199,5 +200,5 @@ class GlobalLocalizationPanel(Panel):
         self.start.on_click(user_callback(lambda _e: studio.start_global_localization()))
 
     def update(self, frame) -> None:
-        status = frame.state.relocalization
-        self.status.content = f"**status** {status}" if status else ""
+        rows = relocalization_rows(frame.state)
+        self.status.content = " · ".join(f"**{label}** {value}" for label, value in rows)
