@@ -31,7 +31,7 @@ from prism_loc.errors import UserError
 from prism_loc.evaluation.history import PoseHistory, UpdateArrays, UpdateHistory
 from prism_loc.evaluation.reference import planar_pose_of
 from prism_loc.evaluation.snapshots import Snapshot, SnapshotStore
-from prism_loc.evaluation.topics import OdometrySource, find_odometry, resolve_topics
+from prism_loc.evaluation.topics import OdometrySource, find_odometry, resolve_topics, topics_from_params
 from prism_loc.geometry import compose, inverse
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.replay import LogMessage, Replay, stamp_of
@@ -91,14 +91,15 @@ class Session:
             raise UserError(f"snapshot_interval: expected a positive number of seconds, got {snapshot_interval!r}")
         self.log_path = str(log_path)
         self.reader = open_log(log_path)
-        self.topics = resolve_topics(self.reader.index, topics or {}, self.log_path)
-        if self.topics["scan"] is None and self.topics["points"] is None:
-            raise UserError(f"{self.log_path}: no sensor_msgs/msg/LaserScan (or PointCloud2) topic to localize with")
-        self.grid = grid if grid is not None else self._map_from_log()
         self.backend = backend
         self._backend_cls = get_backend(backend)
         self.params = params if params is not None else self._backend_cls.Params()
         validate(self.params, source="params")
+        named = {**topics_from_params(self.params), **(topics or {})}
+        self.topics = resolve_topics(self.reader.index, named, self.log_path)
+        if self.topics["scan"] is None and self.topics["points"] is None:
+            raise UserError(f"{self.log_path}: no sensor_msgs/msg/LaserScan (or PointCloud2) topic to localize with")
+        self.grid = grid if grid is not None else self._map_from_log()
         self.seed = int(seed)
         self.use_log_initial_pose = use_log_initial_pose
         self.snapshot_interval = float(snapshot_interval)

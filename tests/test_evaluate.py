@@ -141,3 +141,70 @@ def test_command_line_errors_are_one_line_and_exit_2(world, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2
     assert err[-1].startswith("prism-loc: error: ") and "no topic /truth for the reference" in err[-1]
+
+
+def _rewrite_log(world, path, rename=None, drop=(), extra_first_scan_on=None):
+    """The world's log with topics renamed / dropped; `extra_first_scan_on` also carries the first scan alone."""
+    from prism_loc.io.log_reader import open_log
+    from prism_loc.io.mcap_writer import Ros2McapWriter
+
+    rename = rename or {}
+    extra_written = False
+    with Ros2McapWriter(path) as writer:
+        for message in open_log(world.log_path).messages():
+            if message.topic in drop:
+                continue
+            writer.write(rename.get(message.topic, message.topic), message.msg, log_time=message.log_time)
+            if extra_first_scan_on and message.topic == "/scan" and not extra_written:
+                writer.write(extra_first_scan_on, message.msg, log_time=message.log_time)
+                extra_written = True
+    return path
+
+
+@pytest.fixture(scope="module")
+def lidar_log(world, tmp_path_factory):
+    """The drive with its scans on /lidar and one lone scan on /scan, which the type search prefers by name."""
+    path = tmp_path_factory.mktemp("lidar_log") / "drive.mcap"
+    return _rewrite_log(world, path, rename={"/scan": "/lidar"}, extra_first_scan_on="/scan")
+
+
+def _run_log(world, log, out, *extra: str) -> dict:
+    parser = argparse.ArgumentParser()
+    evaluate.add_arguments(parser)
+    args = parser.parse_args(["--map", str(world.map_yaml), "--log", str(log), "--out", str(out), *extra])
+    assert evaluate.run(args) == 0
+    return json.loads((out / "metrics.json").read_text())
+
+
+def test_topic_option_names_the_scan_topic(world, first, lidar_log, tmp_path):
+    # Found by name, /scan (one scan: the forced first update at most) is taken; named, /lidar carries the same
+    # scans as the original /scan, so the run is the original run byte for byte.
+    found = _run_log(world, lidar_log, tmp_path / "found")
+    assert found["run"]["topics"]["scan"] == "/scan" and found["updates"] <= 1
+    named = _run_log(world, lidar_log, tmp_path / "named", "--topic", "scan=/lidar")
+    assert named["run"]["topics"]["scan"] == "/lidar"
+    assert (tmp_path / "named" / "trajectory.tum").read_bytes() == (first[0] / "trajectory.tum").read_bytes()
+    with pytest.raises(UserError, match=r"topic /odom \(scan\) is nav_msgs/msg/Odometry, expected sensor_msgs"):
+        _run_log(world, lidar_log, tmp_path / "bad", "--topic", "scan=/odom")
+    with pytest.raises(UserError, match=r"--topic 'laser=/lidar': unknown role laser; expected one of scan, "):
+        _run_log(world, lidar_log, tmp_path / "bad", "--topic", "laser=/lidar")
+    with pytest.raises(UserError, match=r"--topic 'scan': expected ROLE=TOPIC"):
+        _run_log(world, lidar_log, tmp_path / "bad", "--topic", "scan")
+
+
+def test_nav2_scan_topic_parameter_names_the_scan_topic(world, first, lidar_log, tmp_path):
+    # nav2's scan_topic is relative to the node's namespace; a log has none, so "lidar" is /lidar.
+    nav2 = tmp_path / "nav2_params.yaml"
+    nav2.write_text("amcl:\n  ros__parameters:\n    scan_topic: lidar\n")
+    metrics = _run_log(world, lidar_log, tmp_path / "nav2", "--params", str(nav2))
+    assert metrics["run"]["topics"]["scan"] == "/lidar"
+    assert (tmp_path / "nav2" / "trajectory.tum").read_bytes() == (first[0] / "trajectory.tum").read_bytes()
+
+
+def test_a_run_without_initial_pose_says_it_waited(world, tmp_path, capsys):
+    log = _rewrite_log(world, tmp_path / "no_initialpose.mcap", drop={"/initialpose"})
+    metrics = _run_log(world, log, tmp_path / "wait")
+    assert metrics["updates"] == 0 and (tmp_path / "wait" / "trajectory.tum").read_text() == ""
+    assert metrics["final_state"] == {"level": "OK", "message": "waiting for initial pose"}
+    text = capsys.readouterr().out
+    assert "no filter update: OK: waiting for initial pose" in text and "--global" in text

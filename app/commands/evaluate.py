@@ -23,7 +23,9 @@ from prism_loc.errors import UserError
 from prism_loc.evaluation.metrics import compute_metrics
 from prism_loc.evaluation.reference import ReferencePath
 from prism_loc.evaluation.relocalization import relocalization_metrics
+from prism_loc.evaluation.topics import ROLES
 from prism_loc.evaluation.tum import write_tum
+from prism_loc.laser2d.localizer import WAITING_MESSAGE
 from prism_loc.maps.load import load_occupancy_grid
 from prism_loc.session import Session
 
@@ -37,6 +39,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--params", help="parameter YAML (ours, e.g. a previous OUT/params.yaml, or nav2's)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a parameter")
     parser.add_argument("--reference", help="reference pose topic (default /ground_truth when the log has it)")
+    parser.add_argument(
+        "--topic",
+        action="append",
+        default=[],
+        metavar="ROLE=TOPIC",
+        help=f"name the topic of a role ({', '.join(ROLES)}); default: found by type",
+    )
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument(
         "--global",
@@ -53,6 +62,19 @@ def load_params(backend_cls: type, backend: str, path: str | None, assignments: 
     return P.with_overrides(params, assignments) if assignments else params
 
 
+def named_topics(assignments: list[str]) -> dict[str, str]:
+    """role -> topic from `--topic role=/name` strings; the roles and the topics are checked by the Session."""
+    topics = {}
+    for text in assignments:
+        role, sep, topic = (part.strip() for part in text.partition("="))
+        if not sep or not role or not topic:
+            raise UserError(f"--topic {text!r}: expected ROLE=TOPIC with ROLE one of {', '.join(ROLES)}")
+        if role not in ROLES:
+            raise UserError(f"--topic {text!r}: unknown role {role}; expected one of {', '.join(ROLES)}")
+        topics[role] = topic
+    return topics
+
+
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     """Run the evaluation of `args` (the command's options) and write its files; returns the metrics."""
     backend_cls = get_backend(args.backend)
@@ -65,7 +87,9 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         if "global_localization_at_start" not in {info.name for info in P.spec(params)}:
             raise UserError(f"--global: backend {args.backend} has no global localization")
         params = P.replace(params, source="--global", global_localization_at_start=True)
-    topics = {"reference": args.reference} if args.reference else {}
+    topics = named_topics(getattr(args, "topic", []))
+    if args.reference:
+        topics["reference"] = args.reference
     session = Session(
         args.log,
         grid=grid,
@@ -101,6 +125,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     metrics["settle_from"] = "start" if commit is None else "relocalization commit"
     metrics["relocalization"] = relocalization
     metrics["reference_topic"] = session.topics["reference"]
+    state = session.estimator.state()
+    metrics["final_state"] = {"level": state.level, "message": state.message}
     metrics["run"] = {
         "backend": args.backend,
         "seed": args.seed,
@@ -139,6 +165,15 @@ def _relocalization_summary(report: dict[str, Any]) -> str:
 
 def summary(metrics: dict[str, Any], out: str) -> str:
     lines = [f"updates: {metrics['updates']}"]
+    final = metrics.get("final_state") or {}
+    if metrics["updates"] == 0 and final.get("message"):
+        # An empty trajectory.tum must say why (Olin bag: no /initialpose, so the filter waited all along).
+        lines.append(f"no filter update: {final['level']}: {final['message']}")
+        if final["message"] == WAITING_MESSAGE:
+            lines.append(
+                "  give one: --set set_initial_pose=true --set initial_pose.x=X --set initial_pose.y=Y "
+                "--set initial_pose.yaw=YAW, or --global"
+            )
     if metrics.get("relocalization"):
         lines.append(_relocalization_summary(metrics["relocalization"]))
     if metrics.get("reference"):

@@ -15,6 +15,7 @@ from typing import Any
 from prism_loc.errors import UserError
 from prism_loc.evaluation.reference import REFERENCE_TYPES
 from prism_loc.messages import Transform
+from prism_loc.params import spec
 
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
@@ -33,6 +34,22 @@ ROLES: dict[str, tuple[tuple[str, ...], str, bool]] = {
 # Resolved in this order, so that an Odometry-typed /ground_truth is the reference and never the odometry.
 _ORDER = ("reference", "tf", "tf_static", "scan", "points", "odom", "initialpose", "map")
 ODOMETRY_PEEK_MESSAGES = 500  # /tf messages read at open time to find the odom -> base transform
+
+
+# role -> the backend parameter that names its topic (nav2_amcl's scan_topic, map_topic).
+TOPIC_PARAMS = {"scan": "scan_topic", "map": "map_topic"}
+
+
+def topics_from_params(params: Any) -> dict[str, str]:
+    """role -> topic for the topic parameters `params` sets away from their default (a nav2 file's
+    `scan_topic: /front/scan`); a default ("scan") leaves the role to be found by type. nav2 resolves a
+    relative name in the node's namespace; a log has no namespace, so "front/scan" means /front/scan."""
+    fields = {info.name: info.default for info in spec(params)}
+    named = {}
+    for role, field in TOPIC_PARAMS.items():
+        if field in fields and getattr(params, field) != fields[field]:
+            named[role] = "/" + getattr(params, field).lstrip("/")
+    return named
 
 
 def resolve_topics(index: Any, named: dict[str, str], log: str) -> dict[str, str | None]:
