@@ -8,7 +8,8 @@
 
 The truth is the simulator's own 300 Hz trajectory (`SimWorld.truth_at`), not the /ground_truth topic, so
 these numbers do not depend on the evaluation code they would otherwise be checking. Parameters are
-laser2d's defaults (nav2_amcl's): the bounds are for the backend as shipped.
+laser2d's defaults: nav2_amcl's except laser_model_type (likelihood_field_prob) and the deskew_scan addition
+(README, "Differences from nav2_amcl"); the bounds are for the backend as shipped.
 """
 
 from __future__ import annotations
@@ -52,9 +53,10 @@ def test_tracking_from_the_initial_pose(tmp_path_factory):
     settled = t >= SETTLE
     assert np.count_nonzero(settled) > 50  # the gate (0.25 m, 0.2 rad) passes about twice a second here
     worst = int(np.argmax(np.where(settled, yaw, 0.0)))
-    # Where the yaw error comes from: a scan takes 0.1 s and the simulator casts each beam from the pose at its
-    # own time, while laser2d scores all beams from the pose at the first (as nav2_amcl does); the fit then
-    # lands near the mid-scan heading, 0.05 s * turn rate away. The slope of error against rate shows it.
+    # A scan takes 0.1 s and the simulator casts each beam from the pose at its own time. Scoring all beams from
+    # the pose at the first (nav2_amcl, deskew_scan=false) lands the fit near the mid-scan heading, 0.05 s * turn
+    # rate away; deskew_scan (the default) moves each beam back to the stamp's pose. The slope of the yaw error
+    # against the turn rate, printed, shows what is left of it (about 0 s with deskewing).
     rate = _yaw_rate(world, world.start_stamp + t)
     slope = np.polyfit(rate[settled], signed_yaw[settled], 1)[0]
     report = (
