@@ -205,6 +205,26 @@ def test_a_run_without_initial_pose_says_it_waited(world, tmp_path, capsys):
     log = _rewrite_log(world, tmp_path / "no_initialpose.mcap", drop={"/initialpose"})
     metrics = _run_log(world, log, tmp_path / "wait")
     assert metrics["updates"] == 0 and (tmp_path / "wait" / "trajectory.tum").read_text() == ""
-    assert metrics["final_state"] == {"level": "OK", "message": "waiting for initial pose"}
+    final = metrics["final_state"]
+    assert (final["level"], final["message"]) == ("OK", "waiting for initial pose")
+    # Every scan was received and none reached the gate or TF: the filter had no particles to update.
+    assert final["diagnostics"]["scans_received"] == len(world.scan_stamps)
+    assert final["diagnostics"]["gated_scans"] == final["diagnostics"]["tf_failures"] == 0
+    assert final["diagnostics"]["cov_trace_xy"] is None  # NaN before any estimate is written as JSON null
     text = capsys.readouterr().out
     assert "no filter update: OK: waiting for initial pose" in text and "--global" in text
+
+
+def test_summary_counts_the_scans_without_update(world, first, capsys):
+    # Default drive: every scan after /initialpose either updates or is stopped by nav2's 0.25 m / 0.2 rad gate.
+    _, metrics = first
+    counters = metrics["final_state"]["diagnostics"]
+    assert counters["updates"] == metrics["updates"]
+    waiting = np.count_nonzero(world.scan_stamps < world.initial_pose_stamp)
+    assert counters["scans_received"] == len(world.scan_stamps)
+    assert counters["gated_scans"] == len(world.scan_stamps) - waiting - metrics["updates"]
+    line = evaluate.summary(metrics, "out").splitlines()[1]
+    assert line == (
+        f"scans: {len(world.scan_stamps)} received; without update: gated by motion {counters['gated_scans']}, "
+        "TF failures 0, no valid returns 0"
+    )

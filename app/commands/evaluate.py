@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -126,7 +127,12 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     metrics["relocalization"] = relocalization
     metrics["reference_topic"] = session.topics["reference"]
     state = session.estimator.state()
-    metrics["final_state"] = {"level": state.level, "message": state.message}
+    metrics["final_state"] = {
+        "level": state.level,
+        "message": state.message,
+        # the backend's counters (laser2d: scans received, gated by motion, TF failures, empty scans, ...)
+        "diagnostics": {k: _json_number(v) for k, v in state.diagnostics.items()},
+    }
     metrics["run"] = {
         "backend": args.backend,
         "seed": args.seed,
@@ -148,6 +154,15 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     return metrics
 
 
+def _json_number(value: Any) -> Any:
+    """NaN (no covariance yet) as null: json.dumps would write NaN, which is not JSON."""
+    return None if isinstance(value, float) and not math.isfinite(value) else value
+
+
+# laser2d's counters of scans that gave no update, by reason, for the summary's "scans:" line
+SCAN_COUNTERS = {"gated_scans": "gated by motion", "tf_failures": "TF failures", "empty_scans": "no valid returns"}
+
+
 def _format(value: float | None, unit: str, digits: int = 3) -> str:
     return "n/a" if value is None else f"{value:.{digits}f} {unit}"
 
@@ -166,6 +181,10 @@ def _relocalization_summary(report: dict[str, Any]) -> str:
 def summary(metrics: dict[str, Any], out: str) -> str:
     lines = [f"updates: {metrics['updates']}"]
     final = metrics.get("final_state") or {}
+    counters = final.get("diagnostics") or {}
+    if "scans_received" in counters:
+        reasons = ", ".join(f"{label} {int(counters[k])}" for k, label in SCAN_COUNTERS.items() if k in counters)
+        lines.append(f"scans: {int(counters['scans_received'])} received; without update: {reasons}")
     if metrics["updates"] == 0 and final.get("message"):
         # An empty trajectory.tum must say why (Olin bag: no /initialpose, so the filter waited all along).
         lines.append(f"no filter update: {final['level']}: {final['message']}")
