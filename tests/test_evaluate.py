@@ -228,3 +228,10 @@ def test_summary_counts_the_scans_without_update(world, first, capsys):
         f"scans: {len(world.scan_stamps)} received; without update: gated by motion {counters['gated_scans']}, "
         "TF failures 0, no valid returns 0"
     )
+
+
+def test_an_out_path_that_is_a_file_is_a_user_error(world, tmp_path):
+    taken = tmp_path / "metrics.json"
+    taken.write_text("{}")
+    with pytest.raises(UserError, match=r"^--out .*metrics\.json: is a file, expected a folder"):
+        _run(world, taken)

@@ -55,6 +55,16 @@ def test_bad_scan_gap_is_a_user_error(tmp_path, text):
         command.run(parse(["--out", str(tmp_path), "--scan-gap", text]))
 
 
+def test_an_out_path_that_is_a_file_is_a_user_error(tmp_path):
+    taken = tmp_path / "taken"
+    taken.write_text("not a folder")
+    with pytest.raises(UserError, match=r"^--out .*taken: is a file, expected a folder"):
+        command.run(parse(["--out", str(taken), "--duration", "2"]))
+    with pytest.raises(UserError, match=r"^--out .*taken/world: cannot create the folder"):
+        command.run(parse(["--out", str(taken / "world"), "--duration", "2"]))
+    assert taken.read_text() == "not a folder"
+
+
 def test_bundled_sample_is_what_the_readme_command_generates(tmp_path):
     # maps/README.md: python launch.py simulate2d --out maps/sample --seed 0 --duration 60 --layout rooms.
     # The map must match byte for byte; the log is compared by content (the scans), so that a change in

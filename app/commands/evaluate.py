@@ -26,6 +26,7 @@ from prism_loc.evaluation.reference import ReferencePath
 from prism_loc.evaluation.relocalization import relocalization_metrics
 from prism_loc.evaluation.topics import ROLES
 from prism_loc.evaluation.tum import write_tum
+from prism_loc.io.output_folder import output_folder
 from prism_loc.laser2d.localizer import WAITING_MESSAGE
 from prism_loc.maps.load import load_occupancy_grid
 from prism_loc.session import Session
@@ -100,8 +101,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         topics=topics,
         use_log_initial_pose=not global_start,
     )
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(args.out)
     with tqdm(total=1000, desc="evaluate", unit="‰", file=sys.stderr, leave=False) as bar:
 
         def advance(progress: float) -> None:

@@ -16,6 +16,7 @@ import numpy as np
 
 from prism_loc.errors import UserError
 from prism_loc.geometry import compose, wrap_angle
+from prism_loc.io.output_folder import output_folder
 from prism_loc.maps.nav2_yaml import save_map_yaml
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.sim.drive import STEP_S, Drive, simulate_drive
@@ -126,8 +127,7 @@ def simulate2d(
     """
     _check_arguments(duration, layout, scan_gap, stand_still)
     lidar = lidar or LidarModel()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = output_folder(out_dir)
     layout_rng, drive_rng, odom_rng, lidar_rng, pose_rng = (
         np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)
     )
