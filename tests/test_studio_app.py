@@ -174,7 +174,9 @@ def test_click_to_seed_reseeds_the_filter_where_the_rays_hit_the_ground(fresh):
     state, events = fresh.controller.call(lambda s: (s.estimator.state(), list(s.events)))
     assert events[-1].kind == "initial_pose"
     np.testing.assert_allclose(events[-1].payload[0], pose)
-    np.testing.assert_allclose(np.diag(events[-1].payload[1]), [0.25, 0.25, 0.26**2])
+    # RViz's InitialPoseTool covariance: 0.25 m^2, 0.25 m^2, (pi / 12)^2 = 0.06853892326654787 rad^2 (to the
+    # 1e-7 viser keeps a slider's value at; rounded to the old 0.01 step it was 0.26^2 = 0.0676, 1.4 % off)
+    np.testing.assert_allclose(np.diag(events[-1].payload[1]), [0.25, 0.25, 0.06853892326654787], rtol=1e-6)
     # 2000 particles drawn with sigma 0.5 m / 0.26 rad: the mean is off by sigma / sqrt(2000) (0.011 m,
     # 0.006 rad), so 5 standard errors give 0.06 m and 0.03 rad; the spread within 8 % (5 x 1 / sqrt(2 N))
     particles = state.particles

@@ -72,8 +72,9 @@ class InitialPosePanel(Panel):
             self.sigma_xy = gui.add_slider(
                 "sigma x, y [m]", min=0.05, max=5.0, step=0.05, initial_value=RVIZ_SIGMA_XY_M
             )
+            # RViz's pi/12 exactly, not rounded to the step: the default seed is RViz's covariance to the bit
             self.sigma_yaw = gui.add_slider(
-                "sigma yaw [rad]", min=0.01, max=math.pi, step=0.01, initial_value=round(RVIZ_SIGMA_YAW_RAD, 2)
+                "sigma yaw [rad]", min=0.001, max=math.pi, step=0.001, initial_value=RVIZ_SIGMA_YAW_RAD
             )
         self.arm.on_click(user_callback(self._on_arm))
         self._tool = PoseClickTool()

@@ -157,6 +157,8 @@ def test_click_to_seed_reseeds_the_filter_where_the_user_clicked(viewer, served)
         what="the initial pose event",
     )
     pose = events[-1].payload[0]
+    # the page's sigma sliders left as they came: RViz's covariance 0.25, 0.25, (pi / 12)^2 rad^2
+    np.testing.assert_allclose(np.diag(events[-1].payload[1]), [0.25, 0.25, 0.06853892326654787], rtol=1e-6)
     # one pixel is ~2 * 12.6 m * tan(37.5 deg) / 800 px = 0.024 m here: within 0.1 m of the target
     np.testing.assert_allclose(pose[:2], target, atol=0.1)
     assert abs(pose[2]) < 0.02
