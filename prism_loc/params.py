@@ -297,13 +297,13 @@ def load_yaml(
         if "ros__parameters" not in node:
             raise UserError(f"{path}: {node_key}: expected ros__parameters")
         return from_mapping(params_type, node["ros__parameters"] or {}, source=str(path), ignored=ignored)
-    if "params" in document:
+    if "params" in document or "backend" in document:  # ours; `backend:` alone means every default
         if document.get("backend", backend) != backend:
             raise UserError(f"{path}: backend: file is for {document.get('backend')!r}, expected {backend!r}")
         extra = sorted(set(document) - {"backend", "params"})
         if extra:
             raise UserError(f"{path}: unknown top-level key(s) {', '.join(extra)}; expected backend and params")
-        return from_mapping(params_type, document["params"] or {}, source=str(path), ignored=ignored)
+        return from_mapping(params_type, document.get("params") or {}, source=str(path), ignored=ignored)
     return from_mapping(params_type, document, source=str(path), ignored=ignored)
 
 

@@ -158,6 +158,9 @@ def test_nav2_params_file(tmp_path):
         ("- 1\n- 2\n", "expected a mapping of parameters at the top level"),
         ("backend: toy\nparams: {}\nextra: 1\n", "unknown top-level key(s) extra; expected backend and params"),
         ("backend: toy\nparams: [1]\n", "expected a mapping of parameter names to values, got list"),
+        # `backend:` makes it our file even without `params:`, so a parameter beside it is misplaced
+        ("backend: toy\nalpha1: 0.5\n", "unknown top-level key(s) alpha1; expected backend and params"),
+        ("backend: ndt3d\n", "backend: file is for 'ndt3d', expected 'toy'"),
     ],
 )
 def test_bad_files_are_named(tmp_path, text, message):
@@ -175,6 +178,8 @@ def test_missing_and_empty_files(tmp_path):
     assert P.load_yaml(Toy, tmp_path / "empty.yaml", backend="toy") == Toy()
     (tmp_path / "flat.yaml").write_text("alpha1: 0.9\n")  # a bare mapping of parameters
     assert P.load_yaml(Toy, tmp_path / "flat.yaml", backend="toy").rotation_noise == 0.9
+    (tmp_path / "backend_only.yaml").write_text("backend: toy\n")  # ours with no params: every default
+    assert P.load_yaml(Toy, tmp_path / "backend_only.yaml", backend="toy") == Toy()
 
 
 def test_set_parses_yaml_scalars_by_the_parameter_kind():
