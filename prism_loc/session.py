@@ -95,7 +95,9 @@ class Session:
         self._backend_cls = get_backend(backend)
         self.params = params if params is not None else self._backend_cls.Params()
         validate(self.params, source="params")
-        named = {**topics_from_params(self.params), **(topics or {})}
+        topics = dict(topics or {})
+        skip = set(topics) | ({"map"} if grid is not None else set())  # map_topic is moot with a map file
+        named = {**topics_from_params(self.params, self.reader.index, self.log_path, skip), **topics}
         self.topics = resolve_topics(self.reader.index, named, self.log_path)
         if self.topics["scan"] is None and self.topics["points"] is None:
             raise UserError(f"{self.log_path}: no sensor_msgs/msg/LaserScan (or PointCloud2) topic to localize with")

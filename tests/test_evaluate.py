@@ -199,6 +199,14 @@ def test_nav2_scan_topic_parameter_names_the_scan_topic(world, first, lidar_log,
     metrics = _run_log(world, lidar_log, tmp_path / "nav2", "--params", str(nav2))
     assert metrics["run"]["topics"]["scan"] == "/lidar"
     assert (tmp_path / "nav2" / "trajectory.tum").read_bytes() == (first[0] / "trajectory.tum").read_bytes()
+    # A topic the log lacks names the parameter that chose it; --topic overrides it; with --map, map_topic is moot.
+    nav2.write_text("amcl:\n  ros__parameters:\n    scan_topic: scan_filtered\n    map_topic: /no_map\n")
+    with pytest.raises(
+        UserError, match=r"parameter scan_topic is 'scan_filtered' but the log has no /scan_filtered \(topics: "
+    ):
+        _run_log(world, lidar_log, tmp_path / "missing", "--params", str(nav2))
+    overridden = _run_log(world, lidar_log, tmp_path / "overridden", "--params", str(nav2), "--topic", "scan=/lidar")
+    assert overridden["run"]["topics"]["scan"] == "/lidar" and overridden["run"]["topics"]["map"] == "/map"
 
 
 def test_a_run_without_initial_pose_says_it_waited(world, tmp_path, capsys):

@@ -40,15 +40,28 @@ ODOMETRY_PEEK_MESSAGES = 500  # /tf messages read at open time to find the odom 
 TOPIC_PARAMS = {"scan": "scan_topic", "map": "map_topic"}
 
 
-def topics_from_params(params: Any) -> dict[str, str]:
+def topics_from_params(
+    params: Any, index: Any, log: str, skip: set[str] | frozenset[str] = frozenset()
+) -> dict[str, str]:
     """role -> topic for the topic parameters `params` sets away from their default (a nav2 file's
-    `scan_topic: /front/scan`); a default ("scan") leaves the role to be found by type. nav2 resolves a
-    relative name in the node's namespace; a log has no namespace, so "front/scan" means /front/scan."""
+    `scan_topic: /front/scan`); a default ("scan") leaves the role to be found by type, and roles in `skip`
+    (named by the user, or the map when a map file is given) are left alone. nav2 resolves a relative name in
+    the node's namespace; a log has no namespace, so "front/scan" means /front/scan. A topic the log does not
+    have is a UserError naming the parameter, since the user may not know that their nav2 file chose it."""
     fields = {info.name: info.default for info in spec(params)}
     named = {}
     for role, field in TOPIC_PARAMS.items():
-        if field in fields and getattr(params, field) != fields[field]:
-            named[role] = "/" + getattr(params, field).lstrip("/")
+        if role in skip or field not in fields or getattr(params, field) == fields[field]:
+            continue
+        value = getattr(params, field)
+        topic = "/" + value.lstrip("/")
+        if topic not in index.topics:
+            have = ", ".join(sorted(index.topics)) or "none"
+            raise UserError(
+                f"{log}: parameter {field} is {value!r} but the log has no {topic} (topics: {have}); "
+                f"set {field} to one of them, or name the topic (evaluate --topic {role}=TOPIC)"
+            )
+        named[role] = topic
     return named
 
 
