@@ -363,7 +363,10 @@ def test_without_an_initial_pose_the_page_says_to_set_one(fresh):
         fresh.controller.session.run_until(fresh.controller.session.start + 2.0)
 
     tool = panel(fresh, "Initial pose")
-    assert not tool.waiting.visible  # the sample drive has /initialpose
+    # The sample drive has /initialpose at +0.5 s: past it the hint is hidden (before it, rightly, shown).
+    fresh.controller.call(lambda s: s.run_until(s.start + 1.0))
+    fresh.controller.request_frame()
+    wait_for(lambda: not tool.waiting.visible, what="the hint hidden once the log's /initialpose is in")
     try:
         fresh.controller.call(open_ignoring_the_logs_initial_pose)
         wait_for(lambda: tool.waiting.visible, what="the hint to set an initial pose")
