@@ -108,6 +108,18 @@ def test_ambiguous_run_writes_no_pose_and_says_so(twin, tmp_path, capsys):
     assert "relocalization: ambiguous after 3 scans" in capsys.readouterr().out
 
 
+def test_a_log_that_ends_while_verifying_is_reported_ambiguous(tmp_path_factory, tmp_path, capsys):
+    # 8 s, 6.5 of them standing inside twin_a: the search runs, then the motion gate holds every scan until the
+    # log ends (1.5 s of driving is under the 3 counted scans 0.3 m apart): undecided, i.e. ambiguous.
+    short = make_sim_world(tmp_path_factory, layout="twin_rooms", seed=0, duration=8.0, stand_still=6.5)
+    metrics = _run(short, tmp_path / "short", "--global")
+    reloc = metrics["relocalization"]
+    assert reloc["state"] == "ambiguous" and reloc["commit_stamp"] is None and metrics["updates"] == 0
+    assert reloc["undecided_at_end"].startswith(("verifying", "pending"))
+    assert len(reloc["candidates"]) >= 2  # both twins are still in the running
+    assert f"the log ended while {reloc['undecided_at_end']}" in capsys.readouterr().out
+
+
 def test_summary_reports_the_commit(twin, tmp_path, capsys):
     _run(twin, tmp_path / "s", "--global")
     text = capsys.readouterr().out

@@ -113,7 +113,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     P.dump_yaml(session.params, out / "params.yaml", backend=args.backend)
     reference_rows = session.reference_path()
     reference = ReferencePath(reference_rows[:, 0], reference_rows[:, 1:]) if len(reference_rows) else None
-    relocalization = relocalization_metrics(session.estimator.state(), session.start, reference)
+    relocalization = relocalization_metrics(session.estimator.state(), session.start, reference, at_end_of_log=True)
     commit = None if relocalization is None else relocalization["commit_stamp"]
     metrics = compute_metrics(
         updates.stamp,
@@ -169,6 +169,8 @@ def _format(value: float | None, unit: str, digits: int = 3) -> str:
 
 def _relocalization_summary(report: dict[str, Any]) -> str:
     line = f"relocalization: {report['state']} after {report['scans_used']} scans ({report['scans_skipped']} skipped)"
+    if report.get("undecided_at_end"):
+        line += f", the log ended while {report['undecided_at_end']}"
     if report["commit_time_s"] is not None:
         x, y, yaw = report["committed_pose"]
         line += f" at {report['commit_time_s']:.2f} s, pose ({x:.3f} m, {y:.3f} m, {yaw:.3f} rad)"

@@ -27,15 +27,26 @@ def _finite_or_none(value: float | None) -> float | None:
     return None if value is None or not math.isfinite(value) else float(value)
 
 
+DECIDED = ("committed", "ambiguous")
+
+
 def relocalization_metrics(
-    state: EstimatorState, start: float, reference: ReferencePath | None = None, max_gap: float = DEFAULT_MAX_GAP
+    state: EstimatorState,
+    start: float,
+    reference: ReferencePath | None = None,
+    max_gap: float = DEFAULT_MAX_GAP,
+    at_end_of_log: bool = False,
 ) -> dict[str, Any] | None:
     """The JSON-ready report of the state's relocalization; None when the estimator never ran one.
 
-    `start` (s) is the log's start: the commit time is reported both as a stamp and as s since it.
+    `start` (s) is the log's start: the commit time is reported both as a stamp and as s since it. With
+    `at_end_of_log`, a search still undecided ("pending: waiting for motion", "verifying k/n") is reported as
+    "ambiguous": its scans ran out before one hypothesis dominated (issue 5), and `undecided_at_end` says where
+    it stood.
     """
     if state.relocalization is None:
         return None
+    undecided = at_end_of_log and state.relocalization not in DECIDED
     d = state.diagnostics
     candidates = np.zeros((0, 3)) if state.candidates is None else np.asarray(state.candidates, dtype=float)
     scores = np.zeros(0) if state.candidate_scores is None else np.asarray(state.candidate_scores, dtype=float)
@@ -45,7 +56,8 @@ def relocalization_metrics(
     commit_stamp = _finite_or_none(d.get("reloc_committed_stamp")) if committed else None
     pose = candidates[index] if committed else None
     report: dict[str, Any] = {
-        "state": state.relocalization,
+        "state": "ambiguous" if undecided else state.relocalization,
+        "undecided_at_end": state.relocalization if undecided else None,
         "started_stamp": _finite_or_none(d.get("reloc_started_stamp")),
         "commit_stamp": commit_stamp,
         "commit_time_s": None if commit_stamp is None else commit_stamp - start,
