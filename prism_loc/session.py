@@ -48,6 +48,10 @@ PROGRESS_EVERY = 200  # messages between progress callbacks in run_to_end
 REORDER_WINDOW = 0.5
 
 
+USER_SEEDS = ("initial_pose", "global_localization")  # events that say where the robot is, or to search for it
+LOG_POSE_OVERRIDDEN = "log /initialpose ignored after a user seed"
+
+
 @dataclass
 class Event:
     """A user action on the timeline: kind "initial_pose" (payload (pose (3,), covariance (3, 3))), "params"
@@ -356,6 +360,9 @@ class Session:
         else:
             raise ValueError(f"unknown event kind {event.kind!r}")
 
+    def _user_seeded_before(self, stamp: float) -> bool:
+        return any(e.kind in USER_SEEDS and e.stamp < stamp for e in self.events)
+
     def _dispatch(self, message: LogMessage, stamp: float) -> StepResult:
         msg = message.msg
         update = None
@@ -371,6 +378,11 @@ class Session:
                 if self.odometry.topic == message.topic:
                     self._odom.add(stamp, planar_pose_of(msg))
             elif role == "initialpose":
+                if self._user_seeded_before(stamp):
+                    # The user's word wins: a seed or a global localization posted on the timeline is not undone
+                    # by a pose recorded in the log after it (derived from the events, so seeks agree).
+                    self.counts[LOG_POSE_OVERRIDDEN] += 1
+                    continue
                 covariance = np.asarray(msg.covariance, dtype=float).reshape(6, 6)[np.ix_(PLANAR, PLANAR)]
                 self._estimator.set_initial_pose(stamp, planar_pose_of(msg), covariance)
                 self._record_map_to_odom(stamp)

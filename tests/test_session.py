@@ -235,6 +235,21 @@ def test_log_initial_pose_is_fed_unless_disabled(world, recording):
     assert s.counts["sensor messages without update"] == len(world.scan_stamps)
 
 
+def test_a_user_seed_is_not_undone_by_a_later_log_initial_pose(world, recording):
+    s = _session(world)
+    s.post_initial_pose(np.array([1.0, 2.0, 0.0]), np.eye(3) * 0.01, stamp=world.start_stamp + 0.1)
+    s.run_to_end()
+    # the user's seed at +0.1 s is applied; the log's /initialpose at +0.5 s is skipped and counted
+    assert [c for c in s.estimator.calls if c[0] == "initial_pose"] == [("initial_pose", world.start_stamp + 0.1)]
+    assert s.counts["log /initialpose ignored after a user seed"] == 1
+    # a seed posted after the log's pose leaves the log's pose in place before it
+    s = _session(world)
+    s.post_initial_pose(np.array([1.0, 2.0, 0.0]), np.eye(3) * 0.01, stamp=world.initial_pose_stamp + 1.0)
+    s.run_to_end()
+    seeds = [c[1] for c in s.estimator.calls if c[0] == "initial_pose"]
+    assert seeds == [world.initial_pose_stamp, world.initial_pose_stamp + 1.0]
+
+
 def test_seek_back_and_forth_equals_an_uninterrupted_replay(world, recording):
     full = _session(world)
     full.run_to_end()
