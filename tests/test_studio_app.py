@@ -197,6 +197,17 @@ def test_a_click_that_misses_the_ground_says_so(fresh):
     assert tool.status.content == "cancelled"
 
 
+def test_a_topic_named_by_the_user_reaches_the_session(fresh):
+    before = fresh.controller.session
+    # /ground_truth is a PoseStamped: named as the scan topic, the Session refuses it, naming topic and types
+    with pytest.raises(UserError, match=r"/ground_truth .*expected sensor_msgs/msg/LaserScan"):
+        fresh.open(fresh.source.with_paths(topics={"scan": "/ground_truth"})).result(10)
+    assert fresh.controller.session is before
+    fresh.open(fresh.source.with_paths(topics={"scan": "/scan"})).result(30)
+    assert fresh.controller.call(lambda s: s.topics["scan"]) == "/scan"
+    fresh.open(fresh.source.with_paths(topics={})).result(30)
+
+
 def test_bad_input_shows_in_the_page_and_the_session_keeps_running(fresh, tmp_path):
     before = fresh.controller.session
     future = fresh.open(fresh.source.with_paths(map_path=str(tmp_path / "nowhere.yaml")))

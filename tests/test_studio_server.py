@@ -12,6 +12,7 @@ from sim_fixtures import sim_world  # noqa: F401
 import app.studio.server as studio_server
 from app.entry import build_parser
 from app.studio.server import SAMPLE_LOG, SAMPLE_MAP, source_from_args
+from prism_loc.errors import UserError
 
 
 def test_defaults_are_the_bundled_sample_on_localhost():
@@ -21,6 +22,13 @@ def test_defaults_are_the_bundled_sample_on_localhost():
     assert source.log_path == str(SAMPLE_LOG) and source.map_path == str(SAMPLE_MAP)
     own = source_from_args(build_parser().parse_args(["--log", "drive.mcap", "--seed", "7"]))
     assert own.log_path == "drive.mcap" and own.map_path is None and own.seed == 7  # the log's /map then
+
+
+def test_topics_can_be_named_on_the_command_line():
+    args = build_parser().parse_args(["--log", "drive.mcap", "--topic", "scan=/front/scan", "--topic", "odom=/wheel"])
+    assert source_from_args(args).topics == {"scan": "/front/scan", "odom": "/wheel"}
+    with pytest.raises(UserError, match=r"--topic 'lidar=/x': unknown role lidar; expected one of scan, "):
+        source_from_args(build_parser().parse_args(["--topic", "lidar=/x"]))
 
 
 def _free_port() -> int:

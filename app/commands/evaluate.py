@@ -18,6 +18,7 @@ from typing import Any
 from tqdm import tqdm
 
 from app.studio import params_io
+from app.topic_option import named_topics
 from prism_loc import params as P
 from prism_loc.backends import get_backend
 from prism_loc.errors import UserError
@@ -62,19 +63,6 @@ def load_params(backend_cls: type, backend: str, path: str | None, assignments: 
     """The backend's defaults, or its parameter file (ours or nav2's, read as the studio reads it), then --set."""
     params = backend_cls.Params() if path is None else params_io.load_params(backend, backend_cls.Params, path)
     return P.with_overrides(params, assignments) if assignments else params
-
-
-def named_topics(assignments: list[str]) -> dict[str, str]:
-    """role -> topic from `--topic role=/name` strings; the roles and the topics are checked by the Session."""
-    topics = {}
-    for text in assignments:
-        role, sep, topic = (part.strip() for part in text.partition("="))
-        if not sep or not role or not topic:
-            raise UserError(f"--topic {text!r}: expected ROLE=TOPIC with ROLE one of {', '.join(ROLES)}")
-        if role not in ROLES:
-            raise UserError(f"--topic {text!r}: unknown role {role}; expected one of {', '.join(ROLES)}")
-        topics[role] = topic
-    return topics
 
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:

@@ -14,7 +14,15 @@ def add_studio_arguments(parser: argparse.ArgumentParser) -> None:
         "--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; 0.0.0.0 exposes it)"
     )
     parser.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
-    # dest differs from the headless commands' own --seed, which a subcommand would otherwise overwrite
+    parser.add_argument(
+        "--topic",
+        dest="studio_topics",
+        action="append",
+        default=[],
+        metavar="ROLE=TOPIC",
+        help="name the topic of a role (scan, odom, tf, initialpose, map, reference, ...); default: found by type",
+    )
+    # dests differ from the headless commands' own --seed / --topic, which a subcommand would otherwise overwrite
     parser.add_argument(
         "--seed", dest="studio_seed", metavar="N", type=int, default=0, help="random seed of the filter (default 0)"
     )

@@ -12,6 +12,7 @@ import threading
 from pathlib import Path
 
 from app.studio.studio import Source, Studio
+from app.topic_option import named_topics
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 SAMPLE_MAP = PROJECT_ROOT / "maps" / "sample" / "map.yaml"
@@ -32,6 +33,7 @@ def source_from_args(args: argparse.Namespace) -> Source:
         backend=getattr(args, "backend", "laser2d") or "laser2d",
         params_path=getattr(args, "params", None),
         seed=int(getattr(args, "studio_seed", 0) or 0),
+        topics=named_topics(getattr(args, "studio_topics", None) or []),
     )
 
 

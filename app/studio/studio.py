@@ -35,6 +35,7 @@ class Source:
     backend: str = "laser2d"
     params_path: str | None = None
     seed: int = 0
+    topics: dict[str, str] = dataclasses.field(default_factory=dict)  # role -> topic the user named
 
     def with_paths(self, **changes: Any) -> Source:
         return dataclasses.replace(self, **changes)
@@ -92,7 +93,14 @@ class Studio:
             params = (
                 params_io.load_params(source.backend, params_type, source.params_path) if source.params_path else None
             )
-            session = Session(source.log_path, grid=grid, backend=source.backend, params=params, seed=source.seed)
+            session = Session(
+                source.log_path,
+                grid=grid,
+                backend=source.backend,
+                params=params,
+                seed=source.seed,
+                topics=dict(source.topics) or None,
+            )
             self.controller.playing = False
             self.controller.session = session
             with self.lock:
