@@ -78,6 +78,9 @@ def test_every_parameter_of_the_spec_has_a_control_of_its_kind(fresh):
         assert isinstance(handle, allowed), info.name
         assert handle.value == info.default, info.name
         assert info.doc.rstrip(".")[:20] in handle.hint and (info.unit in handle.hint), info.name
+        # a nav2 user sees the name they know, and nav2's default where ours departs from it
+        assert info.nav2 is None or info.nav2 == info.name or f"nav2: {info.nav2}." in handle.hint, info.name
+        assert (f"nav2's default: {info.nav2_default}." in handle.hint) == info.differs_from_nav2, info.name
         if info.kind == "choice":
             assert tuple(handle.options) == info.choices
 

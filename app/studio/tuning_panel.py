@@ -26,6 +26,8 @@ def hint_for(info: ParamInfo) -> str:
         parts.append(f"Range {info.low:g} .. {info.high:g}.")
     if info.nav2 and info.nav2 != info.name:
         parts.append(f"nav2: {info.nav2}.")
+    if info.differs_from_nav2:
+        parts.append(f"nav2's default: {info.nav2_default}.")
     return " ".join(parts)
 
 
