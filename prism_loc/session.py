@@ -1,9 +1,8 @@
 """A replay session: one estimator driven over one log, with the user's actions on the same timeline.
 
 The timeline merges the log's messages (header-stamp order, `prism_loc.io.replay.Replay`) with the user's
-events (initial poses, parameter changes, global localization starts). An event at stamp s comes after every message with stamp <= s
-and before the first message with stamp > s, so any replay of the same log, events and seed reproduces
-the same estimates bit for bit.
+events (initial poses, parameter changes, global localization starts), ordered by the rules of
+`prism_loc.timeline`, so any replay of the same log, events and seed reproduces the same estimates bit for bit.
 
 Seeking rests on snapshots: every `snapshot_interval` s of log time the session stores the estimator's
 `snapshot()` and the lengths of its histories, taken when everything with stamp <= S is processed and
@@ -15,11 +14,9 @@ Pure core: no viser, no threads; the app owns the thread and the lock.
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,8 +34,15 @@ from prism_loc.io.log_reader import open_log
 from prism_loc.io.replay import LogMessage, Replay, stamp_of
 from prism_loc.maps.grid_message import grid_from_message
 from prism_loc.maps.occupancy import OccupancyGrid
-from prism_loc.messages import TFMessage
 from prism_loc.params import validate
+from prism_loc.timeline import (
+    LOG_POSE_OVERRIDDEN,
+    Event,
+    StepResult,
+    events_through,
+    timeline_stamp,
+    user_seeded_before,
+)
 
 PLANAR = [0, 1, 5]  # x, y, yaw rows of a 6x6 pose covariance (x, y, z, roll, pitch, yaw)
 PROGRESS_EVERY = 200  # messages between progress callbacks in run_to_end
@@ -46,27 +50,6 @@ PROGRESS_EVERY = 200  # messages between progress callbacks in run_to_end
 # 0.1 s default: in the Olin TurtleBot 4 bag /odom lags its log time by up to 0.32 s, and a 0.1 s window
 # drops 92 /tf and /odom messages as late, 0.5 s none.
 REORDER_WINDOW = 0.5
-
-
-USER_SEEDS = ("initial_pose", "global_localization")  # events that say where the robot is, or to search for it
-LOG_POSE_OVERRIDDEN = "log /initialpose ignored after a user seed"
-
-
-@dataclass
-class Event:
-    """A user action on the timeline: kind "initial_pose" (payload (pose (3,), covariance (3, 3))), "params"
-    (payload the parameters) or "global_localization" (payload None)."""
-
-    stamp: float  # s
-    kind: str
-    payload: Any
-
-
-@dataclass
-class StepResult:
-    stamp: float  # s, header stamp of the message
-    topic: str
-    update: UpdateResult | None
 
 
 class Session:
@@ -173,7 +156,7 @@ class Session:
     def run_until(self, t: float) -> list[UpdateResult]:
         """Process every message and event with stamp <= t; the filter updates that produced."""
         updates = []
-        while (item := self._next_item()) is not None and self._stamp_of_item(item) <= t:
+        while (item := self._next_item()) is not None and timeline_stamp(item) <= t:
             result = self._process(item)
             if result is not None and result.update is not None:
                 updates.append(result.update)
@@ -322,21 +305,12 @@ class Session:
     def _next_item(self) -> Event | LogMessage | None:
         message = self._peek()
         event = self.events[self._applied] if self._applied < len(self.events) else None
-        if event is not None and (message is None or event.stamp < self._stamp_of_item(message)):
+        if event is not None and (message is None or event.stamp < timeline_stamp(message)):
             return event
         return message
 
-    @staticmethod
-    def _stamp_of_item(item: Event | LogMessage) -> float:
-        """Where an item sits on the timeline; /tf_static is timeless (tf2 applies it at all times): due at once."""
-        if isinstance(item, Event):
-            return item.stamp
-        if isinstance(item.msg, TFMessage) and item.msg.static:
-            return -math.inf
-        return stamp_of(item.msg)
-
     def _process(self, item: Event | LogMessage) -> StepResult | None:
-        stamp = self._stamp_of_item(item)
+        stamp = timeline_stamp(item)
         if stamp > self._cursor:
             self._maybe_snapshot()
         self._cursor = max(self._cursor, stamp)
@@ -360,9 +334,6 @@ class Session:
         else:
             raise ValueError(f"unknown event kind {event.kind!r}")
 
-    def _user_seeded_before(self, stamp: float) -> bool:
-        return any(e.kind in USER_SEEDS and e.stamp < stamp for e in self.events)
-
     def _dispatch(self, message: LogMessage, stamp: float) -> StepResult:
         msg = message.msg
         update = None
@@ -378,9 +349,7 @@ class Session:
                 if self.odometry.topic == message.topic:
                     self._odom.add(stamp, planar_pose_of(msg))
             elif role == "initialpose":
-                if self._user_seeded_before(stamp):
-                    # The user's word wins: a seed or a global localization posted on the timeline is not undone
-                    # by a pose recorded in the log after it (derived from the events, so seeks agree).
+                if user_seeded_before(self.events, stamp):
                     self.counts[LOG_POSE_OVERRIDDEN] += 1
                     continue
                 covariance = np.asarray(msg.covariance, dtype=float).reshape(6, 6)[np.ix_(PLANAR, PLANAR)]
@@ -429,13 +398,12 @@ class Session:
         self.counts = Counter(snapshot.counts)
         self._cursor = snapshot.stamp
         self._clock = self.start
-        self._applied = bisect.bisect_right([e.stamp for e in self.events], snapshot.stamp)
+        self._applied = events_through(self.events, snapshot.stamp)
         self._open_replay(None if math.isinf(snapshot.stamp) else snapshot.stamp)
 
     def _insert(self, event: Event) -> Event:
         """Put an event on the timeline; snapshots that should contain it are dropped, and a past event replays."""
-        index = bisect.bisect_right([e.stamp for e in self.events], event.stamp)
-        self.events.insert(index, event)
+        self.events.insert(events_through(self.events, event.stamp), event)
         self._snapshots.drop_from(event.stamp)
         if event.stamp < self._cursor:
             self._seek(self.time, force_restore=True)  # already past its place: recompute from before it
