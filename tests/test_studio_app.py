@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 import viser
+from polling import wait_until
 from sim_fixtures import sim_world  # noqa: F401
 
 from app.studio.studio import Source, Studio
@@ -22,17 +23,6 @@ from prism_loc.laser2d.params import Laser2dParams, load_laser2d_params
 from prism_loc.messages import Odometry
 from prism_loc.params import spec
 from prism_loc.session import Session
-
-
-def wait_for(predicate, timeout: float = 20.0, what: str = "condition"):
-    """Poll until predicate() is truthy (the replay and render threads work on their own)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture(scope="module")
@@ -133,10 +123,10 @@ def test_the_replay_thread_advances_and_frames_get_drawn(fresh):
     fresh.controller.speed = math.inf
     fresh.controller.playing = True
     start = fresh.controller.call(lambda s: s.start)
-    wait_for(lambda: fresh.controller.call(lambda s: s.time) > start + 5.0, what="5 s of replay")
+    wait_until(lambda: fresh.controller.call(lambda s: s.time) > start + 5.0, what="5 s of replay")
     fresh.controller.playing = False
-    wait_for(lambda: fresh.renderer.drawn > drawn_before + 1, what="frames drawn")
-    frame = wait_for(lambda: fresh.renderer.last_frame if fresh.renderer.last_frame.time > start + 5.0 else None)
+    wait_until(lambda: fresh.renderer.drawn > drawn_before + 1, what="frames drawn")
+    frame = wait_until(lambda: fresh.renderer.last_frame if fresh.renderer.last_frame.time > start + 5.0 else None)
     assert frame.state.particles is not None and len(frame.history["t"]) > 10
     particles = next(layer for layer in fresh.layers if layer.key == "particles")
     assert particles.drawn == len(frame.state.particles)
@@ -156,7 +146,7 @@ def test_seek_back_then_forward_equals_an_uninterrupted_replay(fresh, sim_world)
     start = fresh.controller.call(lambda s: s.start)
     for offset in (12.0, 3.0, 12.0):
         fresh.controller.seek(start + offset)
-        wait_for(lambda offset=offset: fresh.controller.call(lambda s: s.time) == start + offset, what="seek")
+        wait_until(lambda offset=offset: fresh.controller.call(lambda s: s.time) == start + offset, what="seek")
     seeked = fresh.controller.call(lambda s: s.estimator.state())
     straight = Session(sim_world.log_path, grid=fresh.controller.call(lambda s: s.grid))
     straight.run_until(start + 12.0)
@@ -218,7 +208,7 @@ def test_bad_input_shows_in_the_page_and_the_session_keeps_running(fresh, tmp_pa
         future.result(10)
     assert "nowhere.yaml" in fresh.error and fresh.controller.session is before
     banner = panel(fresh, "Error")
-    wait_for(lambda: "nowhere.yaml" in banner.text.content and banner.text.visible, what="the error banner")
+    wait_until(lambda: "nowhere.yaml" in banner.text.content and banner.text.visible, what="the error banner")
 
     only_odometry = tmp_path / "odom_only.mcap"
     with Ros2McapWriter(only_odometry) as writer:
@@ -230,13 +220,13 @@ def test_bad_input_shows_in_the_page_and_the_session_keeps_running(fresh, tmp_pa
     assert "LaserScan" in fresh.error and fresh.controller.session is before
     fresh.open(fresh.source).result(30)  # a corrected path opens again, and the banner goes
     assert fresh.controller.session is not before and fresh.error == ""
-    wait_for(lambda: not banner.text.visible, what="the banner to hide")
+    wait_until(lambda: not banner.text.visible, what="the banner to hide")
 
 
 def test_hiding_a_layer_hides_its_scene_nodes(fresh):
     particles = next(layer for layer in fresh.layers if layer.key == "particles")
     fresh.controller.call(lambda s: s.run_until(s.start + 2.0))
-    wait_for(lambda: "mesh" in particles._handles, what="particles drawn")
+    wait_until(lambda: "mesh" in particles._handles, what="particles drawn")
     particles.visible = False
     assert particles._handles["mesh"].visible is False
     particles.visible = True
@@ -296,7 +286,7 @@ def test_loop_starts_the_log_again_at_its_end(fresh):
     fresh.controller.loop = True
     fresh.controller.speed = math.inf
     fresh.controller.playing = True
-    wait_for(lambda: fresh.controller.call(lambda s: s.time) < end - 1.0, what="the replay to wrap around")
+    wait_until(lambda: fresh.controller.call(lambda s: s.time) < end - 1.0, what="the replay to wrap around")
     fresh.controller.playing = False
     fresh.controller.loop = False
     fresh.controller.speed = 1.0
@@ -305,10 +295,10 @@ def test_loop_starts_the_log_again_at_its_end(fresh):
 def test_play_at_the_end_of_the_log_plays_it_again(fresh):
     replay = panel(fresh, "Replay")
     end = fresh.controller.call(lambda s: s.run_to_end() and s.end)
-    wait_for(lambda: getattr(fresh.renderer.last_frame, "done", False), what="a frame at the end")
+    wait_until(lambda: getattr(fresh.renderer.last_frame, "done", False), what="a frame at the end")
     replay._on_play(None)
     assert fresh.controller.playing
-    wait_for(lambda: fresh.controller.call(lambda s: s.time) < end - 1.0, what="the replay to start over")
+    wait_until(lambda: fresh.controller.call(lambda s: s.time) < end - 1.0, what="the replay to start over")
     fresh.controller.playing = False
 
 
@@ -326,7 +316,7 @@ def test_a_slow_renderer_skips_frames_never_filter_updates(fresh, sim_world):  #
         fresh.controller.call(lambda s: s.seek(s.start + 2.0))
         fresh.controller.speed = math.inf
         fresh.controller.playing = True
-        wait_for(lambda: not fresh.controller.playing, what="the end of the log")
+        wait_until(lambda: not fresh.controller.playing, what="the end of the log")
     finally:
         renderer._draw = draw
         fresh.controller.speed = 1.0
@@ -349,7 +339,7 @@ def test_global_localization_button_draws_the_candidates_it_finds(fresh):
             break
     assert state.candidates is not None and len(state.candidates) > 0, state.relocalization
     layer = next(layer for layer in fresh.layers if layer.key == "candidates")
-    wait_for(lambda: "arrows" in layer._handles, what="the candidate arrows")
+    wait_until(lambda: "arrows" in layer._handles, what="the candidate arrows")
     labels = [name for name in layer._handles if name.startswith("label_")]
     assert len(labels) == len(layer._handles["arrows"].batched_positions) >= 1
     # Issue 5: each candidate is labelled with its score and its posterior (the state's own numbers).
@@ -358,9 +348,9 @@ def test_global_localization_button_draws_the_candidates_it_finds(fresh):
     # ... and the state and the search time are on screen, in the panel and in the diagnostics table.
     search = f"{state.diagnostics['reloc_search_s']:.3f}"
     status = panel(fresh, "Global localization").status
-    wait_for(lambda: state.relocalization in status.content and search in status.content, what="the status line")
+    wait_until(lambda: state.relocalization in status.content and search in status.content, what="the status line")
     values = panel(fresh, "Diagnostics").values
-    wait_for(lambda: f"| search time (s) | {search} |" in values.content, what="the search time row")
+    wait_until(lambda: f"| search time (s) | {search} |" in values.content, what="the search time row")
     assert f"| relocalization | {state.relocalization} |" in values.content
 
 
@@ -380,10 +370,10 @@ def test_without_an_initial_pose_the_page_says_to_set_one(fresh):
     # The sample drive has /initialpose at +0.5 s: past it the hint is hidden (before it, rightly, shown).
     fresh.controller.call(lambda s: s.run_until(s.start + 1.0))
     fresh.controller.request_frame()
-    wait_for(lambda: not tool.waiting.visible, what="the hint hidden once the log's /initialpose is in")
+    wait_until(lambda: not tool.waiting.visible, what="the hint hidden once the log's /initialpose is in")
     try:
         fresh.controller.call(open_ignoring_the_logs_initial_pose)
-        wait_for(lambda: tool.waiting.visible, what="the hint to set an initial pose")
+        wait_until(lambda: tool.waiting.visible, what="the hint to set an initial pose")
         assert "waiting for an initial pose" in tool.waiting.content
     finally:
         fresh.open(fresh.source).result(30)
