@@ -8,3 +8,9 @@ it in the page. The message must name the file, field or topic and say what was 
 
 class UserError(Exception):
     """Bad input from the user: the message names what and where, and what was expected."""
+
+
+class BadMessage(UserError):
+    """One message in a log that cannot be used (a non-finite field, a zero quaternion, a schema that does
+    not match its type). The message names the topic, the stamp and the field. A reader skips and counts it
+    (`LogReader.skipped`) and the replay goes on: one bad message in an hour-long log must not end it."""
