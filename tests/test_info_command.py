@@ -28,9 +28,10 @@ def test_olin_mcap(shared_data: Path, capsys: pytest.CaptureFixture[str]) -> Non
     assert _row(lines, "duration") == ["duration", "46.203", "s"]
     assert _row(lines, "messages") == ["messages", "2425"]
     assert _row(lines, "start")[1:4] == ["1663967375.548411", "s", "(2022-09-23"]
-    assert _row(lines, "/scan") == ["/scan", "sensor_msgs/msg/LaserScan", "357", "7.7", "Hz"]  # 357 / 46.2 s
+    # Rates are intervals over each topic's own span: /scan 356 / (1663967421.699542 - 1663967375.548411 s) = 7.71.
+    assert _row(lines, "/scan") == ["/scan", "sensor_msgs/msg/LaserScan", "357", "7.7", "Hz"]
     assert _row(lines, "/odom")[:3] == ["/odom", "nav_msgs/msg/Odometry", "920"]
-    assert _row(lines, "/tf_static")[2:4] == ["2", "0.043"]
+    assert _row(lines, "/tf_static")[2:4] == ["2", "1.7"]  # 1 interval of 0.5886 s (was 2 / 46.2 s = 0.043)
     assert _row(lines, "/robot_description")[-1] == "unsupported"
     assert "unsupported, not read: /robot_description (std_msgs/msg/String, 1 message)" in lines
 
@@ -41,7 +42,7 @@ def test_sqlite_folder_and_ros1_bag(shared_data: Path) -> None:
     assert _row(lines, "/tf")[:3] == ["/tf", "tf2_msgs/msg/TFMessage", "953"]
     lines = describe(shared_data / "robot-localization-bags/test1.bag")
     assert _row(lines, "format") == ["format", "ros1-bag"]
-    assert _row(lines, "/fix") == ["/fix", "sensor_msgs/msg/NavSatFix", "989", "2.5", "Hz"]  # 989 / 395.3 s
+    assert _row(lines, "/fix") == ["/fix", "sensor_msgs/msg/NavSatFix", "989", "2.5", "Hz"]  # 988 / 395.19 s
     assert _row(lines, "/imu/data")[2] == "11865"
     assert not any(line.startswith("unsupported") for line in lines)
 
@@ -78,6 +79,7 @@ def test_written_log_and_bad_path(tmp_path: Path, capsys: pytest.CaptureFixture[
         for k in range(3):
             writer.write("/cmd_vel", m.Twist(10.0 + k, np.zeros(3), np.zeros(3)))
     lines = describe(path)
-    assert _row(lines, "/cmd_vel") == ["/cmd_vel", "geometry_msgs/msg/Twist", "3", "1.5", "Hz"]  # 3 in 2 s
+    # 3 messages 1 s apart: 2 intervals in 2 s = 1.0 Hz (count / duration said 1.5 Hz).
+    assert _row(lines, "/cmd_vel") == ["/cmd_vel", "geometry_msgs/msg/Twist", "3", "1.0", "Hz"]
     assert main(["info", str(tmp_path / "nope.bag")]) == 2
     assert capsys.readouterr().err.strip() == f"prism-loc: error: {tmp_path / 'nope.bag'}: no such log file or folder"

@@ -1,4 +1,12 @@
-"""`info PATH`: what is in a log (.mcap, rosbag2 folder, .db3, .bag), a Nav2 map.yaml, or a .pcd cloud."""
+"""`info PATH`: what is in a log (.mcap, rosbag2 folder, .db3, .bag), a Nav2 map.yaml, or a .pcd cloud.
+
+A topic's rate is its mean message interval inverted, (count - 1) / (last - first) over that topic's own
+first and last log times (3 messages 0.1 s apart: 10 Hz, not 3 / 0.2 s = 15 Hz; a count over the whole
+log's duration also undercounts a topic that starts late). The per-topic times come from
+`LogReader.topic_times()`: for an MCAP file its message indexes (the log time of each message, per chunk
+and channel, read only for the chunks that can hold a channel's first or last message); for other formats,
+and MCAP files without message indexes, a scan of the log times that decodes no message.
+"""
 
 from __future__ import annotations
 
@@ -53,11 +61,13 @@ def describe_log(reader: LogReader) -> list[str]:
             ("messages", str(total)),
         ]
     )
+    times = reader.topic_times()
     rows = []
     for info in index.topics.values():
         rate = "-"
-        if index.duration > 0 and info.count > 1:
-            hz = info.count / index.duration
+        first, last = times.get(info.name, (0.0, 0.0))
+        if info.count > 1 and last > first:
+            hz = (info.count - 1) / (last - first)
             rate = f"{hz:.1f} Hz" if hz >= 1.0 else f"{hz:.3f} Hz"
         note = "unsupported" if info.name in reader.unsupported_topics else ""
         rows.append((info.name, info.ros_type, str(info.count), rate, note))
@@ -69,6 +79,7 @@ def describe_log(reader: LogReader) -> list[str]:
         )
         lines += ["", f"unsupported, not read: {skipped}"]
     lines += [f"note: {note}" for note in index.notes]
+    lines += [f"skipped: {line}" for line in reader.skipped_summary()]  # messages read while indexing
     return lines
 
 

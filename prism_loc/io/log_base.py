@@ -1,14 +1,20 @@
 """What every log reader offers, whatever the file format: an index, converted messages, topic lookup.
 
-A concrete reader (MCAP, rosbags) supplies the index and an iterator of decoded ROS objects in log-time
-order; this base converts them to `prism_loc.messages` dataclasses, refuses unsupported topics by name,
-and finds topics by type.
+A concrete reader (MCAP, rosbags) supplies the index and, in log-time order, each message's topic, log
+time and a function that decodes it; this base decodes and converts them to `prism_loc.messages`
+dataclasses, refuses unsupported topics by name, and finds topics by type.
+
+Skip and count: one message that cannot be decoded or converted (corrupt CDR, a schema whose fields differ
+from the type it names, a `BadMessage` from a converter) is skipped, counted in `skipped` (topic -> count)
+with the first reason per topic in `skip_reasons`, and the iteration goes on. A broken file (a chunk that
+does not decompress, a truncated record) is still one `UserError` naming the file: the subclass raises it.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+import struct
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -47,6 +53,30 @@ class LogMessage:
     msg: Any  # a prism_loc.messages dataclass
 
 
+# What decoding or converting ONE message raises when its bytes or its schema are wrong: CDR readers index
+# past the end (IndexError, struct.error), read bad UTF-8 (UnicodeDecodeError, a ValueError), meet a
+# sequence length numpy refuses (ValueError, OverflowError, MemoryError); a schema lacking a field the
+# converter reads gives AttributeError, a field of another type TypeError; converters raise BadMessage.
+# NotImplementedError: mcap_ros2 cannot decode wstring fields. A reader turns its own decoder's errors
+# into BadMessage.
+MESSAGE_ERRORS: tuple[type[BaseException], ...] = (
+    UserError,
+    AttributeError,
+    TypeError,
+    ValueError,
+    LookupError,
+    ArithmeticError,
+    MemoryError,
+    NotImplementedError,
+    struct.error,
+)
+
+
+def one_line(text: str) -> str:
+    """Error text for a one-line report: whitespace runs (newlines from library messages) become one space."""
+    return " ".join(str(text).split())
+
+
 def seconds(ns: int) -> float:
     """Integer ns -> s, computed as sec + nanosec * 1e-9 like a header stamp (ns * 1e-9 rounds differently)."""
     sec, nanosec = divmod(int(ns), 1_000_000_000)
@@ -64,6 +94,9 @@ def ns_bound(t: float, side: int) -> int:
     return sec * 1_000_000_000 + round((t - sec) * 1e9) + side * BOUND_MARGIN_NS
 
 
+Decode = Callable[[], Any]  # decodes one message's bytes into a ROS object; raises on bad bytes or schema
+
+
 class LogReader:
     """Base of the format readers. Subclasses set `path`, `index` and implement `_decoded(...)`."""
 
@@ -75,11 +108,28 @@ class LogReader:
         self.unsupported_topics: dict[str, int] = {
             name: info.count for name, info in self.index.topics.items() if not is_supported(info.ros_type)
         }
+        self.skipped: dict[str, int] = {}  # topic -> messages skipped because they could not be decoded or converted
+        self.skip_reasons: dict[str, str] = {}  # topic -> the first such message's reason (topic, log time, what)
+        # (topic, log ns, k-th message at that log ns) of each skipped message: reading a stretch of the log
+        # twice (a seek, static_transforms) counts a bad message once.
+        self._skipped_ids: set[tuple[str, int, int]] = set()
 
     # -- to implement -------------------------------------------------------------------------
-    def _decoded(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, Any]]:
-        """(topic, log_time ns, decoded ROS object) in log-time order, log_time >= start_ns, < end_ns."""
+    def _decoded(
+        self, topics: list[str], start_ns: int | None, end_ns: int | None
+    ) -> Iterator[tuple[str, int, Decode]]:
+        """(topic, log_time ns, decode) in log-time order, start_ns <= log_time < end_ns.
+
+        `decode()` returns the ROS object of that one message; whatever it raises for that message (see
+        MESSAGE_ERRORS, BadMessage for a message of the wrong type) skips it. A file that cannot be read
+        on is a UserError raised by the iterator itself.
+        """
         raise NotImplementedError
+
+    def _raw_log_times(self, topics: list[str]) -> Iterator[tuple[str, int]]:
+        """(topic, log_time ns) of every message on `topics`, without decoding; any order."""
+        for topic, log_ns, _ in self._decoded(topics, None, None):
+            yield topic, log_ns
 
     def close(self) -> None:
         pass
@@ -110,14 +160,55 @@ class LogReader:
             wanted = list(dict.fromkeys(topics))
         if not wanted:
             return
+        if start is not None and end is not None and start >= end:
+            return  # an empty range (the readers refuse start > end)
         start_ns = None if start is None else ns_bound(start, -1)
         end_ns = None if end is None else ns_bound(end, +1)
-        for topic, log_ns, obj in self._decoded(wanted, start_ns, end_ns):
+        seen_at: dict[tuple[str, int], int] = {}  # (topic, log ns) -> messages met there in this pass
+        for topic, log_ns, decode in self._decoded(wanted, start_ns, end_ns):
             log_time = seconds(log_ns)
             if (start is not None and log_time < start) or (end is not None and log_time >= end):
                 continue  # the ns bounds are wider than the float bounds; decide in seconds
+            k = seen_at.get((topic, log_ns), 0)
+            seen_at[(topic, log_ns)] = k + 1
             ros_type = self.index.topics[topic].ros_type
-            yield LogMessage(topic, ros_type, log_time, from_ros(ros_type, obj, topic=topic, log_time=log_time))
+            try:
+                msg = from_ros(ros_type, decode(), topic=topic, log_time=log_time)
+            except MESSAGE_ERRORS as exc:
+                self._skip(topic, log_ns, k, exc)
+                continue
+            yield LogMessage(topic, ros_type, log_time, msg)
+
+    def _skip(self, topic: str, log_ns: int, k: int, exc: BaseException) -> None:
+        if (topic, log_ns, k) in self._skipped_ids:
+            return
+        self._skipped_ids.add((topic, log_ns, k))
+        self.skipped[topic] = self.skipped.get(topic, 0) + 1
+        if topic not in self.skip_reasons:
+            what = str(exc) if isinstance(exc, UserError) else f"{type(exc).__name__}: {exc}"
+            ros_type = self.index.topics[topic].ros_type
+            self.skip_reasons[topic] = one_line(
+                f"{topic} at log time {seconds(log_ns):.9f} s: not a usable {ros_type} ({what})"
+            )
+
+    def skipped_summary(self) -> list[str]:
+        """One line per topic with skipped messages: "/scan: 3 messages skipped (first: ...)"."""
+        return [
+            f"{topic}: {n} message{'s' if n != 1 else ''} skipped (first: {self.skip_reasons[topic]})"
+            for topic, n in self.skipped.items()
+        ]
+
+    def topic_times(self) -> dict[str, tuple[float, float]]:
+        """Topic -> (first, last) log time in s, for topics with messages. Base: scans log times without
+        decoding; a reader whose format indexes per-topic times overrides it."""
+        first: dict[str, int] = {}
+        last: dict[str, int] = {}
+        for topic, log_ns in self._raw_log_times(list(self.index.topics)):
+            if topic not in first or log_ns < first[topic]:
+                first[topic] = log_ns
+            if topic not in last or log_ns > last[topic]:
+                last[topic] = log_ns
+        return {topic: (seconds(first[topic]), seconds(last[topic])) for topic in first}
 
     def _topic(self, name: str) -> TopicInfo:
         info = self.index.topics.get(name)

@@ -33,8 +33,15 @@ def _rosbag2_folder(folder: Path) -> LogReader:
         info = yaml.safe_load(metadata_path.read_text())["rosbag2_bagfile_information"]
         storage = info.get("storage_identifier", "")
         files = info.get("relative_file_paths", [])
-    except (yaml.YAMLError, KeyError, TypeError, AttributeError) as exc:
+    except (yaml.YAMLError, KeyError, TypeError, AttributeError, UnicodeDecodeError) as exc:
         raise UserError(f"{metadata_path}: not rosbag2 metadata (expected rosbag2_bagfile_information)") from exc
+    except OSError as exc:
+        raise UserError(f"{metadata_path}: cannot read it ({exc.strerror or exc})") from exc
+    if not isinstance(files, list) or not all(isinstance(name, str) for name in files):
+        raise UserError(f"{metadata_path}: relative_file_paths must be a list of file names, not {files!r:.80}")
+    missing = [name for name in files if not (folder / name).is_file()]
+    if missing:
+        raise UserError(f"{metadata_path}: lists {', '.join(missing)}, not found in {folder}")
     if info.get("compression_mode"):
         raise UserError(f"{metadata_path}: compressed rosbag2 bags ({info['compression_mode']}) are not supported")
     if storage == "mcap" and len(files) == 1:
