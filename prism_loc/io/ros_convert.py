@@ -5,6 +5,8 @@ rosbags' message classes (ROS 1 and ROS 2), or SimpleNamespaces in tests. Arrays
 or numpy arrays. `to_ros_dict` is the inverse: nested dicts with the ROS 2 field names, numpy arrays
 for array fields, ready for `Ros2McapWriter`.
 Stamps: builtin_interfaces/Time is (sec, nanosec), read as sec + nanosec * 1e-9 seconds.
+Every number an estimator uses is checked on the way in (`message_checks`): a message that fails raises
+`BadMessage` naming topic, stamp and field, and a quaternion within tf2's tolerance of unit length is normalised.
 """
 
 from __future__ import annotations
@@ -17,6 +19,15 @@ import numpy as np
 
 from prism_loc import messages as m
 from prism_loc.errors import UserError
+from prism_loc.io.message_checks import (
+    ACCELERATION_BOUND,
+    POSITION_BOUND,
+    VELOCITY_BOUND,
+    Checker,
+    as_float,
+    as_floats,
+    check_scan_geometry,
+)
 from prism_loc.io.pointcloud2 import cloud_from_ros, cloud_to_ros_fields
 
 ROS_TYPE_OF: dict[type, str] = {cls: name for name, cls in m.ROS_TYPES.items()}
@@ -47,140 +58,207 @@ def stamp_to_ros(stamp: float) -> dict[str, int]:
     return {"sec": int(sec), "nanosec": int(nanosec)}
 
 
-def _vec(v: Any) -> np.ndarray:
-    return np.array([v.x, v.y, v.z], dtype=np.float64)
-
-
-def _quat(q: Any) -> np.ndarray:
-    return np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
-
-
-def _square(values: Any, n: int) -> np.ndarray:
-    return np.asarray(values, dtype=np.float64).reshape(n, n).copy()
-
-
 def _float32(values: Any) -> np.ndarray:
     return np.asarray(values, dtype=np.float32).copy()
 
 
-def _laser_scan(obj: Any, **_: Any) -> m.LaserScan:
+def _checker(obj: Any, topic: str | None, ros_type: str) -> tuple[Checker, float]:
+    """The checks of a message with a header: its stamp first, since every later error names it."""
+    name = topic or ros_type
+    stamp = _stamp(Checker(name), "header.stamp", obj.header.stamp)
+    return Checker(name, stamp), stamp
+
+
+def _stamp(check: Checker, field: str, t: Any) -> float:
+    try:
+        stamp = stamp_from_ros(t)
+    except (TypeError, ValueError, OverflowError, AttributeError):
+        stamp = math.nan
+    return check.stamp(field, stamp)
+
+
+def _checked_pose(check: Checker, field: str, pose: Any) -> tuple[np.ndarray, np.ndarray]:
+    position = check.vector(f"{field}.position", pose.position, POSITION_BOUND, "m")
+    return position, check.quaternion(f"{field}.orientation", pose.orientation)
+
+
+def _laser_scan(obj: Any, topic: str | None = None, **_: Any) -> m.LaserScan:
+    check, stamp = _checker(obj, topic, "LaserScan")
+    ranges = _float32(obj.ranges)  # NaN / inf returns are data (REP-117), not errors
     return m.LaserScan(
-        stamp=stamp_from_ros(obj.header.stamp),
+        stamp=stamp,
         frame_id=obj.header.frame_id,
-        angle_min=float(obj.angle_min),
-        angle_max=float(obj.angle_max),
-        angle_increment=float(obj.angle_increment),
-        time_increment=float(obj.time_increment),
-        scan_time=float(obj.scan_time),
-        range_min=float(obj.range_min),
-        range_max=float(obj.range_max),
-        ranges=_float32(obj.ranges),
+        **check_scan_geometry(check, obj, len(ranges)),
+        ranges=ranges,
         intensities=_float32(obj.intensities),
     )
 
 
 def _point_cloud(obj: Any, topic: str | None = None, **_: Any) -> m.PointCloud:
-    return cloud_from_ros(obj, stamp_from_ros(obj.header.stamp), obj.header.frame_id, topic or "")
+    _, stamp = _checker(obj, topic, "PointCloud2")
+    return cloud_from_ros(obj, stamp, obj.header.frame_id, topic or "")
 
 
-def _imu(obj: Any, **_: Any) -> m.Imu:
+def _imu(obj: Any, topic: str | None = None, **_: Any) -> m.Imu:
+    """REP-145: a covariance whose first element is -1 says the quantity is not given; it is then not checked."""
+    check, stamp = _checker(obj, topic, "Imu")
+    covariances = {
+        name: check.covariance(name, getattr(obj, name), 3)
+        for name in ("orientation_covariance", "angular_velocity_covariance", "linear_acceleration_covariance")
+    }
+
+    def given(name: str) -> bool:
+        return covariances[f"{name}_covariance"][0, 0] != -1.0
+
+    orientation = _quat_raw(obj.orientation)
+    if given("orientation"):
+        orientation = check.quaternion("orientation", obj.orientation)
+    angular_velocity = _vec_raw(obj.angular_velocity)
+    if given("angular_velocity"):
+        angular_velocity = check.vector("angular_velocity", obj.angular_velocity, VELOCITY_BOUND, "rad/s")
+    linear_acceleration = _vec_raw(obj.linear_acceleration)
+    if given("linear_acceleration"):
+        linear_acceleration = check.vector("linear_acceleration", obj.linear_acceleration, ACCELERATION_BOUND, "m/s^2")
     return m.Imu(
-        stamp=stamp_from_ros(obj.header.stamp),
+        stamp=stamp,
         frame_id=obj.header.frame_id,
-        orientation=_quat(obj.orientation),
-        angular_velocity=_vec(obj.angular_velocity),
-        linear_acceleration=_vec(obj.linear_acceleration),
-        orientation_covariance=_square(obj.orientation_covariance, 3),
-        angular_velocity_covariance=_square(obj.angular_velocity_covariance, 3),
-        linear_acceleration_covariance=_square(obj.linear_acceleration_covariance, 3),
+        orientation=orientation,
+        angular_velocity=angular_velocity,
+        linear_acceleration=linear_acceleration,
+        **covariances,
     )
 
 
-def _nav_sat_fix(obj: Any, **_: Any) -> m.NavSatFix:
+def _nav_sat_fix(obj: Any, topic: str | None = None, **_: Any) -> m.NavSatFix:
+    """Latitude and longitude are checked when status says there is a fix (>= 0); altitude may be NaN (the message
+    definition: "quiet NaN if no altitude is available"); the covariance is checked unless its type is 0, unknown."""
+    check, stamp = _checker(obj, topic, "NavSatFix")
+    status = check.integer("status.status", obj.status.status, -128, 127)
+    covariance_type = check.integer("position_covariance_type", obj.position_covariance_type, 0, 255)
+    latitude, longitude, altitude = (as_float(v) for v in (obj.latitude, obj.longitude, obj.altitude))
+    covariance = as_floats(obj.position_covariance, 9)
+    if status >= 0:
+        latitude = check.number("latitude", latitude, 90.0, "deg")
+        longitude = check.number("longitude", longitude, 180.0, "deg")
+        if not (math.isnan(altitude) or abs(altitude) <= POSITION_BOUND):
+            check.fail("altitude", altitude, f"a finite height with |altitude| <= {POSITION_BOUND:g} m, or NaN")
+        if covariance_type != 0:
+            covariance = check.covariance("position_covariance", covariance, 3).reshape(-1)
     return m.NavSatFix(
-        stamp=stamp_from_ros(obj.header.stamp),
+        stamp=stamp,
         frame_id=obj.header.frame_id,
-        latitude=float(obj.latitude),
-        longitude=float(obj.longitude),
-        altitude=float(obj.altitude),
-        status=int(obj.status.status),
-        service=int(obj.status.service),
-        position_covariance=_square(obj.position_covariance, 3),
-        position_covariance_type=int(obj.position_covariance_type),
+        latitude=latitude,
+        longitude=longitude,
+        altitude=altitude,
+        status=status,
+        service=check.integer("status.service", obj.status.service, 0, 65535),
+        position_covariance=covariance.reshape(3, 3).copy() if covariance.size == 9 else np.full((3, 3), np.nan),
+        position_covariance_type=covariance_type,
     )
 
 
-def _odometry(obj: Any, **_: Any) -> m.Odometry:
+def _odometry(obj: Any, topic: str | None = None, **_: Any) -> m.Odometry:
+    check, stamp = _checker(obj, topic, "Odometry")
+    position, orientation = _checked_pose(check, "pose.pose", obj.pose.pose)
     return m.Odometry(
-        stamp=stamp_from_ros(obj.header.stamp),
+        stamp=stamp,
         frame_id=obj.header.frame_id,
         child_frame_id=obj.child_frame_id,
-        position=_vec(obj.pose.pose.position),
-        orientation=_quat(obj.pose.pose.orientation),
-        pose_covariance=_square(obj.pose.covariance, 6),
-        linear_velocity=_vec(obj.twist.twist.linear),
-        angular_velocity=_vec(obj.twist.twist.angular),
-        twist_covariance=_square(obj.twist.covariance, 6),
+        position=position,
+        orientation=orientation,
+        pose_covariance=check.covariance("pose.covariance", obj.pose.covariance, 6),
+        linear_velocity=check.vector("twist.twist.linear", obj.twist.twist.linear, VELOCITY_BOUND, "m/s"),
+        angular_velocity=check.vector("twist.twist.angular", obj.twist.twist.angular, VELOCITY_BOUND, "rad/s"),
+        twist_covariance=check.covariance("twist.covariance", obj.twist.covariance, 6),
     )
 
 
 def _tf_message(obj: Any, topic: str | None = None, **_: Any) -> m.TFMessage:
-    transforms = [
-        m.Transform(
-            stamp=stamp_from_ros(t.header.stamp),
-            frame_id=t.header.frame_id,
-            child_frame_id=t.child_frame_id,
-            translation=_vec(t.transform.translation),
-            rotation=_quat(t.transform.rotation),
+    """One bad transform makes the whole message bad (the reader skips messages, not parts of them)."""
+    transforms = []
+    for i, t in enumerate(obj.transforms):
+        field = f"transforms[{i}]"
+        edge = f"{field} ({t.header.frame_id} -> {t.child_frame_id})"
+        stamp = _stamp(Checker(topic or "TFMessage"), f"{edge} header.stamp", t.header.stamp)
+        check = Checker(topic or "TFMessage", stamp)
+        transforms.append(
+            m.Transform(
+                stamp=stamp,
+                frame_id=t.header.frame_id,
+                child_frame_id=t.child_frame_id,
+                translation=check.vector(f"{edge} transform.translation", t.transform.translation, POSITION_BOUND, "m"),
+                rotation=check.quaternion(f"{edge} transform.rotation", t.transform.rotation),
+            )
         )
-        for t in obj.transforms
-    ]
     return m.TFMessage(transforms=transforms, static=topic == "/tf_static")
 
 
-def _pose_stamped(obj: Any, **_: Any) -> m.PoseStamped:
-    return m.PoseStamped(
-        stamp=stamp_from_ros(obj.header.stamp),
-        frame_id=obj.header.frame_id,
-        position=_vec(obj.pose.position),
-        orientation=_quat(obj.pose.orientation),
-    )
+def _pose_stamped(obj: Any, topic: str | None = None, **_: Any) -> m.PoseStamped:
+    check, stamp = _checker(obj, topic, "PoseStamped")
+    position, orientation = _checked_pose(check, "pose", obj.pose)
+    return m.PoseStamped(stamp=stamp, frame_id=obj.header.frame_id, position=position, orientation=orientation)
 
 
-def _pose_with_covariance_stamped(obj: Any, **_: Any) -> m.PoseWithCovarianceStamped:
+def _pose_with_covariance_stamped(obj: Any, topic: str | None = None, **_: Any) -> m.PoseWithCovarianceStamped:
+    check, stamp = _checker(obj, topic, "PoseWithCovarianceStamped")
+    position, orientation = _checked_pose(check, "pose.pose", obj.pose.pose)
     return m.PoseWithCovarianceStamped(
-        stamp=stamp_from_ros(obj.header.stamp),
+        stamp=stamp,
         frame_id=obj.header.frame_id,
-        position=_vec(obj.pose.pose.position),
-        orientation=_quat(obj.pose.pose.orientation),
-        covariance=_square(obj.pose.covariance, 6),
+        position=position,
+        orientation=orientation,
+        covariance=check.covariance("pose.covariance", obj.pose.covariance, 6),
     )
+
+
+MAX_RESOLUTION = 1e3  # m / cell
 
 
 def _occupancy_grid(obj: Any, topic: str | None = None, **_: Any) -> m.OccupancyGridMsg:
+    """An empty (0 x 0) grid is a valid message; a backend that needs a map refuses it (grid_message.py)."""
+    check, stamp = _checker(obj, topic, "OccupancyGrid")
     info = obj.info
-    width, height = int(info.width), int(info.height)
+    width = check.integer("info.width", info.width, 0, 2**32 - 1)
+    height = check.integer("info.height", info.height, 0, 2**32 - 1)
+    resolution = as_float(info.resolution)
+    if not (math.isfinite(resolution) and 0.0 < resolution <= MAX_RESOLUTION):
+        check.fail("info.resolution", resolution, f"a finite cell size in (0, {MAX_RESOLUTION:g}] m")
+    origin_position, origin_orientation = _checked_pose(check, "info.origin", info.origin)
     data = np.frombuffer(memoryview(obj.data), dtype=np.int8) if isinstance(obj.data, bytes) else obj.data
     data = np.asarray(data).astype(np.int8)
     if data.size != width * height:
-        raise UserError(f"OccupancyGrid on {topic or '?'}: {data.size} cells, expected width*height = {width * height}")
+        check.fail("len(data)", f"{data.size} cells", f"width * height = {width} x {height} = {width * height}")
     return m.OccupancyGridMsg(
-        stamp=stamp_from_ros(obj.header.stamp),
+        stamp=stamp,
         frame_id=obj.header.frame_id,
         # resolution is float32 in the message: take the shortest decimal that rounds to it, which is
         # what map.yaml said (0.05, not 0.0500000007), so cell edges computed from it match the file.
-        resolution=float(np.format_float_positional(np.float32(info.resolution), unique=True)),
+        resolution=float(np.format_float_positional(np.float32(resolution), unique=True)),
         width=width,
         height=height,
-        origin_position=_vec(info.origin.position),
-        origin_orientation=_quat(info.origin.orientation),
+        origin_position=origin_position,
+        origin_orientation=origin_orientation,
         data=data.reshape(height, width),
     )
 
 
-def _twist(obj: Any, log_time: float | None = None, **_: Any) -> m.Twist:
+def _twist(obj: Any, topic: str | None = None, log_time: float | None = None, **_: Any) -> m.Twist:
     # geometry_msgs/Twist has no header: the only time it has is when it was logged.
-    return m.Twist(stamp=float(log_time or 0.0), linear=_vec(obj.linear), angular=_vec(obj.angular))
+    stamp = float(log_time or 0.0)
+    check = Checker(topic or "Twist", stamp)
+    return m.Twist(
+        stamp=stamp,
+        linear=check.vector("linear", obj.linear, VELOCITY_BOUND, "m/s"),
+        angular=check.vector("angular", obj.angular, VELOCITY_BOUND, "rad/s"),
+    )
+
+
+def _vec_raw(v: Any) -> np.ndarray:
+    return as_floats([as_float(getattr(v, axis, math.nan)) for axis in "xyz"])
+
+
+def _quat_raw(q: Any) -> np.ndarray:
+    return as_floats([as_float(getattr(q, axis, math.nan)) for axis in "xyzw"])
 
 
 FROM_ROS: dict[str, Callable[..., Any]] = {
