@@ -8,6 +8,9 @@ Semantics follow tf2 (tf2/src/buffer_core.cpp, time_cache.cpp):
   are dropped; a sample at a stamp already stored is ignored (tf2's TF_REPEATED_DATA), and so is one older
   than the kept span (TF_OLD_DATA): both are counted in `ignored`;
 - `stamp=None` is tf2's Time(0): the latest time every dynamic edge of the chain has data for;
+- a transform with a non-finite stamp, translation or rotation, or a zero rotation, never enters the buffer:
+  it is ignored and counted in `rejected` with the first reason in `rejection` (tf2's TF_NAN_INPUT and
+  TF_DENORMALIZED_QUATERNION); the log readers refuse such messages first (io/message_checks.py);
 - `tolerance` (s) lets a stamp lie that far outside an edge's span, clamped to its nearest sample, the
   way nav2 nodes accept a `transform_tolerance`.
 Stamps may be one float or an array (K,): one lookup then serves many times (e.g. per-beam deskewing).
@@ -38,6 +41,17 @@ class ExtrapolationError(TransformError):
 
 class ConnectivityError(TransformError):
     """No chain of transforms joins the two frames."""
+
+
+def _unusable(stamp: float, translation: np.ndarray, rotation: np.ndarray, static: bool) -> str:
+    """Why a transform cannot enter the buffer, or "" (a static one's stamp does not matter)."""
+    if not (static or np.isfinite(stamp)):
+        return f"stamp {stamp}: expected a finite time in s"
+    if not np.all(np.isfinite(translation)):
+        return f"translation {translation.tolist()}: expected finite x, y, z in m"
+    if not (np.all(np.isfinite(rotation)) and np.any(rotation != 0.0)):
+        return f"rotation {rotation.tolist()}: expected a finite, non-zero quaternion x, y, z, w"
+    return ""
 
 
 def _strip(frame: str) -> str:
@@ -148,6 +162,8 @@ class TfBuffer:
         self._dynamic: dict[str, _DynamicEdge] = {}  # child -> samples
         self._chains: dict[tuple[str, str], tuple[list[str], list[str]]] = {}  # (target, source) -> (up, down)
         self.ignored = 0  # samples dropped as repeated or too old (tf2 warns about each)
+        self.rejected = 0  # transforms refused as non-finite or with a zero rotation
+        self.rejection = ""  # why the first one was refused
 
     # -- filling ------------------------------------------------------------------------------------------
 
@@ -156,13 +172,18 @@ class TfBuffer:
         parent, child = _strip(transform.frame_id), _strip(transform.child_frame_id)
         if not parent or not child or parent == child:
             raise UserError(f"TF {transform.frame_id!r} -> {transform.child_frame_id!r}: expected two frame names")
+        translation = np.asarray(transform.translation, dtype=float).reshape(3)
+        rotation = np.asarray(transform.rotation, dtype=float).reshape(4)
+        problem = _unusable(float(transform.stamp), translation, rotation, static)
+        if problem:
+            self.rejected += 1
+            self.rejection = self.rejection or f"TF {parent} -> {child} ignored: {problem}"
+            return
         if self._parent.get(child) != parent:
             self._chains.clear()  # the tree changed shape
             self._parent[child] = parent
             self._static.pop(child, None)
             self._dynamic.pop(child, None)
-        translation = np.asarray(transform.translation, dtype=float).reshape(3)
-        rotation = np.asarray(transform.rotation, dtype=float).reshape(4)
         if static:
             self._dynamic.pop(child, None)
             self._static[child] = (translation[None], (rotation / np.linalg.norm(rotation))[None])

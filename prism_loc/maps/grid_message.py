@@ -15,16 +15,26 @@ from prism_loc.messages import OccupancyGridMsg
 
 
 def grid_from_message(msg: OccupancyGridMsg, topic: str = "") -> OccupancyGrid:
-    """The grid of a map message; raises UserError (naming `topic`) when its size and data disagree."""
+    """The grid of a map message; raises UserError (naming `topic`) when it cannot be a map: its size and data
+    disagree, it has no cell, or its resolution or origin is not a finite number."""
     where = f"{topic}: " if topic else ""
     data = np.asarray(msg.data)
     if data.size != msg.width * msg.height:
         raise UserError(f"{where}OccupancyGrid data has {data.size} cells, expected {msg.width} x {msg.height}")
-    if not msg.resolution > 0:
+    if data.size == 0:
+        raise UserError(
+            f"{where}OccupancyGrid has {msg.width} x {msg.height} cells: expected a map of at least one cell"
+        )
+    if not (np.isfinite(msg.resolution) and msg.resolution > 0):
         raise UserError(f"{where}OccupancyGrid resolution {msg.resolution}: expected a positive cell size in m")
-    origin = np.array(
-        [msg.origin_position[0], msg.origin_position[1], float(yaw_from_quaternion(msg.origin_orientation))]
-    )
+    position = np.asarray(msg.origin_position, dtype=float).reshape(3)
+    orientation = np.asarray(msg.origin_orientation, dtype=float).reshape(4)
+    if not (np.all(np.isfinite(position)) and np.all(np.isfinite(orientation)) and np.any(orientation != 0.0)):
+        raise UserError(
+            f"{where}OccupancyGrid origin position {position.tolist()}, orientation {orientation.tolist()}: "
+            "expected finite numbers and a non-zero quaternion"
+        )
+    origin = np.array([position[0], position[1], float(yaw_from_quaternion(orientation))])
     return OccupancyGrid(
         data=data.astype(np.int8).reshape(msg.height, msg.width),
         resolution=float(msg.resolution),
