@@ -18,9 +18,27 @@ import numpy as np
 
 from prism_loc.geometry import between, compose, inverse
 from prism_loc.laser2d.scan import ScanBeams
+from prism_loc.messages import LaserScan
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
 VELOCITY_WINDOW = 0.1  # s of odometry the velocity is averaged over
+# A sweep (first to last beam, (B - 1) * |time_increment|) longer than this, or than SWEEP_OVER_SCAN_TIME x scan_time
+# when scan_time is given, is not a lidar's: its time_increment is treated as 0 (no deskewing) and the update warns.
+MAX_SWEEP = 1.0  # s; 2D lidars turn at 5-40 Hz
+SWEEP_OVER_SCAN_TIME = 2.0  # real drivers: the Olin RPLIDAR sweeps 1.00 scan_time, the simulator 0.999
+
+
+def usable_time_increment(scan: LaserScan) -> tuple[float, str]:
+    """(time_increment to deskew with, why the scan's own was refused or ""): 0 when its sweep is absurd."""
+    sweep = abs(scan.time_increment) * max(len(scan.ranges) - 1, 0)
+    limit = MAX_SWEEP if scan.scan_time <= 0.0 else min(MAX_SWEEP, SWEEP_OVER_SCAN_TIME * scan.scan_time)
+    if sweep <= limit:
+        return scan.time_increment, ""
+    bound = f"{MAX_SWEEP:g} s" if limit == MAX_SWEEP else f"{SWEEP_OVER_SCAN_TIME:g} x scan_time {scan.scan_time:g} s"
+    return 0.0, (
+        f"time_increment {scan.time_increment:g} s x {len(scan.ranges) - 1} beams = {sweep:g} s sweep exceeds "
+        f"{bound}: treated as 0, the scan is not deskewed"
+    )
 
 
 def base_velocity(

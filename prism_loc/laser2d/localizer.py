@@ -22,7 +22,8 @@ from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.errors import UserError
 from prism_loc.geometry import compose, inverse, quaternion_to_matrix, transform_points
 from prism_loc.laser2d.clustering import cluster_particles
-from prism_loc.laser2d.deskew import base_velocity, deskew_beams
+from prism_loc.laser2d.deskew import base_velocity, deskew_beams, usable_time_increment
+from prism_loc.laser2d.map_checks import coverage_problem, outside_fraction, pose_problem
 from prism_loc.laser2d.models import make_sensor_model
 from prism_loc.laser2d.motion import make_motion_model
 from prism_loc.laser2d.params import SENSOR_FIELDS, Laser2dParams
@@ -39,6 +40,7 @@ CONVERGED_DISTANCE = (
     0.5  # m; nav2 pf->dist_threshold: converged when every particle is this close to the mean in x and y
 )
 WAITING_MESSAGE = "waiting for initial pose"
+LEVELS = ("OK", "WARN", "ERROR")  # in rising severity
 
 
 @dataclass
@@ -85,7 +87,7 @@ class Laser2dLocalizer:
         self._reset_counters()
         if params.set_initial_pose:
             pose = np.array([params.initial_pose_x, params.initial_pose_y, params.initial_pose_yaw])
-            self.set_initial_pose(None, pose, self._initial_covariance())
+            self._seed(None, pose, self._initial_covariance(), "initial pose (parameters initial_pose.x/y/yaw)")
 
     # -- inputs -------------------------------------------------------------------------------------------
 
@@ -211,7 +213,7 @@ class Laser2dLocalizer:
         f.map_to_odom = compose(f.pose, inverse(odom_pose))
         f.scan_points = transform_points(compose(f.pose, laser_pose), beams.points())
         f.stamp = float(scan.stamp)
-        f.level, f.message = ("WARN", warning) if warning else ("OK", "tracking")
+        f.level, f.message = self._update_diagnosis(scan, warning)
         c.update(
             ess=ess,
             update_ms=update_ms,
@@ -260,6 +262,7 @@ class Laser2dLocalizer:
         diagnostics["cov_trace_xy"] = float("nan") if cov is None else float(cov[0, 0] + cov[1, 1])
         diagnostics["yaw_var"] = float("nan") if cov is None else float(cov[2, 2])
         diagnostics["w_slow"], diagnostics["w_fast"] = f.recovery.w_slow, f.recovery.w_fast
+        diagnostics["tf_rejected"] = self.tf.rejected  # non-finite transforms kept out of the buffer
         state = EstimatorState(
             stamp=f.stamp,
             initialized=f.particles is not None,
@@ -284,8 +287,17 @@ class Laser2dLocalizer:
 
     def _seed(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray, why: str) -> None:
         pose = np.asarray(pose, dtype=float).reshape(3)
-        particles = gaussian_particles(pose, planar_covariance(covariance), self.params.max_particles, self.rng)
+        if not np.all(np.isfinite(pose)):
+            raise UserError(f"laser2d {why}: pose {pose.tolist()}; expected finite x, y (m) and yaw (rad)")
+        cov = np.asarray(covariance, dtype=float)
+        if not np.all(np.isfinite(cov)):
+            raise UserError(f"laser2d {why}: covariance {cov.tolist()}; expected finite numbers")
+        particles = gaussian_particles(pose, planar_covariance(cov), self.params.max_particles, self.rng)
         self._reinitialise(particles, stamp, why)
+        where = pose_problem(self.grid, pose)
+        if where:  # the user's pose, not a drift: said at once, while waiting for the first scan
+            self._f.level = "WARN"
+            self._f.message = f"{why} {where}: {len(particles)} particles, waiting for a scan"
 
     def _beams(
         self, scan: LaserScan, count: int, keep_max_range: bool, base: str, laser_pose: np.ndarray, mirrored: bool
@@ -295,11 +307,31 @@ class Laser2dLocalizer:
         beams = select_beams(scan, count, p.laser_min_range, p.laser_max_range, keep_max_range)
         if mirrored:  # an upside-down laser sweeps the other way (nav2 turns angle_min / increment into the base)
             beams.bearings = -beams.bearings
-        if p.deskew_scan and scan.time_increment != 0.0:
+        time_increment, _ = usable_time_increment(scan)  # 0 for an absurd one: see _update_diagnosis
+        if p.deskew_scan and time_increment != 0.0:
             velocity = base_velocity(self.tf, p.odom_frame_id, base, scan.stamp, p.transform_tolerance)
             if velocity is not None:
-                beams = deskew_beams(beams, laser_pose, velocity, scan.time_increment)
+                beams = deskew_beams(beams, laser_pose, velocity, time_increment)
         return beams
+
+    def _update_diagnosis(self, scan: LaserScan, base_warning: str) -> tuple[str, str]:
+        """(level, message) after an update: "tracking", or every way the update is suspect, the worst level first."""
+        f = self._f
+        problems = [("WARN", base_warning)] if base_warning else []
+        _, skew = usable_time_increment(scan)
+        if skew:
+            problems.append(("WARN", f"scan at {scan.stamp:.3f} s: {skew}"))
+        where = pose_problem(self.grid, f.pose)
+        if where and "outside" in where:  # unknown or occupied space can be a map's flaw, not the estimate's
+            problems.append(("WARN", f"estimate {where}"))
+        f.counters["outside_map_fraction"] = fraction = outside_fraction(self.grid, f.scan_points)
+        coverage = coverage_problem(self.grid, fraction)
+        if coverage[1]:
+            problems.append(coverage)
+        if not problems:
+            return "OK", "tracking"
+        problems.sort(key=lambda item: -LEVELS.index(item[0]))
+        return problems[0][0], "; ".join(text for _, text in problems)
 
     def _relocalize(
         self, scan: LaserScan, base: str, odom_pose: np.ndarray, laser_pose: np.ndarray, mirrored: bool
@@ -335,6 +367,7 @@ class Laser2dLocalizer:
             invalid_returns=0,
             last_scan_stamp=nan,
             last_update_stamp=nan,
+            outside_map_fraction=nan,  # of the last update's scan endpoints
         )
 
     def _reinitialise(self, particles: np.ndarray, stamp: float | None, why: str) -> None:
