@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from prism_loc.backend import UpdateResult
+from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.backends import get_backend
 from prism_loc.errors import UserError
 from prism_loc.evaluation.history import PoseHistory, UpdateArrays, UpdateHistory
@@ -59,7 +59,8 @@ class Session:
     the map is `grid` or the log's first OccupancyGrid. Clock: `time`, `start`, `end`, `duration`,
     `progress`, `done`; `step()`, `run_until(t)`, `run_to_end()`, `seek(t)`. Events: `post_initial_pose`,
     `start_global_localization`, `set_params`, `rerun_from_here`, `restart`. Histories: `updates`, `update_arrays()`,
-    `odometry_path()`, `reference_path()` ((K, 4) t, x, y, yaw), `pose_at(t)`.
+    `odometry_path()`, `reference_path()` ((K, 4) t, x, y, yaw), `pose_at(t)`. Status: `state()` (the estimator's,
+    with the log's unusable messages), `skipped_messages()`.
     """
 
     def __init__(
@@ -182,9 +183,13 @@ class Session:
     def post_initial_pose(self, pose: np.ndarray, covariance: np.ndarray, stamp: float | None = None) -> Event:
         pose = np.asarray(pose, dtype=float).reshape(3)
         covariance = np.asarray(covariance, dtype=float).reshape(3, 3)
-        if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(covariance))):
-            raise UserError(f"initial pose: expected finite numbers, got pose {pose.tolist()}")
-        return self._insert(Event(self.time if stamp is None else float(stamp), "initial_pose", (pose, covariance)))
+        stamp = self.time if stamp is None else float(stamp)
+        if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(covariance)) and math.isfinite(stamp)):
+            raise UserError(
+                f"initial pose posted at {stamp:.3f} s (Session.post_initial_pose): pose {pose.tolist()}, "
+                f"covariance {covariance.tolist()}; expected finite x, y (m), yaw (rad) and a finite 3 x 3 covariance"
+            )
+        return self._insert(Event(stamp, "initial_pose", (pose, covariance)))
 
     def start_global_localization(self, stamp: float | None = None) -> Event:
         """Find the robot on the map from the next scan after `stamp` (default now), with no prior pose."""
@@ -273,6 +278,27 @@ class Session:
             return None
         return compose(map_to_odom, odom)
 
+    def state(self) -> EstimatorState:
+        """The estimator's state plus what only the session knows: messages the log reader skipped as unusable
+        make an OK a WARN, with their count and the first reason (`skipped_messages`)."""
+        state = self._estimator.state()
+        skipped = self.skipped_messages()
+        state.diagnostics["skipped_messages"] = skipped["count"]
+        if skipped["count"]:
+            count = skipped["count"]
+            first = next(iter(skipped["reasons"].values()), "no reason given")
+            note = f"{count} message{'s' if count != 1 else ''} skipped as unusable (first: {first})"
+            state.level = "WARN" if state.level == "OK" else state.level
+            state.message = f"{state.message}; {note}" if state.message else note
+        return state
+
+    def skipped_messages(self) -> dict[str, Any]:
+        """What the log reader skipped as undecodable or unusable (LogReader.skipped): total `count`, `per_topic`
+        counts and the first reason per topic (`reasons`). Counted once per message however often it is read."""
+        per_topic = dict(getattr(self.reader, "skipped", {}))
+        reasons = dict(getattr(self.reader, "skip_reasons", {}))
+        return {"count": int(sum(per_topic.values())), "per_topic": per_topic, "reasons": reasons}
+
     @property
     def replay_stats(self) -> dict[str, Any]:
         """What the current Replay dropped (zero stamps per topic) and found late; since the last restart/seek."""
@@ -287,7 +313,10 @@ class Session:
         if topic is None:
             raise UserError(f"{self.log_path}: no map given and the log has no nav_msgs/msg/OccupancyGrid topic")
         for message in self.reader.messages([topic]):
-            return grid_from_message(message.msg)
+            return grid_from_message(message.msg, topic=f"{self.log_path}: map topic {topic}")
+        reason = getattr(self.reader, "skip_reasons", {}).get(topic)
+        if reason:
+            raise UserError(f"{self.log_path}: map topic {topic} has no usable message ({reason})")
         raise UserError(f"{self.log_path}: topic {topic} holds no message to take the map from")
 
     def _open_replay(self, start: float | None) -> None:

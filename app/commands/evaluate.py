@@ -114,7 +114,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     metrics["settle_from"] = "start" if commit is None else "relocalization commit"
     metrics["relocalization"] = relocalization
     metrics["reference_topic"] = session.topics["reference"]
-    state = session.estimator.state()
+    state = session.state()  # the estimator's, WARN when the reader skipped unusable messages
     metrics["final_state"] = {
         "level": state.level,
         "message": state.message,
@@ -132,6 +132,9 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "log_initial_pose_used": session.use_log_initial_pose and session.topics["initialpose"] is not None,
         "topics": session.topics,
     }
+    # messages the reader could not use (a NaN field, a zero quaternion, bytes that do not decode): count, per topic,
+    # and the first reason per topic
+    metrics["skipped_messages"] = session.skipped_messages()
     metrics["skipped"] = {
         "replay": session.replay_stats,
         "sensor_messages_without_update": session.counts["sensor messages without update"],
@@ -183,6 +186,15 @@ def summary(metrics: dict[str, Any], out: str) -> str:
                 "  give one: --set set_initial_pose=true --set initial_pose.x=X --set initial_pose.y=Y "
                 "--set initial_pose.yaw=YAW, or --global"
             )
+    skipped = metrics.get("skipped_messages") or {}
+    if skipped.get("count"):
+        lines.append(f"skipped as unusable: {skipped['count']} messages")
+        lines += [
+            f"  {topic}: {n} (first: {skipped['reasons'].get(topic, 'no reason given')})"
+            for topic, n in skipped["per_topic"].items()
+        ]
+    if final.get("level", "OK") != "OK" and metrics["updates"] > 0:
+        lines.append(f"final state: {final['level']}: {final['message']}")
     if metrics.get("relocalization"):
         lines.append(_relocalization_summary(metrics["relocalization"]))
     if metrics.get("reference"):
