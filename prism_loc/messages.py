@@ -48,6 +48,8 @@ class PointCloud:
     xyz: np.ndarray  # (M, 3) float32, m, in frame_id; NaN points dropped
     intensity: np.ndarray | None = None  # (M,) float32
     time: np.ndarray | None = None  # (M,) float64, s relative to stamp (per-point time field)
+    dropped_zero: int = 0  # points at exactly (0, 0, 0) ("no return" for ouster-ros) left out of xyz
+    dropped_nonfinite: int = 0  # points with a NaN / inf x, y or z left out of xyz
 
 
 @dataclass
