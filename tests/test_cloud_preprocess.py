@@ -1,0 +1,78 @@
+"""Preprocessing on hand-built clouds: crop bounds, voxel counts and which point each voxel keeps, the seeded
+subsample's determinism and uniformity, and the pipeline's order."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from prism_loc.cloud import height_mask, preprocess, random_subsample, range_mask, voxel_downsample
+
+
+def test_range_and_height_crops_are_half_open() -> None:
+    points = np.array([[0.5, 0, 0], [0, 1.0, 0], [0, 0, -2.0], [30.0, 40.0, 0], [0, 100.0, 0]])  # |p| 0.5 1 2 50 100
+    np.testing.assert_array_equal(range_mask(points, 1.0, 100.0), [False, True, True, True, False])
+    np.testing.assert_array_equal(height_mask(points, -2.0, 0.0), [False, False, True, False, False])
+
+
+def test_voxel_keeps_the_first_point_of_each_voxel_including_negative_cells() -> None:
+    # leaf 0.5: cells (0,0,0) (0,0,0) (1,0,0) (-1,0,0) (1,0,0) (-1,-1,-1) -> first of each: 0, 2, 3, 5
+    points = np.array(
+        [[0.1, 0.1, 0.1], [0.2, 0.3, 0.4], [0.6, 0.1, 0.1], [-0.1, 0.0, 0.0], [0.55, 0.45, 0.1], [-0.2, -0.2, -0.2]]
+    )
+    np.testing.assert_array_equal(voxel_downsample(points, 0.5), [0, 2, 3, 5])
+    # reversed, the cells are (-1,-1,-1) (1,0,0) (-1,0,0) (1,0,0) (0,0,0) (0,0,0): input order decides
+    np.testing.assert_array_equal(voxel_downsample(points[::-1], 0.5), [0, 1, 2, 4])
+
+
+def test_voxel_counts_on_a_lattice() -> None:
+    # 10 x 10 x 10 points at 0.05 + 0.1 i m (cell centres, away from voxel edges), shuffled.
+    axis = 0.05 + 0.1 * np.arange(10)
+    lattice = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
+    rng = np.random.default_rng(4)
+    points = lattice[rng.permutation(len(lattice))]
+    assert len(voxel_downsample(points, 0.1)) == 1000  # one point per voxel
+    kept = voxel_downsample(points, 0.2)
+    assert len(kept) == 125  # 5 x 5 x 5 voxels of 2 x 2 x 2 points
+    cells = np.floor(points / 0.2).astype(int)
+    for i in kept[:20]:  # each kept index is the first in its voxel
+        assert np.flatnonzero((cells == cells[i]).all(axis=1))[0] == i
+    assert len(voxel_downsample(points, 1.0)) == 1  # all in [0, 1)^3
+    assert np.all(np.diff(kept) > 0)
+
+
+def test_voxels_over_a_huge_extent_take_the_row_path_with_the_same_answer() -> None:
+    # 1e15 m apart with a 1 mm leaf: 1e18 cells per axis, beyond one int64 key.
+    points = np.array([[0.0, 0, 0], [1e15, 0, 0], [0.0004, 0, 0], [1e15, 1e15, 1e15], [0.0, 0.0015, 0]])
+    np.testing.assert_array_equal(voxel_downsample(points, 1e-3), [0, 1, 3, 4])
+
+
+def test_random_subsample_is_seeded_sorted_and_uniform() -> None:
+    a = random_subsample(1000, 50, np.random.default_rng(42))
+    b = random_subsample(1000, 50, np.random.default_rng(42))
+    np.testing.assert_array_equal(a, b)
+    assert len(np.unique(a)) == 50 and np.all(np.diff(a) > 0)
+    assert not np.array_equal(a, random_subsample(1000, 50, np.random.default_rng(43)))
+    np.testing.assert_array_equal(random_subsample(7, 50, np.random.default_rng(0)), np.arange(7))
+    # Each of 100 points is drawn with probability 10/100: over 2000 draws 200 times, std sqrt(2000 .1 .9) = 13.4.
+    rng = np.random.default_rng(9)
+    counts = np.bincount(np.concatenate([random_subsample(100, 10, rng) for _ in range(2000)]), minlength=100)
+    assert np.abs(counts - 200).max() < 5 * 13.4
+
+
+def test_preprocess_crops_then_voxels_then_draws_and_keeps_times_aligned() -> None:
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-10, 10, (5000, 3))
+    times = np.linspace(0.0, 0.1, 5000)
+    idx = preprocess(points, min_range=1.0, max_range=8.0, z_min=-1.0, z_max=2.0, leaf_size=1.0)
+    r = np.linalg.norm(points[idx], axis=1)
+    assert np.all((r >= 1.0) & (r < 8.0)) and np.all((points[idx, 2] >= -1) & (points[idx, 2] < 2))
+    cells = np.floor(points[idx] / 1.0)
+    assert len(np.unique(cells, axis=0)) == len(idx)  # one per voxel
+    np.testing.assert_array_equal(times[idx], np.linspace(0.0, 0.1, 5000)[idx])
+    capped = preprocess(points, max_range=8.0, leaf_size=1.0, max_points=100, rng=np.random.default_rng(3))
+    assert len(capped) == 100 and set(capped) <= set(preprocess(points, max_range=8.0, leaf_size=1.0))
+    with pytest.raises(ValueError, match="explicit rng"):
+        preprocess(points, max_points=10)
+    with pytest.raises(ValueError, match="leaf_size must be > 0"):
+        voxel_downsample(points, 0.0)
