@@ -76,3 +76,12 @@ def test_preprocess_crops_then_voxels_then_draws_and_keeps_times_aligned() -> No
         preprocess(points, max_points=10)
     with pytest.raises(ValueError, match="leaf_size must be > 0"):
         voxel_downsample(points, 0.0)
+
+
+def test_the_cloud_package_needs_numpy_only() -> None:
+    import subprocess
+    import sys
+
+    code = "import sys, prism_loc.cloud; print(sorted(m for m in ('viser', 'scipy', 'open3d') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
