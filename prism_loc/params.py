@@ -23,8 +23,10 @@ from typing import Any
 import yaml
 
 from prism_loc.errors import UserError
+from prism_loc.yaml_safe import load_yaml_file, shown
 
 _META_KEY = "prism_param"
+MAX_NAMED_KEYS = 10  # unknown keys named in one error message; the rest are counted
 
 
 @dataclass(frozen=True)
@@ -148,17 +150,17 @@ def coerce_value(info: ParamInfo, value: Any, source: str, key: str | None = Non
             return value
         if isinstance(value, int) and value in (0, 1):  # `--set flag=1` parses as an int; "1" is accepted above
             return bool(value)
-        raise UserError(f"{where}: expected true or false, got {value!r}")
+        raise UserError(f"{where}: expected true or false, got {shown(value)}")
     if info.kind == "choice":
         value = str(value)
         if info.choice_aliases and value in info.choice_aliases:
             value = info.choice_aliases[value]
         if value not in info.choices:
-            raise UserError(f"{where}: expected one of {', '.join(info.choices)}, got {value!r}")
+            raise UserError(f"{where}: expected one of {', '.join(info.choices)}, got {shown(value)}")
         return value
     if info.kind == "str":
         if not isinstance(value, str):
-            raise UserError(f"{where}: expected a string, got {value!r}")
+            raise UserError(f"{where}: expected a string, got {shown(value)}")
         return value
     try:
         if isinstance(value, bool):
@@ -166,13 +168,13 @@ def coerce_value(info: ParamInfo, value: Any, source: str, key: str | None = Non
         number = float(value)
         if info.kind == "int" and not number.is_integer():
             raise ValueError
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: an integer of 400 digits
         raise UserError(
-            f"{where}: expected {'an integer' if info.kind == 'int' else 'a number'}, got {value!r}"
+            f"{where}: expected {'an integer' if info.kind == 'int' else 'a number'}, got {shown(value)}"
         ) from None
     # Range first, int() after: 1e300 for an int parameter is reported as 1e300, not as 301 digits.
     if not math.isfinite(number) or not (info.low <= number <= info.high):
-        raise UserError(f"{where}: {value!r} is outside [{info.low}, {info.high}] {info.unit}".rstrip())
+        raise UserError(f"{where}: {shown(value)} is outside [{info.low}, {info.high}] {info.unit}".rstrip())
     return int(number) if info.kind == "int" else number
 
 
@@ -213,9 +215,16 @@ def from_mapping(
         given_as[info.name] = key
         values[info.name] = coerce_value(info, value, source, key)
     if unknown:
-        names = ", ".join(key + _hint(key, table) for key in sorted(unknown))
-        raise UserError(f"{where}unknown parameter(s) {names} for {params_type.__name__}")
+        unknown.sort()
+        names = ", ".join(_key_text(key) + _hint(key, table) for key in unknown[:MAX_NAMED_KEYS])
+        more = f" and {len(unknown) - MAX_NAMED_KEYS} more" if len(unknown) > MAX_NAMED_KEYS else ""
+        raise UserError(f"{where}unknown parameter(s) {names}{more} for {params_type.__name__}")
     return params_type(**values)
+
+
+def _key_text(key: str) -> str:
+    """A key as written when it is short and printable, else its (cut) repr: messages stay one line."""
+    return key if len(key) <= 60 and key.isprintable() else shown(key)
 
 
 def _hint(key: str, table: Mapping[str, ParamInfo]) -> str:
@@ -280,12 +289,8 @@ def load_yaml(
     A nav2 file is recognised by `<nav2_node>: ros__parameters:` (e.g. `amcl:`); its other nodes are ignored.
     """
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: parameter file not found")
-    try:
-        document = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise UserError(f"{path}: not valid YAML ({exc.__class__.__name__}: {str(exc).splitlines()[0]})") from None
+    # Size, UTF-8, nesting depth and aliases are checked there: an uploaded file cannot hang or exhaust us.
+    document = load_yaml_file(path, "parameter file")
     if document is None:
         document = {}
     if not isinstance(document, Mapping):
@@ -299,10 +304,13 @@ def load_yaml(
         return from_mapping(params_type, node["ros__parameters"] or {}, source=str(path), ignored=ignored)
     if "params" in document or "backend" in document:  # ours; `backend:` alone means every default
         if document.get("backend", backend) != backend:
-            raise UserError(f"{path}: backend: file is for {document.get('backend')!r}, expected {backend!r}")
-        extra = sorted(set(document) - {"backend", "params"})
+            raise UserError(f"{path}: backend: file is for {shown(document.get('backend'))}, expected {backend!r}")
+        extra = sorted(_key_text(str(key)) for key in set(document) - {"backend", "params"})  # keys may be numbers
         if extra:
-            raise UserError(f"{path}: unknown top-level key(s) {', '.join(extra)}; expected backend and params")
+            names = ", ".join(extra[:MAX_NAMED_KEYS]) + (
+                f" and {len(extra) - MAX_NAMED_KEYS} more" if len(extra) > MAX_NAMED_KEYS else ""
+            )
+            raise UserError(f"{path}: unknown top-level key(s) {names}; expected backend and params")
         return from_mapping(params_type, document.get("params") or {}, source=str(path), ignored=ignored)
     return from_mapping(params_type, document, source=str(path), ignored=ignored)
 

@@ -154,7 +154,11 @@ def test_nav2_params_file(tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("a: [\n", "not valid YAML (ParserError: while parsing a flow node)"),
+        # the message gives PyYAML's problem and where, not its context line "while parsing a flow node"
+        (
+            "a: [\n",
+            "not valid YAML (ParserError: expected the node content, but found '<stream end>' at line 2, column 1)",
+        ),
         ("- 1\n- 2\n", "expected a mapping of parameters at the top level"),
         ("backend: toy\nparams: {}\nextra: 1\n", "unknown top-level key(s) extra; expected backend and params"),
         ("backend: toy\nparams: [1]\n", "expected a mapping of parameter names to values, got list"),
