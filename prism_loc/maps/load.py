@@ -5,25 +5,31 @@ from __future__ import annotations
 from pathlib import Path
 
 from prism_loc.errors import UserError
-from prism_loc.maps.nav2_yaml import load_map_yaml
+from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS, load_map_yaml
 from prism_loc.maps.occupancy import OccupancyGrid
-from prism_loc.maps.pcd import PcdCloud, read_pcd
+from prism_loc.maps.pcd import MAX_CLOUD_POINTS, PcdCloud, read_pcd
 
-MAP_KINDS = {".yaml": load_map_yaml, ".yml": load_map_yaml, ".pcd": read_pcd}
+MAP_KINDS = (".yaml", ".yml", ".pcd")
 
 
-def load_map(path: str | Path) -> OccupancyGrid | PcdCloud:
-    """Read a 2D Nav2 map (.yaml / .yml) or a 3D point cloud map (.pcd)."""
+def load_map(
+    path: str | Path, max_cells: int = DEFAULT_MAX_MAP_CELLS, max_points: int = MAX_CLOUD_POINTS
+) -> OccupancyGrid | PcdCloud:
+    """Read a 2D Nav2 map (.yaml / .yml, at most `max_cells` cells) or a 3D point cloud map (.pcd, at most
+    `max_points` points). Larger maps are refused from their headers, before any pixel or point is read."""
     path = Path(path)
-    reader = MAP_KINDS.get(path.suffix.lower())
-    if reader is None:
+    suffix = path.suffix.lower()
+    if suffix not in MAP_KINDS:
         raise UserError(f"{path}: unknown map kind {path.suffix!r}: expected a Nav2 map .yaml / .yml or a .pcd")
-    return reader(path)
+    if suffix == ".pcd":
+        return read_pcd(path, max_points=max_points)
+    return load_map_yaml(path, max_cells=max_cells)
 
 
-def load_occupancy_grid(path: str | Path, needed_by: str) -> OccupancyGrid:
+def load_occupancy_grid(path: str | Path, needed_by: str, max_cells: int = DEFAULT_MAX_MAP_CELLS) -> OccupancyGrid:
     """`load_map` for a 2D backend: a point cloud is an error naming the file and who needed the grid."""
-    grid = load_map(path)
+    # A point cloud is refused by its suffix: reading millions of points to refuse them helps nobody.
+    grid = None if Path(path).suffix.lower() == ".pcd" else load_map(path, max_cells=max_cells)
     if not isinstance(grid, OccupancyGrid):
         raise UserError(f"{path}: {needed_by} needs a 2D occupancy map (a Nav2 map.yaml), got a point cloud")
     return grid

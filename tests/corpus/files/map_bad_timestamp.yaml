@@ -1,0 +1,2 @@
+image: m.pgm
+resolution: 2001-02-30

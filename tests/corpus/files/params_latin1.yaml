@@ -1,0 +1,2 @@
+# réglages
+max_particles: 3000

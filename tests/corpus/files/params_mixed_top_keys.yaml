@@ -1,0 +1,3 @@
+backend: laser2d
+1: 2
+x: 3
