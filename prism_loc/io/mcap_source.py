@@ -13,8 +13,11 @@ short) is one UserError naming the file.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 import os
+import struct
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -36,8 +39,12 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"  # MCAP spec "Magic": first and last 8 bytes of ev
 MIN_MCAP_SIZE = 8 + 17 + 29 + 8  # bytes
 
 
+FOOTER_OPCODE, FOOTER_LENGTH = 0x02, 20  # MCAP spec "Footer": summary_start u64, summary_offset_start u64, crc u32
+
+
 def _failure(exc: BaseException) -> str:
-    return one_line(f"{type(exc).__name__}: {exc}")
+    name = "struct.error" if isinstance(exc, struct.error) else type(exc).__name__
+    return one_line(f"{name}: {exc}")
 
 
 def check_mcap_file(path: str) -> None:
@@ -56,6 +63,18 @@ def check_mcap_file(path: str) -> None:
             f"{path}: truncated MCAP file ({size} bytes between the magic strings and the end, "
             f"expected at least {MIN_MCAP_SIZE} for a header and a footer)"
         )
+    with open(path, "rb") as f:
+        footer_at = size - len(MCAP_MAGIC) - (1 + 8 + FOOTER_LENGTH)
+        f.seek(footer_at)
+        opcode, length, summary_start, summary_offset_start, _ = struct.unpack("<BQQQI", f.read(1 + 8 + FOOTER_LENGTH))
+    if opcode != FOOTER_OPCODE or length != FOOTER_LENGTH:
+        raise UserError(f"{path}: truncated or corrupt MCAP file (no Footer record before the closing magic bytes)")
+    for name, offset in (("summary_start", summary_start), ("summary_offset_start", summary_offset_start)):
+        if offset != 0 and not len(MCAP_MAGIC) <= offset < footer_at:
+            raise UserError(
+                f"{path}: corrupt MCAP footer ({name} is byte {offset}, expected 0 or a byte before the footer "
+                f"at {footer_at})"
+            )
 
 
 class McapLogReader(LogReader):
@@ -246,7 +265,10 @@ class McapLogReader(LogReader):
         decoder = self._decoders.get(schema.id)
         if decoder is None:
             try:
-                decoder = self._factory.decoder_for(channel.message_encoding, schema)
+                # The vendored rosidl parser prints each bad line to stderr before raising: the reason we
+                # record says it once, in the skip summary, instead of lines of noise on the console.
+                with contextlib.redirect_stderr(io.StringIO()):
+                    decoder = self._factory.decoder_for(channel.message_encoding, schema)
                 if decoder is None:
                     decoder = f"no decoder for {channel.message_encoding} messages with a {schema.encoding} schema"
             except Exception as exc:  # the schema text is untrusted: the msg parser raises many types
