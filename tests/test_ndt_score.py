@@ -118,14 +118,41 @@ def test_batched_score_equals_single_pose_score(world, neighbours):
     rng = np.random.default_rng(14)
     poses = np.c_[rng.normal(0, 0.3, (40, 3)), rng.normal(0, 0.05, (40, 2)), rng.normal(0, 0.3, 40)]
     single = np.array([score(ndt_map, scan, p, neighbours=neighbours) for p in poses])
-    batched = score_poses(ndt_map, scan, poses, neighbours=neighbours)
+    batched = score_poses(ndt_map, scan, poses, neighbours=neighbours, backend="numpy")
     # the batch works in offset voxel units (~2^20): round-off ~1e-10 voxel, so 1e-9 relative, not bit equality
     np.testing.assert_allclose(batched, single, rtol=1e-9)
-    np.testing.assert_allclose(score_poses(ndt_map, scan, pose_matrix(poses), neighbours=neighbours), single, rtol=1e-9)
+    matrices = pose_matrix(poses)
+    np.testing.assert_allclose(score_poses(ndt_map, scan, matrices, neighbours=neighbours), single, rtol=1e-9)
     # another block size regroups the sums (last-bit differences); the same block size repeats bit for bit
-    one_by_one = score_poses(ndt_map, scan, poses, neighbours=neighbours, chunk_pairs=1)
+    one_by_one = score_poses(ndt_map, scan, poses, neighbours=neighbours, chunk_pairs=1, backend="numpy")
     np.testing.assert_allclose(one_by_one, batched, rtol=1e-13)
     assert np.ptp(single) > 0.2 * single.max()  # the poses differ enough for a mix-up to show
+
+
+@pytest.mark.parametrize("neighbours", [1, 7])
+def test_numba_kernel_agrees_with_the_numpy_reference(world, neighbours):
+    pytest.importorskip("numba", reason="numba is optional; without it score_poses runs numpy only")
+    ndt_map, scan = world
+    rng = np.random.default_rng(17)
+    poses = np.c_[rng.normal(0, 0.5, (64, 3)), rng.normal(0, 0.05, (64, 2)), rng.normal(0, 0.5, 64)]
+    reference = score_poses(ndt_map, scan, poses, neighbours=neighbours, backend="numpy")
+    fused = score_poses(ndt_map, scan, poses, neighbours=neighbours, backend="numba")
+    # same arithmetic, other summation order (GEMM vs per point, pairwise vs serial sums): round-off only
+    np.testing.assert_allclose(fused, reference, rtol=1e-11)
+    np.testing.assert_array_equal(score_poses(ndt_map, scan, poses, neighbours=neighbours, backend="auto"), fused)
+
+
+def test_numba_backend_without_numba_is_an_error(world, monkeypatch):
+    from prism_loc.ndt import batch_score
+
+    ndt_map, scan = world
+    monkeypatch.setattr(batch_score, "_numba_kernel", lambda: None)
+    with pytest.raises(ValueError, match="needs the numba package"):
+        score_poses(ndt_map, scan, np.zeros((2, 6)), backend="numba")
+    expected = score_poses(ndt_map, scan, np.zeros((2, 6)), backend="numpy")
+    np.testing.assert_array_equal(score_poses(ndt_map, scan, np.zeros((2, 6)), backend="auto"), expected)
+    with pytest.raises(ValueError, match="backend"):
+        score_poses(ndt_map, scan, np.zeros((2, 6)), backend="cuda")
 
 
 def test_planar_particles_and_per_particle_tilt(world):

@@ -6,6 +6,8 @@ are processed in blocks of about `chunk_pairs` (point, voxel) candidates so the 
 whatever P is; there is no Python loop over particles or points, only over the blocks.
 
 `score_poses(map, points, poses)` equals `score.score(map, points, pose)` for each pose (to round-off).
+With numba installed (optional, imported lazily), `backend="auto"` runs the fused kernel of `batch_numba`
+instead; `backend="numpy"` is the reference it is tested against.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from prism_loc.ndt.euler import rotation_matrices
 from prism_loc.ndt.score import DEFAULT_OUTLIER_RATIO, gauss_constants
 from prism_loc.ndt.voxel_map import KEY_BITS, KEY_FIELD_OFFSET, MAX_INDEX, NdtVoxelMap, key_deltas
 
+BACKENDS = ("auto", "numpy", "numba")
 DEFAULT_CHUNK_PAIRS = 1 << 15  # (point, voxel) candidates per block: temporaries of ~0.3 MB each stay in cache
 
 
@@ -35,9 +38,16 @@ def score_poses(
     neighbours: int = 1,
     convention: str = "rpy",
     chunk_pairs: int = DEFAULT_CHUNK_PAIRS,
+    backend: str = "auto",
 ) -> np.ndarray:
     """(P,) scores of (M, 3) sensor-frame points (m) at (P, 6) poses (x, y, z m; roll, pitch, yaw rad) or
-    (P, 4, 4) sensor-to-map transforms. Eq. 6.10 per pose: the sum of -d1 exp(-d2 / 2 x'^T Sigma^-1 x')."""
+    (P, 4, 4) sensor-to-map transforms. Eq. 6.10 per pose: the sum of -d1 exp(-d2 / 2 x'^T Sigma^-1 x').
+
+    backend: "numpy" (the reference), "numba" (the fused kernel; an error without numba) or "auto" (numba when
+    installed). chunk_pairs: (point, voxel) candidates per numpy block, bounding its temporaries.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim == 3 and poses.shape[1:] == (4, 4):
@@ -55,6 +65,16 @@ def score_poses(
     if not (np.isfinite(points).all() and np.isfinite(rot).all() and np.isfinite(trans).all()):
         raise ValueError("points and poses must be finite")
     table = _map_table(ndt_map)
+    kernel = _numba_kernel() if backend != "numpy" else None
+    if kernel is None and backend == "numba":
+        raise ValueError("backend 'numba' needs the numba package (pip install numba)")
+    if kernel is not None:
+        index = ndt_map.hash_index
+        lo, hi = KEY_FIELD_OFFSET - MAX_INDEX - 2, KEY_FIELD_OFFSET + MAX_INDEX + 2
+        sums = kernel(points, np.ascontiguousarray(rot), np.ascontiguousarray(trans), ndt_map.resolution,
+                      float(KEY_FIELD_OFFSET), float(lo), float(hi), KEY_BITS, deltas, index.table_keys,
+                      index.table_values, index.size_bits, index.max_probe, table, d2)  # fmt: skip
+        return -d1 * sums
     block = max(1, chunk_pairs // (n_points * len(deltas)))
     for start in range(0, n_poses, block):
         stop = min(start + block, n_poses)
@@ -70,11 +90,21 @@ def score_planar(
     outlier_ratio: float = DEFAULT_OUTLIER_RATIO,
     neighbours: int = 1,
     chunk_pairs: int = DEFAULT_CHUNK_PAIRS,
+    backend: str = "auto",
 ) -> np.ndarray:
     """(P,) scores at planar particles (P, 3) x, y, yaw with z, roll, pitch (3,) or (P, 3); ROS "rpy" angles,
     so yaw is the heading whatever the tilt."""
     poses = planar_poses(xy_yaw, z_roll_pitch)
-    return score_poses(ndt_map, points, poses, outlier_ratio, neighbours, "rpy", chunk_pairs)
+    return score_poses(ndt_map, points, poses, outlier_ratio, neighbours, "rpy", chunk_pairs, backend)
+
+
+def _numba_kernel():
+    """batch_numba.pose_scores, or None when numba is not installed (imported on first use only)."""
+    try:
+        from prism_loc.ndt.batch_numba import pose_scores
+    except ImportError:
+        return None
+    return pose_scores
 
 
 def _map_table(ndt_map: NdtVoxelMap) -> np.ndarray:
