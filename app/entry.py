@@ -10,13 +10,14 @@ import argparse
 import importlib
 import sys
 
+from app.arg_types import OneLineParser
 from prism_loc.errors import UserError
 
 COMMANDS = ("info", "simulate2d", "evaluate")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="prism-loc",
         description="prism_loc: a browser-based studio for LiDAR localization. "
         "With no command, opens the studio (on the bundled sample unless --map/--log are given).",
@@ -24,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     from app.studio.cli import add_studio_arguments
 
     add_studio_arguments(parser)
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
     for name in COMMANDS:
         module = importlib.import_module(f"app.commands.{name}")
         command = sub.add_parser(name, help=module.HELP, description=module.HELP)
