@@ -19,7 +19,7 @@ from sim_fixtures import sim_world  # noqa: F401
 from app.studio.studio import Source, Studio
 from prism_loc.errors import UserError
 from prism_loc.io.mcap_writer import Ros2McapWriter
-from prism_loc.laser2d.params import Laser2dParams, load_laser2d_params
+from prism_loc.laser2d.params import Laser2dParams
 from prism_loc.messages import Odometry
 from prism_loc.params import spec
 from prism_loc.session import Session
@@ -96,26 +96,28 @@ def test_an_inconsistent_value_is_refused_with_its_name_and_the_control_reverts(
     assert fresh.controller.call(lambda s: s.estimator.params.min_particles) == 500
 
 
-def test_save_reset_load_round_trips_ours_and_nav2(fresh, tmp_path):
+def test_download_reset_upload_round_trips_ours_and_nav2(fresh):
     controls = panel(fresh, "Tuning").controls
     controls["sigma_hit"].value = 0.3
     controls["max_beams"].value = 90
     changed = fresh.params
-    ours, nav2 = tmp_path / "ours.yaml", tmp_path / "nav2.yaml"
-    fresh.save_params_file(str(ours), nav2=False)
-    fresh.save_params_file(str(nav2), nav2=True)
-    assert "amcl:" in nav2.read_text() and "ros__parameters" in nav2.read_text()
-    fresh.set_all_params(Laser2dParams())
-    assert controls["sigma_hit"].value == 0.2 and fresh.params == Laser2dParams()
-    for path in (ours, nav2):
-        fresh.load_params_file(str(path))
-        assert fresh.params.sigma_hit == 0.3 and fresh.params.max_beams == 90
-        assert controls["max_beams"].value == 90
-    assert load_laser2d_params(ours) == changed
+    ours, nav2 = fresh.params_yaml_bytes(nav2=False), fresh.params_yaml_bytes(nav2=True)
+    assert b"amcl:" in nav2 and b"ros__parameters" in nav2 and b"backend: laser2d" in ours
+    for name, content in (("ours.yaml", ours), ("nav2.yaml", nav2)):
+        fresh.set_all_params(Laser2dParams())
+        assert controls["sigma_hit"].value == 0.2 and fresh.params == Laser2dParams()
+        fresh.load_params_bytes(name, content)
+        assert fresh.params == changed if name == "ours.yaml" else fresh.params.sigma_hit == 0.3
+        assert controls["max_beams"].value == 90 and fresh.error == ""
     fresh.step_scan().result(10)
     assert fresh.controller.call(lambda s: s.estimator.params) == fresh.params
-    fresh.load_params_file(str(tmp_path / "missing.yaml"))
-    assert "missing.yaml" in fresh.error
+
+
+def test_an_upload_over_the_size_cap_is_refused_and_names_the_file(fresh):
+    before = fresh.params
+    fresh.load_params_bytes("../../etc/huge.yaml", b"#" * (2 << 20))
+    assert fresh.error.startswith("huge.yaml: 2097152 bytes uploaded; a parameter file is at most 1048576 bytes")
+    assert fresh.params == before
 
 
 def test_the_replay_thread_advances_and_frames_get_drawn(fresh):

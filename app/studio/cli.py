@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from app import arg_types
+
 
 def add_studio_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", help="map.yaml (Nav2) or .pcd; default: the bundled sample")
@@ -13,7 +15,19 @@ def add_studio_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; 0.0.0.0 exposes it)"
     )
-    parser.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
+    parser.add_argument(
+        "--port", type=arg_types.port, default=8080, help="port (default 8080; the next free one if taken)"
+    )
+    parser.add_argument(
+        "--data-root",
+        action="append",
+        default=[],
+        metavar="FOLDER",
+        help="a folder whose maps and logs the page may open (repeatable; default: the folders of --map and --log)",
+    )
+    parser.add_argument(
+        "--share", action="store_true", help="show viser's share button (it opens a public tunnel to this studio)"
+    )
     parser.add_argument(
         "--topic",
         dest="studio_topics",
@@ -24,7 +38,12 @@ def add_studio_arguments(parser: argparse.ArgumentParser) -> None:
     )
     # dests differ from the headless commands' own --seed / --topic, which a subcommand would otherwise overwrite
     parser.add_argument(
-        "--seed", dest="studio_seed", metavar="N", type=int, default=0, help="random seed of the filter (default 0)"
+        "--seed",
+        dest="studio_seed",
+        metavar="N",
+        type=arg_types.seed,
+        default=0,
+        help="random seed of the filter (default 0)",
     )
 
 

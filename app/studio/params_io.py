@@ -1,7 +1,9 @@
-"""Parameter files for the studio: load ours or nav2's, save ours or nav2's, as files or as bytes.
+"""Parameter files for the studio: the command line's file, uploads from the page, downloads to it.
 
 The formats themselves live in `prism_loc.params` (one declaration per parameter drives them); this module
-only picks the backend's loader and turns uploads / downloads into files and bytes.
+only picks the backend's loader and turns uploads / downloads into bytes. The page never names a server
+path: it uploads a file (at most MAX_UPLOAD_BYTES, parsed by the same loader as a file on disk, with its
+limits on YAML aliases and nesting) and downloads ours or nav2's YAML; nothing here writes a user's file.
 """
 
 from __future__ import annotations
@@ -14,6 +16,15 @@ from prism_loc import params as P
 from prism_loc.errors import UserError
 
 NAV2_NODE = "amcl"  # the node whose `ros__parameters` a nav2 params file holds for us
+MAX_UPLOAD_BYTES = 1 << 20  # a full nav2 params file is ~20 kB; anything near 1 MiB is not a parameter file
+MAX_NAME_CHARS = 120
+
+
+def display_name(name: str) -> str:
+    """An uploaded file's name as the browser gave it, reduced to a safe base name for messages."""
+    base = Path(str(name or "").replace("\\", "/")).name
+    base = "".join(c for c in base if c.isprintable())[:MAX_NAME_CHARS]
+    return base or "upload"
 
 
 def _plumbing_keys() -> frozenset[str]:
@@ -36,35 +47,27 @@ def load_params(backend: str, params_type: type, path: str | Path) -> Any:
 
 
 def load_params_bytes(backend: str, params_type: type, name: str, content: bytes) -> Any:
-    """An uploaded parameter file: written to a temporary file so the loader's messages name it."""
+    """An uploaded parameter file: written to a private temporary file so the loader's messages name it."""
+    shown = display_name(name)
     if not content:
-        raise UserError(f"{name or 'upload'}: the uploaded file is empty")
+        raise UserError(f"{shown}: the uploaded file is empty")
+    if len(content) > MAX_UPLOAD_BYTES:
+        raise UserError(f"{shown}: {len(content)} bytes uploaded; a parameter file is at most {MAX_UPLOAD_BYTES} bytes")
     with tempfile.TemporaryDirectory(prefix="prism-loc-upload-") as folder:
-        path = Path(folder) / (Path(name).name or "params.yaml")
+        path = Path(folder) / "params.yaml"  # never the browser's name: it only labels messages
         path.write_bytes(content)
         try:
             return load_params(backend, params_type, path)
         except UserError as exc:
-            raise UserError(str(exc).replace(str(path), name or "upload")) from None
+            raise UserError(str(exc).replace(str(path), shown)) from None
 
 
-def save_params(params: Any, backend: str, path: str | Path, nav2: bool) -> Path:
-    """Write ours (loads back equal) or nav2's `amcl:` file (only the parameters nav2 knows)."""
-    path = Path(str(path).strip()).expanduser()
-    if not path.name or path.is_dir():
-        raise UserError(f"{path}: expected a file name to save the parameters to")
-    if not path.parent.is_dir():
-        raise UserError(f"{path}: folder {path.parent} does not exist")
-    if nav2:
-        P.dump_nav2_yaml(params, path, nav2_node=NAV2_NODE)
-    else:
-        P.dump_yaml(params, path, backend=backend)
-    return path
-
-
-def params_bytes(params: Any, backend: str) -> bytes:
-    """Our YAML of `params`, for the download button."""
+def params_bytes(params: Any, backend: str, nav2: bool = False) -> bytes:
+    """Ours (loads back equal) or nav2's `amcl:` YAML (only the parameters nav2 knows), for a download."""
     with tempfile.TemporaryDirectory(prefix="prism-loc-download-") as folder:
         path = Path(folder) / "params.yaml"
-        P.dump_yaml(params, path, backend=backend)
+        if nav2:
+            P.dump_nav2_yaml(params, path, nav2_node=NAV2_NODE)
+        else:
+            P.dump_yaml(params, path, backend=backend)
         return path.read_bytes()

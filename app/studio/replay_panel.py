@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from app.studio.frame import Frame
-from app.studio.panel import Panel, user_callback
+from app.studio.panel import Panel
 from app.studio.replay import AS_FAST_AS_POSSIBLE
 
 # Speed choices (x real time); "max" replays as fast as the filter goes.
@@ -49,11 +49,11 @@ class ReplayPanel(Panel):
                 "Time (s)", min=0.0, max=1.0, step=TIMELINE_STEP_S, initial_value=0.0,
                 hint="Drag to seek; resumes from the nearest filter snapshot, same result as a full replay",
             )  # fmt: skip
-        self.play.on_click(user_callback(self._on_play))
-        self.step.on_click(user_callback(self._on_step))
-        self.speed.on_update(user_callback(self._on_speed))
-        self.loop.on_update(user_callback(self._on_loop))
-        self.timeline.on_update(user_callback(self._on_timeline))
+        self.play.on_click(self.callback(self._on_play))
+        self.step.on_click(self.callback(self._on_step))
+        self.speed.on_update(self.callback(self._on_speed))
+        self.loop.on_update(self.callback(self._on_loop))
+        self.timeline.on_update(self.callback(self._on_timeline))
         self._start = 0.0
         self._done = False
 

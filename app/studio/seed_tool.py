@@ -16,11 +16,25 @@ from typing import Any
 import numpy as np
 
 from app.studio import drawing
+from app.studio.client_values import value_of
 from app.studio.diagnostics_panel import relocalization_rows
-from app.studio.panel import Panel, user_callback
+from app.studio.panel import Panel
+from prism_loc.errors import UserError
 
+MAX_SCENE_COORDINATE_M = 1e6  # m; no map reaches this far, and beyond it float32 geometry breaks down
 RVIZ_SIGMA_XY_M = 0.5
 RVIZ_SIGMA_YAW_RAD = math.pi / 12
+
+
+def finite_vector(values: Any, what: str) -> np.ndarray:
+    """(3,) float from a pointer event's vector; the page sent it, so it is checked like a file's field."""
+    try:
+        vector = np.asarray(values, dtype=float).reshape(3)
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"{what}: expected 3 numbers") from exc
+    if not np.all(np.isfinite(vector)) or np.max(np.abs(vector)) > MAX_SCENE_COORDINATE_M:
+        raise UserError(f"{what}: expected finite coordinates within {MAX_SCENE_COORDINATE_M:g} m")
+    return vector
 
 
 def seed_covariance(sigma_x: float, sigma_y: float, sigma_yaw: float) -> np.ndarray:
@@ -76,8 +90,9 @@ class InitialPosePanel(Panel):
             self.sigma_yaw = gui.add_slider(
                 "sigma yaw [rad]", min=0.001, max=math.pi, step=0.001, initial_value=RVIZ_SIGMA_YAW_RAD
             )
-        self.arm.on_click(user_callback(self._on_arm))
+        self.arm.on_click(self.callback(self._on_arm))
         self._tool = PoseClickTool()
+        self._click_callback = self.callback(self._on_click)  # one object: registered and removed by identity
         self._armed = False
         self._lock = threading.Lock()
         self.last_pose: np.ndarray | None = None
@@ -92,18 +107,20 @@ class InitialPosePanel(Panel):
                 return
             self._armed = True
             self._tool = PoseClickTool()
-        self.studio.server.scene.on_click()(self._on_click)
+        self.studio.server.scene.on_click()(self._click_callback)
         self.status.content = "click the robot's **position** on the map"
         self.arm.label = "Cancel"
 
     def _disarm(self, message: str) -> None:
         self._armed = False
-        self.studio.server.scene.remove_click_callback(self._on_click)
+        self.studio.server.scene.remove_click_callback(self._click_callback)
         self.status.content = message
         self.arm.label = "Set initial pose"
 
     def _on_click(self, event: Any) -> None:
-        self.handle_ray(np.array(event.ray_origin), np.array(event.ray_direction))
+        self.handle_ray(
+            finite_vector(event.ray_origin, "click ray origin"), finite_vector(event.ray_direction, "click ray")
+        )
 
     def handle_ray(self, origin: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
         """One click's ray; after the second, posts the pose and returns it (for tests: no browser needed)."""
@@ -126,17 +143,19 @@ class InitialPosePanel(Panel):
 
     def _on_drag(self, event: Any) -> None:
         if event.phase == "start":
-            self._drag_start = np.array(event.start_position[:2], dtype=float)
+            self._drag_start = finite_vector(event.start_position, "drag start")[:2]
             return
         if event.phase != "end" or self._drag_start is None:
             return
-        pose = drag_pose(self._drag_start, np.array(event.end_position), np.array(event.client.camera.position))
+        end = finite_vector(event.end_position, "drag end")
+        camera = finite_vector(event.client.camera.position, "camera position")
+        pose = drag_pose(self._drag_start, end, camera)
         self._drag_start = None
         if pose is not None:
             self._post(pose)
 
     def _post(self, pose: np.ndarray) -> None:
-        sigma_xy, sigma_yaw = float(self.sigma_xy.value), float(self.sigma_yaw.value)
+        sigma_xy, sigma_yaw = float(value_of(self.sigma_xy)), float(value_of(self.sigma_yaw))
         self.last_pose = pose
         self.status.content = f"seeded at ({pose[0]:.2f}, {pose[1]:.2f}) m, {math.degrees(pose[2]):.0f}°"
         self.studio.post_initial_pose(pose, seed_covariance(sigma_xy, sigma_xy, sigma_yaw))
@@ -162,7 +181,7 @@ class InitialPosePanel(Panel):
             cast_shadow=False,
             receive_shadow=False,
         )
-        plane.on_drag("left", modifier="shift")(self._on_drag)
+        plane.on_drag("left", modifier="shift")(self.callback(self._on_drag))
 
     def update(self, frame) -> None:
         self._ensure_drag_plane(frame.grid)
@@ -198,7 +217,7 @@ class GlobalLocalizationPanel(Panel):
                 "Localize globally", icon="world-search", hint="Forget the pose and search the whole map for it"
             )
             self.status = self.gui.add_markdown("")
-        self.start.on_click(user_callback(lambda _e: studio.start_global_localization()))
+        self.start.on_click(self.callback(lambda _e: studio.start_global_localization()))
 
     def update(self, frame) -> None:
         rows = relocalization_rows(frame.state)

@@ -2,15 +2,20 @@
 
 viser binds 0.0.0.0 unless told otherwise and silently moves to the next free port: we pass the host
 (127.0.0.1 by default), print the port it really got, and say so when the user chose to listen on all
-interfaces.
+interfaces. The printed link carries the run's token: only a page opened from it may drive the studio
+(`app/studio/guard.py`). The page reads map and log files only under the data roots
+(`app/studio/data_roots.py`: `--data-root`, default the folders of the map and log given) and writes none.
 """
 
 from __future__ import annotations
 
 import argparse
+import secrets
 import threading
 from pathlib import Path
 
+from app.studio.data_roots import DataRoots
+from app.studio.guard import LOOPBACK_HOSTS, ConnectionGuard, guarded_startup
 from app.studio.studio import Source, Studio
 from app.topic_option import named_topics
 
@@ -37,14 +42,31 @@ def source_from_args(args: argparse.Namespace) -> Source:
     )
 
 
-def start_studio(host: str = "127.0.0.1", port: int = 8080, source: Source | None = None, verbose: bool = False):
-    """Start a server and a studio on it; returns (server, studio). The studio opens `source` in the background."""
+def start_studio(
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    source: Source | None = None,
+    verbose: bool = False,
+    share: bool = False,
+    data_roots: DataRoots | None = None,
+):
+    """Start a guarded server and a studio on it; returns (server, studio). `studio.url` is the link to open
+    (with the token). The studio opens `source` in the background."""
     import viser
 
-    server = viser.ViserServer(host=host, port=port, label="prism_loc studio", verbose=verbose)
-    server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
+    token = secrets.token_urlsafe(24)
+    loopback_only = host in LOOPBACK_HOSTS
+    with guarded_startup(lambda p: ConnectionGuard(p, loopback_only, token)) as guards:
+        server = viser.ViserServer(host=host, port=port, label="prism_loc studio", verbose=verbose)
+    guard = guards[-1]  # the bound server's: viser tries ports upwards until one binds
+    guard.port = server.get_port()  # port 0 asks the OS for one; the cookie is named after the real one
+    # the share button opens a public tunnel to this machine: only when the user asked for it
+    server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False, show_share_button=share)
     server.scene.set_up_direction("+z")
-    studio = Studio(server, source or Source(log_path="")).start()
+    roots = data_roots or DataRoots.around(source)
+    studio = Studio(server, source or Source(log_path=""), data_roots=roots).start()
+    studio.guard = guard
+    studio.url = guard.url("localhost" if host in ALL_INTERFACES else host)
     if source is not None and source.log_path:
         studio.open(source)
     return server, studio
@@ -56,9 +78,11 @@ def wait_until_interrupted() -> None:
 
 def serve(args: argparse.Namespace) -> int:
     source = source_from_args(args)
-    server, studio = start_studio(args.host, args.port, source)
-    url_host = "localhost" if args.host in ALL_INTERFACES else args.host
-    print(f"prism_loc studio: http://{url_host}:{server.get_port()}  (Ctrl+C to stop)", flush=True)
+    roots = DataRoots.from_args(getattr(args, "data_root", None) or [], source)
+    server, studio = start_studio(
+        args.host, args.port, source, share=bool(getattr(args, "share", False)), data_roots=roots
+    )
+    print(f"prism_loc studio: {studio.url}  (Ctrl+C to stop)", flush=True)
     if args.host in ALL_INTERFACES:
         print(
             f"listening on all interfaces ({args.host}), as asked with --host: anyone on the network can open it",
@@ -67,6 +91,7 @@ def serve(args: argparse.Namespace) -> int:
     elif args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"listening on {args.host}, as asked with --host", flush=True)
     print(f"opening log {source.log_path}" + (f" with map {source.map_path}" if source.map_path else ""), flush=True)
+    print(f"the page may open maps and logs under: {', '.join(str(f) for f in roots.folders)}", flush=True)
     try:
         wait_until_interrupted()
     except KeyboardInterrupt:

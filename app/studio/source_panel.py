@@ -1,13 +1,17 @@
-"""What is open: map, log, backend and parameter file as editable paths; and the error banner.
+"""What is open: map, log, backend and parameters, picked from what the server lists; and the error banner.
 
 Bad input (a wrong map, a log without scans, odometry missing) raises a UserError while opening; the
 message appears in the banner at the top of the panel and as a notification, the previous session (if
-any) keeps running, and the user can correct a path under Data and press Open again.
+any) keeps running, and the user can pick another file under Data and press Open again. The files offered
+are those under the data roots (`app/studio/data_roots.py`); the page never sends a path.
 """
 
 from __future__ import annotations
 
-from app.studio.panel import Panel, user_callback
+from pathlib import Path
+
+from app.studio.panel import Panel, quietly
+from prism_loc.errors import UserError
 
 
 class ErrorBanner(Panel):
@@ -19,44 +23,84 @@ class ErrorBanner(Panel):
         super().__init__(studio)
         self.text = self.gui.add_markdown("", visible=False)
         self.dismiss = self.gui.add_button("Dismiss", color="red", visible=False)
-        self.dismiss.on_click(user_callback(lambda _e: studio.clear_error()))
+        self.dismiss.on_click(self.callback(lambda _e: studio.clear_error()))
 
     def update(self, frame) -> None:
         message = frame.error
         if message and frame.grid is None:
-            message += " · correct the paths under **Data** and press Open"
+            message += " · pick another map or log under **Data** and press Open"
         self.text.content = f"<span style='color:#c00'>**Error:** {message}</span>" if message else ""
         self.text.visible = self.dismiss.visible = bool(message)
 
 
+NO_MAP = "(the log's /map topic)"
+KEEP_PARAMS = "keep the current parameters"
+DEFAULT_PARAMS = "defaults"
+
+
 class SourcePanel(Panel):
+    """Map and log picked from what the server found under the data roots; the page never names a path.
+
+    A parameter file comes from the command line (`--params`) or an upload in Tuning; here the choice is to
+    keep the parameters in effect, go back to defaults, or reload the command line's file.
+    """
+
     title = "Data"
 
     def __init__(self, studio) -> None:
         super().__init__(studio)
         gui = self.gui
+        roots = studio.data_roots
         source = studio.source
+        self._cli_params = source.params_path
         with gui.add_folder(self.title, expand_by_default=False):
-            self.map = gui.add_text("Map", source.map_path or "", hint="Nav2 map.yaml; empty: the log's /map topic")
-            self.log = gui.add_text(
-                "Log", source.log_path or "", hint="ROS 2 .mcap, rosbag2 folder, .db3 or ROS 1 .bag"
-            )
+            self.map = gui.add_dropdown("Map", (NO_MAP,), hint="Nav2 map.yaml or .pcd under the data roots")
+            self.log = gui.add_dropdown("Log", ("",), hint="ROS 2 .mcap, rosbag2 folder, .db3 or ROS 1 .bag")
             self.backend = gui.add_dropdown("Backend", studio.backend_names(), initial_value=source.backend)
-            self.params = gui.add_text(
-                "Params", source.params_path or "", hint="Parameter YAML (ours or nav2's); empty: defaults"
+            params = (KEEP_PARAMS, DEFAULT_PARAMS) + ((self._cli_label(),) if self._cli_params else ())
+            self.params = gui.add_dropdown(
+                "Params", params, hint="Upload a parameter file under Tuning; the command line's --params is listed"
             )
             self.open = gui.add_button("Open", icon="folder-open", hint="Open this map and log (the replay restarts)")
+            self.rescan = gui.add_button("Rescan folders", icon="refresh", hint="List the data roots' files again")
+            self.roots = gui.add_markdown(
+                "Files under: " + ", ".join(f"`{folder}`" for folder in roots.folders)
+                + " (`--data-root` names others)"
+            )  # fmt: skip
             self.summary = gui.add_markdown("")
-        self.open.on_click(user_callback(self._on_open))
+        self._fill_choices(map_path=source.map_path, log_path=source.log_path)
+        self.open.on_click(self.callback(self._on_open))
+        self.rescan.on_click(self.callback(self._on_rescan))
+
+    def _cli_label(self) -> str:
+        return f"--params {Path(self._cli_params).name}"
+
+    def _fill_choices(self, map_path: str | None, log_path: str | None) -> None:
+        roots = self.studio.data_roots
+        with quietly():
+            self.map.options = (NO_MAP, *roots.map_labels)
+            self.map.value = roots.label_of(map_path) or NO_MAP
+            logs = roots.log_labels or ("",)
+            self.log.options = logs
+            self.log.value = roots.label_of(log_path) or logs[0]
+
+    def _on_rescan(self, _event) -> None:
+        self.studio.data_roots.rescan()
+        self._fill_choices(map_path=self.studio.source.map_path, log_path=self.studio.source.log_path)
 
     def _on_open(self, _event) -> None:
+        roots = self.studio.data_roots
+        map_label, log_label, params = self.map.value, self.log.value, self.params.value
+        if not log_label:
+            raise UserError("Log: no log found under the data roots; start the studio with --log or --data-root")
+        map_path = None if map_label == NO_MAP else str(roots.map_path(map_label))
+        log_path = str(roots.log_path(log_label))
+        params_path = self._cli_params if params == self._cli_label() else None
         self.studio.open(
             self.studio.source.with_paths(
-                map_path=self.map.value.strip() or None,
-                log_path=self.log.value.strip(),
-                backend=self.backend.value,
-                params_path=self.params.value.strip() or None,
-            )
+                map_path=map_path, log_path=log_path, backend=self.backend.value, params_path=params_path
+            ),
+            keep_params=params == KEEP_PARAMS,
         )
 
     def update(self, frame) -> None:

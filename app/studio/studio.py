@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from app.studio import params_io
+from app.studio.data_roots import DataRoots
 from app.studio.frame import Frame, as_path, history_from_arrays
 from app.studio.panel import quietly, user_callback
 from app.studio.registry import LAYERS, PANELS
@@ -51,9 +52,19 @@ def _copy_state(state: Any) -> Any:
 
 
 class Studio:
-    def __init__(self, server: Any, source: Source, layers: tuple = LAYERS, panels: tuple = PANELS) -> None:
+    def __init__(
+        self,
+        server: Any,
+        source: Source,
+        layers: tuple = LAYERS,
+        panels: tuple = PANELS,
+        data_roots: DataRoots | None = None,
+    ) -> None:
         self.server = server
         self.source = source
+        self.data_roots = data_roots or DataRoots.around(source)
+        self.url = ""  # the link with the token, set by start_studio
+        self.guard: Any = None
         self.seed = int(source.seed)
         self.lock = threading.Lock()  # guards params, seed, error and the texts below
         self.params: Any = None
@@ -77,8 +88,13 @@ class Studio:
         self.controller.stop()
         self.renderer.stop()
 
-    def open(self, source: Source):
-        """Open a map + log on the replay thread; on a UserError the page shows it and the old session stays."""
+    def open(self, source: Source, keep_params: bool = False):
+        """Open a map + log on the replay thread; on a UserError the page shows it and the old session stays.
+
+        `keep_params`: carry the parameters in effect over (same backend), instead of the source's file or defaults.
+        """
+        with self.lock:
+            kept = self.params if keep_params and source.backend == self.source.backend else None
 
         def action(_old: Any) -> Any:
             from prism_loc.backends import get_backend
@@ -91,7 +107,7 @@ class Studio:
             grid = load_occupancy_grid(source.map_path, needed_by) if source.map_path else None
             params_type = get_backend(source.backend).Params
             params = (
-                params_io.load_params(source.backend, params_type, source.params_path) if source.params_path else None
+                params_io.load_params(source.backend, params_type, source.params_path) if source.params_path else kept
             )
             session = Session(
                 source.log_path,
@@ -164,27 +180,23 @@ class Studio:
             params = self.params
         return self.controller.post(lambda s: s and s.rerun_from_here(params))
 
-    def load_params_file(self, path: str):
-        return self._guarded(
-            lambda: self.set_all_params(params_io.load_params(self.source.backend, self.params_type, path))
-        )
-
     def load_params_bytes(self, name: str, content: bytes):
-        return self._guarded(
-            lambda: self.set_all_params(
-                params_io.load_params_bytes(self.source.backend, self.params_type, name, content)
-            )
-        )
+        """An uploaded parameter file (ours or nav2's), at most `params_io.MAX_UPLOAD_BYTES`."""
 
-    def save_params_file(self, path: str, nav2: bool):
-        def save() -> None:
-            written = params_io.save_params(self.params, self.source.backend, path, nav2)
-            self.notify("Parameters saved", str(written.resolve()))
+        def load() -> None:
+            params = params_io.load_params_bytes(self.source.backend, self.params_type, name, content)
+            self.set_all_params(params)
+            self.notify("Parameters loaded", f"{params_io.display_name(name)}: {len(P.spec(params))} parameters")
 
-        return self._guarded(save)
+        return self._guarded(load)
 
-    def params_yaml_bytes(self) -> bytes:
-        return params_io.params_bytes(self.params, self.source.backend)
+    def params_yaml_bytes(self, nav2: bool = False) -> bytes:
+        """The parameters in effect as ours (loads back equal) or nav2's `amcl:` YAML, for a download."""
+        with self.lock:
+            params = self.params
+        if params is None:
+            raise UserError("no data set is open: open a map and a log under Data first")
+        return params_io.params_bytes(params, self.source.backend, nav2=nav2)
 
     def show_error(self, message: str) -> None:
         with self.lock:
@@ -268,7 +280,9 @@ class Studio:
         with self.server.gui.add_folder("Layers", expand_by_default=False):
             for layer in self.layers:
                 box = self.server.gui.add_checkbox(layer.label, layer.default_visible)
-                box.on_update(user_callback(lambda e, layer=layer: self._toggle(layer, bool(e.target.value))))
+                box.on_update(
+                    user_callback(lambda e, layer=layer: self._toggle(layer, bool(e.target.value)), self.show_error)
+                )
 
     def _toggle(self, layer: Any, visible: bool) -> None:
         layer.visible = visible

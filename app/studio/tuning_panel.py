@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from app.studio.client_values import value_of
 from app.studio.panel import Panel, quietly, user_callback
 from prism_loc.params import ParamInfo, spec
 
@@ -51,7 +52,9 @@ def add_control(gui: Any, info: ParamInfo, value: Any) -> Any:
     return gui.add_number(label, cast(value), min=low, max=high, step=step, hint=hint)
 
 
-def build_param_controls(gui: Any, params: Any, on_change: Callable[[ParamInfo, Any], None]) -> dict[str, Any]:
+def build_param_controls(
+    gui: Any, params: Any, on_change: Callable[[ParamInfo, Any], None], on_error: Callable[[str], None]
+) -> dict[str, Any]:
     """Folders per group with one control per parameter; `on_change(info, handle)` fires on the user's edits."""
     controls: dict[str, Any] = {}
     groups: dict[str, list[ParamInfo]] = {}
@@ -61,7 +64,7 @@ def build_param_controls(gui: Any, params: Any, on_change: Callable[[ParamInfo, 
         with gui.add_folder(group.replace("_", " ").capitalize(), expand_by_default=False):
             for info in infos:
                 handle = add_control(gui, info, getattr(params, info.name))
-                handle.on_update(user_callback(lambda _event, info=info, handle=handle: on_change(info, handle)))
+                handle.on_update(user_callback(lambda _e, info=info, handle=handle: on_change(info, handle), on_error))
                 controls[info.name] = handle
     return controls
 
@@ -95,27 +98,29 @@ class TuningPanel(Panel):
             )
             reset = gui.add_button("Reset to defaults", icon="restore")
             with gui.add_folder("Parameter file", expand_by_default=False):
-                self.path = gui.add_text("YAML path", "params.yaml", hint="File to load from / save to (server side)")
-                load = gui.add_button(
-                    "Load YAML", hint="Ours (backend: + params:) or a nav2 params file (amcl: ros__parameters:)"
-                )
-                save = gui.add_button("Save YAML (ours)")
-                save_nav2 = gui.add_button("Save nav2 amcl YAML")
                 upload = gui.add_upload_button(
-                    "Upload YAML", mime_type="*/*", hint="Load a parameter file from this computer"
+                    "Load YAML",
+                    icon="upload",
+                    mime_type="*/*",
+                    hint="A parameter file from this computer: ours (backend: + params:) or nav2's (amcl: ros__parameters:)",
                 )
-                download = gui.add_button("Download YAML", hint="Save the current parameters to this computer")
+                download = gui.add_button(
+                    "Save YAML (ours)", icon="download", hint="Download the parameters in effect; loads back equal"
+                )
+                download_nav2 = gui.add_button(
+                    "Save nav2 amcl YAML",
+                    icon="download",
+                    hint="Download nav2's amcl: file (the parameters nav2 knows)",
+                )
             self._controls_folder = gui.add_folder("Parameters", expand_by_default=True)
         self.controls: dict[str, Any] = {}
         self._built_for: type | None = None
-        rerun_start.on_click(user_callback(lambda _e: studio.rerun_from_start(int(self.seed.value))))
-        rerun_here.on_click(user_callback(lambda _e: studio.rerun_from_here()))
-        reset.on_click(user_callback(lambda _e: studio.set_all_params(studio.params_type())))
-        load.on_click(user_callback(lambda _e: studio.load_params_file(self.path.value)))
-        save.on_click(user_callback(lambda _e: studio.save_params_file(self.path.value, nav2=False)))
-        save_nav2.on_click(user_callback(lambda _e: studio.save_params_file(self.path.value, nav2=True)))
-        upload.on_upload(user_callback(lambda e: studio.load_params_bytes(e.target.value.name, e.target.value.content)))
-        download.on_click(user_callback(self._on_download))
+        rerun_start.on_click(self.callback(lambda _e: studio.rerun_from_start(int(value_of(self.seed)))))
+        rerun_here.on_click(self.callback(lambda _e: studio.rerun_from_here()))
+        reset.on_click(self.callback(lambda _e: studio.set_all_params(studio.params_type())))
+        upload.on_upload(self.callback(lambda e: studio.load_params_bytes(e.target.value.name, e.target.value.content)))
+        download.on_click(self.callback(lambda e: self._on_download(e, nav2=False)))
+        download_nav2.on_click(self.callback(lambda e: self._on_download(e, nav2=True)))
 
     def on_open(self, params: Any) -> None:
         """(Re)create the controls for a params type; called by the studio when a backend is loaded."""
@@ -126,7 +131,7 @@ class TuningPanel(Panel):
         with self._folder:
             self._controls_folder = self.gui.add_folder("Parameters", expand_by_default=True)
             with self._controls_folder:
-                self.controls = build_param_controls(self.gui, params, self._on_change)
+                self.controls = build_param_controls(self.gui, params, self._on_change, self._on_control_error)
         self._built_for = type(params)
         with quietly():
             self.seed.value = int(self.studio.seed)
@@ -139,13 +144,18 @@ class TuningPanel(Panel):
                 if handle is not None:
                     handle.value = getattr(params, info.name)
 
+    def _on_control_error(self, message: str) -> None:
+        """A value the control could not have been set to: shown, and every control back to what is in effect."""
+        self.studio.show_error(message)
+        self.on_params(self.studio.params)
+
     def _on_change(self, info: ParamInfo, handle: Any) -> None:
         self.studio.set_param(info.name, handle.value)
 
-    def _on_download(self, event: Any) -> None:
-        content = self.studio.params_yaml_bytes()
+    def _on_download(self, event: Any, nav2: bool) -> None:
+        content = self.studio.params_yaml_bytes(nav2=nav2)
         if event.client is not None:
-            event.client.send_file_download("params.yaml", content)
+            event.client.send_file_download("amcl_params.yaml" if nav2 else "params.yaml", content)
 
     def update(self, frame) -> None:
         self.status.content = self.studio.tuning_status

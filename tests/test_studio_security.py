@@ -1,0 +1,298 @@
+"""The studio as an attacker meets it: another site's page, a client without the token, hostile values.
+
+A real guarded server (`start_studio`) on a free loopback port; raw websocket and HTTP clients speak to it
+as a browser on another site would (any Origin, any Host, cookies or none).
+"""
+
+from __future__ import annotations
+
+import http.client
+import math
+import os
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import viser
+import websockets.exceptions
+import websockets.sync.client
+from polling import wait_until
+from sim_fixtures import sim_world  # noqa: F401
+
+from app.studio.data_roots import DataRoots
+from app.studio.guard import ConnectionGuard
+from app.studio.server import start_studio
+from app.studio.studio import Source
+from prism_loc.errors import UserError
+
+SUBPROTOCOL = f"viser-v{viser.__version__}"  # what viser's own client offers; the server checks it too
+
+
+@pytest.fixture(scope="module")
+def guarded(sim_world, tmp_path_factory):  # noqa: F811
+    cwd = tmp_path_factory.mktemp("studio-cwd")
+    previous = os.getcwd()
+    os.chdir(cwd)  # a relative path the page might name would land here: the tests look for it
+    source = Source(log_path=str(sim_world.log_path), map_path=str(sim_world.map_yaml))
+    server, studio = start_studio("127.0.0.1", 0, source)
+    studio.controller.call(lambda s: s.run_until(s.start + 1.0))
+    yield server, studio, cwd
+    studio.close()
+    server.stop()
+    os.chdir(previous)
+
+
+def _port(server) -> int:
+    return server.get_port()
+
+
+def _connect(port: int, origin: str | None, cookie: str | None, host: str | None = None):
+    """A handshake to our port; `host` is the name the client believes it reached (the Host header)."""
+    headers = {"Cookie": cookie} if cookie is not None else {}
+    sock = socket.create_connection(("127.0.0.1", port), timeout=10)
+    return websockets.sync.client.connect(
+        f"ws://{host or f'127.0.0.1:{port}'}",
+        sock=sock,
+        origin=origin,
+        additional_headers=headers,
+        subprotocols=[SUBPROTOCOL],
+        open_timeout=10,
+    )
+
+
+def _refused_status(port: int, **kwargs) -> int:
+    with pytest.raises(websockets.exceptions.InvalidStatus) as refused:
+        _connect(port, **kwargs).close()
+    return refused.value.response.status_code
+
+
+def _cookie(studio) -> str:
+    return f"{studio.guard.cookie_name}={studio.guard.token}"
+
+
+def test_the_printed_link_carries_a_fresh_token_per_run(guarded):
+    server, studio, _ = guarded
+    assert studio.url == f"http://127.0.0.1:{_port(server)}/?token={studio.guard.token}"
+    assert len(studio.guard.token) >= 32 and ConnectionGuard(1, True).token != studio.guard.token
+
+
+def test_a_page_of_another_site_is_refused_even_with_the_token(guarded):
+    server, studio, _ = guarded
+    port = _port(server)
+    for origin in ("http://evil.example", f"http://127.0.0.1:{port + 1}", "null", f"file://127.0.0.1:{port}"):
+        assert _refused_status(port, origin=origin, cookie=_cookie(studio)) == 403, origin
+    assert _refused_status(port, origin=None, cookie=_cookie(studio)) == 403  # no Origin: not a page of ours
+
+
+def test_a_client_without_the_token_is_refused(guarded):
+    server, studio, _ = guarded
+    port = _port(server)
+    own = f"http://127.0.0.1:{port}"
+    assert _refused_status(port, origin=own, cookie=None) == 403
+    assert _refused_status(port, origin=own, cookie=f"{studio.guard.cookie_name}=guess") == 403
+    assert _refused_status(port, origin=own, cookie=f"prism_loc_token_1={studio.guard.token}") == 403  # other port's
+
+
+def test_dns_rebinding_is_refused_on_a_loopback_server(guarded):
+    server, studio, _ = guarded
+    port = _port(server)
+    rebound = f"evil.example:{port}"  # evil.example resolving to 127.0.0.1: same-origin by Host and Origin
+    assert _refused_status(port, origin=f"http://{rebound}", cookie=_cookie(studio), host=rebound) == 403
+
+
+def test_the_studios_own_page_with_the_token_connects(guarded):
+    server, studio, _ = guarded
+    port = _port(server)
+    with _connect(port, origin=f"http://127.0.0.1:{port}", cookie=_cookie(studio)) as ws:
+        assert ws.subprotocol == SUBPROTOCOL
+        assert len(ws.recv(timeout=10)) > 100  # the scene and GUI start arriving
+
+
+def _get(port: int, path: str, headers: dict | None = None) -> http.client.HTTPResponse:
+    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    connection.request("GET", path, headers=headers or {})
+    response = connection.getresponse()
+    response.read()
+    connection.close()
+    return response
+
+
+def test_the_page_is_served_only_from_the_link_then_by_its_cookie(guarded):
+    server, studio, _ = guarded
+    port = _port(server)
+    refused = _get(port, "/")
+    assert refused.status == 403
+    assert _get(port, "/?token=wrong").status == 403
+    entry = _get(port, f"/?token={studio.guard.token}&darkMode")
+    assert entry.status == 303 and entry.getheader("Location") == "/?darkMode="  # the token leaves the address bar
+    cookie = entry.getheader("Set-Cookie")
+    assert cookie.startswith(f"{studio.guard.cookie_name}={studio.guard.token};")
+    assert "HttpOnly" in cookie and "SameSite=Strict" in cookie
+    page = _get(port, "/", {"Cookie": _cookie(studio)})
+    assert page.status == 200 and page.getheader("Content-Type").startswith("text/html")
+    assert _get(port, "/", {"Cookie": _cookie(studio), "Host": f"evil.example:{port}"}).status == 403
+
+
+def test_all_interfaces_keeps_the_token_and_the_origin_check(sim_world):  # noqa: F811
+    server, studio = start_studio("0.0.0.0", 0, None)
+    try:
+        port = _port(server)
+        assert not studio.guard.loopback_only and studio.url.startswith(f"http://localhost:{port}/?token=")
+        assert _refused_status(port, origin=f"http://127.0.0.1:{port}", cookie=None) == 403
+        assert _refused_status(port, origin="http://evil.example", cookie=_cookie(studio)) == 403
+        lan = f"192.0.2.7:{port}"  # a LAN name the user typed: allowed on 0.0.0.0, with the token
+        with _connect(port, origin=f"http://{lan}", cookie=_cookie(studio), host=lan) as ws:
+            assert ws.subprotocol == SUBPROTOCOL
+    finally:
+        studio.close()
+        server.stop()
+
+
+def _all_inputs(server) -> list:
+    return list(server.gui._gui_input_handle_from_uuid.values())  # viser pinned at 1.1.1
+
+
+HOSTILE_TEXT = ["/tmp/prism-loc-evil/evil.yaml", "../../evil.yaml", "evil.yaml", "$(touch evil)", "~/.bashrc"]
+
+
+def test_no_control_of_the_page_creates_or_overwrites_a_file(guarded, tmp_path):
+    server, studio, cwd = guarded
+    target = Path("/tmp/prism-loc-evil")
+    before = sorted(p for p in cwd.rglob("*"))
+    for handle in _all_inputs(server):
+        kind = type(handle).__name__
+        for value in HOSTILE_TEXT:
+            if kind in ("GuiTextHandle", "GuiDropdownHandle"):
+                handle.value = value  # as viser stores what a client sent, before any callback
+                for callback in handle._impl.update_cb:
+                    callback(_event(handle, server))
+        if kind == "GuiButtonHandle":
+            for callback in handle._impl.update_cb:
+                callback(_event(handle, server))
+    studio.controller.call(lambda s: None)  # every posted action has run
+    assert not target.exists()
+    assert sorted(p for p in cwd.rglob("*")) == before
+    assert not (Path.home() / "evil").exists()
+
+
+class _Event:
+    def __init__(self, handle, client):
+        self.target, self.client, self.client_id = handle, client, None
+
+
+def _event(handle, server):
+    clients = list(server.get_clients().values())
+    return _Event(handle, clients[0] if clients else None)
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, -1e300, 1e300])
+def test_a_non_finite_or_out_of_range_slider_value_is_refused_and_named(guarded, value):
+    server, studio, _ = guarded
+    studio.clear_error()
+    timeline = next(p for p in studio.panels if p.title == "Replay").timeline
+    time_before = studio.controller.call(lambda s: s.time)
+    handle_state = timeline._impl
+    handle_state.value = value  # what viser does with a client's update: cast to float, stored, no check
+    for callback in handle_state.update_cb:
+        callback(_event(timeline, server))
+    assert studio.error.startswith("Time (s): ")
+    assert studio.controller.call(lambda s: s.time) == time_before  # nothing seeked
+
+
+def test_a_dropdown_value_it_never_offered_is_refused(guarded):
+    server, studio, _ = guarded
+    studio.clear_error()
+    speed = next(p for p in studio.panels if p.title == "Replay").speed
+    speed._impl.value = "1e9x"
+    for callback in speed._impl.update_cb:
+        callback(_event(speed, server))
+    assert studio.error == "Speed: '1e9x' is not one of its choices"
+    assert studio.controller.speed == 1.0
+
+
+def test_a_non_finite_click_ray_is_refused(guarded):
+    server, studio, _ = guarded
+    studio.clear_error()
+    seeds = next(p for p in studio.panels if p.title == "Initial pose")
+
+    class Click:
+        ray_origin = (0.0, 0.0, math.nan)
+        ray_direction = (0.0, 0.0, -1.0)
+
+    seeds._click_callback(Click())
+    assert studio.error == "click ray origin: expected finite coordinates within 1e+06 m"
+
+
+def test_an_uploaded_yaml_alias_bomb_is_refused_quickly_and_the_replay_keeps_running(guarded):
+    _, studio, _ = guarded
+    studio.clear_error()
+    layers = ["a: &a [x, x, x, x, x, x, x, x, x]"]
+    layers += [f"{chr(98 + i)}: &{chr(98 + i)} [" + ", ".join([f"*{chr(97 + i)}"] * 9) + "]" for i in range(8)]
+    bomb = ("\n".join(layers) + "\n").encode()
+    assert len(bomb) < 1024  # 9^9 = 387 million leaves once expanded
+    params_before = studio.params
+    started = time.monotonic()
+    studio.load_params_bytes("bomb.yaml", bomb)
+    refused_in = time.monotonic() - started
+    assert studio.error.startswith("bomb.yaml: ") and "alias" in studio.error
+    assert refused_in < 30.0  # a guard against hanging, not a timing test (expansion would never finish)
+    assert studio.params == params_before
+    t0 = studio.controller.call(lambda s: s.time)
+    studio.controller.speed = math.inf
+    studio.controller.playing = True
+    wait_until(lambda: studio.controller.call(lambda s: s.time) > t0 + 1.0, what="the replay to go on")
+    studio.controller.playing = False
+
+
+def test_the_page_opens_only_what_the_server_listed_under_its_roots(guarded, tmp_path):
+    _, studio, _ = guarded
+    roots = studio.data_roots
+    assert roots.log_labels and all(not label.startswith("/") for label in roots.log_labels)
+    with pytest.raises(UserError, match=r"Log: '/etc/passwd' is not one of the files under the data roots"):
+        roots.log_path("/etc/passwd")
+    with pytest.raises(UserError, match=r"is not one of the files under the data roots"):
+        roots.map_path("../" + roots.map_labels[0])
+
+
+def test_a_symlink_out_of_a_root_is_not_offered(tmp_path):
+    inside, outside = tmp_path / "data", tmp_path / "elsewhere"
+    inside.mkdir()
+    outside.mkdir()
+    (outside / "secret.mcap").write_bytes(b"x")
+    (inside / "drive.mcap").write_bytes(b"x")
+    (inside / "link.mcap").symlink_to(outside / "secret.mcap")
+    (inside / "params.yaml").write_text("backend: laser2d\nparams: {}\n")  # not a map
+    (inside / "map.yaml").write_text("image: map.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n")
+    roots = DataRoots.of([inside])
+    assert roots.log_labels == ("drive.mcap",)
+    assert roots.map_labels == ("map.yaml",)
+    assert roots.log_path("drive.mcap") == (inside / "drive.mcap").resolve()
+
+
+def test_data_roots_default_to_the_folders_of_the_map_and_log(sim_world):  # noqa: F811
+    roots = DataRoots.around(Source(log_path=str(sim_world.log_path), map_path=str(sim_world.map_yaml)))
+    assert roots.folders == (Path(sim_world.log_path).resolve().parent,)
+    assert roots.label_of(str(sim_world.log_path)) == Path(sim_world.log_path).name
+    with pytest.raises(UserError, match=r"--data-root /nowhere/at/all: not a folder"):
+        DataRoots.from_args(["/nowhere/at/all"], None)
+
+
+def test_the_share_button_is_hidden_unless_asked_for(guarded):
+    server, _, _ = guarded
+    theme = [m for m in server._websock_server._broadcast_buffer.message_from_id.values() if _is_theme(m)]
+    assert theme and theme[-1].show_share_button is False
+
+
+def _is_theme(message) -> bool:
+    return type(message).__name__ == "ThemeConfigurationMessage"
+
+
+def test_a_client_value_check_leaves_good_values_alone(guarded):
+    server, studio, _ = guarded
+    studio.clear_error()
+    sigma = next(p for p in studio.panels if p.title == "Tuning").controls["sigma_hit"]
+    sigma.value = 0.25
+    assert studio.error == "" and np.isclose(studio.params.sigma_hit, 0.25)
+    sigma.value = 0.2
