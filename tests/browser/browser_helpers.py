@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+import time
 from pathlib import Path
 
 import numpy as np
@@ -23,3 +24,31 @@ def canvas_pixels(page, path: Path) -> np.ndarray:
     page.screenshot(path=str(path))
     image = np.asarray(Image.open(path).convert("RGB"))
     return image[:, : int(0.68 * image.shape[1])]  # left of the control panel
+
+
+def settled_pixels(page, path: Path, unlike: np.ndarray | None = None, timeout: float = 60.0) -> np.ndarray:
+    """The 3D view once it has stopped changing (and, given `unlike`, once it differs from that view).
+
+    Waits on what the page shows, not on a fixed time: on a loaded 2-core machine software WebGL may take
+    seconds to draw a change, and a fixed wait either wastes time or screenshots the frame before it.
+    """
+    deadline = time.monotonic() + timeout
+    previous = canvas_pixels(page, path)
+    while time.monotonic() < deadline:
+        page.wait_for_timeout(250)  # one poll interval, not a guess at how long drawing takes
+        current = canvas_pixels(page, path)
+        changed = unlike is None or np.any(np.abs(current.astype(int) - unlike.astype(int)) > 30)
+        if changed and np.array_equal(current, previous):
+            return current
+        previous = current
+    raise AssertionError(f"the view did not settle{' into a change' if unlike is not None else ''} in {timeout} s")
+
+
+def wait_for_the_studio(page, studio, timeout_ms: int = 60000) -> None:
+    """The page is up: a canvas with a real size (not the 0 x 0 one mounted first) and the GUI's play button."""
+    page.wait_for_function(
+        "() => [...document.querySelectorAll('canvas')].some(c => c.clientWidth > 300 && c.clientHeight > 300)",
+        timeout=timeout_ms,
+    )
+    play = next(p for p in studio.panels if p.title == "Replay").play
+    page.locator(f'[id="{play._impl.uuid}"]').wait_for(state="visible", timeout=timeout_ms)

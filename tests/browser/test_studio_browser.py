@@ -13,7 +13,7 @@ import re
 
 import numpy as np
 import pytest
-from browser_helpers import canvas_pixels, wait_until
+from browser_helpers import canvas_pixels, settled_pixels, wait_for_the_studio, wait_until
 from PIL import Image
 
 from app.studio.replay_panel import format_clock
@@ -47,6 +47,18 @@ def look_at(client, xy, height: float, south: float) -> None:
     client.camera.look_at = (float(xy[0]), float(xy[1]), 0.0)
 
 
+def click_until(page, xy, done, what: str, attempts: int = 10) -> None:
+    """Click at `xy` until `done()` (the server saw it): the first click may come before the page armed."""
+    for _ in range(attempts):
+        page.mouse.click(*xy)
+        try:
+            wait_until(done, timeout=3.0, what=what)
+            return
+        except AssertionError:
+            continue
+    raise AssertionError(f"{what}: not seen by the server after {attempts} clicks")
+
+
 def near(image: np.ndarray, rgb, tolerance: int = 12) -> float:
     """Fraction of pixels within `tolerance` of a colour in every channel."""
     return float(np.mean(np.all(np.abs(image.astype(int) - np.asarray(rgb)) <= tolerance, axis=-1)))
@@ -59,8 +71,7 @@ def test_the_page_renders_the_map_and_the_particles(viewer, served, tmp_path):
     width, height = grid.extent
     centre = grid.origin[:2] + [width / 2, height / 2]
     look_at(client, centre, height=1.1 * max(width, height), south=0.2 * height)
-    page.wait_for_timeout(2500)
-    whole = canvas_pixels(page, tmp_path / "map.png")
+    whole = settled_pixels(page, tmp_path / "map.png")
     # Not blank, and the map's three states are all on screen (colours of app/studio/drawing.py)
     assert whole.std() > 20
     assert near(whole, (250, 250, 250)) > 0.05, "free space"
@@ -69,13 +80,12 @@ def test_the_page_renders_the_map_and_the_particles(viewer, served, tmp_path):
 
     pose = studio.controller.call(lambda s: s.estimator.state().pose)
     look_at(client, pose[:2], height=4.0, south=1.0)
-    page.wait_for_timeout(2500)
-    with_particles = canvas_pixels(page, tmp_path / "particles.png")
+    with_particles = settled_pixels(page, tmp_path / "particles.png", unlike=whole)
     particles = next(layer for layer in studio.layers if layer.key == "particles")
     assert particles.drawn >= 500
     particles.visible = False
-    page.wait_for_timeout(1500)
-    without = canvas_pixels(page, tmp_path / "no_particles.png")
+    studio.controller.request_frame()
+    without = settled_pixels(page, tmp_path / "no_particles.png", unlike=with_particles)
     particles.visible = True
     changed = np.any(np.abs(with_particles.astype(int) - without.astype(int)) > 30, axis=-1)
     # hundreds of arrows ~0.2 m long seen from 4 m: thousands of pixels change when they are hidden
@@ -92,10 +102,11 @@ def test_play_advances_time_and_every_browser_sees_the_same(viewer, chromium, se
     studio.controller.call(lambda s: s.seek(s.start))
     second = chromium.new_context(viewport={"width": 1280, "height": 800}).new_page()  # another browser
     second.goto(url)
-    second.wait_for_selector("canvas")
+    wait_for_the_studio(second, studio)
     page.get_by_role("button", name="Play").click()
-    page.wait_for_timeout(2000)
-    page.get_by_role("button", name="Pause").click()
+    wait_until(lambda: studio.controller.call(lambda s: s.time - s.start) > 1.0, what="1 s of replay")
+    page.get_by_role("button", name="Pause").click(timeout=120000)  # software WebGL on a loaded machine is slow
+    wait_until(lambda: not studio.controller.playing, what="the pause to reach the server")
     elapsed = studio.controller.call(lambda s: s.time - s.start)
     assert elapsed > 0.5 and not studio.controller.playing
     # the paused clock, m:ss.s, in both pages (software WebGL on 2 cores can take a few seconds to catch up)
@@ -139,18 +150,20 @@ def test_a_slider_edit_in_the_page_reaches_the_estimator(viewer, served):
     studio.set_all_params(type(studio.params)())
 
 
-def test_click_to_seed_reseeds_the_filter_where_the_user_clicked(viewer, served):
+def test_click_to_seed_reseeds_the_filter_where_the_user_clicked(viewer, served, tmp_path):
     _, studio, _, _ = served
     page, client = viewer.page, viewer.client
     # a free place: where the robot was (the reference, or else the estimate) 2 s in
     path = studio.controller.call(lambda s: s.seek(s.start + 2.0) or s.reference_path())
     target = path[-1, 1:3] if len(path) else studio.controller.call(lambda s: s.estimator.state().pose[:2])
+    before = canvas_pixels(page, tmp_path / "before_seed_view.png")
     look_at(client, target, height=12.0, south=4.0)
-    page.wait_for_timeout(1500)
+    settled_pixels(page, tmp_path / "seed_view.png", unlike=before)
+    seeds = panel(studio, "Initial pose")
     page.get_by_role("button", name="Set initial pose").click()
-    page.wait_for_timeout(800)
-    page.mouse.click(*CANVAS_CENTER)  # the camera looks at `target`: the ray through the centre hits it
-    page.wait_for_timeout(800)
+    wait_until(lambda: seeds._armed, what="the tool to arm")
+    # the page learns of the click handler over the websocket: click until the server has the position
+    click_until(page, CANVAS_CENTER, lambda: seeds._tool.first is not None, what="the position click")
     page.mouse.click(CANVAS_CENTER[0] + 150, CANVAS_CENTER[1])  # same screen row, to the right: heading +x
     events = wait_until(
         lambda: [e for e in studio.controller.call(lambda s: list(s.events)) if e.kind == "initial_pose"],
@@ -167,13 +180,14 @@ def test_click_to_seed_reseeds_the_filter_where_the_user_clicked(viewer, served)
     assert "seeded at" in panel(studio, "Initial pose").status.content
 
 
-def test_shift_drag_on_the_map_reseeds_from_the_press_towards_the_release(viewer, served):
+def test_shift_drag_on_the_map_reseeds_from_the_press_towards_the_release(viewer, served, tmp_path):
     _, studio, _, _ = served
     page, client = viewer.page, viewer.client
     path = studio.controller.call(lambda s: s.seek(s.start + 4.0) or s.reference_path())
     target = path[-1, 1:3] if len(path) else studio.controller.call(lambda s: s.estimator.state().pose[:2])
+    before = canvas_pixels(page, tmp_path / "before_drag_view.png")
     look_at(client, target, height=12.0, south=4.0)
-    page.wait_for_timeout(1500)
+    settled_pixels(page, tmp_path / "drag_view.png", unlike=before)
     count = len([e for e in studio.controller.call(lambda s: list(s.events)) if e.kind == "initial_pose"])
     page.keyboard.down("Shift")
     page.mouse.move(*CANVAS_CENTER)
@@ -202,7 +216,6 @@ def test_seek_back_then_forward_in_the_page_equals_an_uninterrupted_replay(viewe
         timeline.fill(offset)
         timeline.press("Enter")
         wait_until(lambda o=offset: studio.controller.call(lambda s: s.time) == start + float(o), what=f"seek {offset}")
-        page.wait_for_timeout(300)
     seeked = studio.controller.call(lambda s: s.estimator.state())
     straight = Session(source.log_path, grid=studio.controller.call(lambda s: s.grid))
     straight.run_until(start + 12.0)
