@@ -67,7 +67,7 @@ class Checker:
 
     def __init__(self, topic: str, stamp: float | None = None) -> None:
         self.topic = topic
-        self.where = topic if stamp is None else f"{topic} at {stamp:.3f} s"
+        self.where = topic if stamp is None else f"{topic} at {stamp + 0.0:.3f} s"  # + 0.0: -0.0 shows as 0.000
 
     def fail(self, field: str, value: Any, expected: str) -> NoReturn:
         shown = value if isinstance(value, str) else show(value)
@@ -76,7 +76,7 @@ class Checker:
     def stamp(self, field: str, value: float) -> float:
         if not (math.isfinite(value) and 0.0 <= value <= STAMP_MAX):
             self.fail(field, value, f"a finite time in [0, {STAMP_MAX:.0f}] s")
-        return value
+        return value + 0.0  # -0.0 -> 0.0
 
     def number(self, field: str, value: Any, bound: float, unit: str) -> float:
         x = as_float(value)
@@ -99,7 +99,8 @@ class Checker:
     def quaternion(self, field: str, value: Any) -> np.ndarray:
         """(4,) x y z w normalised; BadMessage when non-finite, zero or further from unit than tf2 accepts."""
         q = as_floats([as_float(getattr(value, axis, math.nan)) for axis in "xyzw"])
-        norm2 = float(np.dot(q, q)) if np.all(np.isfinite(q)) else math.nan
+        with np.errstate(over="ignore"):  # 1e200 squared: inf, refused below
+            norm2 = float(np.dot(q, q)) if np.all(np.isfinite(q)) else math.nan
         if not abs(norm2 - 1.0) < QUATERNION_TOLERANCE:  # NaN compares False: rejected too
             self.fail(
                 field, q, f"a unit quaternion x, y, z, w (|q|^2 within {QUATERNION_TOLERANCE} of 1, as tf2 accepts)"
