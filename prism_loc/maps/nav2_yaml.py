@@ -178,7 +178,7 @@ def _pil_pixels(img: Image.Image) -> tuple[np.ndarray, np.ndarray | None]:
 
 
 def _pil_blocks(path: Path, head: bytes, max_cells: int) -> tuple[int, int, RowBlocks]:
-    if head[:8] == _PNG_SIGNATURE and head[12:16] == b"IHDR":  # checked before Pillow sees the file
+    if len(head) >= 24 and head[:8] == _PNG_SIGNATURE and head[12:16] == b"IHDR":  # checked before Pillow sees the file
         _check_cells(path, *struct.unpack(">II", head[16:24]), max_cells)
     try:
         with warnings.catch_warnings():  # our limit decides, not Pillow's warning at 89 M pixels
