@@ -17,6 +17,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from app import arg_types
 from app.studio import params_io
 from app.topic_option import named_topics
 from prism_loc import params as P
@@ -49,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="ROLE=TOPIC",
         help=f"name the topic of a role ({', '.join(ROLES)}); default: found by type",
     )
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=arg_types.seed, default=0, help="random seed (default 0 .. 2^32-1)")
     parser.add_argument(
         "--global",
         dest="global_localization",

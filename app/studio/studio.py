@@ -300,7 +300,7 @@ class Studio:
             frame.grid = session.grid if hasattr(session.grid, "data") else None
             measurement_field = getattr(session.estimator, "measurement_field", None)
             frame.measurement_field = measurement_field() if measurement_field is not None else None
-            frame.state = _copy_state(session.estimator.state())
+            frame.state = _copy_state(session.state())  # the estimator's, with the log's skipped messages folded in
             frame.history = history_from_arrays(session.update_arrays())
             h = frame.history
             frame.estimate_path = np.column_stack([h["t"], h["x"], h["y"], h["yaw"]])
