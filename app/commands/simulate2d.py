@@ -29,10 +29,18 @@ def parse_gap(text: str) -> tuple[float, float]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output folder (created): map.yaml, map.pgm, drive.mcap")
     parser.add_argument("--seed", type=arg_types.seed, default=0, help="random seed (default 0); same seed, same bytes")
-    parser.add_argument("--duration", type=arg_types.positive_seconds, default=60.0, help="drive length in s (default 60)")
+    parser.add_argument(
+        "--duration", type=arg_types.positive_seconds, default=60.0, help="drive length in s (default 60)"
+    )
     parser.add_argument("--layout", choices=LAYOUTS, default="rooms", help="building layout (default rooms)")
     parser.add_argument("--scan-gap", metavar="START:LEN", help="no /scan from START s for LEN s (odometry goes on)")
-    parser.add_argument("--stand-still", type=arg_types.non_negative_seconds, default=0.0, metavar="S", help="s without motion at the start")
+    parser.add_argument(
+        "--stand-still",
+        type=arg_types.non_negative_seconds,
+        default=0.0,
+        metavar="S",
+        help="s without motion at the start",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
