@@ -48,7 +48,7 @@ def score_poses(
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)  # one numba layout, one compile
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim == 3 and poses.shape[1:] == (4, 4):
         rot, trans = poses[:, :3, :3], poses[:, :3, 3]
