@@ -37,6 +37,30 @@ def positive_seconds(text: str) -> float:
     return value
 
 
+def positive_count(text: str) -> int:
+    """A count such as a number of map cells: an integer >= 1 (1e8 and 100_000_000 are accepted)."""
+    try:
+        value = float(text.replace("_", "")) if any(c in text for c in "eE.") else int(text.replace("_", ""))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if not math.isfinite(value) or value < 1 or value != int(value):
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text}")
+    return int(value)
+
+
+def add_max_map_cells(parser: argparse.ArgumentParser) -> None:
+    """`--max-map-cells`: the largest occupancy map read, checked from the image header before decoding."""
+    from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS
+
+    parser.add_argument(
+        "--max-map-cells",
+        type=positive_count,
+        default=DEFAULT_MAX_MAP_CELLS,
+        metavar="N",
+        help=f"largest map image read, in cells (default {DEFAULT_MAX_MAP_CELLS:.0e}: ~200 MB to read)",
+    )
+
+
 def port(text: str) -> int:
     try:
         value = int(text)

@@ -14,6 +14,7 @@ import argparse
 from datetime import UTC, datetime
 from pathlib import Path
 
+from app import arg_types
 from prism_loc.io.log_reader import LogReader, open_log
 
 HELP = "describe a log (topics, types, counts, time span), a Nav2 map.yaml or a PCD point cloud"
@@ -23,6 +24,7 @@ EPOCH_SANE = 1.0e8  # s; a log time beyond 1973 is wall-clock time worth showing
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("path", help="a .mcap, rosbag2 folder, .db3, .bag, Nav2 map .yaml or .pcd file")
+    arg_types.add_max_map_cells(parser)
 
 
 def _aligned(rows: list[tuple[str, str]]) -> list[str]:
@@ -83,10 +85,10 @@ def describe_log(reader: LogReader) -> list[str]:
     return lines
 
 
-def describe_map(path: Path) -> list[str]:
-    from prism_loc.maps.nav2_yaml import load_map_yaml
+def describe_map(path: Path, max_cells: int | None = None) -> list[str]:
+    from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS, load_map_yaml
 
-    grid = load_map_yaml(path)
+    grid = load_map_yaml(path, max_cells=max_cells or DEFAULT_MAX_MAP_CELLS)
     cells = grid.width * grid.height
     free, occupied, unknown = int(grid.free.sum()), int(grid.occupied.sum()), int(grid.unknown.sum())
 
@@ -128,12 +130,12 @@ def describe_pcd(path: Path) -> list[str]:
     return _aligned(rows)
 
 
-def describe(path: str | Path) -> list[str]:
-    """The lines `info` prints for `path`, chosen by what the path is."""
+def describe(path: str | Path, max_cells: int | None = None) -> list[str]:
+    """The lines `info` prints for `path`, chosen by what the path is (a map of at most `max_cells` cells)."""
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix in (".yaml", ".yml") and p.name != "metadata.yaml":
-        return describe_map(p)
+        return describe_map(p, max_cells)
     if suffix == ".pcd":
         return describe_pcd(p)
     with open_log(p) as reader:
@@ -141,5 +143,5 @@ def describe(path: str | Path) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    print("\n".join(describe(args.path)))
+    print("\n".join(describe(args.path, max_cells=args.max_map_cells)))
     return 0

@@ -25,6 +25,7 @@ def add_studio_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FOLDER",
         help="a folder whose maps and logs the page may open (repeatable; default: the folders of --map and --log)",
     )
+    arg_types.add_max_map_cells(parser)
     parser.add_argument(
         "--share", action="store_true", help="show viser's share button (it opens a public tunnel to this studio)"
     )

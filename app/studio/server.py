@@ -39,6 +39,7 @@ def source_from_args(args: argparse.Namespace) -> Source:
         params_path=getattr(args, "params", None),
         seed=int(getattr(args, "studio_seed", 0) or 0),
         topics=named_topics(getattr(args, "studio_topics", None) or []),
+        max_map_cells=getattr(args, "max_map_cells", None) or Source.max_map_cells,
     )
 
 

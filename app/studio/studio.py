@@ -25,6 +25,7 @@ from app.studio.render import FrameRenderer
 from app.studio.replay import ReplayController, step_one_scan
 from prism_loc import params as P
 from prism_loc.errors import UserError
+from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,7 @@ class Source:
     params_path: str | None = None
     seed: int = 0
     topics: dict[str, str] = dataclasses.field(default_factory=dict)  # role -> topic the user named
+    max_map_cells: int = DEFAULT_MAX_MAP_CELLS  # the largest map image read (--max-map-cells)
 
     def with_paths(self, **changes: Any) -> Source:
         return dataclasses.replace(self, **changes)
@@ -104,7 +106,7 @@ class Studio:
             if not source.log_path:
                 raise UserError("Log: expected the path of a ROS 2 .mcap, rosbag2 folder, .db3 or ROS 1 .bag")
             needed_by = f"backend {source.backend}"
-            grid = load_occupancy_grid(source.map_path, needed_by) if source.map_path else None
+            grid = load_occupancy_grid(source.map_path, needed_by, source.max_map_cells) if source.map_path else None
             params_type = get_backend(source.backend).Params
             params = (
                 params_io.load_params(source.backend, params_type, source.params_path) if source.params_path else kept
