@@ -301,6 +301,9 @@ def test_sqlite_folder_reads_and_its_broken_copies_name_the_file(tmp_path: Path)
     ):
         open_log(tmp_path / "bag")
     metadata.write_bytes(b"\xff\xfe\x00 not yaml")
+    with pytest.raises(UserError, match=r"metadata\.yaml: not UTF-8 text: byte 0 is 0xff"):
+        open_log(tmp_path / "bag")
+    metadata.write_text("just: a mapping\n")
     with pytest.raises(
         UserError, match=r"metadata\.yaml: not rosbag2 metadata \(expected rosbag2_bagfile_information\)"
     ):

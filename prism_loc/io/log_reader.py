@@ -17,10 +17,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import yaml
-
 from prism_loc.errors import UserError
 from prism_loc.io.log_base import LogIndex, LogMessage, LogReader, TopicInfo
+from prism_loc.yaml_safe import load_yaml_file
 
 __all__ = ["LogIndex", "LogMessage", "LogReader", "TopicInfo", "open_log"]
 
@@ -29,14 +28,13 @@ def _rosbag2_folder(folder: Path) -> LogReader:
     metadata_path = folder / "metadata.yaml"
     if not metadata_path.is_file():
         raise UserError(f"{folder}: a folder log must be a rosbag2 folder with a metadata.yaml (none found)")
+    document = load_yaml_file(metadata_path, "rosbag2 metadata")  # size, depth and alias limits, UTF-8 checked
     try:
-        info = yaml.safe_load(metadata_path.read_text())["rosbag2_bagfile_information"]
+        info = document["rosbag2_bagfile_information"]
         storage = info.get("storage_identifier", "")
         files = info.get("relative_file_paths", [])
-    except (yaml.YAMLError, KeyError, TypeError, AttributeError, UnicodeDecodeError) as exc:
+    except (KeyError, TypeError, AttributeError) as exc:
         raise UserError(f"{metadata_path}: not rosbag2 metadata (expected rosbag2_bagfile_information)") from exc
-    except OSError as exc:
-        raise UserError(f"{metadata_path}: cannot read it ({exc.strerror or exc})") from exc
     if not isinstance(files, list) or not all(isinstance(name, str) for name in files):
         raise UserError(f"{metadata_path}: relative_file_paths must be a list of file names, not {files!r:.80}")
     missing = [name for name in files if not (folder / name).is_file()]
