@@ -1,6 +1,7 @@
 """Laser2dLocalizer: nav2_amcl's filter loop (amcl_node.cpp, laserReceived) as a `prism_loc.backend.Estimator`.
 
-One scan update, as beluga composes it (beluga/algorithm/amcl_core.hpp):
+One scan update, as beluga composes it (beluga/algorithm/amcl_core.hpp), from the shared stages of
+`prism_loc.mcl` and laser2d's own sensor models:
   gate on odometry motion -> propagate (motion model) -> reweight (sensor model) -> update the recovery averages
   -> resample every resample_interval updates (low-variance + KLD + random injection) -> estimate (heaviest
   cluster) -> map -> odom = estimate (-) odom pose.
@@ -21,18 +22,18 @@ import numpy as np
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.errors import UserError
 from prism_loc.geometry import compose, inverse, quaternion_to_matrix, transform_points
-from prism_loc.laser2d.clustering import cluster_particles
 from prism_loc.laser2d.deskew import base_velocity, deskew_beams, usable_time_increment
 from prism_loc.laser2d.map_checks import coverage_problem, outside_fraction, pose_problem
-from prism_loc.laser2d.models import make_sensor_model
-from prism_loc.laser2d.motion import make_motion_model
+from prism_loc.laser2d.models import make_motion_model, make_sensor_model
 from prism_loc.laser2d.params import SENSOR_FIELDS, Laser2dParams
-from prism_loc.laser2d.policies import AugmentedRecovery, EveryN, FreeSpaceSampler, moved_enough
 from prism_loc.laser2d.relocalize import LaserRelocalization
-from prism_loc.laser2d.resample import effective_sample_size, kld_resample
 from prism_loc.laser2d.scan import ScanBeams, select_beams
-from prism_loc.laser2d.seeding import gaussian_particles, planar_covariance
 from prism_loc.maps.occupancy import OccupancyGrid
+from prism_loc.mcl.clustering import cluster_particles
+from prism_loc.mcl.policies import EveryN, moved_enough
+from prism_loc.mcl.recovery import AugmentedRecovery, FreeSpaceSampler
+from prism_loc.mcl.resample import effective_sample_size, kld_resample
+from prism_loc.mcl.seeding import gaussian_particles, planar_covariance
 from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
 from prism_loc.tf_buffer import TfBuffer, TransformError
 

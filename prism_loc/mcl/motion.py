@@ -5,7 +5,8 @@ omni_motion_model.cpp), vectorised over particles. The alphas are variance facto
 of alpha times a squared motion), so with every alpha at zero the models move particles exactly.
 
 Contract (a `MotionModel`): `sample(poses (N, 3), old_odom (3,), new_odom (3,), rng) -> (N, 3)`, where the
-odometry poses are odom -> base at the previous and the current filter update.
+odometry poses are odom -> base at the previous and the current filter update. The models take their alphas as
+plain numbers; which model a parameter set names is the backend's business (laser2d: `models.make_motion_model`).
 """
 
 from __future__ import annotations
@@ -102,16 +103,3 @@ class OmniMotionModel:
         out[:, 1] = poses[:, 1] + trans_hat * s - strafe_hat * c
         out[:, 2] = wrap_angle(poses[:, 2] + rot_hat)
         return out
-
-
-def make_motion_model(params) -> MotionModel:
-    """The model named by `params.robot_model_type` (a Laser2dParams)."""
-    a1, a2, a3, a4 = (
-        params.rot_noise_from_rot,
-        params.rot_noise_from_trans,
-        params.trans_noise_from_trans,
-        params.trans_noise_from_rot,
-    )
-    if params.robot_model_type == "omnidirectional":
-        return OmniMotionModel(a1, a2, a3, a4, params.strafe_noise_from_trans)
-    return DifferentialMotionModel(a1, a2, a3, a4)

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from prism_loc.laser2d.kld import YAW_BINS, bin_coordinates, encode_bins
+from prism_loc.mcl.kld import YAW_BINS, bin_coordinates, encode_bins
 
 # The 13 "forward" neighbour offsets of the 26-neighbourhood; the graph is undirected, so half suffice.
 _OFFSETS = np.array(

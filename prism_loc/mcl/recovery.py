@@ -1,33 +1,29 @@
-"""Small objects that decide when the filter acts, after beluga's policies (beluga/policies/on_motion.hpp,
-every_n.hpp) and nav2_amcl's amcl_node.cpp, and augmented MCL's recovery (Thrun et al. table 8.3).
+"""Augmented MCL's recovery (Thrun et al. table 8.3): averages of the measurement likelihood decide how many
+random particles a resampling injects, and a `RandomPoseSampler` draws them.
+
+nav2_amcl keeps w_slow / w_fast in pf.c (pf_update_sensor, pf_update_resample) and draws the random poses with
+amcl_node's uniformPoseGenerator; `resample.kld_resample` takes the fraction and the sampler.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from prism_loc.errors import UserError
-from prism_loc.laser2d.motion import odometry_delta
 from prism_loc.maps.occupancy import OccupancyGrid
 
 
-def moved_enough(old_odom: np.ndarray, new_odom: np.ndarray, min_d: float, min_a: float) -> bool:
-    """nav2's shouldUpdateFilter: |dx| or |dy| (odom frame) above min_d, or |dyaw| above min_a."""
-    d = odometry_delta(old_odom, new_odom)
-    return bool(abs(d[0]) > min_d or abs(d[1]) > min_d or abs(d[2]) > min_a)
+class RandomPoseSampler(Protocol):
+    """Draws `count` planar poses (count, 3) x, y, yaw in the map frame (m, m, rad) from `rng` alone.
 
+    Used for augmented MCL's injected particles and for uniform global localization; where the poses may lie
+    (free cells of a grid, the footprint of a point-cloud map) is the sampler's business.
+    """
 
-@dataclass
-class EveryN:
-    """True on every n-th call (nav2: `if (!(++resample_count_ % resample_interval_))`)."""
-
-    count: int = 0
-
-    def __call__(self, n: int) -> bool:
-        self.count += 1
-        return self.count % n == 0
+    def __call__(self, count: int, rng: np.random.Generator) -> np.ndarray: ...
 
 
 @dataclass
@@ -57,7 +53,8 @@ class AugmentedRecovery:
 
 
 class FreeSpaceSampler:
-    """Poses uniform over the free cells of the map, yaw uniform (nav2's uniformPoseGenerator, NEW_UNIFORM_SAMPLING)."""
+    """A `RandomPoseSampler`: poses uniform over the free cells of a grid, yaw uniform (nav2's
+    uniformPoseGenerator, NEW_UNIFORM_SAMPLING)."""
 
     def __init__(self, grid: OccupancyGrid, downsample: bool = False) -> None:
         self.grid = grid

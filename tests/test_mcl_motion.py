@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from prism_loc.geometry import between, compose, wrap_angle
-from prism_loc.laser2d.motion import DifferentialMotionModel, OmniMotionModel, make_motion_model
-from prism_loc.laser2d.params import Laser2dParams
+from prism_loc.mcl.motion import DifferentialMotionModel, OmniMotionModel
 
 SAMPLES = 40_000
 
@@ -76,10 +75,8 @@ def test_omni_strafe_noise_variance_is_alpha5_trans_squared():
     np.testing.assert_allclose(moved[:, 0], d, atol=1e-12)
 
 
-def test_same_seed_same_samples_and_the_params_pick_the_model():
-    model = make_motion_model(Laser2dParams())
-    assert isinstance(model, DifferentialMotionModel)
-    assert isinstance(make_motion_model(Laser2dParams(robot_model_type="omnidirectional")), OmniMotionModel)
+def test_same_seed_same_samples():
+    model = DifferentialMotionModel(0.2, 0.2, 0.2, 0.2)
     args = (np.zeros((100, 3)), np.zeros(3), np.array([0.4, 0.1, 0.2]))
     a = model.sample(*args, np.random.default_rng(9))
     b = model.sample(*args, np.random.default_rng(9))

@@ -10,11 +10,10 @@ n * w_i, with the low-variance sampler's smaller spread. beluga builds the same 
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
-from prism_loc.laser2d.kld import bin_coordinates, encode_bins, kld_sample_count
+from prism_loc.mcl.kld import bin_coordinates, encode_bins, kld_sample_count
+from prism_loc.mcl.recovery import RandomPoseSampler
 
 
 def effective_sample_size(weights: np.ndarray) -> float:
@@ -40,7 +39,7 @@ def kld_resample(
     pf_err: float,
     pf_z: float,
     random_fraction: float = 0.0,
-    random_poses: Callable[[int, np.random.Generator], np.ndarray] | None = None,
+    random_poses: RandomPoseSampler | None = None,
 ) -> tuple[np.ndarray, int, np.ndarray]:
     """A new, equally weighted particle set of KLD-adaptive size, how many of its particles are random, and their
     KLD bins (n, 3) (the clustering of the estimate reuses them).

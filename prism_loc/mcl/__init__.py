@@ -1,0 +1,16 @@
+"""Sensor-independent stages of a planar Monte Carlo localization filter, shared by the MCL backends.
+
+Particles are (N, 3) x, y, yaw in the map frame (m, m, rad), weights (N,) summing to 1. A backend composes one
+update from these stages and its own sensor model, as beluga does (beluga/algorithm/amcl_core.hpp):
+
+- motion: odometry motion models (`MotionModel`: `sample(poses, old_odom, new_odom, rng) -> poses`);
+- policies: when to update (`moved_enough`) and when to resample (`EveryN`);
+- recovery: augmented MCL's w_slow / w_fast (`AugmentedRecovery`) and random poses (`RandomPoseSampler`,
+  `FreeSpaceSampler`);
+- kld, resample: KLD histogram bins and sample counts, low-variance + KLD-adaptive resampling, ESS;
+- clustering: clusters of occupied KLD bins and the statistics of the heaviest (the estimate);
+- seeding: particle clouds from a pose and its covariance.
+
+Every stage takes its settings as plain arguments; the parameter spec stays with the backend (laser2d's
+`Laser2dParams`). Nothing here imports a backend: `tests/test_mcl_imports.py` keeps it so.
+"""

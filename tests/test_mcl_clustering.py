@@ -1,0 +1,32 @@
+"""Clusters of occupied KLD bins: heaviest first, weighted statistics, one cluster across +-pi."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from prism_loc.mcl.clustering import cluster_particles
+
+
+def test_clusters_heaviest_first_with_weighted_statistics():
+    rng = np.random.default_rng(2)
+    a = np.column_stack([rng.normal(0.0, 0.05, 300), rng.normal(0.0, 0.05, 300), rng.normal(0.0, 0.02, 300)])
+    b = np.column_stack([rng.normal(5.0, 0.05, 200), rng.normal(5.0, 0.05, 200), rng.normal(1.0, 0.02, 200)])
+    poses = np.vstack([b, a])
+    w = np.concatenate([np.full(200, 0.4 / 200), np.full(300, 0.6 / 300)])
+    clusters = cluster_particles(poses, w)
+    assert clusters.count == 2
+    np.testing.assert_allclose(clusters.weights, [0.6, 0.4])
+    np.testing.assert_allclose(clusters.means[0, :2], a[:, :2].mean(axis=0), atol=1e-12)
+    np.testing.assert_allclose(clusters.covariances[0, :2, :2], np.cov(a[:, :2].T, bias=True), atol=1e-12)
+    resultant = np.hypot(np.cos(a[:, 2]).mean(), np.sin(a[:, 2]).mean())
+    assert clusters.covariances[0, 2, 2] == pytest.approx(-2 * np.log(resultant), rel=1e-9)
+    assert np.all(clusters.labels[200:] == 0) and np.all(clusters.labels[:200] == 1)
+
+
+def test_a_cluster_across_plus_minus_pi_stays_one_with_its_mean_at_pi():
+    yaw = np.array([np.pi - 0.01, -np.pi + 0.01, np.pi - 0.02, -np.pi + 0.02])
+    poses = np.column_stack([np.full(4, 1.1), np.full(4, 1.1), yaw])
+    clusters = cluster_particles(poses, np.full(4, 0.25))
+    assert clusters.count == 1
+    assert abs(abs(clusters.means[0, 2]) - np.pi) < 1e-9
