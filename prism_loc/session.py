@@ -25,10 +25,11 @@ import numpy as np
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.backends import get_backend
 from prism_loc.errors import UserError
-from prism_loc.evaluation.history import PoseHistory, UpdateArrays, UpdateHistory
+from prism_loc.evaluation.history import History, PoseHistory, StampHistory, UpdateArrays, UpdateHistory
 from prism_loc.evaluation.reference import planar_pose_of
 from prism_loc.evaluation.snapshots import Snapshot, SnapshotStore
 from prism_loc.evaluation.topics import OdometrySource, find_odometry, resolve_topics, topics_from_params
+from prism_loc.evaluation.trajectory import ScanTrajectory, poses_at_scans
 from prism_loc.geometry import compose, inverse
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.replay import LogMessage, Replay, stamp_of
@@ -59,7 +60,8 @@ class Session:
     the map is `grid` or the log's first OccupancyGrid. Clock: `time`, `start`, `end`, `duration`,
     `progress`, `done`; `step()`, `run_until(t)`, `run_to_end()`, `seek(t)`. Events: `post_initial_pose`,
     `start_global_localization`, `set_params`, `rerun_from_here`, `restart`. Histories: `updates`, `update_arrays()`,
-    `odometry_path()`, `reference_path()` ((K, 4) t, x, y, yaw), `pose_at(t)`. Status: `state()` (the estimator's,
+    `odometry_path()`, `reference_path()` ((K, 4) t, x, y, yaw), `pose_at(t)`, `odom_at(t)`,
+    `scan_trajectory()` (the TF-tree pose at every scan since the first update). Status: `state()` (the estimator's,
     with the log's unusable messages), `skipped_messages()`.
     """
 
@@ -224,6 +226,8 @@ class Session:
         self._odom = PoseHistory()
         self._reference = PoseHistory()
         self._map_to_odom = PoseHistory()
+        self._scans = StampHistory()  # header stamps of every sensor message dispatched
+        self._update_map_to_odom = PoseHistory()  # the map -> odom each filter update published
         self._params_now = self.params
         self.counts: Counter[str] = Counter()
         self._cursor = -math.inf
@@ -269,6 +273,16 @@ class Session:
 
     def map_to_odom_at(self, t: float) -> np.ndarray | None:
         return self._map_to_odom.latest_at(t)
+
+    def odom_at(self, t: float) -> np.ndarray | None:
+        """(3,) odom -> base at t, interpolated from the odometry (held outside its span); None without any."""
+        return self._odom.at(t)
+
+    def scan_trajectory(self) -> ScanTrajectory:
+        """The pose at every scan so far from the first filter update on, as the TF tree gives it: map -> odom of
+        the latest update at or before the scan's stamp (+) odom -> base at that stamp (`evaluation.trajectory`)."""
+        updates, map_to_odom = self._update_map_to_odom.arrays()
+        return poses_at_scans(self._scans.arrays(), updates, map_to_odom, self._odom.path())
 
     def pose_at(self, t: float) -> np.ndarray | None:
         """(3,) map -> base at t: the map -> odom published then (+) odometry at t; None before an estimate."""
@@ -391,24 +405,28 @@ class Session:
             elif role == "points":
                 update = self._estimator.add_point_cloud(msg)
         if any(role in ("scan", "points") for role in self._roles[message.topic]):
+            self._scans.add(stamp)
             if update is None:
                 self.counts["sensor messages without update"] += 1
             else:
                 self._updates.append(update)
-                self._record_map_to_odom(update.stamp, update.pose)
+                map_to_odom = self._record_map_to_odom(update.stamp, update.pose)
+                if map_to_odom is not None:
+                    self._update_map_to_odom.add(update.stamp, map_to_odom)
         return StepResult(stamp=stamp, topic=message.topic, update=update)
 
-    def _record_map_to_odom(self, stamp: float, pose: np.ndarray | None = None) -> None:
+    def _record_map_to_odom(self, stamp: float, pose: np.ndarray | None = None) -> np.ndarray | None:
         """Keep the map -> odom the estimator publishes from `stamp` on (for pose_at and the odometry path)."""
         map_to_odom = self._estimator.state().map_to_odom
         if map_to_odom is None and pose is not None and len(self._odom):
             map_to_odom = compose(pose, inverse(self._odom.at(stamp)))
         if map_to_odom is not None:
             self._map_to_odom.add(stamp, map_to_odom)
+        return map_to_odom
 
     @property
-    def _histories(self) -> tuple[UpdateHistory, PoseHistory, PoseHistory, PoseHistory]:
-        return self._updates, self._odom, self._reference, self._map_to_odom
+    def _histories(self) -> tuple[History, ...]:
+        return self._updates, self._odom, self._reference, self._map_to_odom, self._scans, self._update_map_to_odom
 
     def _take_snapshot(self, stamp: float) -> Snapshot:
         lengths = tuple(len(history) for history in self._histories)

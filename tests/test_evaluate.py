@@ -39,13 +39,21 @@ def first(world, tmp_path_factory):
 def test_writes_trajectory_metrics_and_params(world, first):
     out, metrics = first
     trajectory = read_tum(out / "trajectory.tum")
-    assert len(trajectory) == metrics["updates"] > 20
-    # Every line is a filter update at a scan's header stamp.
-    assert set(trajectory.stamps.tolist()) <= set(world.scan_stamps.tolist())
+    # A line per scan from the first filter update on (the forced one, at the first scan after /initialpose), at
+    # the scan's header stamp; the updates are a subset, listed in update_stamps.
+    first_update = metrics["update_stamps"][0]
+    assert trajectory.stamps.tolist() == world.scan_stamps[world.scan_stamps >= first_update].tolist()
+    assert len(trajectory) == metrics["poses"] > metrics["updates"] == len(metrics["update_stamps"]) > 20
+    assert set(metrics["update_stamps"]) <= set(trajectory.stamps.tolist())
     assert metrics["run"]["seed"] == 0 and metrics["run"]["backend"] == "laser2d"
     assert metrics["run"]["log"] == str(world.log_path.resolve())
     assert metrics["reference_topic"] == "/ground_truth"
+    assert metrics["reference"]["matched_poses"] == metrics["poses"]
     assert metrics["reference"]["matched_updates"] == metrics["updates"]
+    reference = read_tum(out / "reference.tum")  # /ground_truth as read: one row per message
+    assert (
+        len(reference) == metrics["reference"]["samples"] == metrics["skipped"]["messages_per_topic"]["/ground_truth"]
+    )
     assert metrics["skipped"]["messages_per_topic"]["/scan"] == len(world.scan_stamps)
     assert metrics["skipped"]["replay"] == {"dropped_zero_stamps": {}, "late": {}}
     particle = metrics["particle_count"]
@@ -69,6 +77,11 @@ def test_metrics_agree_with_the_simulator_truth(world, first):
     assert metrics["yaw_error_rad"]["all"]["mean"] == pytest.approx(yaw.mean(), abs=1e-3)
     settled = trajectory.stamps >= world.start_stamp + 10.0
     assert metrics["position_error_m"]["after_settle"]["count"] == np.count_nonzero(settled)
+    # "at_updates": the same errors at the filter updates' stamps alone.
+    updates = np.array(metrics["update_stamps"])
+    at = np.isin(trajectory.stamps, updates)
+    assert metrics["at_updates"]["position_error_m"]["all"]["mean"] == pytest.approx(position[at].mean(), abs=1e-3)
+    assert metrics["at_updates"]["position_error_m"]["all"]["count"] == len(updates)
 
 
 def test_same_seed_same_bytes_and_params_file_reproduces(world, first, tmp_path):
@@ -76,6 +89,7 @@ def test_same_seed_same_bytes_and_params_file_reproduces(world, first, tmp_path)
     again = tmp_path / "again"
     _run(world, again)
     assert (again / "trajectory.tum").read_bytes() == (out / "trajectory.tum").read_bytes()
+    assert (again / "reference.tum").read_bytes() == (out / "reference.tum").read_bytes()
     reloaded = tmp_path / "reloaded"
     _run(world, reloaded, "--params", str(out / "params.yaml"))
     assert (reloaded / "trajectory.tum").read_bytes() == (out / "trajectory.tum").read_bytes()
@@ -212,7 +226,7 @@ def test_nav2_scan_topic_parameter_names_the_scan_topic(world, first, lidar_log,
 def test_a_run_without_initial_pose_says_it_waited(world, tmp_path, capsys):
     log = _rewrite_log(world, tmp_path / "no_initialpose.mcap", drop={"/initialpose"})
     metrics = _run_log(world, log, tmp_path / "wait")
-    assert metrics["updates"] == 0 and (tmp_path / "wait" / "trajectory.tum").read_text() == ""
+    assert metrics["updates"] == metrics["poses"] == 0 and (tmp_path / "wait" / "trajectory.tum").read_text() == ""
     final = metrics["final_state"]
     assert (final["level"], final["message"]) == ("OK", "waiting for initial pose")
     # Every scan was received and none reached the gate or TF: the filter had no particles to update.

@@ -39,7 +39,10 @@ def test_trajectory_starts_at_the_commit_and_the_log_initial_pose_is_ignored(twi
     reloc = metrics["relocalization"]
     trajectory = read_tum(out / "trajectory.tum")
     assert reloc["state"] == "committed"
-    assert trajectory.stamps[0] == reloc["commit_stamp"] and len(trajectory) == metrics["updates"] > 20
+    # A row per scan from the commit (its first update) on.
+    assert trajectory.stamps[0] == reloc["commit_stamp"] == metrics["update_stamps"][0]
+    assert trajectory.stamps.tolist() == twin.scan_stamps[twin.scan_stamps >= reloc["commit_stamp"]].tolist()
+    assert len(trajectory) == metrics["poses"] > metrics["updates"] > 20
     # Fed, the /initialpose at 0.5 s would have started tracking there; ignored, nothing comes before the
     # commit, which the 5 s of standing in an aliased room push past STAND_STILL.
     assert twin.initial_pose_stamp - twin.start_stamp == 0.5
@@ -98,7 +101,7 @@ def test_ambiguous_run_writes_no_pose_and_says_so(twin, tmp_path, capsys):
     # Two counted scans run out while the robot is still inside twin_a: the twins cannot be told apart.
     metrics = _run(twin, tmp_path / "amb", "--global", "--set", "bbs_verify_max_scans=2")
     reloc = metrics["relocalization"]
-    assert reloc["state"] == "ambiguous" and metrics["updates"] == 0
+    assert reloc["state"] == "ambiguous" and metrics["updates"] == metrics["poses"] == 0
     assert (tmp_path / "amb" / "trajectory.tum").read_text() == ""
     assert reloc["commit_stamp"] is None and reloc["committed_pose"] is None and reloc["commit_check"] is None
     assert reloc["scans_used"] == 1 + 2 and max(c["posterior"] for c in reloc["candidates"]) < 0.95

@@ -92,6 +92,44 @@ def test_updates_outside_the_reference_are_counted_not_scored():
     ref = ReferencePath(np.array([0.0, 1.0]), np.zeros((2, 3)))
     t = np.array([0.5, 1.05, 5.0])
     metrics = compute_metrics(t, np.zeros((3, 3)) + [1.0, 0, 0], np.ones(3), np.ones(3), ref)
-    assert metrics["reference"] == {"samples": 2, "matched_updates": 2, "unmatched_updates": 1}
+    assert metrics["reference"] == {
+        "samples": 2,
+        "matched_poses": 2,
+        "unmatched_poses": 1,
+        "matched_updates": 2,
+        "unmatched_updates": 1,
+    }
     assert metrics["position_error_m"]["all"]["count"] == 2
     assert compute_metrics(t, np.zeros((3, 3)), np.ones(3), np.ones(3), None)["reference"] is None
+
+
+def test_errors_are_at_the_trajectory_and_at_updates_apart():
+    # Reference x = t on [0, 10] s. Updates at t = 1, 5 with 0.2 m error; the trajectory (every scan) at
+    # t = 1, 2, ..., 9 is 0.2 m off at the updates and 0.4 m off between them. Trajectory: mean
+    # (2 * 0.2 + 7 * 0.4) / 9 = 3.2 / 9; at the updates: 0.2. Settling from start 0 after 4 s: t >= 4 s, i.e.
+    # 6 trajectory rows (4 .. 9) and one update (5).
+    t_ref = np.arange(0, 10.0 + 1e-9, 0.05)
+    ref = ReferencePath(t_ref, np.column_stack([t_ref, 0 * t_ref, 0 * t_ref]))
+    updates = np.array([1.0, 5.0])
+    rows = np.arange(1.0, 10.0)
+    offset = np.where(np.isin(rows, updates), 0.2, 0.4)
+    metrics = compute_metrics(
+        updates,
+        np.column_stack([updates, [0.2, 0.2], [0, 0]]),
+        np.ones(2),
+        np.ones(2),
+        ref,
+        start=0.0,
+        settle_time=4.0,
+        trajectory=(rows, np.column_stack([rows, offset, 0 * rows])),
+    )
+    assert (metrics["updates"], metrics["poses"], metrics["update_stamps"]) == (2, 9, [1.0, 5.0])
+    assert metrics["reference"]["matched_poses"] == 9 and metrics["reference"]["matched_updates"] == 2
+    assert metrics["position_error_m"]["all"]["mean"] == pytest.approx(3.2 / 9)
+    assert metrics["position_error_m"]["after_settle"]["count"] == 6
+    assert metrics["at_updates"]["position_error_m"]["all"] == pytest.approx(
+        {"mean": 0.2, "rmse": 0.2, "max": 0.2, "count": 2}
+    )
+    assert metrics["at_updates"]["position_error_m"]["after_settle"]["count"] == 1
+    # Never within 0.15 m: not converged, at the rows or at the updates.
+    assert metrics["converged_at"] is None and metrics["at_updates"]["converged_at"] is None

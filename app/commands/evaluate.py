@@ -1,5 +1,12 @@
 """`evaluate`: replay a log through a backend as fast as it runs and write trajectory.tum, metrics.json and
-params.yaml; `--params OUT/params.yaml` with the same seed reproduces trajectory.tum byte for byte.
+params.yaml (and reference.tum with a reference topic); `--params OUT/params.yaml` with the same seed reproduces
+trajectory.tum byte for byte.
+
+trajectory.tum has the robot's pose at every scan stamp from the first filter update on, as the TF tree gives
+it: map -> odom of the latest update at or before the scan (+) odom -> base_link at the scan's stamp
+(`Session.scan_trajectory`). metrics.json's errors are taken at those rows; "at_updates" has them at the filter
+updates alone, whose stamps are "update_stamps". reference.tum is the reference topic as read (its planar pose:
+z = 0, yaw only), so `evo_ape tum reference.tum trajectory.tum` compares the two as they are.
 
 `--global` starts with no initial pose (an /initialpose in the log is not read): the backend localizes itself
 globally from the first scan (global_localization_at_start), trajectory.tum holds the poses from its commit on,
@@ -98,9 +105,12 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
 
         session.run_to_end(progress_callback=advance)
     updates = session.update_arrays()
-    write_tum(out / "trajectory.tum", updates.stamp, updates.pose)
+    trajectory = session.scan_trajectory()
+    write_tum(out / "trajectory.tum", trajectory.stamp, trajectory.pose)
     P.dump_yaml(session.params, out / "params.yaml", backend=args.backend)
     reference_rows = session.reference_path()
+    if session.topics["reference"] is not None:
+        write_tum(out / "reference.tum", reference_rows[:, 0], reference_rows[:, 1:])
     reference = ReferencePath(reference_rows[:, 0], reference_rows[:, 1:]) if len(reference_rows) else None
     relocalization = relocalization_metrics(session.estimator.state(), session.start, reference, at_end_of_log=True)
     commit = None if relocalization is None else relocalization["commit_stamp"]
@@ -111,6 +121,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         updates.update_ms,
         reference=reference,
         start=session.start if commit is None else commit,
+        trajectory=(trajectory.stamp, trajectory.pose),
     )
     metrics["settle_from"] = "start" if commit is None else "relocalization commit"
     metrics["relocalization"] = relocalization
@@ -142,6 +153,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "unsupported_topics": dict(session.reader.unsupported_topics),
         "messages_per_topic": {k: v for k, v in session.counts.items() if k.startswith("/")},
     }
+    metrics["update_stamps"] = metrics.pop("update_stamps")  # the long list last
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n")
     return metrics
 
@@ -173,7 +185,9 @@ def _relocalization_summary(report: dict[str, Any]) -> str:
 
 
 def summary(metrics: dict[str, Any], out: str) -> str:
-    lines = [f"updates: {metrics['updates']}"]
+    lines = [
+        f"updates: {metrics['updates']}; trajectory.tum: {metrics['poses']} poses (every scan from the first update)"
+    ]
     final = metrics.get("final_state") or {}
     counters = final.get("diagnostics") or {}
     if "scans_received" in counters:
@@ -203,8 +217,9 @@ def summary(metrics: dict[str, Any], out: str) -> str:
         settled = metrics["position_error_m"]["after_settle"] or {}
         yaw = metrics["yaw_error_rad"]["all"] or {}
         lines += [
-            f"reference {metrics['reference_topic']}: {metrics['reference']['matched_updates']} updates matched, "
-            f"{metrics['reference']['unmatched_updates']} unmatched",
+            f"reference {metrics['reference_topic']}: {metrics['reference']['matched_poses']} poses matched, "
+            f"{metrics['reference']['unmatched_poses']} unmatched (errors at every scan; at the updates only: "
+            f'"at_updates" in metrics.json)',
             f"position error: mean {_format(position.get('mean'), 'm')}, rmse {_format(position.get('rmse'), 'm')}, "
             f"max {_format(position.get('max'), 'm')}; after {metrics['settle_time_s']:g} s: "
             f"max {_format(settled.get('max'), 'm')}",
@@ -217,7 +232,8 @@ def summary(metrics: dict[str, Any], out: str) -> str:
         lines.append(
             f"update time: median {metrics['update_ms']['median']:.2f} ms, p95 {metrics['update_ms']['p95']:.2f} ms"
         )
-    lines.append(f"wrote {out}/trajectory.tum, metrics.json, params.yaml")
+    written = "trajectory.tum, reference.tum" if metrics.get("reference_topic") else "trajectory.tum"
+    lines.append(f"wrote {out}/{written}, metrics.json, params.yaml")
     return "\n".join(lines)
 
 

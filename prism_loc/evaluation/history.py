@@ -100,6 +100,17 @@ class PoseHistory(History):
         return poses[0]
 
 
+class StampHistory(History):
+    """Stamps (s), e.g. of the sensor messages a session dispatched."""
+
+    def add(self, stamp: float) -> None:
+        self.append(float(stamp))
+
+    def arrays(self) -> np.ndarray:
+        """(K,) stamps, sorted."""
+        return self._cached(lambda items: np.sort(np.array(items, dtype=float), kind="stable"))
+
+
 @dataclass
 class UpdateArrays:
     """Filter updates as arrays, one row per update."""

@@ -1,8 +1,9 @@
 """Error metrics of an estimated trajectory against a reference, as plain JSON-ready numbers.
 
-Errors are taken at the estimator's update stamps, against the reference interpolated there
-(`ReferencePath.interpolate`): position error is the planar distance, yaw error the absolute wrapped
-difference. This is evo's absolute pose error without alignment (Grupp 2017, evo `ape` with no `--align`):
+Errors are taken at the stamps of the trajectory (trajectory.tum: the pose at every scan since the first
+filter update, `evaluation.trajectory`; a plain list of updates when no trajectory is given), against the
+reference interpolated there (`ReferencePath.interpolate`): position error is the planar distance, yaw error the
+absolute wrapped difference. The same errors at the filter update stamps alone are kept under "at_updates". This is evo's absolute pose error without alignment (Grupp 2017, evo `ape` with no `--align`):
 a localizer runs in the map's frame, so aligning would hide exactly the error we measure.
 """
 
@@ -55,6 +56,34 @@ def _summary(values: np.ndarray, **quantiles: float) -> dict[str, float] | None:
     return result
 
 
+def pose_error_metrics(
+    stamps: np.ndarray,
+    poses: np.ndarray,
+    reference: ReferencePath,
+    start: float,
+    settle_time: float = SETTLE_TIME,
+    tolerance: float = CONVERGED_POSITION_ERROR,
+    max_gap: float = DEFAULT_MAX_GAP,
+) -> dict[str, Any]:
+    """Errors of poses (K, 3) at stamps (K,) against `reference`: matched / unmatched counts, position and yaw
+    error stats ("all", "after_settle": stamps >= start + settle_time), converged_at and time_to_converge_s."""
+    stamps = np.asarray(stamps, dtype=float).reshape(-1)
+    poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+    ref_poses, matched = reference.interpolate(stamps, max_gap=max_gap)
+    position, yaw = pose_errors(poses[matched], ref_poses[matched])
+    matched_stamps = stamps[matched]
+    settled = matched_stamps >= start + settle_time
+    converged = converged_at(matched_stamps, position, tolerance)
+    return {
+        "matched": int(np.count_nonzero(matched)),
+        "unmatched": int(np.count_nonzero(~matched)),
+        "position_error_m": {"all": error_stats(position), "after_settle": error_stats(position[settled])},
+        "yaw_error_rad": {"all": error_stats(yaw), "after_settle": error_stats(yaw[settled])},
+        "converged_at": converged,
+        "time_to_converge_s": None if converged is None else converged - start,
+    }
+
+
 def compute_metrics(
     stamps: np.ndarray,
     poses: np.ndarray,
@@ -65,19 +94,28 @@ def compute_metrics(
     settle_time: float = SETTLE_TIME,
     tolerance: float = CONVERGED_POSITION_ERROR,
     max_gap: float = DEFAULT_MAX_GAP,
+    trajectory: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, Any]:
-    """Metrics of filter updates (stamps (K,), poses (K, 3)) against `reference`.
+    """Metrics of filter updates (stamps (K,), poses (K, 3)) and of `trajectory` (stamps (N,), poses (N, 3): the
+    pose at every scan; default the updates) against `reference`.
 
-    `start` (s, default the first update) anchors "after settling" (stamps >= start + settle_time) and
-    the time to converge (converged_at - start). Updates with no reference sample within `max_gap` s are
-    counted as unmatched and left out of the errors.
+    Top-level errors ("position_error_m", "yaw_error_rad", "converged_at", "time_to_converge_s") are the
+    trajectory's; "at_updates" holds the same at the update stamps. "updates" counts the updates (their stamps in
+    "update_stamps"), "poses" the trajectory's rows. `start` (s, default the first trajectory stamp) anchors
+    "after settling" (stamps >= start + settle_time) and the time to converge (converged_at - start). Poses with
+    no reference sample within `max_gap` s are counted as unmatched and left out of the errors.
     """
     stamps = np.asarray(stamps, dtype=float).reshape(-1)
     poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+    if trajectory is None:
+        trajectory = (stamps, poses)
+    row_stamps = np.asarray(trajectory[0], dtype=float).reshape(-1)
+    row_poses = np.asarray(trajectory[1], dtype=float).reshape(-1, 3)
     if start is None:
-        start = float(stamps[0]) if len(stamps) else 0.0
+        start = float(row_stamps[0]) if len(row_stamps) else float(stamps[0]) if len(stamps) else 0.0
     metrics: dict[str, Any] = {
         "updates": len(stamps),
+        "poses": len(row_stamps),
         "particle_count": _summary(particle_counts),
         "update_ms": _summary(update_ms, median=50.0, p95=95.0),
         "settle_time_s": settle_time,
@@ -86,19 +124,18 @@ def compute_metrics(
     }
     if reference is None:
         metrics["reference"] = None
-        return metrics
-    ref_poses, matched = reference.interpolate(stamps, max_gap=max_gap)
-    position, yaw = pose_errors(poses[matched], ref_poses[matched])
-    matched_stamps = stamps[matched]
-    settled = matched_stamps >= start + settle_time
-    converged = converged_at(matched_stamps, position, tolerance)
-    metrics["reference"] = {
-        "samples": len(reference),
-        "matched_updates": int(np.count_nonzero(matched)),
-        "unmatched_updates": int(np.count_nonzero(~matched)),
-    }
-    metrics["position_error_m"] = {"all": error_stats(position), "after_settle": error_stats(position[settled])}
-    metrics["yaw_error_rad"] = {"all": error_stats(yaw), "after_settle": error_stats(yaw[settled])}
-    metrics["converged_at"] = converged
-    metrics["time_to_converge_s"] = None if converged is None else converged - start
+    else:
+        limits = {"settle_time": settle_time, "tolerance": tolerance, "max_gap": max_gap}
+        rows = pose_error_metrics(row_stamps, row_poses, reference, start, **limits)
+        at_updates = pose_error_metrics(stamps, poses, reference, start, **limits)
+        metrics["reference"] = {
+            "samples": len(reference),
+            "matched_poses": rows.pop("matched"),
+            "unmatched_poses": rows.pop("unmatched"),
+            "matched_updates": at_updates.pop("matched"),
+            "unmatched_updates": at_updates.pop("unmatched"),
+        }
+        metrics.update(rows)
+        metrics["at_updates"] = at_updates
+    metrics["update_stamps"] = stamps.tolist()
     return metrics
