@@ -2,6 +2,10 @@
 
 The app never checks an estimator's type: it draws what `EstimatorState` carries (each field may be
 None when a backend has nothing of that kind) and builds its tuning panel from `spec(Params)`.
+
+Poses: every backend reports the planar view (`pose` x y yaw, `covariance` 3 x 3) and may report the full
+pose (`position` (3,) m, `orientation` (4,) x y z w, `pose_covariance` (6, 6) over x y z roll pitch yaw in ROS
+order). `full_pose(...)` gives the full one either way: a planar backend's is z = 0, roll = pitch = 0.
 """
 
 from __future__ import annotations
@@ -22,6 +26,9 @@ class EstimatorState:
     initialized: bool = False
     pose: np.ndarray | None = None  # (3,) map -> base_link, x y yaw
     covariance: np.ndarray | None = None  # (3, 3) over x, y, yaw
+    position: np.ndarray | None = None  # (3,) m, map -> base_link; None: the planar pose with z = 0
+    orientation: np.ndarray | None = None  # (4,) x y z w; None: yaw only
+    pose_covariance: np.ndarray | None = None  # (6, 6) x y z roll pitch yaw (ROS order); None: from `covariance`
     map_to_odom: np.ndarray | None = None  # (3,)
     particles: np.ndarray | None = None  # (N, 3)
     weights: np.ndarray | None = None  # (N,), sum 1
@@ -35,6 +42,10 @@ class EstimatorState:
     message: str = ""
     # ess, particle_count, cov_trace_xy, yaw_var, update_ms, ...
     diagnostics: dict[str, float] = field(default_factory=dict)
+    # What else the backend can show, as plain arrays by kind (the studio has one layer per kind):
+    # "cloud": {"points" (M, 3) map frame, "values" (M,) in [0, 1]} the last scan at the estimate, scored;
+    # "ellipsoids": {"means" (V, 3), "covariances" (V, 3, 3), "values" (V,)} e.g. NDT voxels near the robot.
+    drawables: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -47,6 +58,37 @@ class UpdateResult:
     particle_count: int
     ess: float
     update_ms: float  # motion + sensor + resample, decode excluded
+    position: np.ndarray | None = None  # (3,) m; None: planar (z = 0)
+    orientation: np.ndarray | None = None  # (4,) x y z w; None: from the pose's yaw
+    pose_covariance: np.ndarray | None = None  # (6, 6) ROS order; None: from `covariance`
+
+
+PLANAR_ROWS = (0, 1, 5)  # x, y, yaw in a 6 x 6 pose covariance (x, y, z, roll, pitch, yaw)
+
+
+def full_pose(
+    pose: np.ndarray,
+    covariance: np.ndarray | None,
+    position: np.ndarray | None = None,
+    orientation: np.ndarray | None = None,
+    pose_covariance: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(position (3,), orientation (4,) x y z w, covariance (6, 6)) from a state or update result's fields.
+
+    A planar backend leaves the 3D fields None: z = 0, roll = pitch = 0, and its 3 x 3 covariance fills the
+    x y yaw rows of the 6 x 6 (the others zero), as nav2_amcl publishes its PoseWithCovarianceStamped.
+    """
+    pose = np.asarray(pose, dtype=float)
+    if position is None:
+        position = np.array([pose[0], pose[1], 0.0])
+    if orientation is None:
+        half = 0.5 * float(pose[2])
+        orientation = np.array([0.0, 0.0, np.sin(half), np.cos(half)])
+    if pose_covariance is None:
+        pose_covariance = np.zeros((6, 6))
+        if covariance is not None:
+            pose_covariance[np.ix_(PLANAR_ROWS, PLANAR_ROWS)] = np.asarray(covariance, dtype=float)
+    return np.asarray(position, dtype=float), np.asarray(orientation, dtype=float), np.asarray(pose_covariance)
 
 
 class Estimator(Protocol):
