@@ -25,11 +25,8 @@ from typing import Any
 from tqdm import tqdm
 
 from app import arg_types
-from app.studio import params_io
 from app.topic_option import named_topics
 from prism_loc import params as P
-from prism_loc.backends import get_backend
-from prism_loc.errors import UserError
 from prism_loc.evaluation.metrics import compute_metrics
 from prism_loc.evaluation.reference import ReferencePath
 from prism_loc.evaluation.relocalization import relocalization_metrics
@@ -37,8 +34,8 @@ from prism_loc.evaluation.topics import ROLES
 from prism_loc.evaluation.tum import write_tum
 from prism_loc.io.output_folder import output_folder
 from prism_loc.laser2d.localizer import WAITING_MESSAGE
-from prism_loc.maps.load import load_occupancy_grid
-from prism_loc.session import Session
+from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS
+from prism_loc.open_session import open_session
 
 HELP = "replay a log through a backend and write trajectory.tum, metrics.json and params.yaml"
 
@@ -65,38 +62,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="start without an initial pose (the log's /initialpose is ignored) and localize globally",
     )
     parser.add_argument("--out", required=True, help="output folder (created)")
-
-
-def load_params(backend_cls: type, backend: str, path: str | None, assignments: list[str]) -> Any:
-    """The backend's defaults, or its parameter file (ours or nav2's, read as the studio reads it), then --set."""
-    params = backend_cls.Params() if path is None else params_io.load_params(backend, backend_cls.Params, path)
-    return P.with_overrides(params, assignments) if assignments else params
+    arg_types.add_max_map_cells(parser)
 
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     """Run the evaluation of `args` (the command's options) and write its files; returns the metrics."""
-    backend_cls = get_backend(args.backend)
-    params = load_params(backend_cls, args.backend, args.params, args.set)
-    grid = None
-    if args.map is not None:
-        grid = load_occupancy_grid(args.map, needed_by=f"backend {args.backend}")
-    global_start = bool(getattr(args, "global_localization", False))
-    if global_start:
-        if "global_localization_at_start" not in {info.name for info in P.spec(params)}:
-            raise UserError(f"--global: backend {args.backend} has no global localization")
-        params = P.replace(params, source="--global", global_localization_at_start=True)
     topics = named_topics(getattr(args, "topic", []))
     if args.reference:
         topics["reference"] = args.reference
-    session = Session(
+    session = open_session(
         args.log,
-        grid=grid,
+        map_path=args.map,
         backend=args.backend,
-        params=params,
+        params_path=args.params,
+        overrides=args.set,
         seed=args.seed,
         topics=topics,
-        use_log_initial_pose=not global_start,
+        global_localization=bool(getattr(args, "global_localization", False)),
+        max_map_cells=getattr(args, "max_map_cells", DEFAULT_MAX_MAP_CELLS),
     )
+    global_start = not session.use_log_initial_pose
     out = output_folder(args.out)
     with tqdm(total=1000, desc="evaluate", unit="‰", file=sys.stderr, leave=False) as bar:
 

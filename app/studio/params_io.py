@@ -13,9 +13,10 @@ from pathlib import Path
 from typing import Any
 
 from prism_loc import params as P
+from prism_loc.backends import backend_spec
 from prism_loc.errors import UserError
+from prism_loc.params_files import load_params_file
 
-NAV2_NODE = "amcl"  # the node whose `ros__parameters` a nav2 params file holds for us
 MAX_UPLOAD_BYTES = 1 << 20  # a full nav2 params file is ~20 kB; anything near 1 MiB is not a parameter file
 MAX_NAME_CHARS = 120
 
@@ -27,26 +28,7 @@ def display_name(name: str) -> str:
     return base or "upload"
 
 
-def _plumbing_keys() -> frozenset[str]:
-    """ROS node plumbing (use_sim_time, ...) that nav2 files carry; the list lives with laser2d's params."""
-    from prism_loc.laser2d.params import NAV2_IGNORED_KEYS
-
-    return NAV2_IGNORED_KEYS
-
-
-def load_params(backend: str, params_type: type, path: str | Path) -> Any:
-    """Our parameter file (`backend:` + `params:`) or a nav2 params file (`amcl: ros__parameters:`)."""
-    path = Path(str(path).strip()).expanduser()
-    try:
-        return P.load_yaml(params_type, path, backend=backend, ignored=_plumbing_keys(), nav2_node=NAV2_NODE)
-    except UserError as exc:
-        # cross-field checks run in the dataclass and do not know the file: name it
-        if str(path) in str(exc):
-            raise
-        raise UserError(f"{path}: {exc}") from None
-
-
-def load_params_bytes(backend: str, params_type: type, name: str, content: bytes) -> Any:
+def load_params_bytes(backend: str, name: str, content: bytes) -> Any:
     """An uploaded parameter file: written to a private temporary file so the loader's messages name it."""
     shown = display_name(name)
     if not content:
@@ -57,17 +39,20 @@ def load_params_bytes(backend: str, params_type: type, name: str, content: bytes
         path = Path(folder) / "params.yaml"  # never the browser's name: it only labels messages
         path.write_bytes(content)
         try:
-            return load_params(backend, params_type, path)
+            return load_params_file(backend, path)
         except UserError as exc:
             raise UserError(str(exc).replace(str(path), shown)) from None
 
 
 def params_bytes(params: Any, backend: str, nav2: bool = False) -> bytes:
     """Ours (loads back equal) or nav2's `amcl:` YAML (only the parameters nav2 knows), for a download."""
+    nav2_node = backend_spec(backend).nav2_node
+    if nav2 and nav2_node is None:
+        raise UserError(f"backend {backend} has no nav2 parameter file; save ours instead")
     with tempfile.TemporaryDirectory(prefix="prism-loc-download-") as folder:
         path = Path(folder) / "params.yaml"
         if nav2:
-            P.dump_nav2_yaml(params, path, nav2_node=NAV2_NODE)
+            P.dump_nav2_yaml(params, path, nav2_node=nav2_node)
         else:
             P.dump_yaml(params, path, backend=backend)
         return path.read_bytes()

@@ -99,25 +99,17 @@ class Studio:
             kept = self.params if keep_params and source.backend == self.source.backend else None
 
         def action(_old: Any) -> Any:
-            from prism_loc.backends import get_backend
-            from prism_loc.maps.load import load_occupancy_grid
-            from prism_loc.session import Session
+            from prism_loc.open_session import open_session
 
-            if not source.log_path:
-                raise UserError("Log: expected the path of a ROS 2 .mcap, rosbag2 folder, .db3 or ROS 1 .bag")
-            needed_by = f"backend {source.backend}"
-            grid = load_occupancy_grid(source.map_path, needed_by, source.max_map_cells) if source.map_path else None
-            params_type = get_backend(source.backend).Params
-            params = (
-                params_io.load_params(source.backend, params_type, source.params_path) if source.params_path else kept
-            )
-            session = Session(
+            session = open_session(
                 source.log_path,
-                grid=grid,
+                map_path=source.map_path,
                 backend=source.backend,
-                params=params,
+                params=None if source.params_path else kept,
+                params_path=source.params_path,
                 seed=source.seed,
                 topics=dict(source.topics) or None,
+                max_map_cells=source.max_map_cells,
             )
             self.controller.playing = False
             self.controller.session = session
@@ -186,7 +178,7 @@ class Studio:
         """An uploaded parameter file (ours or nav2's), at most `params_io.MAX_UPLOAD_BYTES`."""
 
         def load() -> None:
-            params = params_io.load_params_bytes(self.source.backend, self.params_type, name, content)
+            params = params_io.load_params_bytes(self.source.backend, name, content)
             self.set_all_params(params)
             self.notify("Parameters loaded", f"{params_io.display_name(name)}: {len(P.spec(params))} parameters")
 

@@ -24,6 +24,8 @@ ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
 ROLES: dict[str, tuple[tuple[str, ...], str, bool]] = {
     "scan": (("sensor_msgs/msg/LaserScan",), "/scan", True),
     "points": (("sensor_msgs/msg/PointCloud2",), "/points", True),
+    "imu": (("sensor_msgs/msg/Imu",), "/imu", True),
+    "gnss": (("sensor_msgs/msg/NavSatFix",), "/gnss", True),
     "odom": ((ODOMETRY_TYPE,), "/odom", True),
     "tf": ((TF_TYPE,), "/tf", False),
     "tf_static": ((TF_TYPE,), "/tf_static", False),
@@ -32,7 +34,7 @@ ROLES: dict[str, tuple[tuple[str, ...], str, bool]] = {
     "reference": (REFERENCE_TYPES, "/ground_truth", False),
 }
 # Resolved in this order, so that an Odometry-typed /ground_truth is the reference and never the odometry.
-_ORDER = ("reference", "tf", "tf_static", "scan", "points", "odom", "initialpose", "map")
+_ORDER = ("reference", "tf", "tf_static", "scan", "points", "imu", "gnss", "odom", "initialpose", "map")
 ODOMETRY_PEEK_MESSAGES = 500  # /tf messages read at open time to find the odom -> base transform
 
 

@@ -25,7 +25,7 @@ from prism_loc.geometry import compose, inverse, quaternion_to_matrix, transform
 from prism_loc.laser2d.deskew import base_velocity, deskew_beams, usable_time_increment
 from prism_loc.laser2d.map_checks import coverage_problem, outside_fraction, pose_problem
 from prism_loc.laser2d.models import make_motion_model, make_sensor_model
-from prism_loc.laser2d.params import SENSOR_FIELDS, Laser2dParams
+from prism_loc.laser2d.params import NAV2_IGNORED_KEYS, SENSOR_FIELDS, Laser2dParams
 from prism_loc.laser2d.relocalize import LaserRelocalization
 from prism_loc.laser2d.scan import ScanBeams, select_beams
 from prism_loc.maps.occupancy import OccupancyGrid
@@ -70,6 +70,11 @@ class Laser2dLocalizer:
 
     name: ClassVar[str] = "laser2d"
     Params: ClassVar[type] = Laser2dParams
+    map_kind: ClassVar[str] = "occupancy_grid"
+    inputs: ClassVar[tuple[str, ...]] = ("scan",)
+    capabilities: ClassVar[frozenset[str]] = frozenset({"particles", "global_localization", "nav2_params"})
+    nav2_node: ClassVar[str] = "amcl"  # the node whose `ros__parameters` a nav2 params file holds for us
+    nav2_ignored_keys: ClassVar[frozenset[str]] = NAV2_IGNORED_KEYS
 
     def __init__(self, params: Laser2dParams, grid: OccupancyGrid, seed: int = 0) -> None:
         if not isinstance(params, Laser2dParams):

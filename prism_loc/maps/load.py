@@ -33,3 +33,21 @@ def load_occupancy_grid(path: str | Path, needed_by: str, max_cells: int = DEFAU
     if not isinstance(grid, OccupancyGrid):
         raise UserError(f"{path}: {needed_by} needs a 2D occupancy map (a Nav2 map.yaml), got a point cloud")
     return grid
+
+
+def load_point_cloud_map(path: str | Path, needed_by: str, max_points: int = MAX_CLOUD_POINTS) -> PcdCloud:
+    """`load_map` for a 3D backend: a Nav2 map.yaml is an error naming the file and who needed the cloud."""
+    if Path(path).suffix.lower() != ".pcd":
+        raise UserError(
+            f"{path}: {needed_by} needs a 3D point-cloud map (a .pcd), got {Path(path).suffix or 'no suffix'}"
+        )
+    return read_pcd(path, max_points=max_points)
+
+
+def load_map_of_kind(
+    kind: str, path: str | Path, needed_by: str, max_cells: int = DEFAULT_MAX_MAP_CELLS
+) -> OccupancyGrid | PcdCloud:
+    """The map a backend of map kind `kind` ("occupancy_grid" | "point_cloud") localizes against."""
+    if kind == "point_cloud":
+        return load_point_cloud_map(path, needed_by)
+    return load_occupancy_grid(path, needed_by, max_cells)
