@@ -5,23 +5,32 @@ from __future__ import annotations
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from sim_fixtures import sim_world  # noqa: F401
 
 import app.studio.server as studio_server
 from app.entry import build_parser
-from app.studio.server import SAMPLE_LOG, SAMPLE_MAP, source_from_args
+from app.studio.server import SAMPLE_LOG, SAMPLE_MAP, SAMPLES, source_from_args
 from prism_loc.errors import UserError
 
 
 def test_defaults_are_the_bundled_sample_on_localhost():
     args = build_parser().parse_args([])
-    assert (args.host, args.port, args.backend, args.studio_seed) == ("127.0.0.1", 8080, "laser2d", 0)
+    assert (args.host, args.port, args.backend, args.studio_seed) == ("127.0.0.1", 8080, None, 0)
     source = source_from_args(args)
-    assert source.log_path == str(SAMPLE_LOG) and source.map_path == str(SAMPLE_MAP)
+    assert source.log_path == str(SAMPLE_LOG) and source.map_path == str(SAMPLE_MAP) and source.backend == "laser2d"
     own = source_from_args(build_parser().parse_args(["--log", "drive.mcap", "--seed", "7"]))
     assert own.log_path == "drive.mcap" and own.map_path is None and own.seed == 7  # the log's /map then
+
+
+def test_the_3d_sample_opens_with_its_backend_and_does_not_mix_with_a_log():
+    source = source_from_args(build_parser().parse_args(["--sample", "3d"])) if SAMPLES["3d"][1].exists() else None
+    if source is not None:
+        assert (source.backend, Path(source.map_path).name) == ("ndt3d", "map.pcd")
+    with pytest.raises(UserError, match=r"--sample opens a bundled world; it cannot be combined with --log"):
+        source_from_args(build_parser().parse_args(["--sample", "3d", "--log", "drive.mcap"]))
 
 
 def test_topics_can_be_named_on_the_command_line():

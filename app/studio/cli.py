@@ -10,7 +10,14 @@ from app import arg_types
 def add_studio_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", help="map.yaml (Nav2) or .pcd; default: the bundled sample")
     parser.add_argument("--log", help="ROS 2 .mcap / rosbag2 folder / .db3 / ROS 1 .bag; default: the bundled sample")
-    parser.add_argument("--backend", default="laser2d", help="estimator backend (default laser2d)")
+    parser.add_argument(
+        "--backend", default=None, help="estimator backend (default laser2d; the sample's own with --sample)"
+    )
+    parser.add_argument(
+        "--sample",
+        choices=("2d", "3d"),
+        help="open a bundled world: 2d (laser2d on a Nav2 map, the default) or 3d (ndt3d on a .pcd map)",
+    )
     parser.add_argument("--params", help="parameter YAML (ours, or a nav2 params file)")
     parser.add_argument(
         "--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; 0.0.0.0 exposes it)"

@@ -18,10 +18,16 @@ from app.studio.data_roots import DataRoots
 from app.studio.guard import LOOPBACK_HOSTS, ConnectionGuard, guarded_startup
 from app.studio.studio import Source, Studio
 from app.topic_option import named_topics
+from prism_loc.errors import UserError
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 SAMPLE_MAP = PROJECT_ROOT / "maps" / "sample" / "map.yaml"
 SAMPLE_LOG = PROJECT_ROOT / "maps" / "sample" / "drive.mcap"
+# --sample NAME: the bundled worlds, each with the backend it was made for
+SAMPLES = {
+    "2d": (PROJECT_ROOT / "maps" / "sample" / "map.yaml", PROJECT_ROOT / "maps" / "sample" / "drive.mcap", "laser2d"),
+    "3d": (PROJECT_ROOT / "maps" / "sample3d" / "map.pcd", PROJECT_ROOT / "maps" / "sample3d" / "drive.mcap", "ndt3d"),
+}
 ALL_INTERFACES = ("0.0.0.0", "::")
 
 
@@ -29,13 +35,19 @@ def source_from_args(args: argparse.Namespace) -> Source:
     """The map and log to open: the user's, else the bundled sample (its map only with its own log)."""
     log = getattr(args, "log", None)
     map_path = getattr(args, "map", None)
+    backend = getattr(args, "backend", None)
+    sample = getattr(args, "sample", None)
+    if sample is not None and log is not None:
+        raise UserError("--sample opens a bundled world; it cannot be combined with --log")
     if log is None:
-        log = str(SAMPLE_LOG)
-        map_path = map_path or str(SAMPLE_MAP)
+        sample_map, sample_log, sample_backend = SAMPLES[sample or "2d"]
+        if not sample_log.exists():
+            raise UserError(f"--sample {sample or '2d'}: {sample_log} is missing from this checkout")
+        log, map_path, backend = str(sample_log), map_path or str(sample_map), backend or sample_backend
     return Source(
         log_path=str(log),
         map_path=map_path,
-        backend=getattr(args, "backend", "laser2d") or "laser2d",
+        backend=backend or "laser2d",
         params_path=getattr(args, "params", None),
         seed=int(getattr(args, "studio_seed", 0) or 0),
         topics=named_topics(getattr(args, "studio_topics", None) or []),

@@ -253,18 +253,28 @@ class Studio:
     @staticmethod
     def _summarize(session: Any) -> str:
         topics = ", ".join(f"{role} `{topic}`" for role, topic in session.topics.items() if topic)
-        grid = session.grid
-        size = f"{grid.width} x {grid.height} cells at {grid.resolution:g} m" if hasattr(grid, "width") else ""
-        return f"**{Path(session.log_path).name}** · {session.duration:.1f} s · {size}\n\n{topics}"
+        world = session.grid
+        if hasattr(world, "width"):
+            size = f"{world.width} x {world.height} cells at {world.resolution:g} m"
+        elif hasattr(world, "xyz"):
+            size = f"{len(world.xyz):,} map points"
+        else:
+            size = ""
+        return f"**{Path(session.log_path).name}** · {session.backend} · {session.duration:.1f} s · {size}\n\n{topics}"
 
-    def _frame_camera(self, grid: Any) -> None:
+    def _frame_camera(self, world: Any) -> None:
         """Look at the whole map from above and slightly south, for new and connected browsers."""
-        if not hasattr(grid, "extent"):
+        if hasattr(world, "extent"):  # an occupancy grid
+            width, height = world.extent
+            cx, cy, cz = world.origin[0] + width / 2, world.origin[1] + height / 2, 0.0
+        elif getattr(world, "xyz", None) is not None and len(world.xyz):  # a point-cloud map
+            # percentiles, not min / max: one stray far point must not shrink the map to a dot
+            low, high = np.percentile(np.asarray(world.xyz, dtype=np.float64), [1, 99], axis=0)
+            (cx, cy, cz), (width, height) = (low + high) / 2, (high - low)[:2]
+        else:
             return
-        width, height = grid.extent
-        cx, cy = grid.origin[0] + width / 2, grid.origin[1] + height / 2
-        size = max(width, height)
-        position, look_at = (cx, cy - 0.35 * size, 1.0 * size), (cx, cy, 0.0)
+        size = max(width, height, 1.0)
+        position, look_at = (cx, cy - 0.35 * size, cz + 1.0 * size), (cx, cy, cz)
         self.server.initial_camera.position = position
         self.server.initial_camera.look_at = look_at
         for client in self.server.get_clients().values():
@@ -292,6 +302,7 @@ class Studio:
         if session is not None:
             frame.time, frame.start, frame.end, frame.done = session.time, session.start, session.end, session.done
             frame.grid = session.grid if hasattr(session.grid, "data") else None
+            frame.map_cloud = getattr(session.grid, "xyz", None)
             measurement_field = getattr(session.estimator, "measurement_field", None)
             frame.measurement_field = measurement_field() if measurement_field is not None else None
             frame.state = _copy_state(session.state())  # the estimator's, with the log's skipped messages folded in
