@@ -23,8 +23,8 @@ from app.studio.client_values import check_control
 from prism_loc.errors import UserError
 
 if TYPE_CHECKING:
+    from app.studio.actions import StudioActions
     from app.studio.frame import Frame
-    from app.studio.studio import Studio
 
 _local = threading.local()
 _log = logging.getLogger("prism_loc.studio")
@@ -74,7 +74,7 @@ class Panel:
     title: str = ""
     expand_by_default: bool = True
 
-    def __init__(self, studio: Studio) -> None:
+    def __init__(self, studio: StudioActions) -> None:
         self.studio = studio
         self.gui = studio.server.gui
 
