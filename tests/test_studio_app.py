@@ -294,6 +294,33 @@ def test_loop_starts_the_log_again_at_its_end(fresh):
     fresh.controller.speed = 1.0
 
 
+def test_the_rate_is_never_negative_across_a_loop_wrap(fresh):
+    end = fresh.controller.call(lambda s: s.end)
+    fresh.controller.call(lambda s: s.seek(end - 1.5))
+    fresh.controller.loop, fresh.controller.speed = True, 2.0
+    rates = []
+    fresh.controller.playing = True
+    start = time.monotonic()
+    while time.monotonic() - start < 3.0:  # the wrap comes ~0.75 s in at 2x; sample the rate around it
+        rates.append(fresh.controller.rate)
+        time.sleep(0.05)
+    wrapped = fresh.controller.call(lambda s: s.time) < end - 1.5
+    fresh.controller.playing, fresh.controller.loop, fresh.controller.speed = False, False, 1.0
+    assert wrapped and min(rates) >= 0.0 and max(rates) > 0.5
+
+
+def test_pause_shows_play_and_paused_at_once(fresh):
+    replay = panel(fresh, "Replay")
+    fresh.controller.speed = 1.0
+    replay._on_play(None)
+    wait_until(lambda: fresh.renderer.last_frame.playing and replay.play.label == "Pause", what="the Pause button")
+    wait_until(lambda: fresh.controller.rate > 0, what="a rate while playing")
+    drawn = fresh.renderer.drawn
+    replay._on_play(None)  # pause: no other event follows, yet the page must say so
+    wait_until(lambda: fresh.renderer.drawn > drawn and replay.play.label == "Play", what="the Play button")
+    assert "paused" in replay.clock.content and fresh.renderer.last_frame.rate == 0.0
+
+
 def test_play_at_the_end_of_the_log_plays_it_again(fresh):
     replay = panel(fresh, "Replay")
     end = fresh.controller.call(lambda s: s.run_to_end() and s.end)

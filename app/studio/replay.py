@@ -61,8 +61,12 @@ class ReplayController:
     @playing.setter
     def playing(self, value: bool) -> None:
         with self._lock:
+            changed = self._playing != bool(value)
             self._playing = bool(value)
             self._anchor = None
+        if changed:
+            self.rate = 0.0  # a paused replay has no rate: the page shows "paused" with the Play button at once
+            self._dirty = True  # a frame now, so the button and the clock say so without waiting for an event
         self._wake.set()
 
     @property
@@ -119,7 +123,9 @@ class ReplayController:
             now = time.perf_counter()
             if session is not None and self._playing:
                 self._advance(session, now)
-                if last_rate_sample is not None and now - last_rate_sample[0] >= 0.5:
+                if last_rate_sample is not None and session.time < last_rate_sample[1]:
+                    last_rate_sample = (now, session.time)  # a loop wrap or a seek back: no rate over the jump
+                elif last_rate_sample is not None and now - last_rate_sample[0] >= 0.5:
                     # replay rate over the last half second, smoothed so the number is readable
                     sample = (session.time - last_rate_sample[1]) / (now - last_rate_sample[0])
                     self.rate = sample if self.rate == 0.0 else 0.5 * self.rate + 0.5 * sample
