@@ -22,13 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from prism_loc.backend import EstimatorState, UpdateResult
-from prism_loc.backends import get_backend
+from prism_loc.backend import EstimatorState, UpdateResult, full_pose
+from prism_loc.backends import backend_spec
 from prism_loc.errors import UserError
 from prism_loc.evaluation.history import History, PoseHistory, StampHistory, UpdateArrays, UpdateHistory
-from prism_loc.evaluation.reference import planar_pose_of
+from prism_loc.evaluation.pose3d import compose3d, inverse3d, lift_planar
+from prism_loc.evaluation.reference import planar_pose_of, pose_of
 from prism_loc.evaluation.snapshots import Snapshot, SnapshotStore
-from prism_loc.evaluation.topics import OdometrySource, find_odometry, resolve_topics, topics_from_params
+from prism_loc.evaluation.topics import ROLES, OdometrySource, find_odometry, resolve_topics, topics_from_params
 from prism_loc.evaluation.trajectory import ScanTrajectory, poses_at_scans
 from prism_loc.geometry import compose, inverse
 from prism_loc.io.log_reader import open_log
@@ -45,6 +46,8 @@ from prism_loc.timeline import (
     user_seeded_before,
 )
 
+UPDATE_ROLES = ("scan", "points", "gnss")  # inputs whose message may update the filter
+SCAN_ROLES = ("scan", "points")  # inputs that get a row in the trajectory
 PLANAR = [0, 1, 5]  # x, y, yaw rows of a 6x6 pose covariance (x, y, z, roll, pitch, yaw)
 PROGRESS_EVERY = 200  # messages between progress callbacks in run_to_end
 # s of log time the replay holds messages to put them in stamp order. Real logs need more than Replay's
@@ -60,7 +63,8 @@ class Session:
     the map is `grid` or the log's first OccupancyGrid. Clock: `time`, `start`, `end`, `duration`,
     `progress`, `done`; `step()`, `run_until(t)`, `run_to_end()`, `seek(t)`. Events: `post_initial_pose`,
     `start_global_localization`, `set_params`, `rerun_from_here`, `restart`. Histories: `updates`, `update_arrays()`,
-    `odometry_path()`, `reference_path()` ((K, 4) t, x, y, yaw), `pose_at(t)`, `odom_at(t)`,
+    `odometry_path()`, `reference_path()` ((K, 4) t, x, y, yaw), `reference_poses()` ((K, 8) t, x, y, z, qx, qy,
+    qz, qw), `pose_at(t)`, `odom_at(t)`,
     `scan_trajectory()` (the TF-tree pose at every scan since the first update). Status: `state()` (the estimator's,
     with the log's unusable messages), `skipped_messages()`.
     """
@@ -82,15 +86,20 @@ class Session:
         self.log_path = str(log_path)
         self.reader = open_log(log_path)
         self.backend = backend
-        self._backend_cls = get_backend(backend)
+        self._backend = backend_spec(backend)
+        self._backend_cls = self._backend.cls
         self.params = params if params is not None else self._backend_cls.Params()
         validate(self.params, source="params")
         topics = dict(topics or {})
         skip = set(topics) | ({"map"} if grid is not None else set())  # map_topic is moot with a map file
         named = {**topics_from_params(self.params, self.reader.index, self.log_path, skip), **topics}
         self.topics = resolve_topics(self.reader.index, named, self.log_path)
-        if self.topics["scan"] is None and self.topics["points"] is None:
-            raise UserError(f"{self.log_path}: no sensor_msgs/msg/LaserScan (or PointCloud2) topic to localize with")
+        sensors = [role for role in self._backend.inputs if self.topics.get(role) is not None]
+        if not any(role in UPDATE_ROLES for role in sensors):
+            wanted = " or ".join(ROLES[role][0][0] for role in self._backend.inputs if role in UPDATE_ROLES)
+            raise UserError(f"{self.log_path}: no {wanted} topic for backend {backend} to localize with")
+        if grid is None and self._backend.map_kind == "point_cloud":
+            raise UserError(f"backend {backend} needs a point-cloud map (.pcd); a log's /map is a 2D grid")
         self.grid = grid if grid is not None else self._map_from_log()
         self.seed = int(seed)
         self.use_log_initial_pose = use_log_initial_pose
@@ -101,8 +110,9 @@ class Session:
         # /tf_static is latched at the start of a log: fed whole at every restart, so a cold start has the mounts.
         self._static_transforms = self.reader.static_transforms()
         self._roles: dict[str, list[str]] = {}
-        for role in ("tf_static", "tf", "odom", "initialpose", "reference", "scan", "points"):
-            topic = self.topics[role]
+        # a backend reads only the sensors it declares: an IMU topic costs a laser backend nothing
+        for role in ("tf_static", "tf", "odom", "initialpose", "reference", *self._backend.inputs):
+            topic = self.topics.get(role)
             if topic is not None and (role != "initialpose" or use_log_initial_pose):
                 self._roles.setdefault(topic, []).append(role)
         self.events: list[Event] = []
@@ -271,6 +281,10 @@ class Session:
         stamps, poses = self._reference.arrays()
         return np.column_stack([stamps, poses]).reshape(-1, 4)
 
+    def reference_poses(self) -> np.ndarray:
+        """(K, 8) t, x, y, z, qx, qy, qz, qw of the reference topic so far, its poses as given (empty without one)."""
+        return self._reference.path().full_rows()
+
     def map_to_odom_at(self, t: float) -> np.ndarray | None:
         return self._map_to_odom.latest_at(t)
 
@@ -281,8 +295,10 @@ class Session:
     def scan_trajectory(self) -> ScanTrajectory:
         """The pose at every scan so far from the first filter update on, as the TF tree gives it: map -> odom of
         the latest update at or before the scan's stamp (+) odom -> base at that stamp (`evaluation.trajectory`)."""
-        updates, map_to_odom = self._update_map_to_odom.arrays()
-        return poses_at_scans(self._scans.arrays(), updates, map_to_odom, self._odom.path())
+        path = self._update_map_to_odom.path()
+        return poses_at_scans(
+            self._scans.arrays(), path.stamps, path.poses, self._odom.path(), path.positions, path.orientations
+        )
 
     def pose_at(self, t: float) -> np.ndarray | None:
         """(3,) map -> base at t: the map -> odom published then (+) odometry at t; None before an estimate."""
@@ -399,20 +415,26 @@ class Session:
                 self._estimator.set_initial_pose(stamp, planar_pose_of(msg), covariance)
                 self._record_map_to_odom(stamp)
             elif role == "reference":
-                self._reference.add(stamp, planar_pose_of(msg))
+                self._reference.add(stamp, planar_pose_of(msg), *pose_of(msg))
             elif role == "scan":
                 update = self._estimator.add_scan(msg)
             elif role == "points":
                 update = self._estimator.add_point_cloud(msg)
-        if any(role in ("scan", "points") for role in self._roles[message.topic]):
-            self._scans.add(stamp)
+            elif role == "imu":
+                self._estimator.add_imu(msg)  # propagation only: a filter update comes with a scan or fix
+            elif role == "gnss":
+                update = self._estimator.add_gnss(msg)
+        roles = self._roles[message.topic]
+        if any(role in UPDATE_ROLES for role in roles):
+            if any(role in SCAN_ROLES for role in roles):
+                self._scans.add(stamp)  # a trajectory row per scan, not per GNSS fix
             if update is None:
                 self.counts["sensor messages without update"] += 1
             else:
                 self._updates.append(update)
                 map_to_odom = self._record_map_to_odom(update.stamp, update.pose)
                 if map_to_odom is not None:
-                    self._update_map_to_odom.add(update.stamp, map_to_odom)
+                    self._update_map_to_odom.add(update.stamp, map_to_odom, *self._full_map_to_odom(update))
         return StepResult(stamp=stamp, topic=message.topic, update=update)
 
     def _record_map_to_odom(self, stamp: float, pose: np.ndarray | None = None) -> np.ndarray | None:
@@ -423,6 +445,18 @@ class Session:
         if map_to_odom is not None:
             self._map_to_odom.add(stamp, map_to_odom)
         return map_to_odom
+
+    def _full_map_to_odom(self, update: UpdateResult) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """A 3D backend's map -> odom as the full transform it publishes: its full pose at the update (*) the
+        inverse of odom -> base_link there (planar wheel odometry, z = 0). (None, None) for a planar update, whose
+        map -> odom is the planar one `_record_map_to_odom` keeps, or without odometry."""
+        if update.position is None and update.orientation is None:
+            return None, None
+        odom = self._odom.at(update.stamp)
+        if odom is None:
+            return None, None
+        position, orientation, _ = full_pose(update.pose, update.covariance, update.position, update.orientation)
+        return compose3d(position, orientation, *inverse3d(*lift_planar(odom)))
 
     @property
     def _histories(self) -> tuple[History, ...]:

@@ -51,9 +51,10 @@ def test_pose_errors_wrap_yaw():
 
 
 def test_error_stats_against_the_formula():
-    # errors 1, 2, 3, 4: mean 2.5, RMSE sqrt((1 + 4 + 9 + 16) / 4) = sqrt(7.5)
-    stats = error_stats(np.array([1.0, 2.0, 3.0, 4.0]))
-    assert stats == {"mean": 2.5, "rmse": pytest.approx(np.sqrt(7.5)), "max": 4.0, "count": 4}
+    # errors 1, 2, 3, 4: mean 2.5, median (2 + 3) / 2 = 2.5, RMSE sqrt((1 + 4 + 9 + 16) / 4) = sqrt(7.5)
+    stats = error_stats(np.array([4.0, 1.0, 3.0, 2.0]))
+    assert stats == {"mean": 2.5, "median": 2.5, "rmse": pytest.approx(np.sqrt(7.5)), "max": 4.0, "count": 4}
+    assert error_stats(np.array([3.0, 1.0, 10.0]))["median"] == 3.0
     assert error_stats(np.array([])) is None
 
 
@@ -128,7 +129,7 @@ def test_errors_are_at_the_trajectory_and_at_updates_apart():
     assert metrics["position_error_m"]["all"]["mean"] == pytest.approx(3.2 / 9)
     assert metrics["position_error_m"]["after_settle"]["count"] == 6
     assert metrics["at_updates"]["position_error_m"]["all"] == pytest.approx(
-        {"mean": 0.2, "rmse": 0.2, "max": 0.2, "count": 2}
+        {"mean": 0.2, "median": 0.2, "rmse": 0.2, "max": 0.2, "count": 2}
     )
     assert metrics["at_updates"]["position_error_m"]["after_settle"]["count"] == 1
     # Never within 0.15 m: not converged, at the rows or at the updates.

@@ -5,14 +5,18 @@ Checked on the shared generated world (seed 0, 30 s; scans 10 Hz, odometry and g
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from sim_fixtures import make_sim_world
 from test_evaluate import _run  # the command parsed and run as on the command line
 
-from prism_loc.evaluation.reference import planar_pose_of
+from prism_loc.evaluation.metrics import compute_metrics
+from prism_loc.evaluation.pose3d import rotation_angle
+from prism_loc.evaluation.reference import ReferencePath, planar_pose_of, pose_of
 from prism_loc.evaluation.tum import read_tum
-from prism_loc.geometry import compose, inverse
+from prism_loc.geometry import compose, inverse, quaternion_from_yaw, quaternion_multiply
 from prism_loc.io.log_reader import open_log
 from prism_loc.session import Session
 
@@ -99,3 +103,61 @@ def test_same_seed_same_bytes(world, evaluated, tmp_path):
     _run(world, tmp_path)
     for name in ("trajectory.tum", "reference.tum"):  # (metrics.json holds wall-clock update times)
         assert (tmp_path / name).read_bytes() == (out / name).read_bytes(), name
+
+
+def test_a_planar_backend_full_pose_views_are_its_planar_poses_lifted(world, session):
+    # laser2d leaves the 3D fields None: every full pose is z = 0 with the yaw-only quaternion of its planar pose.
+    trajectory, updates = session.scan_trajectory(), session.update_arrays()
+    np.testing.assert_array_equal(trajectory.position[:, :2], trajectory.pose[:, :2])
+    assert np.all(trajectory.position[:, 2] == 0.0)
+    np.testing.assert_array_equal(trajectory.orientation, quaternion_from_yaw(trajectory.pose[:, 2]))
+    np.testing.assert_array_equal(updates.position[:, :2], updates.pose[:, :2])
+    assert np.all(updates.position[:, 2] == 0.0)
+    # The reference's full view is the messages' poses as given; its planar view is unchanged.
+    messages = list(open_log(world.log_path).messages(["/ground_truth"]))
+    full = session.reference_poses()
+    assert full.shape == (len(messages), 8)
+    np.testing.assert_array_equal(full[:, 1:], [np.concatenate(pose_of(m.msg)) for m in messages])
+    np.testing.assert_array_equal(session.reference_path()[:, 1:], [planar_pose_of(m.msg) for m in messages])
+
+
+def test_a_3d_update_gives_full_map_to_odom_rows(world):
+    # A backend reporting z = 0.25 m and a 0.05 rad roll on top of laser2d's planar pose (its 3D fields set on
+    # each update): map -> odom becomes the full transform pose (*) (odom -> base)^-1, so at each update's own
+    # stamp the row is that update's full pose, and the errors against the planar /ground_truth have z = 0.25 m.
+    session = Session(world.log_path, grid=world.grid)
+    planar_add_scan = session.estimator.add_scan
+
+    def add_scan(msg):
+        update = planar_add_scan(msg)
+        if update is None:
+            return None
+        roll = np.array([np.sin(0.025), 0.0, 0.0, np.cos(0.025)])
+        orientation = quaternion_multiply(quaternion_from_yaw(update.pose[2]), roll)
+        return replace(update, position=np.array([update.pose[0], update.pose[1], 0.25]), orientation=orientation)
+
+    session.estimator.add_scan = add_scan  # the session built this estimator once; no restart follows
+    session.run_until(world.start_stamp + 8.0)
+    trajectory, updates = session.scan_trajectory(), session.update_arrays()
+    assert len(updates) > 3
+    rows = np.searchsorted(trajectory.stamp, updates.stamp)
+    np.testing.assert_allclose(trajectory.position[rows], updates.position, atol=1e-9)
+    np.testing.assert_allclose(rotation_angle(updates.orientation, trajectory.orientation[rows]), 0.0, atol=1e-7)
+    np.testing.assert_allclose(trajectory.pose[rows], updates.pose, atol=1e-9)  # ZYX yaw of yaw (*) roll is yaw
+    assert np.all(np.abs(trajectory.position[:, 2] - 0.25) < 0.05)  # between updates: tilted odometry moves z
+    reference = session.reference_poses()
+    reference = ReferencePath.from_full(reference[:, 0], reference[:, 1:4], reference[:, 4:])
+    metrics = compute_metrics(
+        updates.stamp,
+        updates.pose,
+        updates.particle_count,
+        updates.update_ms,
+        reference,
+        positions=updates.position,
+        orientations=updates.orientation,
+    )
+    z = metrics["at_updates"]["z_error_m"]["all"]
+    assert z["mean"] == pytest.approx(0.25, abs=1e-12) and z["max"] == pytest.approx(0.25, abs=1e-12)
+    # rotation: the 0.05 rad roll composed with the small yaw error, so at least 0.05 rad and at most their sum
+    rotation, yaw = metrics["at_updates"]["rotation_error_rad"]["all"], metrics["at_updates"]["yaw_error_rad"]["all"]
+    assert 0.05 - 1e-9 <= rotation["mean"] <= 0.05 + yaw["max"] + 1e-9

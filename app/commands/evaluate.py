@@ -5,8 +5,10 @@ trajectory.tum byte for byte.
 trajectory.tum has the robot's pose at every scan stamp from the first filter update on, as the TF tree gives
 it: map -> odom of the latest update at or before the scan (+) odom -> base_link at the scan's stamp
 (`Session.scan_trajectory`). metrics.json's errors are taken at those rows; "at_updates" has them at the filter
-updates alone, whose stamps are "update_stamps". reference.tum is the reference topic as read (its planar pose:
-z = 0, yaw only), so `evo_ape tum reference.tum trajectory.tum` compares the two as they are.
+updates alone, whose stamps are "update_stamps". Both files hold full poses (z and the whole quaternion; a planar
+backend's are z = 0, yaw only): reference.tum is the reference topic as read, so `evo_ape tum reference.tum
+trajectory.tum` compares the two as they are, and metrics.json reports the same errors evo does (3D translation,
+z, rotation angle) beside the planar position and yaw errors.
 
 `--global` starts with no initial pose (an /initialpose in the log is not read): the backend localizes itself
 globally from the first scan (global_localization_at_start), trajectory.tum holds the poses from its commit on,
@@ -91,12 +93,23 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         session.run_to_end(progress_callback=advance)
     updates = session.update_arrays()
     trajectory = session.scan_trajectory()
-    write_tum(out / "trajectory.tum", trajectory.stamp, trajectory.pose)
+    write_tum(
+        out / "trajectory.tum", trajectory.stamp, positions=trajectory.position, orientations=trajectory.orientation
+    )
     P.dump_yaml(session.params, out / "params.yaml", backend=args.backend)
-    reference_rows = session.reference_path()
+    reference_rows, reference_full = session.reference_path(), session.reference_poses()  # (K, 4) planar, (K, 8) full
     if session.topics["reference"] is not None:
-        write_tum(out / "reference.tum", reference_rows[:, 0], reference_rows[:, 1:])
-    reference = ReferencePath(reference_rows[:, 0], reference_rows[:, 1:]) if len(reference_rows) else None
+        write_tum(
+            out / "reference.tum",
+            reference_full[:, 0],
+            positions=reference_full[:, 1:4],
+            orientations=reference_full[:, 4:],
+        )
+    reference = None
+    if len(reference_rows):
+        reference = ReferencePath(
+            reference_rows[:, 0], reference_rows[:, 1:], reference_full[:, 1:4], reference_full[:, 4:]
+        )
     relocalization = relocalization_metrics(session.estimator.state(), session.start, reference, at_end_of_log=True)
     commit = None if relocalization is None else relocalization["commit_stamp"]
     metrics = compute_metrics(
@@ -106,7 +119,9 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         updates.update_ms,
         reference=reference,
         start=session.start if commit is None else commit,
-        trajectory=(trajectory.stamp, trajectory.pose),
+        trajectory=(trajectory.stamp, trajectory.pose, trajectory.position, trajectory.orientation),
+        positions=updates.position,
+        orientations=updates.orientation,
     )
     metrics["settle_from"] = "start" if commit is None else "relocalization commit"
     metrics["relocalization"] = relocalization

@@ -5,12 +5,13 @@ snapshot, and that the app and the metrics read as numpy arrays.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from prism_loc.backend import UpdateResult
+from prism_loc.backend import PLANAR_ROWS, UpdateResult, full_pose
+from prism_loc.evaluation.pose3d import lift_planar
 from prism_loc.evaluation.reference import ReferencePath
 
 
@@ -65,19 +66,48 @@ class History:
 
 
 class PoseHistory(History):
-    """Planar poses (x, y, yaw) with their stamps."""
+    """Poses with their stamps: the planar pose (x, y, yaw) of each, and its full pose when one was given
+    (position (3,), orientation (4,) x y z w; otherwise the planar pose lifted: z = 0, yaw only)."""
 
-    def add(self, stamp: float, pose: np.ndarray) -> None:
-        self.append((float(stamp), np.asarray(pose, dtype=float).reshape(3)))
+    def add(
+        self, stamp: float, pose: np.ndarray, position: np.ndarray | None = None, orientation: np.ndarray | None = None
+    ) -> None:
+        full = None
+        if position is not None or orientation is not None:
+            lifted_position, lifted_orientation = lift_planar(np.asarray(pose, dtype=float).reshape(3))
+            full = np.concatenate(
+                [
+                    lifted_position if position is None else np.asarray(position, dtype=float).reshape(3),
+                    lifted_orientation if orientation is None else np.asarray(orientation, dtype=float).reshape(4),
+                ]
+            )
+        self.append((float(stamp), np.asarray(pose, dtype=float).reshape(3), full))
 
     def path(self) -> ReferencePath:
-        """The viewed entries as a `ReferencePath` (sorted by stamp)."""
+        """The viewed entries as a `ReferencePath` (sorted by stamp), full poses included."""
 
-        def build(items: list[tuple[float, np.ndarray]]) -> ReferencePath:
-            stamps = np.array([stamp for stamp, _ in items], dtype=float)
-            return ReferencePath(stamps, np.array([pose for _, pose in items], dtype=float).reshape(-1, 3))
+        def build(items: list[tuple[float, np.ndarray, np.ndarray | None]]) -> ReferencePath:
+            stamps = np.array([item[0] for item in items], dtype=float)
+            poses = np.array([item[1] for item in items], dtype=float).reshape(-1, 3)
+            positions, orientations = lift_planar(poses)
+            given = [k for k, item in enumerate(items) if item[2] is not None]
+            if given:
+                full = np.array([items[k][2] for k in given], dtype=float)
+                positions[given], orientations[given] = full[:, :3], full[:, 3:]
+            return ReferencePath(stamps, poses, positions, orientations)
 
         return self._cached(build)
+
+    def full_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K,) stamps, (K, 3) positions and (K, 4) orientations, sorted by stamp."""
+        path = self.path()
+        return path.stamps, path.positions, path.orientations
+
+    def latest_full_at(self, stamp: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """Position and orientation of the last entry with stamp <= `stamp` (see `latest_at`)."""
+        path = self.path()
+        index = int(np.searchsorted(path.stamps, stamp, side="right")) - 1
+        return None if index < 0 else (path.positions[index].copy(), path.orientations[index].copy())
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """(K,) stamps and (K, 3) poses, sorted by stamp."""
@@ -121,6 +151,10 @@ class UpdateArrays:
     particle_count: np.ndarray  # (K,) int
     ess: np.ndarray  # (K,)
     update_ms: np.ndarray  # (K,) ms
+    # The full pose of each update (`backend.full_pose`: a planar backend's with z = 0, roll = pitch = 0)
+    position: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (K, 3) m
+    orientation: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))  # (K, 4) x y z w
+    pose_covariance: np.ndarray = field(default_factory=lambda: np.zeros((0, 6, 6)))  # (K, 6, 6) ROS order
 
     def __len__(self) -> int:
         return len(self.stamp)
@@ -131,13 +165,28 @@ class UpdateHistory(History):
 
     def arrays(self) -> UpdateArrays:
         def build(results: list[UpdateResult]) -> UpdateArrays:
+            poses = np.array([r.pose for r in results], dtype=float).reshape(-1, 3)
+            covariances = np.array([r.covariance for r in results], dtype=float).reshape(-1, 3, 3)
+            # A planar update's full pose, as `full_pose` gives it, for all rows at once; then the rows that
+            # carry 3D fields through `full_pose` itself.
+            positions, orientations = lift_planar(poses)
+            pose_covariances = np.zeros((len(results), 6, 6))
+            pose_covariances[:, np.array(PLANAR_ROWS)[:, None], np.array(PLANAR_ROWS)] = covariances
+            for k, r in enumerate(results):
+                if r.position is not None or r.orientation is not None or r.pose_covariance is not None:
+                    positions[k], orientations[k], pose_covariances[k] = full_pose(
+                        r.pose, r.covariance, r.position, r.orientation, r.pose_covariance
+                    )
             return UpdateArrays(
                 stamp=np.array([r.stamp for r in results], dtype=float),
-                pose=np.array([r.pose for r in results], dtype=float).reshape(-1, 3),
-                covariance=np.array([r.covariance for r in results], dtype=float).reshape(-1, 3, 3),
+                pose=poses,
+                covariance=covariances,
                 particle_count=np.array([r.particle_count for r in results], dtype=np.int64),
                 ess=np.array([r.ess for r in results], dtype=float),
                 update_ms=np.array([r.update_ms for r in results], dtype=float),
+                position=positions,
+                orientation=orientations,
+                pose_covariance=pose_covariances,
             )
 
         return self._cached(build)
