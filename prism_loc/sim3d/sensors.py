@@ -1,0 +1,143 @@
+"""The IMU, the GNSS receiver and the wheel odometry of the 3D drive, from the true motion.
+
+IMU (sensor_msgs/Imu in the imu frame, REP-145): angular velocity and specific force f = R^T (a - g) of the
+imu frame itself (its lever arm included, by differentiating the imu frame's own trajectory), plus a
+constant bias drawn once per world and white noise per sample. At rest on flat ground it reads
++9.80665 m/s^2 along the imu frame's axis that points up. Derivatives are central differences over
+`DIFF_STEP` of the exact trajectory (positions ~ 30 m: rounding ~ 1e-15 * 30 / 1e-6 = 3e-8 m/s^2).
+
+GNSS (sensor_msgs/NavSatFix): the antenna's true position in map (= ENU at the datum) converted to WGS84
+with pymap3d.enu2geodetic, with white noise; status 2 (GBAS: RTK fixed) and a diagonal covariance.
+
+Wheel odometry: prism_loc.sim.odometry's drifting model, fed the distance the wheels roll, which on the
+ramp is the 3D distance along the ground, and the yaw; it reports a planar pose (z = 0): the wheels do not
+know the slope.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from prism_loc.sim.odometry import DriftingOdometry, simulate_odometry
+
+GRAVITY = 9.80665  # m/s^2, standard gravity (the map's -z)
+DIFF_STEP = 1e-3  # s
+
+
+@dataclass(frozen=True)
+class ImuModel:
+    rate_hz: float = 200.0
+    gyro_noise_std: float = 0.002  # rad/s per sample (white)
+    accel_noise_std: float = 0.02  # m/s^2 per sample (white)
+    gyro_bias_std: float = 0.003  # rad/s, per-axis spread of the constant bias drawn per world
+    accel_bias_std: float = 0.05  # m/s^2
+
+
+@dataclass(frozen=True)
+class GnssModel:
+    rate_hz: float = 5.0
+    horizontal_noise_std: float = 0.02  # m, RTK fixed
+    vertical_noise_std: float = 0.03  # m
+
+
+Pose = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]  # t (K,) -> (position (K, 3), rotation (K, 3, 3))
+
+
+def frame_pose(body_pose: Pose, translation: np.ndarray, rotation: np.ndarray) -> Pose:
+    """The pose of a frame mounted on the body at (translation (3,), rotation (3, 3)) in base_link."""
+
+    def pose(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p, r = body_pose(t)
+        return p + r @ translation, r @ rotation
+
+    return pose
+
+
+def true_imu(pose: Pose, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(angular velocity (K, 3) rad/s, specific force (K, 3) m/s^2) of the frame `pose` at t, in that frame."""
+    p_minus, r_minus = pose(t - DIFF_STEP)
+    p_zero, r_zero = pose(t)
+    p_plus, r_plus = pose(t + DIFF_STEP)
+    acceleration = (p_plus - 2.0 * p_zero + p_minus) / DIFF_STEP**2
+    # Body rates: the rotation from t - h to t + h, as a rotation vector in the body frame, over 2 h.
+    delta = np.einsum("kji,kjl->kil", r_minus, r_plus)
+    omega = Rotation.from_matrix(delta).as_rotvec() / (2.0 * DIFF_STEP)
+    # Expressed at t rather than t - h: rotate by the half step (second order, 1e-7 rad/s at 0.3 rad/s).
+    half = np.einsum("kji,kjl->kil", r_zero, r_minus)
+    omega = np.einsum("kij,kj->ki", half, omega)
+    force = np.einsum("kji,kj->ki", r_zero, acceleration + np.array([0.0, 0.0, GRAVITY]))
+    return omega, force
+
+
+@dataclass
+class ImuSamples:
+    t: np.ndarray  # (K,) s from the start
+    angular_velocity: np.ndarray  # (K, 3) rad/s, measured
+    linear_acceleration: np.ndarray  # (K, 3) m/s^2, measured
+    gyro_bias: np.ndarray  # (3,) rad/s
+    accel_bias: np.ndarray  # (3,) m/s^2
+
+
+def simulate_imu(pose: Pose, t: np.ndarray, model: ImuModel, rng: np.random.Generator) -> ImuSamples:
+    gyro_bias = model.gyro_bias_std * rng.standard_normal(3)
+    accel_bias = model.accel_bias_std * rng.standard_normal(3)
+    omega, force = true_imu(pose, t)
+    omega = omega + gyro_bias + model.gyro_noise_std * rng.standard_normal(omega.shape)
+    force = force + accel_bias + model.accel_noise_std * rng.standard_normal(force.shape)
+    return ImuSamples(t, omega, force, gyro_bias, accel_bias)
+
+
+@dataclass
+class GnssFixes:
+    t: np.ndarray  # (K,) s from the start
+    true_enu: np.ndarray  # (K, 3) m, the antenna in map
+    measured_enu: np.ndarray  # (K, 3) m, with noise and the jump
+    geodetic: np.ndarray  # (K, 3) latitude, longitude (deg), altitude (m) of measured_enu
+
+
+def simulate_gnss(
+    antenna_pose: Pose,
+    t: np.ndarray,
+    model: GnssModel,
+    datum: tuple[float, float, float],
+    rng: np.random.Generator,
+    outage: tuple[float, float] | None = None,
+    jump: tuple[float, float, float] | None = None,
+) -> GnssFixes:
+    """`outage` (start, length) s: no fixes then. `jump` (start, east, north) m: that offset for 1 s from start."""
+    import pymap3d  # lazy: only the 3D simulator converts to WGS84
+
+    true_enu, _ = antenna_pose(t)
+    noise = rng.standard_normal(true_enu.shape) * np.array(
+        [model.horizontal_noise_std, model.horizontal_noise_std, model.vertical_noise_std]
+    )
+    measured = true_enu + noise
+    if jump is not None:
+        during = (t >= jump[0]) & (t < jump[0] + 1.0)
+        measured[during, :2] += np.array(jump[1:])
+    keep = np.ones(len(t), dtype=bool)
+    if outage is not None:
+        keep = ~((t >= outage[0]) & (t < outage[0] + outage[1]))
+    lat, lon, alt = pymap3d.enu2geodetic(*measured[keep].T, *datum)
+    return GnssFixes(t[keep], true_enu[keep], measured[keep], np.stack([lat, lon, alt], axis=-1))
+
+
+def wheel_odometry(
+    planar: np.ndarray, positions: np.ndarray, step: float, rng: np.random.Generator
+) -> DriftingOdometry:
+    """Drifting odometry from the true planar poses (N, 3) and 3D positions (N, 3) every `step` s.
+
+    The wheels roll the 3D distance: each planar step is lengthened to it before the drift model integrates,
+    so on the 13 deg ramp the odometry overestimates the planar distance by up to 1 / cos(13 deg) - 1 = 2.6 %.
+    """
+    planar_step = np.diff(planar[:, :2], axis=0)
+    flat = np.linalg.norm(planar_step, axis=1)
+    rolled = np.linalg.norm(np.diff(positions, axis=0), axis=1)
+    scale = np.divide(rolled, flat, out=np.ones_like(flat), where=flat > 0.0)
+    unrolled = planar.copy()
+    unrolled[1:, :2] = planar[0, :2] + np.cumsum(planar_step * scale[:, None], axis=0)
+    return simulate_odometry(unrolled, step, rng)

@@ -1,0 +1,253 @@
+"""`simulate3d`: the mesh world, the motion-distorted lidar, IMU, GNSS, ground truth, and the bundled sample.
+
+One small world per session (8 rings x 180 columns, 6 s, a GNSS outage and a jump) serves most tests. Its
+drive: 1 s at rest, a 1 s start to 1 m/s, flat until x = 0 (t = 4 s), then up the ramp (x = 2 m, z = 0.1035 m
+at t = 6 s).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pymap3d
+import pytest
+import yaml
+from scipy.spatial.transform import Rotation
+
+from app.entry import main
+from prism_loc.errors import UserError
+from prism_loc.io.log_reader import open_log
+from prism_loc.sim3d.lidar import SpinningLidar, raycasting_scene
+from prism_loc.sim3d.sensors import GRAVITY
+from prism_loc.sim3d.simulate import simulate3d
+from prism_loc.sim3d.world import ground_gradient, ground_height
+
+SAMPLE = Path(__file__).resolve().parents[1] / "maps" / "sample3d"
+SMALL = {
+    "seed": 5,
+    "duration": 6.0,
+    "gnss_outage": (1.0, 1.0),
+    "gnss_jump": (4.0, 2.0),
+    "lidar": SpinningLidar(rings=8, columns=180),
+    "map_voxel": 0.2,
+}
+
+
+@pytest.fixture(scope="session")
+def world3d(tmp_path_factory):
+    return simulate3d(tmp_path_factory.mktemp("sim3d"), **SMALL)
+
+
+@pytest.fixture(scope="session")
+def log3d(world3d):
+    reader = open_log(world3d.log_path)
+    by_topic: dict[str, list] = {}
+    for m in reader.messages(["/points", "/imu", "/gnss", "/ground_truth", "/odom", "/initialpose"]):
+        by_topic.setdefault(m.topic, []).append(m.msg)
+    return by_topic
+
+
+def test_same_seed_same_bytes(world3d, tmp_path):
+    again = simulate3d(tmp_path, **SMALL)
+    for name in ("map.pcd", "drive.mcap", "world.yaml"):
+        assert (world3d.out_dir / name).read_bytes() == (again.out_dir / name).read_bytes(), name
+    other = simulate3d(tmp_path / "other", **{**SMALL, "seed": 6})
+    assert (other.out_dir / "map.pcd").read_bytes() != (world3d.out_dir / "map.pcd").read_bytes()
+
+
+def test_clouds_decode_with_per_point_times_over_one_revolution(world3d, log3d):
+    clouds = log3d["/points"]
+    assert len(clouds) == 60  # stamps 0.0 .. 5.9 s: each revolution (0.1 s) ends within the 6 s
+    last_column = (180 - 1) / (180 * 10.0)  # s, column 179 of 180 at 10 Hz
+    for cloud in clouds:
+        assert cloud.frame_id == "lidar"
+        assert cloud.xyz.dtype == np.float32 and cloud.time is not None
+        assert cloud.time.min() == pytest.approx(0.0, abs=1e-6)
+        assert cloud.time.max() == pytest.approx(last_column, abs=1e-6)
+        assert 0.6 * 8 * 180 < len(cloud.xyz) <= 8 * 180  # misses dropped; most rays hit the ground or a wall
+    np.testing.assert_allclose([c.stamp for c in clouds], world3d.scan_stamps, atol=1e-6)
+
+
+def _closest(world3d, points):
+    import open3d as o3d
+
+    scene = raycasting_scene(world3d.world.mesh.vertices, world3d.world.mesh.faces)
+    answer = scene.compute_closest_points(o3d.core.Tensor(points.astype(np.float32)))
+    closest = answer["points"].numpy().astype(float)
+    return np.linalg.norm(points - closest, axis=1), answer["primitive_normals"].numpy().astype(float)
+
+
+def test_deskewed_points_lie_on_the_mesh_and_skewed_ones_are_off_by_v_dt(world3d, log3d):
+    # Scan at 3.0 s: flat ground, straight east at exactly 1 m/s (the start ends at 2 s), no rotation.
+    cloud = log3d["/points"][30]
+    p_lidar, r_lidar = world3d.frame_pose_at("lidar", cloud.stamp + cloud.time)
+    deskewed = p_lidar + np.einsum("kij,kj->ki", r_lidar, cloud.xyz.astype(float))
+    distance, normals = _closest(world3d, deskewed)
+    noise = world3d.lidar.range_noise_std
+    assert np.quantile(distance, 0.99) < 3 * noise
+    assert np.median(distance) < noise
+
+    p0, r0 = world3d.frame_pose_at("lidar", np.array([cloud.stamp]))
+    skewed = p0[0] + cloud.xyz.astype(float) @ r0[0].T
+    skew_distance, _ = _closest(world3d, skewed)
+    # Late points on surfaces facing the motion (building ends, pillars, trunks seen head-on): off by v dt.
+    facing = np.abs(normals[:, 0]) > 0.95
+    late = cloud.time > 0.08
+    pick = facing & late
+    assert np.count_nonzero(pick) >= 10
+    ratio = skew_distance[pick] / (1.0 * cloud.time[pick] * np.abs(normals[pick, 0]))
+    assert np.median(ratio) == pytest.approx(1.0, abs=0.15)
+    assert np.median(skew_distance[pick]) > 3 * noise  # > 8 cm against 3 cm
+
+
+def test_ground_truth_follows_the_slope(log3d):
+    truth = log3d["/ground_truth"]
+    position = np.array([m.position for m in truth])
+    rotation = Rotation.from_quat([m.orientation for m in truth]).as_matrix()
+    np.testing.assert_allclose(position[:, 2], ground_height(position[:, 0], position[:, 1]), atol=1e-9)
+    assert position[-1, 2] == pytest.approx(0.1035, abs=1e-3)  # smootherstep(2 m / 8 m) * 1 m = 0.10352
+    # Heading east on a ramp rising in x: the body's x axis climbs at the slope, its z axis is the normal.
+    slope = ground_gradient(position[:, 0], position[:, 1])[:, 0]
+    np.testing.assert_allclose(rotation[:, 2, 0], slope / np.sqrt(1 + slope**2), atol=1e-9)
+    assert slope.max() > 0.05
+    assert all(m.frame_id == "map" for m in truth)
+
+
+def test_imu_at_rest_reads_gravity_up_and_its_biases(world3d, log3d):
+    biases = yaml.safe_load(world3d.world_yaml.read_text())["imu"]
+    imu = [m for m in log3d["/imu"] if m.stamp - world3d.start_stamp < 0.95]  # standing still, flat ground
+    assert len(imu) == 190 and all(m.frame_id == "imu" for m in imu)
+    accel = np.mean([m.linear_acceleration for m in imu], axis=0) - biases["accel_bias_m_s2"]
+    gyro = np.mean([m.angular_velocity for m in imu], axis=0) - biases["gyro_bias_rad_s"]
+    # The imu frame is base_link turned 90 deg about z: its z axis is still up. Noise of the mean:
+    # 0.02 m/s^2 / sqrt(190) = 1.5e-3, 0.002 rad/s / sqrt(190) = 1.5e-4; bounds are 4 of those.
+    np.testing.assert_allclose(accel, [0.0, 0.0, GRAVITY], atol=6e-3)
+    np.testing.assert_allclose(gyro, 0.0, atol=6e-4)
+    assert imu[0].angular_velocity_covariance[0, 0] == pytest.approx(0.002**2)
+    assert imu[0].orientation_covariance[0, 0] == -1.0
+
+
+def test_imu_integrated_over_one_second_matches_the_ground_truth(world3d, log3d):
+    # 4.5 .. 5.5 s: climbing the ramp, pitching up. Strapdown integration (Sola 2017 eq. 260, midpoint rule).
+    biases = yaml.safe_load(world3d.world_yaml.read_text())["imu"]
+    t0 = world3d.start_stamp + 4.5
+    imu = [m for m in log3d["/imu"] if t0 - 1e-6 <= m.stamp <= t0 + 1.0 + 1e-6]
+    assert len(imu) == 201
+    omega = np.array([m.angular_velocity for m in imu]) - biases["gyro_bias_rad_s"]
+    force = np.array([m.linear_acceleration for m in imu]) - biases["accel_bias_m_s2"]
+    stamps = np.array([m.stamp for m in imu])
+    p, r = world3d.frame_pose_at("imu", stamps)
+    h = 1e-4
+    position = p[0].copy()
+    velocity = (
+        world3d.frame_pose_at("imu", stamps[:1] + h)[0][0] - world3d.frame_pose_at("imu", stamps[:1] - h)[0][0]
+    ) / (2 * h)
+    rotation = r[0].copy()
+    g = np.array([0.0, 0.0, -GRAVITY])
+    for k in range(len(imu) - 1):  # 200 steps of one second
+        dt = stamps[k + 1] - stamps[k]
+        rotation_next = rotation @ Rotation.from_rotvec(0.5 * (omega[k] + omega[k + 1]) * dt).as_matrix()
+        acceleration = 0.5 * (rotation @ force[k] + rotation_next @ force[k + 1]) + g
+        position = position + velocity * dt + 0.5 * acceleration * dt**2
+        velocity = velocity + acceleration * dt
+        rotation = rotation_next
+    assert np.linalg.norm(position - p[0]) > 0.9  # it moved ~1 m
+    assert np.linalg.norm(position - p[-1]) < 0.01  # m; noise alone gives ~1 mm
+    angle = np.linalg.norm(Rotation.from_matrix(rotation.T @ r[-1]).as_rotvec())
+    assert angle < 2e-3  # rad; gyro noise over 200 samples: 0.002 * sqrt(200) * 0.005 = 1.4e-4
+
+
+def test_gnss_converts_back_to_the_antenna_within_noise_with_the_outage_and_jump(world3d, log3d):
+    datum = yaml.safe_load(world3d.world_yaml.read_text())["datum"]
+    fixes = log3d["/gnss"]
+    rel = np.array([f.stamp for f in fixes]) - world3d.start_stamp
+    # 5 Hz over 0 .. 6 s is 31 fixes; the outage [1, 2) s removes 5 of them.
+    assert len(fixes) == 26
+    assert not np.any((rel >= 1.0 - 1e-6) & (rel < 2.0 - 1e-6))
+    assert all(f.status == 2 and f.position_covariance_type == 2 and f.frame_id == "gnss" for f in fixes)
+    e, n, u = pymap3d.geodetic2enu(
+        [f.latitude for f in fixes],
+        [f.longitude for f in fixes],
+        [f.altitude for f in fixes],
+        datum["latitude_deg"],
+        datum["longitude_deg"],
+        datum["altitude_m"],
+    )
+    error = np.stack([e, n, u], axis=-1) - world3d.frame_pose_at("gnss", world3d.start_stamp + rel)[0]
+    jumped = (rel >= 4.0 - 1e-6) & (rel < 5.0 - 1e-6)
+    assert np.count_nonzero(jumped) == 5
+    error[jumped, 0] -= 2.0  # the 2 m jump east
+    assert np.abs(error[:, :2]).max() < 4 * 0.02 and np.abs(error[:, 2]).max() < 4 * 0.03
+    assert 0.01 < np.std(error[:, :2]) < 0.03  # it is noisy, at 2 cm
+
+
+def test_info_lists_the_topics(world3d, capsys):
+    assert main(["info", str(world3d.log_path)]) == 0
+    out = capsys.readouterr().out
+    for topic in ("/points", "/imu", "/gnss", "/odom", "/tf", "/tf_static", "/ground_truth", "/initialpose"):
+        assert topic in out
+
+
+def test_wheel_odometry_is_planar_and_drifts(world3d, log3d):
+    odom = log3d["/odom"]
+    assert all(m.position[2] == 0.0 and m.frame_id == "odom" and m.child_frame_id == "base_link" for m in odom)
+    truth = np.array([m.position for m in log3d["/ground_truth"]])
+    travelled = np.array([m.position[:2] for m in odom]) - np.array(odom[0].position[:2])
+    error = np.linalg.norm(travelled - (truth[:, :2] - truth[0, :2]), axis=1)
+    assert 1e-4 < error[-1] < 0.2  # 4.5 m with 0.5-1.5 % scale error and a random walk
+
+
+def test_initial_pose_is_near_the_start(world3d, log3d):
+    (seed,) = log3d["/initialpose"]
+    truth, _ = world3d.pose_at(np.array([seed.stamp]))
+    assert np.hypot(*(seed.position[:2] - truth[0, :2])) == pytest.approx(0.2, abs=1e-9)
+
+
+def test_session_and_the_package_do_not_import_open3d():
+    code = (
+        "import sys, prism_loc.session, prism_loc.sim3d.simulate; "
+        "assert 'open3d' not in sys.modules, 'open3d imported'; "
+        "import prism_loc.sim; assert 'trimesh' not in sys.modules or 'prism_loc.sim3d.world' in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parents[1])
+    plain = "import sys, prism_loc.session; assert 'open3d' not in sys.modules and 'trimesh' not in sys.modules"
+    subprocess.run([sys.executable, "-c", plain], check=True, cwd=Path(__file__).resolve().parents[1])
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--gnss-outage", "5"], "--gnss-outage '5': expected START:LEN"),
+        (["--gnss-jump", "a:1"], "--gnss-jump 'a:1': expected T:METRES"),
+        (["--gnss-outage", "50:1"], "gnss_outage: expected START:LEN with 0 <= START < 6 s"),
+    ],
+)
+def test_bad_options_are_user_errors(tmp_path, argv, message):
+    import argparse
+
+    from app.commands import simulate3d as command
+
+    parser = argparse.ArgumentParser()
+    command.add_arguments(parser)
+    args = parser.parse_args(["--out", str(tmp_path), "--duration", "6", *argv])
+    with pytest.raises(UserError, match=message):
+        command.run(args)
+
+
+def test_bundled_sample_is_what_its_readme_command_generates(tmp_path):
+    # maps/sample3d/README.md: python launch.py simulate3d --out maps/sample3d --seed 0 --duration 15
+    #   --columns 225 --map-voxel 0.25. Map and world.yaml byte for byte; the log by its clouds and counts.
+    if not (SAMPLE / "drive.mcap").is_file():
+        pytest.fail(f"{SAMPLE} is missing; generate it with the command in its README.md")
+    fresh = simulate3d(tmp_path, seed=0, duration=15.0, lidar=SpinningLidar(columns=225), map_voxel=0.25)
+    for name in ("map.pcd", "world.yaml"):
+        assert (SAMPLE / name).read_bytes() == (tmp_path / name).read_bytes(), f"regenerate maps/sample3d: {name}"
+    shipped = [m.msg.xyz for m in open_log(SAMPLE / "drive.mcap").messages(["/points"])]
+    made = [m.msg.xyz for m in open_log(fresh.log_path).messages(["/points"])]
+    assert len(shipped) == len(made) == 150
+    assert all(np.array_equal(a, b) for a, b in zip(shipped, made, strict=True))
+    total = sum(p.stat().st_size for p in SAMPLE.iterdir())
+    assert total < 4_300_000  # bytes: the sample stays small
