@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from sim_fixtures import make_sim_world
 
-import prism_loc.session as session_module
+from prism_loc import backends
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.errors import UserError
 from prism_loc.geometry import compose, quaternion_from_yaw
@@ -97,10 +97,7 @@ class RecordingEstimator:
 
 @pytest.fixture
 def recording(monkeypatch):
-    real = session_module.get_backend
-    monkeypatch.setattr(
-        session_module, "get_backend", lambda name: RecordingEstimator if name == "recording" else real(name)
-    )
+    monkeypatch.setitem(backends.BACKENDS, "recording", RecordingEstimator)  # one registry line, as a backend is
 
 
 def _session(world, **kwargs) -> Session:
@@ -115,6 +112,8 @@ def test_topics_are_found_by_type_and_conventional_name(world, recording):
         "tf_static": "/tf_static",
         "scan": "/scan",
         "points": None,
+        "imu": None,
+        "gnss": None,
         "odom": "/odom",
         "initialpose": "/initialpose",
         "map": "/map",
@@ -171,7 +170,7 @@ def _write_log(path, with_scan=True, with_odom=True, with_map=True, odom_tf=Fals
 
 
 def test_log_errors_name_what_is_missing(tmp_path, recording):
-    with pytest.raises(UserError, match=r"no_scan\.mcap: no sensor_msgs/msg/LaserScan \(or PointCloud2\) topic"):
+    with pytest.raises(UserError, match=r"no_scan\.mcap: no sensor_msgs/msg/LaserScan or sensor_msgs/msg/PointCloud2 topic for backend recording"):
         Session(_write_log(tmp_path / "no_scan.mcap", with_scan=False), backend="recording")
     with pytest.raises(
         UserError, match=r"no_odom\.mcap: no odometry: no nav_msgs/msg/Odometry topic and no /tf odom -> base"
