@@ -1,0 +1,210 @@
+"""The filter's first state from the sensors: attitude and gyro bias from a still IMU, position from GNSS, yaw from
+the best source available.
+
+- Still detection: the last `still_window` s of IMU samples are still when every axis' standard deviation is below
+  `still_accel_std_max` (m/s^2) and `still_gyro_std_max` (rad/s).
+- Roll and pitch from gravity: at rest the accelerometer reads the specific force f = R^T (a - g) = R^T [0, 0, g]
+  (body frame), the world's up seen from the body. Rotated into base_link by the IMU mount (exact at rest: no
+  lever-arm terms without motion), f_base = g [-sin(pitch), sin(roll) cos(pitch), cos(roll) cos(pitch)] for
+  R = Rz(yaw) Ry(pitch) Rx(roll), so roll = atan2(f_y, f_z), pitch = atan2(-f_x, hypot(f_y, f_z)).
+- Gyro bias: the mean body rate over the same window (the earth's rate, 7.3e-5 rad/s, is left in it).
+- Yaw, in order: a given initial pose (`set_initial_pose`); else a yaw the caller supplies (`set_yaw`, e.g. an NDT
+  yaw sweep); else the GNSS track once the antenna has moved `yaw_track_min_distance` m: the chord's heading, which
+  is base_link's heading for a forward drive (x forward) without side slip. The chord is restarted when the gyro says
+  the body turned more than `yaw_track_max_turn` rad along it; for a constant-rate arc the chord's heading is the
+  heading at mid-chord, so half of the gyro's turn along the chord is added to give the heading now.
+- After the still window, the gyro (bias removed) carries the attitude forward, so roll and pitch stay those of now.
+Position: base_link = antenna - R l (lever arm l in base_link) at the latest valid fix, or the given pose's.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from prism_loc.fusion3d.gnss import GnssPosition
+from prism_loc.fusion3d.so3 import exp_quaternion, quaternion_from_rpy, rpy_from_quaternion
+from prism_loc.geometry import quaternion_conjugate, quaternion_multiply, quaternion_rotate, wrap_angle
+
+
+@dataclass(frozen=True)
+class StillSettings:
+    window: float = 1.0  # s
+    accel_std_max: float = 0.05  # m/s^2, per axis
+    gyro_std_max: float = 0.01  # rad/s, per axis
+    min_samples: int = 20
+
+
+@dataclass(frozen=True)
+class InitialState:
+    stamp: float  # s, the IMU sample the state holds at
+    position: np.ndarray  # (3,) m, base_link in the world (ENU)
+    orientation: np.ndarray  # (4,) x y z w, world <- base_link
+    velocity: np.ndarray  # (3,) m/s, world (from the GNSS track when yaw came from it, else zero)
+    gyro_bias: np.ndarray  # (3,) rad/s, IMU frame
+    yaw_source: str  # "initial_pose", "caller: <name>" or "gnss_track"
+    position_source: str  # "initial_pose" or "gnss"
+
+
+def still_statistics(
+    accel: np.ndarray, gyro: np.ndarray, settings: StillSettings
+) -> tuple[bool, np.ndarray, np.ndarray]:
+    """(still, mean accel (3,), mean gyro (3,)) of a window of samples (K, 3) by the variance thresholds."""
+    still = bool(
+        len(accel) >= settings.min_samples
+        and np.all(accel.std(axis=0) <= settings.accel_std_max)
+        and np.all(gyro.std(axis=0) <= settings.gyro_std_max)
+    )
+    return still, accel.mean(axis=0), gyro.mean(axis=0)
+
+
+def roll_pitch_from_gravity(specific_force: np.ndarray) -> tuple[float, float]:
+    """(roll, pitch) rad of a frame at rest from its mean specific force (3,) (see the module docstring)."""
+    fx, fy, fz = np.asarray(specific_force, dtype=float)
+    return float(np.arctan2(fy, fz)), float(np.arctan2(-fx, np.hypot(fy, fz)))
+
+
+class Initializer:
+    """Collects IMU samples, fixes and optional yaw sources until `result()` gives the first state."""
+
+    def __init__(
+        self,
+        mount_rotation: np.ndarray,
+        still: StillSettings = StillSettings(),
+        antenna_lever_arm: np.ndarray | None = None,
+        yaw_track_min_distance: float = 5.0,
+        yaw_track_max_turn: float = 0.1,
+    ) -> None:
+        self.q_bi = np.asarray(mount_rotation, dtype=float)  # base_link <- imu
+        self.still = still
+        self.lever_arm = np.zeros(3) if antenna_lever_arm is None else np.asarray(antenna_lever_arm, dtype=float)
+        self.yaw_track_min_distance = float(yaw_track_min_distance)
+        self.yaw_track_max_turn = float(yaw_track_max_turn)
+        self._window: deque = deque()  # (stamp, accel (3,), gyro (3,))
+        self.gyro_bias: np.ndarray | None = None
+        self._q_base: np.ndarray | None = None  # world' <- base with an arbitrary yaw, carried by the gyro
+        self._imu_stamp: float | None = None
+        self._given: tuple[np.ndarray, float] | None = None  # (position, yaw)
+        self._caller_yaw: tuple[float, str] | None = None
+        self._fixes: list[tuple[float, np.ndarray, float]] = []  # (stamp, antenna ENU, gyro yaw then) along a chord
+        self._track_yaw: float | None = None
+        self._track_gyro_yaw = 0.0  # the gyro-carried yaw when _track_yaw was taken
+        self._velocity = np.zeros(3)
+
+    # -- inputs ---------------------------------------------------------------------------------------------
+
+    def add_imu(self, stamp: float, accel: np.ndarray, gyro: np.ndarray) -> None:
+        accel, gyro = np.asarray(accel, dtype=float), np.asarray(gyro, dtype=float)
+        if self._q_base is not None and self._imu_stamp is not None and stamp > self._imu_stamp:
+            w_base = quaternion_rotate(self.q_bi, gyro - self.gyro_bias)  # body rate in base_link
+            q = quaternion_multiply(self._q_base, exp_quaternion(w_base * (stamp - self._imu_stamp)))
+            self._q_base = q / np.linalg.norm(q)
+        self._imu_stamp = float(stamp)
+        if self._q_base is not None:
+            return
+        self._window.append((float(stamp), accel, gyro))
+        while self._window and self._window[0][0] < stamp - self.still.window:
+            self._window.popleft()
+        if self._window[-1][0] - self._window[0][0] < 0.9 * self.still.window:
+            return
+        acc = np.array([s[1] for s in self._window])
+        gyr = np.array([s[2] for s in self._window])
+        still, mean_accel, mean_gyro = still_statistics(acc, gyr, self.still)
+        if still:
+            self.gyro_bias = mean_gyro
+            roll, pitch = roll_pitch_from_gravity(quaternion_rotate(self.q_bi, mean_accel))
+            self._q_base = quaternion_from_rpy(roll, pitch, 0.0)
+
+    def add_fix(self, fix: GnssPosition) -> None:
+        """A fix already converted and accepted (gnss.convert_fix)."""
+        yaw_now = self._gyro_yaw()
+        if self._fixes:
+            prev_stamp, prev_pos, _ = self._fixes[-1]
+            if fix.stamp > prev_stamp:
+                self._velocity = (fix.position - prev_pos) / (fix.stamp - prev_stamp)
+        if self._fixes and yaw_now is not None:
+            start_yaw = self._fixes[0][2]
+            # A chord begun before the attitude was known, or along which the body turned, says nothing of now.
+            if start_yaw is None or abs(wrap_angle(yaw_now - start_yaw)) > self.yaw_track_max_turn:
+                self._fixes = []
+        self._fixes.append((float(fix.stamp), np.asarray(fix.position, dtype=float), yaw_now))
+        start_stamp, start, start_yaw = self._fixes[0]
+        chord = fix.position - start
+        if (
+            yaw_now is not None
+            and start_yaw is not None
+            and np.hypot(chord[0], chord[1]) >= self.yaw_track_min_distance
+        ):
+            heading = float(np.arctan2(chord[1], chord[0]))
+            self._track_yaw = float(wrap_angle(heading + 0.5 * wrap_angle(yaw_now - start_yaw)))
+            self._track_gyro_yaw = yaw_now
+
+    def set_initial_pose(self, position: np.ndarray, orientation: np.ndarray) -> None:
+        """A given base_link pose in the world: its position and yaw are used, roll and pitch still come from gravity."""
+        yaw = float(rpy_from_quaternion(orientation)[2])
+        self._given = (np.asarray(position, dtype=float), yaw)
+
+    def set_yaw(self, yaw: float, source: str) -> None:
+        """A yaw (rad, base_link in the world) found by the caller, e.g. "ndt_yaw_sweep"."""
+        self._caller_yaw = (float(yaw), source)
+
+    # -- output ---------------------------------------------------------------------------------------------
+
+    @property
+    def attitude_ready(self) -> bool:
+        return self._q_base is not None
+
+    def waiting_for(self) -> str:
+        """What is missing, for the status line; "" when `result()` has a state."""
+        if self._q_base is None:
+            return f"waiting for the IMU to stand still for {self.still.window:g} s (roll, pitch, gyro bias)"
+        if self._given is None and self._caller_yaw is None and self._track_yaw is None:
+            return (
+                "waiting for yaw: give an initial pose, or drive straight for "
+                f"{self.yaw_track_min_distance:g} m with GNSS"
+            )
+        if self._given is None and not self._fixes:
+            return "waiting for a valid GNSS fix (position)"
+        return ""
+
+    def result(self) -> InitialState | None:
+        if self.waiting_for():
+            return None
+        if self._given is not None:
+            yaw, yaw_source = self._given[1], "initial_pose"
+        elif self._caller_yaw is not None:
+            yaw, yaw_source = self._caller_yaw[0], f"caller: {self._caller_yaw[1]}"
+        else:
+            yaw, yaw_source = self._track_yaw + wrap_angle(self._gyro_yaw() - self._track_gyro_yaw), "gnss_track"
+        # Turn the gyro-carried attitude about the world's z so that its yaw is the chosen one.
+        q = quaternion_multiply(quaternion_from_rpy(0.0, 0.0, yaw - self._gyro_yaw()), self._q_base)
+        q = q / np.linalg.norm(q)
+        if self._given is not None:
+            position, position_source = self._given[0].copy(), "initial_pose"
+        else:
+            position, position_source = self._fixes[-1][1] - quaternion_rotate(q, self.lever_arm), "gnss"
+        velocity = self._velocity.copy() if yaw_source == "gnss_track" else np.zeros(3)
+        return InitialState(
+            stamp=float(self._imu_stamp),
+            position=position,
+            orientation=q,
+            velocity=velocity,
+            gyro_bias=self.gyro_bias.copy(),
+            yaw_source=yaw_source,
+            position_source=position_source,
+        )
+
+    def _gyro_yaw(self) -> float | None:
+        return None if self._q_base is None else float(rpy_from_quaternion(self._q_base)[2])
+
+
+def imu_orientation(base_orientation: np.ndarray, mount_rotation: np.ndarray) -> np.ndarray:
+    """world <- imu = (world <- base) (base <- imu)."""
+    return quaternion_multiply(base_orientation, mount_rotation)
+
+
+def base_orientation(imu_orientation_: np.ndarray, mount_rotation: np.ndarray) -> np.ndarray:
+    """world <- base = (world <- imu) (base <- imu)^-1."""
+    return quaternion_multiply(imu_orientation_, quaternion_conjugate(mount_rotation))

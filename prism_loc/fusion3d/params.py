@@ -1,0 +1,157 @@
+"""The fusion3d tuning surface: IMU noise, GNSS handling, gating, initialisation, mounts and frames, one declaration each.
+
+IMU noise follows the continuous-time convention of Kalibr's imu.yaml (`accelerometer_noise_density`,
+`gyroscope_noise_density`, `accelerometer_random_walk`, `gyroscope_random_walk`, named in each doc): a
+datasheet / Allan-variance number pastes in unchanged. (Not `nav2=` aliases: nav2 has no such node.) The filter integrates them over each IMU interval (Solà 2017
+eq. 271, see eskf.process_noise).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from prism_loc import params as P
+from prism_loc.fusion3d.eskf import STANDARD_GRAVITY
+
+PI = math.pi
+
+
+def _f(default: float, doc: str, group: str, unit: str, low: float, high: float, step: float) -> float:
+    return P.param(default, doc=doc, group=group, unit=unit, low=low, high=high, step=step)
+
+
+def _frame(default: str, doc: str) -> str:
+    return P.param(default, doc=doc, group="frames")
+
+
+@dataclass(frozen=True)
+class Fusion3dParams:
+    """ESKF fusion of IMU, GNSS (and, later, NDT registration) over a .pcd map."""
+
+    # --- imu noise (Solà 2017 eqs. 270-271)
+    accel_noise_density: float = _f(
+        0.02, "Accelerometer white noise density; also known as accelerometer_noise_density (Kalibr)",
+        "imu noise", "m/s^2/sqrt(Hz)", 0.0, 1.0, 0.0001,
+    )  # fmt: skip
+    gyro_noise_density: float = _f(
+        0.002, "Gyroscope white noise density; also known as gyroscope_noise_density (Kalibr)",
+        "imu noise", "rad/s/sqrt(Hz)", 0.0, 0.1, 0.00001,
+    )  # fmt: skip
+    accel_bias_random_walk: float = _f(
+        0.0005, "Accelerometer bias random walk; also known as accelerometer_random_walk (Kalibr)",
+        "imu noise", "m/s^3/sqrt(Hz)", 0.0, 0.1, 0.00001,
+    )  # fmt: skip
+    gyro_bias_random_walk: float = _f(
+        0.00005, "Gyroscope bias random walk; also known as gyroscope_random_walk (Kalibr)",
+        "imu noise", "rad/s^2/sqrt(Hz)", 0.0, 0.01, 0.000001,
+    )  # fmt: skip
+    gravity: float = _f(
+        STANDARD_GRAVITY, "Magnitude of gravity, along -z of the world (ENU)", "imu noise", "m/s^2", 9.7, 9.9, 0.00001
+    )
+    imu_max_dt: float = _f(
+        0.1, "Longest gap between IMU samples that is integrated; a longer one restarts the clock without motion",
+        "imu noise", "s", 0.001, 1.0, 0.001,
+    )  # fmt: skip
+
+    # --- initial uncertainty (the first P)
+    initial_position_std: float = _f(
+        1.0, "Standard deviation of the first position when given as an initial pose", "initial state", "m",
+        0.0, 100.0, 0.01,
+    )  # fmt: skip
+    initial_velocity_std: float = _f(
+        0.5, "Standard deviation of the first velocity", "initial state", "m/s", 0.0, 20.0, 0.01
+    )
+    initial_roll_pitch_std: float = _f(
+        0.02, "Standard deviation of the first roll and pitch (from gravity)", "initial state", "rad", 0.0, 1.0, 0.001
+    )
+    initial_yaw_std: float = _f(0.2, "Standard deviation of the first yaw", "initial state", "rad", 0.0, PI, 0.001)
+    initial_accel_bias_std: float = _f(
+        0.1, "Standard deviation of the first accelerometer bias (zero)", "initial state", "m/s^2", 0.0, 5.0, 0.001
+    )
+    initial_gyro_bias_std: float = _f(
+        0.005, "Standard deviation of the first gyro bias (the still window's mean rate)", "initial state", "rad/s",
+        0.0, 0.5, 0.0001,
+    )  # fmt: skip
+
+    # --- gating
+    gate_probability: float = _f(
+        0.999, "Chi-square gate: a measurement whose Mahalanobis distance lies beyond this quantile for its degrees "
+        "of freedom is not fused (and counted); 1 disables the gate", "gating", "", 0.5, 1.0, 0.0001,
+    )  # fmt: skip
+
+    # --- gnss
+    gnss_min_status: int = P.param(
+        0, doc="Lowest NavSatStatus fused: -1 no fix, 0 fix, 1 SBAS, 2 GBAS (RTK) as sensor_msgs/NavSatStatus",
+        group="gnss", low=-1, high=2, step=1,
+    )  # fmt: skip
+    gnss_fallback_horizontal_std: float = _f(
+        2.0, "East / north standard deviation of fixes whose position_covariance_type is 0 (unknown)", "gnss", "m",
+        0.001, 100.0, 0.001,
+    )  # fmt: skip
+    gnss_fallback_vertical_std: float = _f(
+        4.0, "Up standard deviation of fixes whose position_covariance_type is 0 (unknown)", "gnss", "m",
+        0.001, 100.0, 0.001,
+    )  # fmt: skip
+    datum_latitude: float = _f(0.0, "WGS84 latitude of the map origin (ENU datum)", "gnss", "deg", -90.0, 90.0, 1e-7)
+    datum_longitude: float = _f(
+        0.0, "WGS84 longitude of the map origin (ENU datum)", "gnss", "deg", -180.0, 180.0, 1e-7
+    )
+    datum_altitude: float = _f(
+        0.0, "Ellipsoidal (WGS84) altitude of the map origin", "gnss", "m", -1000.0, 10000.0, 0.001
+    )
+    datum_from_first_fix: bool = P.param(
+        False, doc="Take the first valid fix as the datum (no map alignment: for GNSS + IMU runs without a map)",
+        group="gnss",
+    )  # fmt: skip
+    gnss_antenna_x: float = _f(0.0, "Antenna x in base_link when the log has no TF for it", "gnss", "m", -10, 10, 0.001)
+    gnss_antenna_y: float = _f(0.0, "Antenna y in base_link when the log has no TF for it", "gnss", "m", -10, 10, 0.001)
+    gnss_antenna_z: float = _f(0.0, "Antenna z in base_link when the log has no TF for it", "gnss", "m", -10, 10, 0.001)
+
+    # --- imu mount (base_link <- imu), used when the log has no TF for the IMU's frame
+    imu_mount_roll: float = _f(
+        0.0, "IMU mount roll in base_link (no TF for the IMU)", "imu mount", "rad", -PI, PI, 0.001
+    )
+    imu_mount_pitch: float = _f(
+        0.0, "IMU mount pitch in base_link (no TF for the IMU)", "imu mount", "rad", -PI, PI, 0.001
+    )
+    imu_mount_yaw: float = _f(0.0, "IMU mount yaw in base_link (no TF for the IMU)", "imu mount", "rad", -PI, PI, 0.001)
+    imu_mount_x: float = _f(0.0, "IMU x in base_link (no TF for the IMU)", "imu mount", "m", -10.0, 10.0, 0.001)
+    imu_mount_y: float = _f(0.0, "IMU y in base_link (no TF for the IMU)", "imu mount", "m", -10.0, 10.0, 0.001)
+    imu_mount_z: float = _f(0.0, "IMU z in base_link (no TF for the IMU)", "imu mount", "m", -10.0, 10.0, 0.001)
+
+    # --- initialisation (initialization.py)
+    still_window: float = _f(
+        1.0, "Duration of IMU samples that must be still for roll, pitch and gyro bias", "initialization", "s",
+        0.1, 10.0, 0.1,
+    )  # fmt: skip
+    still_accel_std_max: float = _f(
+        0.05, "Still when every accelerometer axis' standard deviation over the window is below this",
+        "initialization", "m/s^2", 0.001, 2.0, 0.001,
+    )  # fmt: skip
+    still_gyro_std_max: float = _f(
+        0.01, "Still when every gyro axis' standard deviation over the window is below this",
+        "initialization", "rad/s", 0.0001, 0.5, 0.0001,
+    )  # fmt: skip
+    yaw_track_min_distance: float = _f(
+        5.0, "Without an initial pose, yaw is the heading of the GNSS track once the antenna moved this far",
+        "initialization", "m", 0.5, 100.0, 0.1,
+    )  # fmt: skip
+    yaw_track_max_turn: float = _f(
+        0.1, "The GNSS track chord restarts when the gyro says the body turned more than this along it",
+        "initialization", "rad", 0.001, 1.0, 0.001,
+    )  # fmt: skip
+
+    # --- frames and output
+    map_to_base_fallback: bool = P.param(
+        True, doc="When the log has no odom -> base_link TF, report map -> base_link directly (map -> odom = identity)",
+        group="frames",
+    )  # fmt: skip
+    map_frame_id: str = _frame("map", "World frame of the estimate (ENU around the datum)")
+    odom_frame_id: str = _frame("odom", "Odometry frame (REP-105)")
+    base_frame_id: str = _frame("base_link", "The robot's body frame, whose pose is estimated")
+    imu_frame_id: str = _frame("", "The IMU's frame; empty: the Imu message's frame_id")
+    gnss_frame_id: str = _frame("", "The GNSS antenna's frame; empty: the NavSatFix message's frame_id")
+
+    def __post_init__(self) -> None:
+        P.validate(self, "Fusion3dParams")

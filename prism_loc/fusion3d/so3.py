@@ -1,0 +1,100 @@
+"""SO(3) on arrays for the ESKF: skew, Exp / Log between rotation vectors and quaternions (x y z w), the right Jacobian.
+
+Solà 2017, "Quaternion kinematics for the error-state Kalman filter" (arXiv:1711.02508): the exponential map of a
+rotation vector phi = u * theta is q = [u sin(theta / 2), cos(theta / 2)] (eq. 101), its rotation matrix is Rodrigues'
+formula (eq. 77), Log is the inverse (eq. 105), and the right Jacobian Jr(phi) (eq. 183) maps a small increment of phi
+to the local (right) rotation increment: Exp(phi + dphi) ~ Exp(phi) Exp(Jr(phi) dphi) (eq. 185).
+Quaternions are stored x y z w (the project's convention); Solà writes w first, the algebra is the same.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from prism_loc.geometry import quaternion_multiply, quaternion_to_matrix
+
+SMALL_ANGLE = 1e-8  # rad; below it the series forms are exact to double precision
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """(3, 3) [v]x with [v]x w = v x w (Solà eq. 6)."""
+    x, y, z = np.asarray(v, dtype=float)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def exp_quaternion(phi: np.ndarray) -> np.ndarray:
+    """(4,) x y z w of the rotation vector phi (3,) (Solà eq. 101; first order below SMALL_ANGLE, eq. 102)."""
+    phi = np.asarray(phi, dtype=float)
+    theta = float(np.linalg.norm(phi))
+    if theta < SMALL_ANGLE:
+        q = np.array([0.5 * phi[0], 0.5 * phi[1], 0.5 * phi[2], 1.0])
+        return q / np.linalg.norm(q)
+    s = np.sin(0.5 * theta) / theta
+    return np.array([phi[0] * s, phi[1] * s, phi[2] * s, np.cos(0.5 * theta)])
+
+
+def log_quaternion(q: np.ndarray) -> np.ndarray:
+    """(3,) rotation vector of the unit quaternion q (4,) x y z w, angle in [0, pi] (Solà eq. 105)."""
+    q = np.asarray(q, dtype=float)
+    if q[3] < 0.0:  # q and -q are one rotation; the positive-w one has the angle <= pi
+        q = -q
+    v = q[:3]
+    n = float(np.linalg.norm(v))
+    if n < SMALL_ANGLE:
+        return 2.0 * v / q[3]
+    return v * (2.0 * np.arctan2(n, q[3]) / n)
+
+
+def exp_matrix(phi: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation matrix Exp(phi), Rodrigues' formula (Solà eq. 77)."""
+    phi = np.asarray(phi, dtype=float)
+    theta = float(np.linalg.norm(phi))
+    k = skew(phi)
+    if theta < SMALL_ANGLE:
+        return np.eye(3) + k
+    return np.eye(3) + (np.sin(theta) / theta) * k + ((1.0 - np.cos(theta)) / theta**2) * (k @ k)
+
+
+def right_jacobian(phi: np.ndarray) -> np.ndarray:
+    """(3, 3) Jr(phi) = I - (1 - cos t) / t^2 [phi]x + (t - sin t) / t^3 [phi]x^2 (Solà eq. 183)."""
+    phi = np.asarray(phi, dtype=float)
+    theta = float(np.linalg.norm(phi))
+    k = skew(phi)
+    if theta < 1e-5:  # series: Jr = I - k / 2 + k^2 / 6 + O(t^3)
+        return np.eye(3) - 0.5 * k + (k @ k) / 6.0
+    return np.eye(3) - ((1.0 - np.cos(theta)) / theta**2) * k + ((theta - np.sin(theta)) / theta**3) * (k @ k)
+
+
+def rotation_matrix(q: np.ndarray) -> np.ndarray:
+    """(3, 3) R(q) of a unit quaternion x y z w (world <- body for the filter's q)."""
+    return quaternion_to_matrix(q)
+
+
+def box_plus(q: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
+    """q (+) dtheta = q * Exp(dtheta), the local (right) perturbation of Solà sec. 5 / eq. 283, renormalised."""
+    out = quaternion_multiply(q, exp_quaternion(dtheta))
+    return out / np.linalg.norm(out)
+
+
+def rpy_from_quaternion(q: np.ndarray) -> np.ndarray:
+    """(3,) roll pitch yaw (rad) of R = Rz(yaw) Ry(pitch) Rx(roll) (ROS fixed-axis rpy) for q x y z w."""
+    x, y, z, w = np.asarray(q, dtype=float)
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """(4,) x y z w of R = Rz(yaw) Ry(pitch) Rx(roll) (tf2 setRPY)."""
+    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
+    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
+    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    return np.array(
+        [
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        ]
+    )
