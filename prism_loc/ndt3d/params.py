@@ -1,0 +1,294 @@
+"""The ndt3d tuning surface: laser2d's MCL parameters under the same names, plus the NDT and cloud ones.
+
+NDT-MCL (Saarinen et al., "Normal distributions transform Monte-Carlo localization (NDT-MCL)", IROS 2013) is
+planar MCL whose sensor model is the NDT score of the 3D scan against an NDT map of the point cloud. The particle
+filter's parameters (particles, KLD, alphas, update gates, recovery, initial pose, frames) are spelled as in
+`Laser2dParams` (and nav2_amcl), so a user who tunes one backend finds the same knobs in the other; only the
+defaults where 3D costs more (particles) differ, with the reason beside them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from prism_loc import params as P
+from prism_loc.errors import UserError
+
+ROBOT_MODELS = ("differential", "omnidirectional")
+ROBOT_MODEL_ALIASES = {
+    "nav2_amcl::DifferentialMotionModel": "differential",
+    "nav2_amcl::OmniMotionModel": "omnidirectional",
+    "omni": "omnidirectional",
+}
+# Changing one of these rebuilds the NDT map; GROUND_FIELDS the ground grid (Ndt3dLocalizer.set_params).
+MAP_FIELDS = ("ndt_resolution", "ndt_min_points_per_voxel", "ndt_eigen_ratio")
+GROUND_FIELDS = ("ground_cell_size",)
+
+
+# Not laser2d's (nav2's) 0.2: the tempered NDT likelihood pulls the cloud in less per update than laser2d's beams do,
+# and 0.2 spreads it by 0.11 m (trans std sqrt(0.2) x 0.25 m) per gated step. On the drive of
+# tests/test_ndt3d_localizer.py (2 % odometry scale error, 0.02 rad/s yaw bias) 0.2 gives 0.06-0.085 m mean and
+# 0.13-0.28 m max 3D error over three seeds, 0.05 gives 0.035-0.045 m mean and 0.08-0.11 m max.
+ALPHA_DEFAULT = 0.05
+
+
+def _alpha(nav2: str, doc: str) -> float:
+    return P.param(
+        ALPHA_DEFAULT, doc=f"{doc}; also known as {nav2}", group="motion", low=0.0, high=10.0, step=0.01, nav2=nav2
+    )
+
+
+def _length(default: float, doc: str, group: str, low: float, high: float, step: float) -> float:
+    return P.param(default, doc=doc, group=group, unit="m", low=low, high=high, step=step)
+
+
+@dataclass(frozen=True)
+class Ndt3dParams:
+    """NDT-MCL over a .pcd map: planar particles (x, y, yaw), z / roll / pitch from the map's ground."""
+
+    # --- motion (the shared odometry models of prism_loc.mcl.motion; Thrun et al. table 5.6)
+    rot_noise_from_rot: float = _alpha(
+        "alpha1",
+        "Variance factor of the rotation noise from rotation: rotation std = sqrt(alpha1 rot^2 + alpha2 trans^2)",
+    )
+    rot_noise_from_trans: float = _alpha(
+        "alpha2", "Variance factor of the rotation noise from translation (m^2 to rad^2 in the rotation std)"
+    )
+    trans_noise_from_trans: float = _alpha(
+        "alpha3",
+        "Variance factor of the translation noise from translation: trans std = sqrt(alpha3 trans^2 + alpha4 rot^2)",
+    )
+    trans_noise_from_rot: float = _alpha(
+        "alpha4", "Variance factor of the translation noise from rotation (rad^2 to m^2 in the translation std)"
+    )
+    strafe_noise_from_trans: float = _alpha(
+        "alpha5", "Omnidirectional model only: variance factor of the sideways (strafe) noise from translation"
+    )
+    robot_model_type: str = P.param(
+        "differential",
+        doc="Odometry motion model: differential drive or omnidirectional (nav2 plugin names accepted)",
+        group="motion",
+        nav2="robot_model_type",
+        choices=ROBOT_MODELS,
+        choice_aliases=ROBOT_MODEL_ALIASES,
+    )
+    # --- NDT map (Magnusson 2009 ch. 6; prism_loc.ndt)
+    ndt_resolution: float = _length(1.0, "Edge of the NDT map's voxels", "ndt", 0.1, 20.0, 0.05)
+    ndt_min_points_per_voxel: int = P.param(
+        6,
+        doc="Fewest map points a voxel needs to keep its normal distribution (PCL's min_points_per_voxel)",
+        group="ndt",
+        low=3,
+        high=1000,
+        step=1,
+    )
+    ndt_eigen_ratio: float = P.param(
+        0.01,
+        doc="Smallest covariance eigenvalue as a fraction of the largest (Magnusson 2009 sec. 6.2; PCL 0.01)",
+        group="ndt",
+        low=0.0001,
+        high=1.0,
+        step=0.0001,
+    )
+    ndt_outlier_ratio: float = P.param(
+        0.55,
+        doc="Expected fraction of scan points no voxel explains: the uniform part of the score (Magnusson eq. 6.8)",
+        group="ndt",
+        low=0.0,
+        high=0.99,
+        step=0.01,
+    )
+    # Tempering (Saarinen et al. weight a particle by the scan's score; the points are far from independent, as
+    # neighbouring beams see the same surface): log w += likelihood_temperature * score, the score summing about
+    # 0..2.2 per point at 1 m voxels (-d1 of eq. 6.8). At 1 a few hundred points make the particle 0.05 m closer
+    # to the truth hundreds of times likelier and one update keeps a handful of particles. On the synthetic drive of
+    # tests/test_ndt3d_localizer.py (600 points) 0.05 keeps a median ESS of 1 % of the particles, 0.02 of 4 %,
+    # 0.01 of 20 % (minimum 7 %) with mean 3D errors of 0.035-0.045 m over three seeds: 0.01.
+    likelihood_temperature: float = P.param(
+        0.01,
+        doc="Exponent on the scan's NDT likelihood (log w += t * score); below 1 it undoes part of the "
+        "independence assumption between points. Scales with scan_points: halve it when doubling them",
+        group="ndt",
+        low=0.0001,
+        high=1.0,
+        step=0.0001,
+    )
+    # --- scan (prism_loc.cloud)
+    scan_points: int = P.param(
+        600,
+        doc="Points of the deskewed, downsampled cloud scored per particle, drawn at random",
+        group="scan",
+        low=10,
+        high=100_000,
+        step=10,
+    )
+    scan_leaf_size: float = _length(
+        0.3, "Voxel downsampling leaf of the cloud before the draw", "scan", 0.01, 5.0, 0.01
+    )
+    scan_min_range: float = _length(
+        0.5, "Points closer to the sensor are dropped (robot body)", "scan", 0.0, 100.0, 0.1
+    )
+    scan_max_range: float = _length(60.0, "Points farther from the sensor are dropped", "scan", 0.1, 1000.0, 0.5)
+    scan_min_height: float = _length(
+        -100.0, "Points below this z in the base frame are dropped (-100: no crop)", "scan", -100.0, 100.0, 0.05
+    )
+    scan_max_height: float = _length(
+        100.0, "Points above this z in the base frame are dropped (100: no crop)", "scan", -100.0, 100.0, 0.05
+    )
+    deskew_cloud: bool = P.param(
+        True,
+        doc="Move each point to the base pose at the cloud's stamp with the odometry over the sweep (per-point "
+        "times needed)",
+        group="scan",
+    )
+    # --- ground (z, roll, pitch of a particle from the map)
+    ground_cell_size: float = _length(
+        0.5, "Cell of the ground grid fitted to the map's lowest points (z, roll, pitch under a particle)",
+        "ground", 0.1, 10.0, 0.05,
+    )  # fmt: skip
+    base_height: float = _length(
+        0.0, "Height of the base frame's origin above the ground (0 for base_footprint)", "ground", -5.0, 5.0, 0.01
+    )
+    # --- particles (nav2_amcl/src/pf/pf.c); fewer than laser2d's 2000 / 500: a particle scores 3D points
+    min_particles: int = P.param(
+        200, doc="Fewest particles KLD sampling keeps", group="particles", low=1, high=1_000_000, step=1,
+        nav2="min_particles",
+    )  # fmt: skip
+    max_particles: int = P.param(
+        1000, doc="Most particles; also the count drawn at an initial pose", group="particles", low=1,
+        high=1_000_000, step=1, nav2="max_particles",
+    )  # fmt: skip
+    pf_err: float = P.param(
+        0.05,
+        doc="KLD sampling: bound on the KL divergence between sample and true posterior (Fox 2003, epsilon)",
+        group="particles",
+        low=0.001,
+        high=1.0,
+        step=0.001,
+        nav2="pf_err",
+    )
+    pf_z: float = P.param(
+        0.99,
+        doc="KLD sampling: the standard normal quantile z_(1-delta) of Fox 2003; nav2 passes this value as z itself",
+        group="particles",
+        low=0.01,
+        high=10.0,
+        step=0.01,
+        nav2="pf_z",
+    )
+    # --- update
+    update_min_d: float = P.param(
+        0.25,
+        doc="Odometry translation (along odom x or y) needed before a filter update",
+        group="update",
+        unit="m",
+        low=0.0,
+        high=10.0,
+        step=0.01,
+        nav2="update_min_d",
+    )
+    update_min_a: float = P.param(
+        0.2,
+        doc="Odometry rotation needed before a filter update",
+        group="update",
+        unit="rad",
+        low=0.0,
+        high=math.pi,
+        step=0.01,
+        nav2="update_min_a",
+    )
+    resample_interval: int = P.param(
+        1, doc="Filter updates between resamplings", group="update", low=1, high=100, step=1, nav2="resample_interval"
+    )
+    # --- recovery (augmented MCL, Thrun et al. table 8.3)
+    recovery_alpha_slow: float = P.param(
+        0.0,
+        doc="Decay rate of the slow average likelihood (0 disables recovery; nav2 suggests 0.001)",
+        group="recovery",
+        low=0.0,
+        high=1.0,
+        step=0.001,
+        nav2="recovery_alpha_slow",
+    )
+    recovery_alpha_fast: float = P.param(
+        0.0,
+        doc="Decay rate of the fast average likelihood (0 disables recovery; nav2 suggests 0.1)",
+        group="recovery",
+        low=0.0,
+        high=1.0,
+        step=0.001,
+        nav2="recovery_alpha_fast",
+    )
+    # --- frames
+    base_frame_id: str = P.param("base_footprint", doc="Robot base frame", group="frames", nav2="base_frame_id")
+    odom_frame_id: str = P.param("odom", doc="Odometry frame", group="frames", nav2="odom_frame_id")
+    global_frame_id: str = P.param(
+        "map", doc="Map frame the estimate is given in", group="frames", nav2="global_frame_id"
+    )
+    transform_tolerance: float = P.param(
+        1.0,
+        doc="How far past the newest TF sample a lookup may clamp (odometry lagging a cloud)",
+        group="frames",
+        unit="s",
+        low=0.0,
+        high=10.0,
+        step=0.05,
+        nav2="transform_tolerance",
+    )
+    # --- initial pose
+    set_initial_pose: bool = P.param(
+        False,
+        doc="Start from initial_pose_* instead of waiting for an initial pose",
+        group="initial_pose",
+        nav2="set_initial_pose",
+    )
+    initial_pose_x: float = P.param(
+        0.0, doc="Initial x in the map", group="initial_pose", unit="m", low=-1e6, high=1e6, step=0.01,
+        nav2="initial_pose.x",
+    )  # fmt: skip
+    initial_pose_y: float = P.param(
+        0.0, doc="Initial y in the map", group="initial_pose", unit="m", low=-1e6, high=1e6, step=0.01,
+        nav2="initial_pose.y",
+    )  # fmt: skip
+    initial_pose_z: float = P.param(
+        0.0, doc="Initial z in the map (unused: z comes from the ground grid)", group="initial_pose", unit="m",
+        low=-1e6, high=1e6, step=0.01, nav2="initial_pose.z",
+    )  # fmt: skip
+    initial_pose_yaw: float = P.param(
+        0.0, doc="Initial yaw in the map", group="initial_pose", unit="rad", low=-2 * math.pi, high=2 * math.pi,
+        step=0.01, nav2="initial_pose.yaw",
+    )  # fmt: skip
+    initial_std_x: float = P.param(
+        0.5, doc="Std of x of the initial particle cloud", group="initial_pose", unit="m", low=0.0, high=100.0,
+        step=0.01,
+    )  # fmt: skip
+    initial_std_y: float = P.param(
+        0.5, doc="Std of y of the initial particle cloud", group="initial_pose", unit="m", low=0.0, high=100.0,
+        step=0.01,
+    )  # fmt: skip
+    initial_std_yaw: float = P.param(
+        math.pi / 12, doc="Std of yaw of the initial particle cloud", group="initial_pose", unit="rad", low=0.0,
+        high=2 * math.pi, step=0.01,
+    )  # fmt: skip
+
+    def __post_init__(self) -> None:
+        P.validate(self)  # per-field ranges, also for direct construction
+        if self.min_particles > self.max_particles:
+            raise UserError(
+                f"min_particles ({self.min_particles}) must not exceed max_particles ({self.max_particles})"
+            )
+        if self.scan_max_range <= self.scan_min_range:
+            raise UserError(
+                f"scan_max_range ({self.scan_max_range}) must exceed scan_min_range ({self.scan_min_range})"
+            )
+        if self.scan_max_height <= self.scan_min_height:
+            raise UserError(
+                f"scan_max_height ({self.scan_max_height}) must exceed scan_min_height ({self.scan_min_height})"
+            )
+
+
+def load_ndt3d_params(path: str | Path) -> Ndt3dParams:
+    """Our `backend: ndt3d` parameter file (`backend: ndt3d` + `params: {...}`)."""
+    return P.load_yaml(Ndt3dParams, path, backend="ndt3d")
