@@ -1,0 +1,92 @@
+"""The ground grid: heights and attitudes on a synthetic slope, holes filled, walls ignored, random poses on it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from prism_loc.ndt3d.ground import GroundGrid, GroundSampler
+
+
+def _slope(rng, n=20000, size=10.0):
+    xy = rng.uniform(0.0, size, (n, 2))
+    return np.column_stack([xy, 0.1 * xy[:, 0]])  # z = 0.1 x: uphill towards +x
+
+
+def test_tilted_plane_gives_height_and_rep103_attitude():
+    ground = GroundGrid.build(_slope(np.random.default_rng(0)), cell_size=0.5)
+    xy = np.array([[3.3, 4.1], [5.0, 5.0], [7.7, 2.2], [2.0, 8.0]])
+    yaw = np.array([0.0, np.pi / 2, np.pi, -np.pi / 2])
+    z, roll, pitch = ground.ground_at(xy, yaw)
+    np.testing.assert_allclose(z, 0.1 * xy[:, 0], atol=2e-3)
+    a = np.arctan(0.1)  # 0.0997 rad
+    # heading +x faces uphill: nose up, which is a negative pitch about +y (REP-103), no roll
+    # heading +y: uphill is on the right (-y of the base), the left side low: negative roll; heading -y: the mirror
+    np.testing.assert_allclose(roll, [0.0, -a, 0.0, a], atol=1e-3)
+    np.testing.assert_allclose(pitch, [-a, 0.0, a, 0.0], atol=1e-3)
+
+
+def test_attitude_matches_the_normal_for_any_heading():
+    # R = Rz(yaw) Ry(pitch) Rx(roll) must carry the base's z axis onto the ground normal (-0.1, 0, 1) / norm
+    ground = GroundGrid.build(_slope(np.random.default_rng(1)), cell_size=1.0)
+    yaw = np.linspace(-3.0, 3.0, 13)
+    _, roll, pitch = ground.ground_at(np.full((13, 2), 5.0), yaw)
+    z_axis = np.stack(
+        [
+            np.cos(yaw) * np.sin(pitch) * np.cos(roll) + np.sin(yaw) * np.sin(roll),
+            np.sin(yaw) * np.sin(pitch) * np.cos(roll) - np.cos(yaw) * np.sin(roll),
+            np.cos(pitch) * np.cos(roll),
+        ],
+        axis=1,
+    )
+    np.testing.assert_allclose(z_axis, np.tile([-0.1, 0.0, 1.0] / np.hypot(0.1, 1.0), (13, 1)), atol=1e-3)
+
+
+def test_holes_take_the_neighbours_plane_and_walls_do_not_lift_the_ground():
+    rng = np.random.default_rng(2)
+    pts = _slope(rng)
+    hole = (np.abs(pts[:, 0] - 5.0) < 1.5) & (np.abs(pts[:, 1] - 5.0) < 1.5)  # a 3 m x 3 m gap, no points
+    pts = pts[~hole]
+    wall = np.column_stack([rng.uniform(0, 10, 4000), np.full(4000, 9.9), rng.uniform(0, 3, 4000)])
+    wall[:, 2] += 0.1 * wall[:, 0]  # a wall standing on the slope at y = 9.9
+    ground = GroundGrid.build(np.vstack([pts, wall]), cell_size=0.5)
+    assert not ground.measured[10, 10]  # the cell at (5.25, 5.25) had no points
+    z, _, pitch = ground.ground_at(np.array([[5.0, 5.0], [4.1, 5.9], [6.0, 9.95]]), np.zeros(3))
+    # filled from the fitted planes around it: the slope continues through the gap
+    np.testing.assert_allclose(z, [0.5, 0.41, 0.6], atol=0.01)
+    np.testing.assert_allclose(pitch[:2], -np.arctan(0.1), atol=5e-3)
+    # the wall's foot (its points within the 0.15 m band of the floor) tilts its cell's plane by ~0.01 rad (0.6 deg)
+    assert abs(pitch[2] + np.arctan(0.1)) < 0.015
+    assert not ground.traversable[19, 12]  # the wall's cell: map points 0.3-1.5 m above the ground
+
+
+def test_a_stray_point_under_the_floor_does_not_set_the_ground():
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(0.0, 4.0, (4000, 2))
+    pts = np.column_stack([xy, rng.normal(0.0, 0.005, 4000)])
+    pts = np.vstack([pts, [[1.2, 1.2, -0.8]]])  # one reflection 0.8 m below the floor
+    z, _, _ = GroundGrid.build(pts, cell_size=0.5).ground_at(np.array([[1.2, 1.2]]), np.zeros(1))
+    assert abs(z[0]) < 0.01
+
+
+def test_ground_sampler_draws_traversable_cells_only():
+    rng = np.random.default_rng(4)
+    pts = _slope(rng)
+    pillar = np.column_stack([rng.uniform(2, 3, 3000), rng.uniform(2, 3, 3000), rng.uniform(0, 2, 3000)])
+    pillar[:, 2] += 0.1 * pillar[:, 0]
+    ground = GroundGrid.build(np.vstack([pts, pillar]), cell_size=0.5)
+    sampler = GroundSampler(ground)
+    poses = sampler(5000, np.random.default_rng(5))
+    assert poses.shape == (5000, 3)
+    assert np.all((poses[:, :2] >= 0.0) & (poses[:, :2] <= 10.0))
+    inside_pillar = np.all((poses[:, :2] > 2.0) & (poses[:, :2] < 3.0), axis=1)
+    assert not inside_pillar.any()
+    assert np.all(np.abs(poses[:, 2]) <= np.pi)
+    np.testing.assert_array_equal(poses, sampler(5000, np.random.default_rng(5)))  # same seed, same poses
+
+
+def test_empty_map_is_a_user_error():
+    from prism_loc.errors import UserError
+
+    with pytest.raises(UserError, match="no finite points"):
+        GroundGrid.build(np.full((3, 3), np.nan), cell_size=0.5)
