@@ -5,6 +5,7 @@
 Prints a table. Targets (issue 4): drawing a frame costs less than one filter update at 2000 particles,
 and the 10 Hz sample replays at >= 10x real time with drawing on ("as fast as possible", no browser
 attached: the scene messages are still built and queued, which is the server's share of the work).
+Issue 9: a frame with 20,000 NDT voxels and a scored 30k-point scan, all new, draws in less than 50 ms.
 Uses the bundled sample (maps/sample) when present, else generates a 30 s world into a temp folder.
 """
 
@@ -64,6 +65,45 @@ def synthetic_frame(grid, n_particles: int, n_beams: int, rng: np.random.Generat
                  reference_path=path, history=history)  # fmt: skip
 
 
+def frames_3d(base: Frame, n_voxels: int, n_points: int, count: int, rng: np.random.Generator) -> list[Frame]:
+    """Frames of a 3D backend: `n_voxels` NDT-like ellipsoids and a scored `n_points` scan, all new every frame
+    (the worst case: every frame redraws both)."""
+    centre = np.array([*base.state.pose[:2], 0.0])
+    frames = []
+    for _ in range(count):
+        a = rng.normal(scale=0.15, size=(n_voxels, 3, 3))
+        ellipsoids = {
+            "means": centre + rng.uniform(-40.0, 40.0, (n_voxels, 3)) * [1.0, 1.0, 0.1],
+            "covariances": a @ np.swapaxes(a, 1, 2),
+            "values": rng.random(n_voxels),
+        }
+        cloud = {"points": centre + rng.uniform(-30.0, 30.0, (n_points, 3)), "values": rng.random(n_points)}
+        state = dataclasses.replace(base.state, drawables={"ellipsoids": ellipsoids, "cloud": cloud})
+        frames.append(dataclasses.replace(base, state=state))
+    return frames
+
+
+def time_ellipsoids_uncapped(server, frames: list[Frame]) -> list[float]:
+    """The ellipsoid layer alone with the nearest-N cap lifted: every voxel of the frame drawn."""
+    from app.studio import cloud_layers
+
+    class Uncapped(cloud_layers.EllipsoidLayer):
+        key = "ellipsoids_uncapped"  # its own scene node, so the studio's layer keeps its own
+
+    layer, cap = Uncapped(server), cloud_layers.MAX_ELLIPSOIDS
+    layer.visible, cloud_layers.MAX_ELLIPSOIDS = True, 10**9
+    times = []
+    try:
+        for frame in frames:
+            t0 = time.perf_counter()
+            with server.atomic():
+                layer.update(frame)
+            times.append(1e3 * (time.perf_counter() - t0))
+    finally:
+        cloud_layers.MAX_ELLIPSOIDS = cap
+    return times
+
+
 def time_draws(studio: Studio, frames: list[Frame], repeats: int) -> list[float]:
     times = []
     for i in range(repeats):
@@ -120,6 +160,12 @@ def main() -> int:
     t0 = time.perf_counter()
     studio._draw(same[0])
     map_ms = 1e3 * (time.perf_counter() - t0)
+    voxel_frames = frames_3d(same[0], 20_000, 30_000, 8, rng)
+    for layer in studio.layers:
+        if layer.key == "ellipsoids":
+            layer.visible = True  # off by default
+    draw_3d = time_draws(studio, voxel_frames, args.repeats)
+    uncapped = time_ellipsoids_uncapped(server, voxel_frames)
     capture = []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
@@ -140,11 +186,14 @@ def main() -> int:
         f"< filter @2000 = {filter_2000:.2f} ms")  # fmt: skip
     row("frame draw, particle count changing every frame, median", f"{med(recreate_path):.2f} ms")
     row("frame draw after a new map (texture encode), once", f"{map_ms:.1f} ms")
+    row("frame draw + 20k voxels (3000 nearest) + 30k scored pts, new, median", f"{med(draw_3d):.2f} ms",
+        "< 50 ms")  # fmt: skip
+    row("  ellipsoid layer alone, all 20,000 voxels drawn, median", f"{med(uncapped):.2f} ms", "< 50 ms")
     row("frame capture on the replay thread (state copy + histories), median", f"{med(capture):.2f} ms")
     row("filter update at 2000 particles (laser2d, median over 20 s)", f"{filter_2000:.2f} ms")
     row("replay rate with drawing on, as fast as possible", f"{rate:.1f}x", ">= 10x")
     row("  wall time / frames drawn / frames skipped", f"{wall:.1f} s / {drawn} / {skipped}")
-    ok = med(update_path) < filter_2000 and rate >= 10.0
+    ok = med(update_path) < filter_2000 and rate >= 10.0 and med(draw_3d) < 50.0 and med(uncapped) < 50.0
     print(f"\n{'targets met' if ok else 'TARGETS MISSED'}")
     return 0
 

@@ -177,3 +177,39 @@ def pose_from_clicks(first_xy: np.ndarray, second_xy: np.ndarray) -> np.ndarray:
     delta = np.asarray(second_xy, dtype=float) - np.asarray(first_xy, dtype=float)
     yaw = float(np.arctan2(delta[1], delta[0])) if np.hypot(*delta) > 1e-6 else 0.0
     return np.array([first_xy[0], first_xy[1], yaw], dtype=float)
+
+
+# Colormaps as piecewise-linear RGB stops, evenly spaced over [0, 1].
+# Height: viridis sampled at 0, 0.25, 0.5, 0.75, 1 (matplotlib's `_viridis_data`), perceptually even, so
+# floors, walls and ceilings read as bands and the red-to-green scan stays distinct on top of it.
+HEIGHT_STOPS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], np.float64)
+# Score of a scan point: red (bad) -> amber -> green (good), darker than pure so lighting does not wash it out.
+SCORE_STOPS = np.array([[215, 25, 28], [240, 170, 20], [26, 170, 65]], np.float64)
+# Planarity of an NDT voxel: deep blue (a blob, no preferred plane) -> magenta -> orange -> yellow (a plane), as
+# matplotlib's plasma, so voxels stay distinct from the viridis map cloud behind them.
+PLANARITY_STOPS = np.array([[13, 8, 135], [156, 23, 158], [237, 121, 83], [240, 249, 33]], np.float64)
+
+
+def colormap(values: np.ndarray, stops: np.ndarray, low: float = 0.0, high: float = 1.0) -> np.ndarray:
+    """(N, 3) uint8 colours of `values` mapped linearly from [low, high] onto the stops (clipped at both ends)."""
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    span = high - low
+    t = np.clip((v - low) / span, 0.0, 1.0) if span > 0 else np.zeros_like(v)
+    t = np.nan_to_num(t, nan=0.0)
+    pos = t * (len(stops) - 1)
+    lower = np.minimum(pos.astype(np.int64), len(stops) - 2)
+    frac = (pos - lower)[:, None]
+    return np.round(stops[lower] * (1 - frac) + stops[lower + 1] * frac).astype(np.uint8)
+
+
+def height_colors(z: np.ndarray, clip_percent: float = 1.0) -> np.ndarray:
+    """(N, 3) uint8 viridis colours of heights z (m) over their [p, 100 - p] percentile range.
+
+    The percentiles keep a few stray points (a bird, a ceiling lamp) from squeezing the whole map into one
+    colour; points beyond them take the end colours.
+    """
+    z = np.asarray(z, dtype=np.float64).reshape(-1)
+    if z.size == 0:
+        return np.zeros((0, 3), dtype=np.uint8)
+    low, high = np.percentile(z, [clip_percent, 100.0 - clip_percent])
+    return colormap(z, HEIGHT_STOPS, float(low), float(high))

@@ -31,6 +31,7 @@ class Frame:
     done: bool = False
     grid: OccupancyGrid | None = None
     measurement_field: np.ndarray | None = None  # (H, W) the estimator's, aligned with `grid`
+    map_cloud: np.ndarray | None = None  # (N, 3) m, a point-cloud map's points (`PcdCloud.xyz`); None: no such map
     state: EstimatorState = field(default_factory=EstimatorState)
     estimate_path: np.ndarray = field(default_factory=lambda: EMPTY_PATH)  # (K, 4): t, x, y, yaw
     odometry_path: np.ndarray = field(default_factory=lambda: EMPTY_PATH)  # (K, 4)
@@ -43,11 +44,21 @@ class Frame:
     def duration(self) -> float:
         return max(self.end - self.start, 0.0)
 
+    @property
+    def estimate_z(self) -> np.ndarray | None:
+        """(K,) m, the height of each `estimate_path` row when the history carries one (a 3D backend's), else None."""
+        z = self.history.get("z")
+        return z if z is not None and len(z) == len(self.estimate_path) else None
+
 
 def history_from_arrays(arrays: Any) -> dict[str, np.ndarray]:
-    """Per-update arrays (t, x, y, yaw, particle_count, ess, update_ms) from the Session's `update_arrays()`."""
+    """Per-update arrays (t, x, y, yaw, particle_count, ess, update_ms) from the Session's `update_arrays()`.
+
+    Plus "z" (m) when the arrays carry a `position` (K, 3) column with any non-zero height: a planar backend's
+    history stays planar, and its paths are drawn as before.
+    """
     pose = np.asarray(arrays.pose, dtype=float).reshape(-1, 3)
-    return {
+    history = {
         "t": np.asarray(arrays.stamp, dtype=float),
         "x": pose[:, 0],
         "y": pose[:, 1],
@@ -56,6 +67,12 @@ def history_from_arrays(arrays: Any) -> dict[str, np.ndarray]:
         "ess": np.asarray(arrays.ess, dtype=float),
         "update_ms": np.asarray(arrays.update_ms, dtype=float),
     }
+    position = getattr(arrays, "position", None)
+    if position is not None:
+        z = np.asarray(position, dtype=float).reshape(-1, 3)[:, 2]
+        if len(z) == len(pose) and np.any(z != 0.0):
+            history["z"] = z
+    return history
 
 
 def errors_against_reference(history: dict[str, np.ndarray], reference: np.ndarray) -> dict[str, np.ndarray]:

@@ -7,6 +7,7 @@ to the replay thread) were added.
 
 from __future__ import annotations
 
+from app.studio.cloud_layers import EllipsoidLayer, EstimatePath3dLayer, MapCloudLayer, PoseAxesLayer, ScoredCloudLayer
 from app.studio.diagnostics_panel import DiagnosticsPanel
 from app.studio.layers import LikelihoodFieldLayer, MapLayer, MetricGridLayer
 from app.studio.replay_panel import ReplayPanel
@@ -25,12 +26,17 @@ from app.studio.tuning_panel import TuningPanel
 # Drawn in this order every frame (static layers skip work when their input did not change).
 LAYERS = (
     MapLayer,
+    MapCloudLayer,
     MetricGridLayer,
     LikelihoodFieldLayer,
+    EllipsoidLayer,
     TrajectoryLayer,
+    EstimatePath3dLayer,
     ParticleLayer,
     ScanLayer,
+    ScoredCloudLayer,
     EstimateLayer,
+    PoseAxesLayer,
     SeedLayer,
     CandidateLayer,
 )
