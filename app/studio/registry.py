@@ -22,6 +22,7 @@ from app.studio.robot_layers import (
 from app.studio.seed_tool import GlobalLocalizationPanel, InitialPosePanel
 from app.studio.source_panel import ErrorBanner, SourcePanel
 from app.studio.tuning_panel import TuningPanel
+from app.studio.view_panel import ViewPanel
 
 # Drawn in this order every frame (static layers skip work when their input did not change).
 LAYERS = (
@@ -50,4 +51,5 @@ PANELS = (
     DiagnosticsPanel,
     TuningPanel,
     SourcePanel,
+    ViewPanel,
 )

@@ -128,6 +128,9 @@ class EstimateLayer(Layer):
         self._segments("wedge", wedge, (255, 140, 0), thickness=0.04)
 
 
+SCAN_RGB = (0, 175, 230)  # cyan: apart from the green reference path and the red heavy particles
+
+
 class ScanLayer(Layer):
     """The last scan's endpoints at the estimate: misalignment with the walls is visible at a glance."""
 
@@ -143,7 +146,7 @@ class ScanLayer(Layer):
         handle = self._handles.get("points")
         if handle is None:
             handle = self.scene.add_point_cloud(
-                f"/{self.key}/points", xyz, (0, 200, 60), point_size=0.06, point_shape="circle", precision="float32"
+                f"/{self.key}/points", xyz, SCAN_RGB, point_size=0.06, point_shape="circle", precision="float32"
             )
             self._keep("points", handle)
         else:

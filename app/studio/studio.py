@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from app.studio import params_io
+from app.studio.capture import capture_frame
 from app.studio.data_roots import DataRoots
 from app.studio.frame import Frame, as_path, history_from_arrays
 from app.studio.panel import quietly, user_callback
@@ -50,6 +51,11 @@ def _copy_state(state: Any) -> Any:
         f.name: np.array(v) for f in dataclasses.fields(state) if isinstance(v := getattr(state, f.name), np.ndarray)
     }
     changes["diagnostics"] = dict(state.diagnostics or {})
+    # drawables by kind: {"cloud": {"points": ..., "values": ...}, ...}, copied array by array as the fields are
+    changes["drawables"] = {
+        kind: {k: np.array(v) if isinstance(v, np.ndarray) else v for k, v in (parts or {}).items()}
+        for kind, parts in (getattr(state, "drawables", None) or {}).items()
+    }
     return dataclasses.replace(state, **changes)
 
 
@@ -263,22 +269,10 @@ class Studio:
         return f"**{Path(session.log_path).name}** · {session.backend} · {session.duration:.1f} s · {size}\n\n{topics}"
 
     def _frame_camera(self, world: Any) -> None:
-        """Look at the whole map from above and slightly south, for new and connected browsers."""
-        if hasattr(world, "extent"):  # an occupancy grid
-            width, height = world.extent
-            cx, cy, cz = world.origin[0] + width / 2, world.origin[1] + height / 2, 0.0
-        elif getattr(world, "xyz", None) is not None and len(world.xyz):  # a point-cloud map
-            # percentiles, not min / max: one stray far point must not shrink the map to a dot
-            low, high = np.percentile(np.asarray(world.xyz, dtype=np.float64), [1, 99], axis=0)
-            (cx, cy, cz), (width, height) = (low + high) / 2, (high - low)[:2]
-        else:
-            return
-        size = max(width, height, 1.0)
-        position, look_at = (cx, cy - 0.35 * size, cz + 1.0 * size), (cx, cy, cz)
-        self.server.initial_camera.position = position
-        self.server.initial_camera.look_at = look_at
-        for client in self.server.get_clients().values():
-            client.camera.position, client.camera.look_at = position, look_at
+        """A new map: the panels that place the camera frame it (the View panel: top-down on a grid)."""
+        with quietly():
+            for panel in self.panels:
+                getattr(panel, "on_map", lambda _w: None)(world)
 
     def _build_layers_folder(self) -> None:
         with self.server.gui.add_folder("Layers", expand_by_default=False):
@@ -296,23 +290,7 @@ class Studio:
         """On the replay thread: copy what the frame needs and hand it to the renderer (never blocks)."""
         with self.lock:
             error = self.error
-        frame = Frame(
-            playing=controller.playing, speed=controller.speed, rate=controller.rate, loop=controller.loop, error=error
-        )
-        if session is not None:
-            frame.time, frame.start, frame.end, frame.done = session.time, session.start, session.end, session.done
-            frame.grid = session.grid if hasattr(session.grid, "data") else None
-            frame.map_cloud = getattr(session.grid, "xyz", None)
-            measurement_field = getattr(session.estimator, "measurement_field", None)
-            frame.measurement_field = measurement_field() if measurement_field is not None else None
-            frame.state = _copy_state(session.state())  # the estimator's, with the log's skipped messages folded in
-            frame.history = history_from_arrays(session.update_arrays())
-            h = frame.history
-            frame.estimate_path = np.column_stack([h["t"], h["x"], h["y"], h["yaw"]])
-            frame.odometry_path = as_path(session.odometry_path())
-            frame.reference_path = as_path(session.reference_path())
-            frame.seeds = [np.asarray(e.payload[0]) for e in session.events if e.kind == "initial_pose"]
-        self.renderer.submit(frame)
+        self.renderer.submit(capture_frame(session, controller, error=error))
 
     def _draw(self, frame: Frame) -> None:
         with self.server.atomic(), quietly():

@@ -1,0 +1,102 @@
+"""The view: top-down (RViz's TopDownOrtho) or orbit, fit the map, follow the robot, and what each colour means.
+
+Camera placements are computed in `app/studio/camera.py`; this panel applies them to every connected browser
+(viser's cameras are per client) and, when following, moves each camera with the estimate every frame while
+keeping the user's zoom and angle.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from app.studio import camera
+from app.studio.frame import Frame
+from app.studio.panel import Panel
+from app.studio.robot_layers import SCAN_RGB, TrajectoryLayer
+
+TOP_DOWN, ORBIT = "top-down", "orbit"
+
+
+def _swatch(rgb: tuple[int, int, int], text: str) -> str:
+    r, g, b = rgb
+    return f"<span style='color:rgb({r},{g},{b})'>■</span> {text}"
+
+
+def legend() -> str:
+    """Every colour on screen and what it means (the layers' own constants, so the legend cannot drift)."""
+    paths = TrajectoryLayer.COLORS
+    rows = [
+        _swatch(paths["estimate"], "estimate path") + " · " + _swatch(paths["odometry"], "odometry")
+        + " · " + _swatch(paths["reference"], "reference"),
+        _swatch((255, 0, 200), "2-sigma position") + " · " + _swatch((255, 140, 0), "2-sigma heading")
+        + " · robot axes: x red, y green, z blue",
+        _swatch(SCAN_RGB, "scan at the estimate") + " · " + _swatch((150, 40, 220), "initial poses"),
+        "particles and candidates by weight: " + _swatch((40, 90, 200), "light") + " "
+        + _swatch((235, 130, 20), "") + " " + _swatch((200, 20, 20), "heavy"),
+        "2D map: " + _swatch((250, 250, 250), "free") + " " + _swatch((20, 20, 28), "occupied") + " "
+        + _swatch((176, 186, 204), "unknown"),
+        "3D: map by height " + _swatch((68, 1, 84), "low") + " " + _swatch((253, 231, 37), "high")
+        + " · scan by score " + _swatch((215, 25, 28), "poor") + " " + _swatch((26, 170, 65), "good"),
+    ]  # fmt: skip
+    return "<br>".join(rows)
+
+
+class ViewPanel(Panel):
+    title = "View"
+
+    def __init__(self, studio) -> None:
+        super().__init__(studio)
+        gui = self.gui
+        with gui.add_folder(self.title, expand_by_default=False):
+            self.mode = gui.add_dropdown(
+                "Camera", (TOP_DOWN, ORBIT), initial_value=TOP_DOWN, hint="Top-down like RViz's TopDownOrtho, or orbit"
+            )
+            self.fit = gui.add_button("Fit map", icon="arrows-maximize", hint="Show the whole map")
+            self.follow = gui.add_checkbox("Follow robot", False, hint="Keep the estimate at the centre of the view")
+            with gui.add_folder("Legend", expand_by_default=True):
+                self.legend = gui.add_markdown(legend())
+        self.mode.on_update(self.callback(lambda _e: self.fit_map()))
+        self.fit.on_click(self.callback(lambda _e: self.fit_map()))
+        self._world: Any = None
+
+    def view_for(self, world: Any) -> camera.View | None:
+        extent = camera.extent_of(world)
+        if extent is None:
+            return None
+        centre, size = extent
+        return camera.top_down(centre, size) if self.mode.value == TOP_DOWN else camera.orbit(centre, size)
+
+    def fit_map(self, world: Any = None) -> camera.View | None:
+        """Frame the whole map in every browser (and for browsers that connect later)."""
+        view = self.view_for(world if world is not None else self._world)
+        if view is None:
+            return None
+        server = self.studio.server
+        server.initial_camera.position, server.initial_camera.look_at = view.position, view.look_at
+        server.initial_camera.fov = view.fov
+        for client in server.get_clients().values():
+            client.camera.position, client.camera.look_at, client.camera.fov = view.position, view.look_at, view.fov
+        return view
+
+    def on_map(self, world: Any) -> None:
+        """A new map opened: top-down on a 2D grid, orbit on a 3D cloud, and frame it."""
+        self._world = world
+        self.mode.value = TOP_DOWN if hasattr(world, "extent") else ORBIT  # quietly: the studio calls it so
+        self.fit_map(world)
+
+    def update(self, frame: Frame) -> None:
+        if frame.grid is not None:
+            self._world = frame.grid
+        elif getattr(frame, "map_cloud", None) is not None and not hasattr(self._world, "xyz"):
+            self._world = SimpleNamespace(xyz=frame.map_cloud)
+        if not self.follow.value or frame.state.pose is None:
+            return
+        pose = np.asarray(frame.state.pose, dtype=float)
+        z = 0.0 if frame.state.position is None else float(frame.state.position[2])
+        target = np.array([pose[0], pose[1], z])
+        for client in self.studio.server.get_clients().values():
+            position, look_at = camera.followed(client.camera.position, client.camera.look_at, target)
+            client.camera.position, client.camera.look_at = position, look_at

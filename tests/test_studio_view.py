@@ -1,0 +1,64 @@
+"""The View panel's camera placements: top-down frames the whole map, orbit looks from the south, follow keeps
+the user's offset. Pure geometry, checked against the camera's own field of view."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from app.studio import camera
+from app.studio.view_panel import legend
+from prism_loc.maps.occupancy import OccupancyGrid
+
+
+def _grid(width_cells: int, height_cells: int, resolution: float, origin=(-3.0, 5.0, 0.0)) -> OccupancyGrid:
+    return OccupancyGrid(np.zeros((height_cells, width_cells), np.int8), resolution, np.array(origin))
+
+
+def test_top_down_frames_the_whole_map_from_straight_above():
+    grid = _grid(400, 300, 0.05)  # 20 m x 15 m
+    centre, size = camera.extent_of(grid)
+    np.testing.assert_allclose(centre, [7.0, 12.5, 0.0])
+    view = camera.top_down(centre, size, aspect=1.6)
+    height = view.position[2] - view.look_at[2]
+    # the vertical field of view covers the map's height with the margin; the horizontal covers its width
+    visible_height = 2 * height * math.tan(view.fov / 2)
+    assert visible_height == pytest.approx(camera.MARGIN * 15.0)
+    assert visible_height * 1.6 >= 20.0
+    tilt = math.degrees(math.atan2(view.look_at[1] - view.position[1], height))
+    assert 0 < tilt < 1.5 and view.position[0] == view.look_at[0]  # north up, a hair south of vertical
+    assert view.fov == pytest.approx(math.radians(20.0))
+
+
+def test_a_wide_map_is_fitted_by_its_width():
+    view = camera.top_down(np.zeros(3), np.array([100.0, 10.0]), aspect=1.6)
+    height = view.position[2]
+    assert 2 * height * math.tan(view.fov / 2) * 1.6 == pytest.approx(camera.MARGIN * 100.0)
+
+
+def test_a_point_cloud_map_is_framed_on_its_bulk_not_its_outliers():
+    rng = np.random.default_rng(0)
+    xyz = rng.uniform([0, 0, 0], [40, 20, 3], size=(10000, 3))
+    xyz[0] = (5000.0, 5000.0, 0.0)  # one stray return
+    centre, size = camera.extent_of(SimpleNamespace(xyz=xyz))
+    np.testing.assert_allclose(centre[:2], [20, 10], atol=0.6)
+    np.testing.assert_allclose(size, [40, 20], rtol=0.05)
+    view = camera.orbit(centre, size)
+    assert view.position[1] < centre[1] and view.position[2] > centre[2] and view.fov == pytest.approx(math.radians(75))
+
+
+def test_following_keeps_the_users_offset_and_zoom():
+    position, look_at = np.array([1.0, -4.0, 10.0]), np.array([1.0, 0.0, 0.0])
+    new_position, new_look_at = camera.followed(position, look_at, np.array([6.0, 2.0, 0.5]))
+    np.testing.assert_allclose(new_look_at, [6.0, 2.0, 0.5])
+    np.testing.assert_allclose(new_position - new_look_at, position - look_at)
+
+
+def test_the_legend_names_every_layer_colour():
+    text = legend()
+    for name in ("estimate path", "odometry", "reference", "2-sigma position", "scan at the estimate", "particles"):
+        assert name in text
+    assert "rgb(0,175,230)" in text  # the scan's own colour constant, not a copy
