@@ -70,6 +70,7 @@ class Laser2dLocalizer:
 
     name: ClassVar[str] = "laser2d"
     Params: ClassVar[type] = Laser2dParams
+    map_kind: ClassVar[str] = "occupancy_grid"  # the session loads a Nav2 map.yaml / image for it
     map_kind: ClassVar[str] = "occupancy_grid"
     inputs: ClassVar[tuple[str, ...]] = ("scan",)
     capabilities: ClassVar[frozenset[str]] = frozenset({"particles", "global_localization", "nav2_params"})

@@ -1,0 +1,60 @@
+"""The full pose of the estimate and what ndt3d draws: a planar estimate lifted onto the ground, its 6 x 6
+covariance, the scored cloud and the NDT voxels around the robot."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from prism_loc.geometry import wrap_angle
+from prism_loc.ndt import NdtVoxelMap, pose_matrix
+
+ELLIPSOID_RADIUS = 20.0  # m; NDT voxels drawn around the estimate
+
+
+def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """(4,) x y z w of R = Rz(yaw) Ry(pitch) Rx(roll) (ROS fixed-axis rpy, tf2 setRPY)."""
+    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
+    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
+    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    return np.array(
+        [
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        ]
+    )
+
+
+def full_covariance(
+    particles: np.ndarray, weights: np.ndarray, zrp: np.ndarray, mean: np.ndarray, planar: np.ndarray
+) -> np.ndarray:
+    """(6, 6) covariance over x y z roll pitch yaw (ROS order) of the weighted particles (N, 3) with their ground
+    z / roll / pitch (N, 3), second moments about the 6-vector `mean`. The x y yaw entries are the cluster's
+    `planar` (3, 3), whose yaw is decoupled as nav2's: yaw's other cross terms are zero too, so the matrix stays
+    positive semi-definite (a 5 x 5 moment matrix plus one variance)."""
+    six = np.column_stack([particles[:, 0], particles[:, 1], zrp, particles[:, 2]])
+    dev = six - mean
+    dev[:, 5] = wrap_angle(dev[:, 5])
+    w = weights / weights.sum()
+    cov = (dev * w[:, None]).T @ dev
+    cov[5, :] = cov[:, 5] = 0.0
+    cov[np.ix_([0, 1, 5], [0, 1, 5])] = planar
+    return 0.5 * (cov + cov.T)
+
+
+def cloud_in_map(pose6: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(M, 3) float32: base-frame points (M, 3) at the 6-DoF pose, in the map frame."""
+    m = pose_matrix(pose6)
+    return (points @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+
+
+def ellipsoids_near(ndt_map: NdtVoxelMap, centre: np.ndarray, radius: float = ELLIPSOID_RADIUS) -> dict:
+    """{"means" (V, 3), "covariances" (V, 3, 3), "values" (V,) planarity in [0, 1]} of the voxels whose mean lies
+    within `radius` m (horizontally) of `centre` (3,)."""
+    near = np.hypot(ndt_map.means[:, 0] - centre[0], ndt_map.means[:, 1] - centre[1]) <= radius
+    return {
+        "means": ndt_map.means[near].copy(),
+        "covariances": ndt_map.covariances[near].copy(),
+        "values": np.clip(ndt_map.planarity[near], 0.0, 1.0),
+    }

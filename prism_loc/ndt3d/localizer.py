@@ -1,0 +1,433 @@
+"""Ndt3dLocalizer: NDT-MCL (Saarinen et al. IROS 2013) over a .pcd map, as a `prism_loc.backend.Estimator`.
+
+One cloud update, composed from the shared stages of `prism_loc.mcl` as laser2d composes its scan update:
+  TF (odom -> base, base <- sensor at the cloud's stamp) -> gate on odometry motion -> prepare the cloud (crop,
+  downsample, draw, deskew; scan.py) -> propagate (odometry motion model) -> reweight (NDT score with z, roll,
+  pitch from the ground grid; sensor.py) -> recovery averages -> resample every resample_interval updates (KLD,
+  random poses on the ground) -> estimate (heaviest cluster, lifted onto the ground) -> map -> odom.
+The first cloud after an initial pose always updates, as nav2 does (its pf_init_ flag).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from prism_loc.backend import EstimatorState, UpdateResult
+from prism_loc.errors import UserError
+from prism_loc.geometry import compose, inverse
+from prism_loc.maps.pcd import PcdCloud
+from prism_loc.mcl.clustering import cluster_particles
+from prism_loc.mcl.motion import DifferentialMotionModel, MotionModel, OmniMotionModel
+from prism_loc.mcl.policies import EveryN, moved_enough
+from prism_loc.mcl.recovery import AugmentedRecovery
+from prism_loc.mcl.resample import effective_sample_size, kld_resample
+from prism_loc.mcl.seeding import gaussian_particles, planar_covariance
+from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
+from prism_loc.ndt import NdtVoxelMap
+from prism_loc.ndt3d.estimate import cloud_in_map, ellipsoids_near, full_covariance, quaternion_from_rpy
+from prism_loc.ndt3d.ground import GroundGrid, GroundSampler
+from prism_loc.ndt3d.params import GROUND_FIELDS, MAP_FIELDS, Ndt3dParams
+from prism_loc.ndt3d.scan import prepare_cloud, sweep_motion
+from prism_loc.ndt3d.sensor import NdtSensorModel
+from prism_loc.tf_buffer import TfBuffer, TransformError
+
+WAITING_MESSAGE = "waiting for initial pose"
+MIN_SCAN_POINTS = 10  # fewer points after preprocessing: no update (the score would say nothing)
+RATE_WINDOW = 10  # clouds over which input_rate_hz is measured
+
+
+@dataclass
+class _Filter:
+    """Everything that changes while the filter runs: what snapshot() copies."""
+
+    particles: np.ndarray | None = None  # (N, 3) map frame
+    weights: np.ndarray | None = None  # (N,) sum 1
+    pf_odom_pose: np.ndarray | None = None  # (3,) odom -> base at the last update (or at the initial pose)
+    force_update: bool = False
+    resample_every: EveryN = field(default_factory=EveryN)
+    recovery: AugmentedRecovery = field(default_factory=AugmentedRecovery)
+    pose: np.ndarray | None = None  # (3,)
+    covariance: np.ndarray | None = None  # (3, 3)
+    position: np.ndarray | None = None  # (3,)
+    orientation: np.ndarray | None = None  # (4,)
+    roll_pitch: tuple[float, float] = (0.0, 0.0)  # rad, of the estimate on the ground
+    pose_covariance: np.ndarray | None = None  # (6, 6)
+    map_to_odom: np.ndarray | None = None
+    cloud: dict[str, np.ndarray] | None = None  # drawables["cloud"] of the last update
+    stamp: float | None = None
+    level: str = "OK"
+    message: str = WAITING_MESSAGE
+    clock: float = float("nan")  # s, newest stamp of any input
+    cloud_stamps: deque = field(default_factory=lambda: deque(maxlen=RATE_WINDOW))
+    counters: dict[str, float] = field(default_factory=dict)
+
+
+def make_motion_model(params: Ndt3dParams) -> MotionModel:
+    alphas = (params.rot_noise_from_rot, params.rot_noise_from_trans)
+    alphas += (params.trans_noise_from_trans, params.trans_noise_from_rot)
+    if params.robot_model_type == "omnidirectional":
+        return OmniMotionModel(*alphas, params.strafe_noise_from_trans)
+    return DifferentialMotionModel(*alphas)
+
+
+class Ndt3dLocalizer:
+    """NDT-MCL with planar particles on the map's ground; see the module docstring for one update."""
+
+    name: ClassVar[str] = "ndt3d"
+    Params: ClassVar[type] = Ndt3dParams
+    map_kind: ClassVar[str] = "point_cloud"  # the session loads a .pcd (prism_loc.maps.pcd.read_pcd) for it
+
+    def __init__(self, params: Ndt3dParams, cloud_map: PcdCloud | np.ndarray, seed: int = 0) -> None:
+        if not isinstance(params, Ndt3dParams):
+            raise UserError(f"ndt3d: expected Ndt3dParams, got {type(params).__name__}")
+        xyz = cloud_map.xyz if isinstance(cloud_map, PcdCloud) else cloud_map
+        self.map_points = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        if len(self.map_points) == 0:
+            raise UserError("ndt3d: the point-cloud map is empty")
+        self.params = params
+        self.rng = np.random.default_rng(seed)
+        self.tf = TfBuffer()
+        self._tf_edges: set[tuple[str, str]] = set()
+        self._odom_child: str | None = None
+        self._last_odometry: Odometry | None = None
+        self._maps: dict[tuple, NdtVoxelMap] = {}
+        self.ndt_map = self._ndt_map(params)
+        self.ground = GroundGrid.build(self.map_points, params.ground_cell_size)
+        self._sampler = GroundSampler(self.ground)
+        self._sensor = self._make_sensor(params)
+        self._motion = make_motion_model(params)
+        self._f = _Filter()
+        self._reset_counters()
+        if params.set_initial_pose:
+            pose = np.array([params.initial_pose_x, params.initial_pose_y, params.initial_pose_yaw])
+            self._seed(None, pose, self._initial_covariance(), "initial pose (parameters initial_pose.x/y/yaw)")
+
+    # -- inputs -------------------------------------------------------------------------------------------
+
+    def set_params(self, params: Ndt3dParams) -> None:
+        """Takes effect at the next update; the NDT map and the ground grid are rebuilt only when needed."""
+        if not isinstance(params, Ndt3dParams):
+            raise UserError(f"ndt3d: expected Ndt3dParams, got {type(params).__name__}")
+        self.ndt_map = self._ndt_map(params)
+        if any(getattr(params, n) != getattr(self.params, n) for n in GROUND_FIELDS):
+            self.ground = GroundGrid.build(self.map_points, params.ground_cell_size)
+            self._sampler = GroundSampler(self.ground)
+        self.params = params
+        self._sensor = self._make_sensor(params)
+        self._motion = make_motion_model(params)
+
+    def set_initial_pose(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray) -> None:
+        """Re-seed max_particles from N(pose, covariance (3, 3) or (6, 6)); the next cloud updates."""
+        self._seed(stamp, pose, covariance, "initial pose")
+
+    def add_transform(self, transform: Transform, static: bool) -> None:
+        self.tf.add(transform, static)
+        if not static:
+            self._tf_edges.add((transform.frame_id.lstrip("/"), transform.child_frame_id.lstrip("/")))
+            self._tick(transform.stamp)
+
+    def add_odometry(self, odometry: Odometry) -> None:
+        """Odometry becomes the odom -> child transform, unless /tf already carries that edge."""
+        parent, child = odometry.frame_id.lstrip("/"), odometry.child_frame_id.lstrip("/")
+        self._odom_child = child
+        self._last_odometry = odometry
+        self._tick(odometry.stamp)
+        if (parent, child) in self._tf_edges:
+            return
+        self.tf.add(Transform(odometry.stamp, parent, child, odometry.position, odometry.orientation), False)
+
+    def add_scan(self, scan: LaserScan) -> UpdateResult | None:
+        return None  # a 3D backend: laser scans are for laser2d
+
+    def add_point_cloud(self, cloud: PointCloud) -> UpdateResult | None:
+        f, p, c = self._f, self.params, self._f.counters
+        stamp = float(cloud.stamp)
+        c["clouds_received"] += 1
+        f.cloud_stamps.append(stamp)
+        self._tick(stamp)
+        if f.particles is None:
+            f.level, f.message = "OK", WAITING_MESSAGE
+            return None
+        base, warning = self._base_frame()
+        try:
+            odom_pose = self.tf.lookup_pose2d(p.odom_frame_id, base, stamp, p.transform_tolerance)
+            mount = self.tf.lookup(base, cloud.frame_id, stamp, p.transform_tolerance)
+        except TransformError as exc:
+            c["tf_failures"] += 1
+            f.level = "WARN"
+            f.message = f"cloud at {stamp:.3f} s skipped: no TF {p.odom_frame_id} -> {base} -> {cloud.frame_id}: {exc}"
+            return None
+        first = f.pf_odom_pose is None
+        if not (first or f.force_update) and not moved_enough(
+            f.pf_odom_pose, odom_pose, p.update_min_d, p.update_min_a
+        ):
+            c["gated_clouds"] += 1
+            return None
+        start = time.perf_counter()
+        motion = None
+        if p.deskew_cloud and cloud.time is not None:
+            motion = sweep_motion(self.tf, p.odom_frame_id, base, stamp, p.transform_tolerance, self._last_odometry)
+        prepared = prepare_cloud(
+            cloud,
+            mount,
+            min_range=p.scan_min_range,
+            max_range=p.scan_max_range,
+            min_height=p.scan_min_height,
+            max_height=p.scan_max_height,
+            leaf_size=p.scan_leaf_size,
+            max_points=p.scan_points,
+            rng=self.rng,
+            motion=motion,
+        )
+        points = prepared.points
+        if len(points) < MIN_SCAN_POINTS:
+            c["empty_clouds"] += 1
+            f.level = "WARN"
+            f.message = (
+                f"cloud at {stamp:.3f} s: {len(points)} of {prepared.received} points left after the range / height "
+                f"crops (scan_min_range .. scan_max_range, scan_min_height .. scan_max_height): no update"
+            )
+            return None
+
+        if not first:
+            f.particles = self._motion.sample(f.particles, f.pf_odom_pose, odom_pose, self.rng)
+        zrp = self._sensor.z_roll_pitch(f.particles)
+        scores = self._sensor.scores(f.particles, points, zrp)
+        log_l = self._sensor.log_likelihood(scores)
+        prior = f.weights
+        log_w = np.log(prior) + log_l
+        f.weights = np.exp(log_w - log_w.max())
+        f.weights /= f.weights.sum()
+        # Recovery compares updates, whose point counts differ: the prior-weighted mean of each particle's
+        # per-point likelihood exp(t s / M) (a geometric mean over its points), bounded whatever M is.
+        w_avg = float(np.sum(prior * np.exp(log_l / len(points))))
+        f.recovery.update(w_avg, p.recovery_alpha_slow, p.recovery_alpha_fast)
+        ess = effective_sample_size(f.weights)
+        bins = None
+        if f.resample_every(p.resample_interval):
+            bins = self._resample()
+            zrp = self._sensor.z_roll_pitch(f.particles)
+        f.pf_odom_pose = odom_pose
+        f.force_update = False
+        update_ms = (time.perf_counter() - start) * 1e3
+
+        self._estimate(bins, zrp, odom_pose)
+        pose6 = np.concatenate([f.position, [*f.roll_pitch, f.pose[2]]])
+        f.cloud = {"points": cloud_in_map(pose6, points), "values": self._sensor.point_values(pose6, points)}
+        f.stamp = stamp
+        problems = [warning] if warning else []
+        if prepared.deskew_note and p.deskew_cloud:
+            problems.append(f"cloud at {stamp:.3f} s not deskewed: {prepared.deskew_note}")
+        f.level, f.message = ("WARN", "; ".join(problems)) if problems else ("OK", "tracking")
+        c.update(
+            n_eff=ess,
+            update_ms=update_ms,
+            points_used=len(points),
+            points_received=prepared.received,
+            points_cropped=prepared.cropped,
+            deskewed=float(prepared.deskewed),
+            mean_point_score=float(f.cloud["values"].mean()),
+            last_update_stamp=stamp,
+        )
+        c["updates"] += 1
+        return UpdateResult(
+            stamp,
+            f.pose.copy(),
+            f.covariance.copy(),
+            len(f.particles),
+            ess,
+            update_ms,
+            position=f.position.copy(),
+            orientation=f.orientation.copy(),
+            pose_covariance=f.pose_covariance.copy(),
+        )
+
+    # -- snapshots and state ------------------------------------------------------------------------------
+
+    def snapshot(self) -> Any:
+        return copy.deepcopy(
+            {
+                "filter": self._f,
+                "rng": self.rng.bit_generator.state,
+                "tf": self.tf,
+                "tf_edges": self._tf_edges,
+                "odom_child": self._odom_child,
+                "last_odometry": self._last_odometry,
+                "params": self.params,
+            }
+        )
+
+    def restore(self, snapshot: Any) -> None:
+        s = copy.deepcopy(snapshot)
+        self.set_params(s["params"])
+        self._f = s["filter"]
+        self.rng.bit_generator.state = s["rng"]
+        self.tf, self._tf_edges, self._odom_child = s["tf"], s["tf_edges"], s["odom_child"]
+        self._last_odometry = s["last_odometry"]
+
+    def measurement_field(self) -> np.ndarray | None:
+        return None  # no 2D field: the NDT voxels are drawn as ellipsoids
+
+    def state(self) -> EstimatorState:
+        f, c = self._f, self._f.counters
+        cov = f.covariance
+        nan = float("nan")
+        diagnostics = dict(c)
+        stamps = list(f.cloud_stamps)
+        span = stamps[-1] - stamps[0] if len(stamps) > 1 else 0.0
+        diagnostics.update(
+            particles=0 if f.particles is None else len(f.particles),
+            covariance_trace_xy=nan if cov is None else float(cov[0, 0] + cov[1, 1]),
+            covariance_yaw=nan if cov is None else float(cov[2, 2]),
+            input_rate_hz=(len(stamps) - 1) / span if span > 0.0 else nan,
+            seconds_since_last_input=f.clock - stamps[-1] if stamps else nan,
+            seconds_since_last_update=f.clock - c["last_update_stamp"],
+            w_slow=f.recovery.w_slow,
+            w_fast=f.recovery.w_fast,
+            ndt_voxels=len(self.ndt_map),
+            tf_rejected=self.tf.rejected,
+        )
+        message = f.message
+        if c["updates"] == 0:
+            built = f"ndt3d: NDT map built ({len(self.ndt_map)} voxels)"
+            message = f"{built}; {message}" if message else built
+        drawables: dict[str, Any] = {}
+        if f.cloud is not None:
+            drawables["cloud"] = {k: v.copy() for k, v in f.cloud.items()}
+        if f.position is not None:
+            drawables["ellipsoids"] = ellipsoids_near(self.ndt_map, f.position)
+
+        def copied(a):
+            return None if a is None else a.copy()
+
+        return EstimatorState(
+            stamp=f.stamp,
+            initialized=f.particles is not None,
+            pose=copied(f.pose),
+            covariance=copied(cov),
+            position=copied(f.position),
+            orientation=copied(f.orientation),
+            pose_covariance=copied(f.pose_covariance),
+            map_to_odom=copied(f.map_to_odom),
+            particles=copied(f.particles),
+            weights=copied(f.weights),
+            scan_points=None,
+            level=f.level,
+            message=message,
+            diagnostics=diagnostics,
+            drawables=drawables,
+        )
+
+    # -- internals ----------------------------------------------------------------------------------------
+
+    def _ndt_map(self, params: Ndt3dParams) -> NdtVoxelMap:
+        """The NDT map for these parameters; the last two built are kept (a seek restores older parameters)."""
+        key = tuple(getattr(params, n) for n in MAP_FIELDS)
+        if key not in self._maps:
+            if len(self._maps) >= 2:
+                self._maps.pop(next(iter(self._maps)))
+            self._maps[key] = NdtVoxelMap.build(self.map_points, *key)
+        return self._maps[key]
+
+    def _make_sensor(self, p: Ndt3dParams) -> NdtSensorModel:
+        return NdtSensorModel(self.ndt_map, self.ground, p.ndt_outlier_ratio, p.likelihood_temperature, p.base_height)
+
+    def _tick(self, stamp: float) -> None:
+        f = self._f
+        f.clock = float(stamp) if not np.isfinite(f.clock) else max(f.clock, float(stamp))
+
+    def _initial_covariance(self) -> np.ndarray:
+        p = self.params
+        return np.diag([p.initial_std_x**2, p.initial_std_y**2, p.initial_std_yaw**2])
+
+    def _seed(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray, why: str) -> None:
+        pose = np.asarray(pose, dtype=float).reshape(3)
+        if not np.all(np.isfinite(pose)):
+            raise UserError(f"ndt3d {why}: pose {pose.tolist()}; expected finite x, y (m) and yaw (rad)")
+        particles = gaussian_particles(pose, planar_covariance(covariance), self.params.max_particles, self.rng)
+        f = self._f
+        f.particles = particles
+        f.weights = np.full(len(particles), 1.0 / len(particles))
+        f.recovery.reset()
+        f.resample_every = EveryN()
+        f.force_update = True
+        f.stamp = stamp
+        f.pf_odom_pose = None
+        if stamp is not None:  # the forced first update then integrates the motion since the pose's stamp
+            try:
+                f.pf_odom_pose = self.tf.lookup_pose2d(
+                    self.params.odom_frame_id, self._base_frame()[0], stamp, self.params.transform_tolerance
+                )
+            except TransformError:
+                f.pf_odom_pose = None
+        self._estimate(None, self._sensor.z_roll_pitch(particles), f.pf_odom_pose)
+        f.level, f.message = "OK", f"{why}: {len(particles)} particles, waiting for a cloud"
+
+    def _estimate(self, bins: np.ndarray | None, zrp: np.ndarray, odom_pose: np.ndarray | None) -> None:
+        """Pose (heaviest cluster), its full pose on the ground, covariances and map -> odom."""
+        f = self._f
+        clusters = cluster_particles(f.particles, f.weights, bins)
+        f.pose, f.covariance = clusters.means[0], clusters.covariances[0]
+        z, roll, pitch = self._sensor.z_roll_pitch(f.pose[None])[0]
+        f.position = np.array([f.pose[0], f.pose[1], z])
+        f.roll_pitch = (float(roll), float(pitch))
+        f.orientation = quaternion_from_rpy(roll, pitch, f.pose[2])
+        mean6 = np.array([f.pose[0], f.pose[1], z, roll, pitch, f.pose[2]])
+        best = clusters.labels == 0
+        f.pose_covariance = full_covariance(f.particles[best], f.weights[best], zrp[best], mean6, f.covariance)
+        f.map_to_odom = None if odom_pose is None else compose(f.pose, inverse(odom_pose))
+
+    def _resample(self) -> np.ndarray:
+        f, p = self._f, self.params
+        fraction = f.recovery.random_fraction()
+        f.particles, injected, bins = kld_resample(
+            f.particles,
+            f.weights,
+            self.rng,
+            min_particles=p.min_particles,
+            max_particles=p.max_particles,
+            pf_err=p.pf_err,
+            pf_z=p.pf_z,
+            random_fraction=fraction,
+            random_poses=self._sampler,
+        )
+        if fraction > 0.0:
+            f.recovery.reset()
+        f.counters["random_injected"] += injected
+        f.weights = np.full(len(f.particles), 1.0 / len(f.particles))
+        return bins
+
+    def _reset_counters(self) -> None:
+        nan = float("nan")
+        self._f.counters = dict(
+            clouds_received=0,
+            updates=0,
+            gated_clouds=0,
+            tf_failures=0,
+            empty_clouds=0,
+            random_injected=0,
+            n_eff=nan,
+            update_ms=nan,
+            points_used=0,
+            points_received=0,
+            points_cropped=0,
+            deskewed=0.0,
+            mean_point_score=nan,
+            last_update_stamp=nan,
+        )
+
+    def _base_frame(self) -> tuple[str, str]:
+        """The base frame to use, and a warning when it is not the configured one."""
+        wanted = self.params.base_frame_id
+        frames = set(self.tf.frames)
+        if wanted in frames or self._odom_child is None or self._odom_child not in frames:
+            return wanted, ""
+        return self._odom_child, (
+            f"base_frame_id {wanted!r} is not in TF; using the odometry's child frame {self._odom_child!r}"
+        )

@@ -1,0 +1,91 @@
+"""One cloud made ready for the NDT score: into the base frame, cropped, downsampled, drawn, deskewed.
+
+Order of the steps, cheapest first: the range crop (distance from the sensor) and the height crop (z in the base
+frame) on every point; then the voxel downsample (`scan_leaf_size`: evens the density, a lidar's near field holds
+most points) and a draw of `scan_points` with the filter's RNG; only the kept points are deskewed. Deskewing after
+the draw moves the same points as before it (each point moves by its own time); only which point stands for its
+voxel can differ from a deskew-first pipeline, by the few cm the sweep moves a point.
+
+Deskewing (prism_loc.cloud.deskew) re-expresses each point, taken at stamp + time, in the base frame at the stamp:
+the points are first put into the base frame with the (rigid) mount, then moved with the base's motion in the odom
+frame. That motion is constant-velocity: odom -> base from TF at stamp - SWEEP_WINDOW and at the stamp, continued
+linearly (PoseTrack extrapolates its end segments), or, when TF has no such history, the last odometry's twist.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from prism_loc.cloud import ConstantTwist, PoseInterpolator, PoseTrack, deskew, preprocess, range_mask
+from prism_loc.geometry import quaternion_to_matrix
+from prism_loc.messages import Odometry, PointCloud
+from prism_loc.tf_buffer import TfBuffer, TransformError
+
+SWEEP_WINDOW = 0.1  # s; the odometry interval the base velocity is taken over (one sweep of a 10 Hz lidar)
+
+
+@dataclass
+class PreparedCloud:
+    points: np.ndarray  # (K, 3) float64 m, base frame at the cloud's stamp
+    received: int  # points in the message
+    cropped: int  # left after the range and height crops
+    deskewed: bool  # per-point times were used to move the points
+    deskew_note: str  # why not, when the cloud had times but was not deskewed
+
+
+def sweep_motion(
+    tf: TfBuffer,
+    odom_frame: str,
+    base_frame: str,
+    stamp: float,
+    tolerance: float,
+    odometry: Odometry | None,
+) -> PoseInterpolator | None:
+    """The base frame's motion around `stamp` (see the module docstring); None when nothing tells it."""
+    stamps = np.array([stamp - SWEEP_WINDOW, stamp])
+    try:
+        position, rotation = tf.lookup(odom_frame, base_frame, stamps, tolerance)
+        return PoseTrack(stamps, position, rotation)
+    except TransformError:
+        pass
+    if odometry is not None and abs(odometry.stamp - stamp) <= max(tolerance, SWEEP_WINDOW):
+        return ConstantTwist(np.asarray(odometry.linear_velocity), np.asarray(odometry.angular_velocity))
+    return None
+
+
+def prepare_cloud(
+    cloud: PointCloud,
+    mount: tuple[np.ndarray, np.ndarray],
+    *,
+    min_range: float,
+    max_range: float,
+    min_height: float,
+    max_height: float,
+    leaf_size: float,
+    max_points: int,
+    rng: np.random.Generator,
+    motion: PoseInterpolator | None,
+) -> PreparedCloud:
+    """The cloud's points in the base frame, ready to score. mount: (translation (3,), quaternion (4,)) of the
+    sensor in the base frame at the stamp; motion: the base's motion for deskewing, or None."""
+    xyz = np.asarray(cloud.xyz, dtype=np.float64).reshape(-1, 3)
+    rotation = quaternion_to_matrix(np.asarray(mount[1], dtype=float))
+    base = xyz @ rotation.T + np.asarray(mount[0], dtype=float)
+    keep = range_mask(xyz, min_range, max_range) & (base[:, 2] >= min_height) & (base[:, 2] < max_height)
+    idx = np.flatnonzero(keep)
+    cropped = len(idx)
+    if cropped:
+        idx = idx[preprocess(base[idx], leaf_size=leaf_size, max_points=max_points, rng=rng)]
+    points = base[idx]
+    note = ""
+    deskewed = False
+    if cloud.time is not None and len(points):
+        times = np.asarray(cloud.time, dtype=float)[idx]
+        if motion is None:
+            note = "no odometry over the sweep to deskew with"
+        elif np.any(times != 0.0):
+            points = deskew(points, times, motion, float(cloud.stamp))
+            deskewed = True
+    return PreparedCloud(points, len(xyz), cropped, deskewed, note)
