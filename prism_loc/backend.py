@@ -44,7 +44,9 @@ class EstimatorState:
     diagnostics: dict[str, float] = field(default_factory=dict)
     # What else the backend can show, as plain arrays by kind (the studio has one layer per kind):
     # "cloud": {"points" (M, 3) map frame, "values" (M,) in [0, 1]} the last scan at the estimate, scored;
-    # "ellipsoids": {"means" (V, 3), "covariances" (V, 3, 3), "values" (V,)} e.g. NDT voxels near the robot.
+    # "ellipsoids": {"means" (V, 3), "covariances" (V, 3, 3), "values" (V,)} e.g. NDT voxels near the robot;
+    # "ground": {"origin" (2,) m, "cell" m, "heights" (H, W) m, row 0 at the origin, NaN unknown} the surface a
+    # 3D backend puts its robot on (clicks to seed the pose land on it).
     drawables: dict[str, Any] = field(default_factory=dict)
 
 

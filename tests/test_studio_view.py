@@ -62,3 +62,20 @@ def test_the_legend_names_every_layer_colour():
     for name in ("estimate path", "odometry", "reference", "2-sigma position", "scan at the estimate", "particles"):
         assert name in text
     assert "rgb(0,175,230)" in text  # the scan's own colour constant, not a copy
+
+
+def test_a_click_lands_on_the_ground_field_of_a_3d_map():
+    from app.studio.drawing3d import ray_surface_point
+
+    # a ramp z = 0.2 x (m) on a 0.1 m grid from (0, 0): a raised yard, not z = 0
+    x = (np.arange(200) + 0.5) * 0.1
+    ground = {"origin": np.zeros(2), "cell": 0.1, "heights": np.tile(0.2 * x, (100, 1))}
+    origin = np.array([5.0, -6.0, 12.0])
+    direction = np.array([5.0, 11.0, -12.0])  # towards (10, 5, 0) on z = 0
+    point = ray_surface_point(origin, direction / np.linalg.norm(direction), ground)
+    on_plane = ray_surface_point(origin, direction, None)
+    np.testing.assert_allclose(on_plane, [10.0, 5.0, 0.0])
+    # the ray meets z = 0.2 x where 12 - 12 t = 0.2 (5 + 5 t): t = 11 / 13
+    t = 11.0 / 13.0
+    np.testing.assert_allclose(point, [5 + 5 * t, -6 + 11 * t, 12 - 12 * t], atol=0.03)  # within a cell's step
+    assert ray_surface_point(origin, np.array([0.0, 0.0, 1.0]), ground) is None  # pointing up

@@ -123,3 +123,35 @@ def content_key(*arrays: Any) -> tuple:
         shapes.append((a.shape, a.dtype.str))
         digest.update(memoryview(a).cast("B"))
     return tuple(shapes), digest.digest()
+
+
+GROUND_ITERATIONS = 8  # fixed-point steps; a 20 % slope seen from 60 deg elevation converges to < 1 mm
+
+
+def ground_height(ground: dict, xy: np.ndarray) -> np.ndarray:
+    """Heights (P,) of a ground field drawable (`origin` (2,) m, `cell` m, `heights` (H, W), row 0 at the origin,
+    NaN where unknown -> 0) at points xy (P, 2); outside the field the nearest edge cell's height."""
+    heights = np.asarray(ground["heights"], dtype=np.float64)
+    origin, cell = np.asarray(ground["origin"], dtype=np.float64), float(ground["cell"])
+    ij = np.floor((np.atleast_2d(xy) - origin) / cell).astype(np.int64)
+    cols = np.clip(ij[:, 0], 0, heights.shape[1] - 1)
+    rows = np.clip(ij[:, 1], 0, heights.shape[0] - 1)
+    return np.nan_to_num(heights[rows, cols], nan=0.0)
+
+
+def ray_surface_point(origin: np.ndarray, direction: np.ndarray, ground: dict | None) -> np.ndarray | None:
+    """(3,) point where a click's ray meets the ground: z = 0 without a ground field, else the field's surface
+    (the 3D map's ground under the click, so a seed on a raised yard lands on the yard). None if it points up."""
+    o, d = np.asarray(origin, dtype=float), np.asarray(direction, dtype=float)
+    if d[2] > -1e-9:
+        return None
+    height = 0.0
+    for _ in range(GROUND_ITERATIONS if ground is not None else 1):
+        t = (height - o[2]) / d[2]
+        if t <= 0:
+            return None
+        point = o + t * d
+        if ground is None:
+            break
+        height = float(ground_height(ground, point[:2])[0])
+    return np.array([point[0], point[1], height])

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from app.studio import drawing
+from app.studio import drawing, drawing3d
 from app.studio.client_values import value_of
 from app.studio.diagnostics_panel import relocalization_rows
 from app.studio.panel import Panel
@@ -99,6 +99,7 @@ class InitialPosePanel(Panel):
         self._marker = None
         self._plane_grid = None
         self._drag_start: np.ndarray | None = None
+        self._ground: dict | None = None  # the backend's ground field drawable (3D maps): clicks land on it
 
     def _on_arm(self, _event) -> None:
         with self._lock:
@@ -124,7 +125,8 @@ class InitialPosePanel(Panel):
 
     def handle_ray(self, origin: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
         """One click's ray; after the second, posts the pose and returns it (for tests: no browser needed)."""
-        point = drawing.ray_ground_point(origin, direction)
+        surface = drawing3d.ray_surface_point(origin, direction, self._ground)
+        point = None if surface is None else surface[:2]
         if point is None:
             self.status.content = "that click missed the ground: click on the map"
             return None
@@ -133,7 +135,7 @@ class InitialPosePanel(Panel):
                 return None
             pose = self._tool.feed(point)
             if pose is None:
-                self._mark(point)
+                self._mark(surface)
                 self.status.content = f"position ({point[0]:.2f}, {point[1]:.2f}) m: now click where it **faces**"
                 return None
             self._disarm("")
@@ -184,6 +186,7 @@ class InitialPosePanel(Panel):
         plane.on_drag("left", modifier="shift")(self.callback(self._on_drag))
 
     def update(self, frame) -> None:
+        self._ground = (frame.state.drawables or {}).get("ground")
         self._ensure_drag_plane(frame.grid)
         # A log without /initialpose leaves the filter waiting: say what to do, where the button is.
         waiting = frame.grid is not None and not frame.state.initialized and frame.state.relocalization is None
@@ -192,7 +195,10 @@ class InitialPosePanel(Panel):
 
     def _mark(self, point: np.ndarray) -> None:
         self._marker = self.studio.server.scene.add_icosphere(
-            "/seeds/pending", radius=0.15, color=(150, 40, 220), position=(float(point[0]), float(point[1]), 0.05)
+            "/seeds/pending",
+            radius=0.15,
+            color=(150, 40, 220),
+            position=(float(point[0]), float(point[1]), float(point[2] if len(point) > 2 else 0.0) + 0.05),
         )
 
     def _unmark(self) -> None:
