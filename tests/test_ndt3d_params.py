@@ -86,3 +86,12 @@ def test_registry_and_map_kinds():
     assert get_backend("ndt3d") is Ndt3dLocalizer and BACKENDS["ndt3d"].Params is Ndt3dParams
     assert Ndt3dLocalizer.map_kind == "point_cloud" and Laser2dLocalizer.map_kind == "occupancy_grid"
     assert Ndt3dLocalizer.name == "ndt3d"
+
+
+def test_ndt3d_imports_nothing_from_laser2d():
+    import subprocess
+    import sys
+
+    code = "import sys, prism_loc.ndt3d; print(sorted(m for m in sys.modules if m.startswith('prism_loc.laser2d')))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]"
