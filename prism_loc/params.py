@@ -204,6 +204,7 @@ def from_mapping(
     values: dict[str, Any] = {}
     given_as: dict[str, str] = {}
     unknown = []
+    problems: list[str] = []  # every problem of the file, not only the first: the user fixes them in one go
     for key, value in _flatten(mapping).items():
         info = table.get(key)
         if info is None:
@@ -211,14 +212,22 @@ def from_mapping(
                 unknown.append(key)
             continue
         if info.name in given_as:  # both alpha1 and its descriptive name: which one was meant?
-            raise UserError(f"{where}{given_as[info.name]} and {key} both set {info.name}; give one of them")
+            problems.append(f"{given_as[info.name]} and {key} both set {info.name}; give one of them")
+            continue
         given_as[info.name] = key
-        values[info.name] = coerce_value(info, value, source, key)
+        try:
+            values[info.name] = coerce_value(info, value, "", key)
+        except UserError as exc:
+            problems.append(str(exc))
     if unknown:
         unknown.sort()
         names = ", ".join(_key_text(key) + _hint(key, table) for key in unknown[:MAX_NAMED_KEYS])
         more = f" and {len(unknown) - MAX_NAMED_KEYS} more" if len(unknown) > MAX_NAMED_KEYS else ""
-        raise UserError(f"{where}unknown parameter(s) {names}{more} for {params_type.__name__}")
+        problems.append(f"unknown parameter(s) {names}{more} for {params_type.__name__}")
+    if len(problems) == 1:
+        raise UserError(f"{where}{problems[0]}")
+    if problems:
+        raise UserError(f"{where}{len(problems)} problems: " + "; ".join(problems))
     return params_type(**values)
 
 

@@ -8,6 +8,7 @@ import pytest
 
 from prism_loc import params as P
 from prism_loc.errors import UserError
+from prism_loc.laser2d.params import load_laser2d_params
 
 PLUGIN_ALIASES = {"nav2_amcl::OmniMotionModel": "omni"}
 
@@ -246,3 +247,16 @@ def test_laser2d_departs_from_nav2_defaults_only_where_documented():
     departures = {i.name: (i.default, i.nav2_default) for i in P.spec(Laser2dParams) if i.differs_from_nav2}
     assert departures == {"laser_model_type": ("likelihood_field_prob", "likelihood_field")}
     assert P.nav2_defaults(Laser2dParams).laser_model_type == "likelihood_field"
+
+
+def test_a_file_with_several_problems_names_every_one(tmp_path):
+    path = tmp_path / "nav2.yaml"
+    path.write_text(
+        "amcl:\n  ros__parameters:\n    alpha9: 1.0\n    sigma_hitt: 0.2\n    max_particles: -5\n    z_hit: 7\n"
+    )
+    with pytest.raises(UserError) as refused:
+        load_laser2d_params(path)
+    assert str(refused.value) == (
+        f"{path}: 3 problems: max_particles: -5 is outside [1, 1000000]; z_hit: 7 is outside [0.0, 1.0]; "
+        "unknown parameter(s) alpha9 (did you mean alpha5?), sigma_hitt (did you mean sigma_hit?) for Laser2dParams"
+    )
