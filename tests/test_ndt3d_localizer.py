@@ -128,6 +128,9 @@ def test_before_the_first_update_the_message_says_the_map_is_built(world_map):
     st = loc.state()
     assert st.message.startswith(f"ndt3d: NDT map built ({len(loc.ndt_map)} voxels)") and len(loc.ndt_map) > 500
     assert WAITING_MESSAGE in st.message and not st.initialized
+    g = st.drawables["ground"]  # there before any pose, for click-to-seed: the ramp's top at x = 9 m is 0.3 m
+    col, row = ((np.array([9.0, 8.0]) - g["origin"]) // g["cell"]).astype(int)
+    assert g["heights"][row, col] == pytest.approx(0.1 * (g["origin"][0] + (col + 0.5) * g["cell"] - 6.0), abs=0.02)
     assert loc.add_point_cloud(lidar_sweep(0.1, np.random.default_rng(0)).cloud) is None  # no pose yet
 
 

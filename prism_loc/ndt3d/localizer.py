@@ -297,7 +297,11 @@ class Ndt3dLocalizer:
         if c["updates"] == 0:
             built = f"ndt3d: NDT map built ({len(self.ndt_map)} voxels)"
             message = f"{built}; {message}" if message else built
-        drawables: dict[str, Any] = {}
+        # the surface particles stand on (the studio's click-to-seed lands on it); holes hold their filled heights
+        g = self.ground
+        drawables: dict[str, Any] = {
+            "ground": {"origin": g.origin.copy(), "cell": g.cell_size, "heights": g.height.copy()}
+        }
         if f.cloud is not None:
             drawables["cloud"] = {k: v.copy() for k, v in f.cloud.items()}
         if f.position is not None:
