@@ -187,6 +187,13 @@ class InitialPosePanel(Panel):
 
     def update(self, frame) -> None:
         self._ground = (frame.state.drawables or {}).get("ground")
+        # "seeded at ..." only while that seed stands: gone after a reopen, a re-run without it, a global search
+        superseded = self.last_pose is not None and (
+            frame.state.relocalization is not None or not any(np.allclose(seed, self.last_pose) for seed in frame.seeds)
+        )
+        if superseded:
+            self.last_pose = None
+            self.status.content = ""
         self._ensure_drag_plane(frame.grid)
         # A log without /initialpose leaves the filter waiting: say what to do, where the button is.
         waiting = frame.grid is not None and not frame.state.initialized and frame.state.relocalization is None

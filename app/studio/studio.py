@@ -19,7 +19,7 @@ import numpy as np
 from app.studio import params_io
 from app.studio.capture import capture_frame
 from app.studio.data_roots import DataRoots
-from app.studio.frame import Frame, as_path, history_from_arrays
+from app.studio.frame import Frame
 from app.studio.panel import quietly, user_callback
 from app.studio.registry import LAYERS, PANELS
 from app.studio.render import FrameRenderer
@@ -127,6 +127,7 @@ class Studio:
             for panel in self.panels:
                 getattr(panel, "on_open", lambda _p: None)(session.params)
             self._frame_camera(session.grid)
+            self.notify("Opened", f"{Path(session.log_path).name} · {session.backend} · {session.duration:.1f} s")
             return session
 
         return self.controller.post(action)
@@ -138,10 +139,15 @@ class Studio:
         )
 
     def post_initial_pose(self, pose: np.ndarray, covariance: np.ndarray):
-        return self.controller.post(lambda s: s and s.post_initial_pose(pose, covariance))
+        future = self.controller.post(lambda s: s and s.post_initial_pose(pose, covariance))
+        where = f"({pose[0]:.2f}, {pose[1]:.2f}) m, {np.degrees(pose[2]):.0f}°"
+        self.notify("Initial pose", f"{where}: the filter starts again from it")
+        return future
 
     def start_global_localization(self):
-        return self.controller.post(lambda s: s and s.start_global_localization())
+        future = self.controller.post(lambda s: s and s.start_global_localization())
+        self.notify("Global localization", "searching the whole map; the candidates appear on it")
+        return future
 
     def set_param(self, name: str, value: Any):
         """One control changed: validated now, applied from the estimator's next update."""
@@ -171,6 +177,7 @@ class Studio:
         def action(session: Any) -> None:
             session.events[:] = [e for e in session.events if e.kind != "params"]
             session.restart(seed=int(seed), params=params)
+            self.notify("Re-running", f"from the start with these parameters, seed {int(seed)}")
 
         self._refresh_tuning_status()
         return self.controller.post(lambda s: s and action(s))
@@ -178,7 +185,12 @@ class Studio:
     def rerun_from_here(self):
         with self.lock:
             params = self.params
-        return self.controller.post(lambda s: s and s.rerun_from_here(params))
+
+        def action(session: Any) -> None:
+            session.rerun_from_here(params)
+            self.notify("Re-running", f"from {session.time - session.start:.1f} s with these parameters")
+
+        return self.controller.post(lambda s: s and action(s))
 
     def load_params_bytes(self, name: str, content: bytes):
         """An uploaded parameter file (ours or nav2's), at most `params_io.MAX_UPLOAD_BYTES`."""

@@ -20,7 +20,7 @@ MAX_SLIDER_POSITIONS = 20000
 
 def hint_for(info: ParamInfo) -> str:
     """The hover text of a control: doc, unit, range and the nav2 name users know it by."""
-    parts = [info.doc.rstrip(".") + "."]
+    parts = [f"{info.name}: {info.doc.rstrip('.')}."]  # the full identifier, as YAML files and the CLI spell it
     if info.unit:
         parts.append(f"Unit: {info.unit}.")
     if info.low is not None:
@@ -33,7 +33,10 @@ def hint_for(info: ParamInfo) -> str:
 
 
 def control_label(info: ParamInfo) -> str:
-    return f"{info.name} [{info.unit}]" if info.unit else info.name
+    """A label that wraps between words, never inside an identifier: `laser_likelihood_max_dist` [m] becomes
+    "laser likelihood max dist [m]" (the exact name leads the hint)."""
+    words = info.name.replace("_", " ").replace(".", " ")
+    return f"{words} [{info.unit}]" if info.unit else words
 
 
 def add_control(gui: Any, info: ParamInfo, value: Any) -> Any:
@@ -117,7 +120,7 @@ class TuningPanel(Panel):
         self._built_for: type | None = None
         rerun_start.on_click(self.callback(lambda _e: studio.rerun_from_start(int(value_of(self.seed)))))
         rerun_here.on_click(self.callback(lambda _e: studio.rerun_from_here()))
-        reset.on_click(self.callback(lambda _e: studio.set_all_params(studio.params_type())))
+        reset.on_click(self.callback(self._on_reset))
         upload.on_upload(self.callback(lambda e: studio.load_params_bytes(e.target.value.name, e.target.value.content)))
         download.on_click(self.callback(lambda e: self._on_download(e, nav2=False)))
         download_nav2.on_click(self.callback(lambda e: self._on_download(e, nav2=True)))
@@ -152,10 +155,16 @@ class TuningPanel(Panel):
     def _on_change(self, info: ParamInfo, handle: Any) -> None:
         self.studio.set_param(info.name, handle.value)
 
+    def _on_reset(self, _event: Any) -> None:
+        self.studio.set_all_params(self.studio.params_type())
+        self.studio.notify("Parameters reset", "every parameter at its default, from the next update")
+
     def _on_download(self, event: Any, nav2: bool) -> None:
         content = self.studio.params_yaml_bytes(nav2=nav2)
+        name = "amcl_params.yaml" if nav2 else "params.yaml"
         if event.client is not None:
-            event.client.send_file_download("amcl_params.yaml" if nav2 else "params.yaml", content)
+            event.client.send_file_download(name, content)
+            event.client.add_notification("Saved", f"{name} ({len(content)} bytes) downloaded", auto_close_seconds=6.0)
 
     def update(self, frame) -> None:
         self.status.content = self.studio.tuning_status
