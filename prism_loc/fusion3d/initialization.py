@@ -46,6 +46,8 @@ class InitialState:
     gyro_bias: np.ndarray  # (3,) rad/s, IMU frame
     yaw_source: str  # "initial_pose", "caller: <name>" or "gnss_track"
     position_source: str  # "initial_pose" or "gnss"
+    yaw_std: float | None = None  # rad, from the track's chord and its fixes' noise; None: the source gives none
+    position_covariance: np.ndarray | None = None  # (3, 3) m^2 of the fix the position came from; None: given pose
 
 
 def still_statistics(
@@ -89,8 +91,10 @@ class Initializer:
         self._given: tuple[np.ndarray, float] | None = None  # (position, yaw)
         self._caller_yaw: tuple[float, str] | None = None
         self._fixes: list[tuple[float, np.ndarray, float]] = []  # (stamp, antenna ENU, gyro yaw then) along a chord
+        self._fix_covariances: list[np.ndarray] = []  # (3, 3) m^2 of each fix of the chord
         self._track_yaw: float | None = None
         self._track_gyro_yaw = 0.0  # the gyro-carried yaw when _track_yaw was taken
+        self._track_yaw_std = 0.0  # rad
         self._velocity = np.zeros(3)
 
     # -- inputs ---------------------------------------------------------------------------------------------
@@ -117,19 +121,19 @@ class Initializer:
             roll, pitch = roll_pitch_from_gravity(quaternion_rotate(self.q_bi, mean_accel))
             self._q_base = quaternion_from_rpy(roll, pitch, 0.0)
 
-    def add_fix(self, fix: GnssPosition) -> None:
-        """A fix already converted and accepted (gnss.convert_fix)."""
+    def add_fix(self, fix: GnssPosition, antenna_lever_arm: np.ndarray | None = None) -> None:
+        """A fix already converted and accepted (gnss.convert_fix); the lever arm (base_link) when TF gives it."""
+        if antenna_lever_arm is not None:
+            self.lever_arm = np.asarray(antenna_lever_arm, dtype=float)
         yaw_now = self._gyro_yaw()
-        if self._fixes:
-            prev_stamp, prev_pos, _ = self._fixes[-1]
-            if fix.stamp > prev_stamp:
-                self._velocity = (fix.position - prev_pos) / (fix.stamp - prev_stamp)
         if self._fixes and yaw_now is not None:
             start_yaw = self._fixes[0][2]
             # A chord begun before the attitude was known, or along which the body turned, says nothing of now.
             if start_yaw is None or abs(wrap_angle(yaw_now - start_yaw)) > self.yaw_track_max_turn:
-                self._fixes = []
+                self._fixes, self._fix_covariances = [], []
         self._fixes.append((float(fix.stamp), np.asarray(fix.position, dtype=float), yaw_now))
+        self._fix_covariances.append(np.asarray(fix.covariance, dtype=float))
+        self._velocity = self._track_velocity()
         start_stamp, start, start_yaw = self._fixes[0]
         chord = fix.position - start
         if (
@@ -140,9 +144,13 @@ class Initializer:
             heading = float(np.arctan2(chord[1], chord[0]))
             self._track_yaw = float(wrap_angle(heading + 0.5 * wrap_angle(yaw_now - start_yaw)))
             self._track_gyro_yaw = yaw_now
+            # The chord's direction error: the two ends' noise across it over its length (small-angle, first order).
+            across = np.array([-np.sin(heading), np.cos(heading), 0.0])
+            var = sum(float(across @ c @ across) for c in (self._fix_covariances[0], self._fix_covariances[-1]))
+            self._track_yaw_std = float(np.arctan2(np.sqrt(var), np.hypot(chord[0], chord[1])))
 
     def set_initial_pose(self, position: np.ndarray, orientation: np.ndarray) -> None:
-        """A given base_link pose in the world: its position and yaw are used, roll and pitch still come from gravity."""
+        """A given base_link pose in the world: its position and yaw are used; roll and pitch come from gravity."""
         yaw = float(rpy_from_quaternion(orientation)[2])
         self._given = (np.asarray(position, dtype=float), yaw)
 
@@ -181,10 +189,12 @@ class Initializer:
         # Turn the gyro-carried attitude about the world's z so that its yaw is the chosen one.
         q = quaternion_multiply(quaternion_from_rpy(0.0, 0.0, yaw - self._gyro_yaw()), self._q_base)
         q = q / np.linalg.norm(q)
+        position_covariance = None
         if self._given is not None:
             position, position_source = self._given[0].copy(), "initial_pose"
         else:
             position, position_source = self._fixes[-1][1] - quaternion_rotate(q, self.lever_arm), "gnss"
+            position_covariance = self._fix_covariances[-1].copy()
         velocity = self._velocity.copy() if yaw_source == "gnss_track" else np.zeros(3)
         return InitialState(
             stamp=float(self._imu_stamp),
@@ -194,7 +204,19 @@ class Initializer:
             gyro_bias=self.gyro_bias.copy(),
             yaw_source=yaw_source,
             position_source=position_source,
+            yaw_std=self._track_yaw_std if yaw_source == "gnss_track" else None,
+            position_covariance=position_covariance,
         )
+
+    def _track_velocity(self) -> np.ndarray:
+        """(3,) m/s at the latest fix: the slope of a quadratic least-squares fit over the chord's last 2 s of fixes
+        (exact for constant acceleration; two noisy fixes 0.1 s apart would give ~0.4 m/s of error at 3 cm)."""
+        recent = [f for f in self._fixes if f[0] >= self._fixes[-1][0] - 2.0]
+        if len(recent) < 3:
+            return np.zeros(3)
+        t = np.array([f[0] for f in recent]) - recent[-1][0]
+        coeffs = np.polyfit(t, np.array([f[1] for f in recent]), 2)  # (3, 3): t^2, t, 1 rows per axis
+        return coeffs[1]
 
     def _gyro_yaw(self) -> float | None:
         return None if self._q_base is None else float(rpy_from_quaternion(self._q_base)[2])

@@ -1,9 +1,9 @@
-"""The fusion3d tuning surface: IMU noise, GNSS handling, gating, initialisation, mounts and frames, one declaration each.
+"""The fusion3d tuning surface: IMU noise, GNSS, gating, initialisation, mounts and frames, one declaration each.
 
 IMU noise follows the continuous-time convention of Kalibr's imu.yaml (`accelerometer_noise_density`,
-`gyroscope_noise_density`, `accelerometer_random_walk`, `gyroscope_random_walk`, named in each doc): a
-datasheet / Allan-variance number pastes in unchanged. (Not `nav2=` aliases: nav2 has no such node.) The filter integrates them over each IMU interval (Solà 2017
-eq. 271, see eskf.process_noise).
+`gyroscope_noise_density`, `accelerometer_random_walk`, `gyroscope_random_walk`, named in each doc): a datasheet /
+Allan-variance number pastes in unchanged (not as `nav2=` aliases: nav2 has no such node). The filter integrates
+them over each IMU interval (Solà 2017 eq. 271, see eskf.process_noise).
 """
 
 from __future__ import annotations
