@@ -1,6 +1,10 @@
-"""`evaluate`: replay a log through a backend as fast as it runs and write trajectory.tum, metrics.json and
-params.yaml (and reference.tum with a reference topic); `--params OUT/params.yaml` with the same seed reproduces
-trajectory.tum byte for byte.
+"""`evaluate`: replay a log through a backend as fast as it runs and write trajectory.tum, metrics.json,
+params.yaml and localization.mcap (and reference.tum with a reference topic); `--params OUT/params.yaml` with the
+same seed reproduces trajectory.tum byte for byte.
+
+localization.mcap holds what a localization node would have published (/amcl_pose, /tf, /particle_cloud,
+/diagnostics at 1 Hz, /relocalization/candidates, /odometry/filtered for a backend with a twist;
+`prism_loc.evaluation.results_mcap`), for Foxglove or `ros2 bag play` beside the log.
 
 trajectory.tum has the robot's pose at every scan stamp from the first filter update on, as the TF tree gives
 it: map -> odom of the latest update at or before the scan (+) odom -> base_link at the scan's stamp
@@ -32,14 +36,16 @@ from prism_loc import params as P
 from prism_loc.evaluation.metrics import compute_metrics
 from prism_loc.evaluation.reference import ReferencePath
 from prism_loc.evaluation.relocalization import relocalization_metrics
+from prism_loc.evaluation.results_mcap import ResultsRecorder, write_results_mcap
 from prism_loc.evaluation.topics import ROLES
 from prism_loc.evaluation.tum import write_tum
 from prism_loc.io.output_folder import output_folder
 from prism_loc.laser2d.localizer import WAITING_MESSAGE
 from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS
 from prism_loc.open_session import open_session
+from prism_loc.session import PROGRESS_EVERY
 
-HELP = "replay a log through a backend and write trajectory.tum, metrics.json and params.yaml"
+HELP = "replay a log through a backend and write trajectory.tum, metrics.json, params.yaml and localization.mcap"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -90,7 +96,18 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         def advance(progress: float) -> None:
             bar.update(int(progress * 1000) - bar.n)
 
+        # Session.run_to_end's loop, with the recorder reading the state after updates and sensor messages
+        # (localization.mcap's particles, candidates and 1 Hz diagnostics); run_to_end then finds nothing left
+        # and sets the clock to the log's end.
+        recorder = ResultsRecorder(session)
+        processed = 0
+        while (result := session.step()) is not None:
+            recorder.after_step(result)
+            processed += 1
+            if processed % PROGRESS_EVERY == 0:
+                advance(session.progress)
         session.run_to_end(progress_callback=advance)
+        recorder.finish()
     updates = session.update_arrays()
     trajectory = session.scan_trajectory()
     write_tum(
@@ -152,6 +169,12 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "sensor_messages_without_update": session.counts["sensor messages without update"],
         "unsupported_topics": dict(session.reader.unsupported_topics),
         "messages_per_topic": {k: v for k, v in session.counts.items() if k.startswith("/")},
+    }
+    # what localization.mcap holds: messages per topic, and every how many updates /particle_cloud has one (1: all;
+    # more only past the recorder's memory budget)
+    metrics["localization_mcap"] = {
+        "messages_per_topic": write_results_mcap(out / "localization.mcap", session, recorder),
+        "particle_cloud_every_n_updates": recorder.cloud_stride,
     }
     metrics["update_stamps"] = metrics.pop("update_stamps")  # the long list last
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n")
@@ -232,8 +255,11 @@ def summary(metrics: dict[str, Any], out: str) -> str:
         lines.append(
             f"update time: median {metrics['update_ms']['median']:.2f} ms, p95 {metrics['update_ms']['p95']:.2f} ms"
         )
+    stride = (metrics.get("localization_mcap") or {}).get("particle_cloud_every_n_updates", 1)
+    if stride > 1:
+        lines.append(f"localization.mcap: /particle_cloud at every {stride}th update (the particles' memory budget)")
     written = "trajectory.tum, reference.tum" if metrics.get("reference_topic") else "trajectory.tum"
-    lines.append(f"wrote {out}/{written}, metrics.json, params.yaml")
+    lines.append(f"wrote {out}/{written}, metrics.json, params.yaml, localization.mcap")
     return "\n".join(lines)
 
 

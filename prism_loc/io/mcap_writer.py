@@ -9,16 +9,24 @@ rosbag2_storage_mcap) writes one, so ROS 2 tools, Foxglove and rosbags read it b
 - zstd chunks, message indexes, chunk indexes and statistics in the summary (the mcap library's
   defaults), so a reader gets counts without reading data and can seek by time.
 Serialisation is rosbags' CDR serializer (little endian, numpy arrays written as blocks).
+
+Besides the dataclasses, `write_dict` takes any type of the store as nested dicts with the ROS 2 field names
+(`to_ros_dict`'s form). Types the Humble store lacks are registered from their packages' .msg text
+(EXTRA_MSG_DEFINITIONS: nav2_msgs' ParticleCloud and Particle), so their schemas are generated the same way.
+A message whose last field is a sequence of float64-only messages (nav2_msgs/Particle: 8 float64) may give that
+field as an (N, width) float64 array: it is written as one block after the sequence length, the bytes rosbags
+would write element by element (2000 particles: 0.1 ms instead of 30 ms).
 """
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import Nodetype
 
 from prism_loc.io.replay import stamp_of
@@ -37,6 +45,19 @@ QOS_TEMPLATE = (
     "  avoid_ros_namespace_conventions: false"
 )
 DURABILITY_TRANSIENT_LOCAL, DURABILITY_VOLATILE = 1, 2
+
+# .msg files as the packages ship them, for the types rosbags' Humble store does not hold.
+# nav2_msgs (ros-navigation/navigation2, nav2_msgs/msg/): what nav2_amcl publishes on /particle_cloud.
+EXTRA_MSG_DEFINITIONS = {
+    "nav2_msgs/msg/Particle": (
+        "# This represents an individual particle with weight produced by a particle filter\n\n"
+        "geometry_msgs/Pose pose\n\nfloat64 weight\n"
+    ),
+    "nav2_msgs/msg/ParticleCloud": (
+        "# This represents a particle cloud containing particle poses and weights\n\n"
+        "std_msgs/Header header\n\n# Array of particles in the cloud\nParticle[] particles\n"
+    ),
+}
 
 NUMPY_TYPES = {
     "bool": np.bool_,
@@ -94,6 +115,11 @@ class Ros2McapWriter:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self._typestore = get_typestore(Stores.ROS2_HUMBLE)
+        extra: dict[str, Any] = {}
+        for name, text in EXTRA_MSG_DEFINITIONS.items():
+            extra.update(get_types_from_msg(text, name))
+        self._typestore.register(extra)
+        self._float64_widths: dict[str, int | None] = {}
         self._builder = _MessageBuilder(self._typestore)
         self._file = open(self.path, "wb")  # closed by close()
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
@@ -135,13 +161,48 @@ class Ros2McapWriter:
         ros_type = ROS_TYPE_OF.get(type(msg))
         if ros_type is None:
             raise TypeError(f"{topic}: {type(msg).__name__} is not a prism_loc.messages type")
+        self._add(topic, ros_type, to_ros_dict(msg), stamp_of(msg) if log_time is None else log_time)
+
+    def write_dict(self, topic: str, ros_type: str, value: dict[str, Any], log_time: float) -> None:
+        """Append a message of `ros_type` (e.g. "diagnostic_msgs/msg/DiagnosticArray") given as nested dicts with
+        its ROS 2 field names, on `topic` at `log_time` s."""
+        if ros_type not in self._typestore.fielddefs:
+            raise TypeError(f"{topic}: {ros_type} is not a known ROS 2 message type")
+        self._add(topic, ros_type, value, log_time)
+
+    def _add(self, topic: str, ros_type: str, value: dict[str, Any], t: float) -> None:
         channel_id = self._channel(topic, ros_type)
-        ros_msg = self._builder.build(ros_type, to_ros_dict(msg))
-        data = self._typestore.serialize_cdr(ros_msg, ros_type)
-        t = stamp_of(msg) if log_time is None else log_time
+        data = self._serialize(ros_type, value)
         split = stamp_to_ros(t)  # exact integer ns; t * 1e9 in float64 would round to 256 ns near 1.7e18
         log_ns = split["sec"] * 1_000_000_000 + split["nanosec"]
         sequence = self._sequence.get(topic, 0)
         self._sequence[topic] = sequence + 1
-        self._writer.add_message(channel_id, log_ns, bytes(data), log_ns, sequence)
+        self._writer.add_message(channel_id, log_ns, data, log_ns, sequence)
         self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def _serialize(self, ros_type: str, value: dict[str, Any]) -> bytes:
+        name, (nodetype, detail) = self._typestore.fielddefs[ros_type][1][-1]
+        block = value.get(name)
+        if not (isinstance(block, np.ndarray) and nodetype == Nodetype.SEQUENCE and detail[0][0] == Nodetype.NAME):
+            return bytes(self._typestore.serialize_cdr(self._builder.build(ros_type, value), ros_type))
+        width = self._float64_width(detail[0][1])
+        if width is None:
+            raise TypeError(f"{ros_type}.{name}: an array is only accepted for messages of float64 fields")
+        block = np.ascontiguousarray(block, dtype="<f8").reshape(-1, width)
+        head = bytes(self._typestore.serialize_cdr(self._builder.build(ros_type, {**value, name: []}), ros_type))
+        # CDR (XTypes 1.3 sec. 7.4.1): the sequence length is the last 4 bytes of the empty message; the first
+        # element is aligned to 8 bytes, counted from after the 4-byte encapsulation header.
+        padding = b"\0" * (-(len(head) - 4) % 8) if len(block) else b""
+        return head[:-4] + struct.pack("<I", len(block)) + padding + block.tobytes()
+
+    def _float64_width(self, typename: str) -> int | None:
+        """How many float64 a message of only float64 fields (nested) holds, e.g. nav2_msgs/Particle 8; else None."""
+        if typename not in self._float64_widths:
+            width: int | None = 0
+            for _, (nodetype, detail) in self._typestore.fielddefs[typename][1]:
+                inner = self._float64_width(detail) if nodetype == Nodetype.NAME else None
+                if nodetype == Nodetype.BASE and detail[0] == "float64":
+                    inner = 1
+                width = None if width is None or inner is None else width + inner
+            self._float64_widths[typename] = width
+        return self._float64_widths[typename]

@@ -386,3 +386,46 @@ def to_ros_dict(msg: Any) -> dict[str, Any]:
     if isinstance(msg, m.Twist):
         return {"linear": _xyz(msg.linear), "angular": _xyz(msg.angular)}
     raise TypeError(f"to_ros_dict: {type(msg).__name__} is not a prism_loc.messages type")
+
+
+# --- result types written as dicts (`Ros2McapWriter.write_dict`); they have no dataclass, since nothing reads them
+
+
+def particle_cloud_dict(stamp: float, frame_id: str, particles: np.ndarray, weights: np.ndarray) -> dict[str, Any]:
+    """nav2_msgs/msg/ParticleCloud of planar particles (N, 3) x y yaw and weights (N,), as nav2_amcl publishes it
+    (z = 0, yaw-only quaternions); `particles` as an (N, 8) block: position, orientation x y z w, weight."""
+    particles = np.asarray(particles, dtype=float).reshape(-1, 3)
+    half = 0.5 * particles[:, 2]
+    zeros = np.zeros(len(particles))
+    block = np.column_stack(
+        [particles[:, :2], zeros, zeros, zeros, np.sin(half), np.cos(half), np.asarray(weights, dtype=float)]
+    )
+    return {"header": _header(stamp, frame_id), "particles": block}
+
+
+def pose_array_dict(stamp: float, frame_id: str, poses: np.ndarray) -> dict[str, Any]:
+    """geometry_msgs/msg/PoseArray of planar poses (K, 3) x y yaw (z = 0, yaw-only quaternions)."""
+    poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+    return {
+        "header": _header(stamp, frame_id),
+        "poses": [_pose((x, y, 0.0), (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))) for x, y, yaw in poses],
+    }
+
+
+# diagnostic_msgs/DiagnosticStatus levels (bytes in the message)
+DIAGNOSTIC_LEVELS = {"OK": 0, "WARN": 1, "ERROR": 2, "STALE": 3}
+
+
+def diagnostic_array_dict(
+    stamp: float, name: str, level: str, message: str, values: dict[str, Any], hardware_id: str = ""
+) -> dict[str, Any]:
+    """diagnostic_msgs/msg/DiagnosticArray with one DiagnosticStatus; `level` "OK" / "WARN" / "ERROR" / "STALE",
+    `values` as KeyValue strings (numbers by `str`: the shortest text that reads back to the same float)."""
+    status = {
+        "level": DIAGNOSTIC_LEVELS[level],
+        "name": name,
+        "message": message,
+        "hardware_id": hardware_id,
+        "values": [{"key": str(k), "value": str(v)} for k, v in values.items()],
+    }
+    return {"header": _header(stamp, ""), "status": [status]}
