@@ -4,6 +4,7 @@ A new backend is a folder plus one line here. What the session, `evaluate` and t
 about it they read from `backend_spec(name)`, built from the class's own declarations:
 
 - `map_kind`: "occupancy_grid" (a Nav2 map.yaml, or the log's /map) or "point_cloud" (a .pcd);
+  `map_required` (default true): false for a backend that also runs without a map (fusion3d: IMU + GNSS);
 - `inputs`: the topic roles it consumes (`prism_loc.evaluation.topics.ROLES`: "scan", "points", "imu",
   "gnss"); TF, odometry and initial poses reach every backend, a reference none;
 - `capabilities`: "particles", "global_localization", "nav2_params" (reads nav2's `amcl:` files);
@@ -16,11 +17,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from prism_loc.errors import UserError
+from prism_loc.fusion3d.localizer import Fusion3dLocalizer
 from prism_loc.laser2d.localizer import Laser2dLocalizer
 from prism_loc.ndt3d.localizer import Ndt3dLocalizer
 
 # Each class says which map it needs in `map_kind`: "occupancy_grid" (a Nav2 map.yaml) or "point_cloud" (a .pcd).
-BACKENDS: dict[str, type] = {"laser2d": Laser2dLocalizer, "ndt3d": Ndt3dLocalizer}
+BACKENDS: dict[str, type] = {"laser2d": Laser2dLocalizer, "ndt3d": Ndt3dLocalizer, "fusion3d": Fusion3dLocalizer}
 
 MAP_KINDS = ("occupancy_grid", "point_cloud")
 SENSOR_ROLES = ("scan", "points", "imu", "gnss")
@@ -33,6 +35,7 @@ class BackendSpec:
     map_kind: str
     inputs: tuple[str, ...]
     capabilities: frozenset[str]
+    map_required: bool = True
     nav2_node: str | None = None
     nav2_ignored_keys: frozenset[str] = frozenset()
 
@@ -54,6 +57,7 @@ class BackendSpec:
             map_kind=map_kind,
             inputs=inputs,
             capabilities=frozenset(getattr(backend, "capabilities", ())),
+            map_required=bool(getattr(backend, "map_required", True)),
             nav2_node=getattr(backend, "nav2_node", None),
             nav2_ignored_keys=frozenset(getattr(backend, "nav2_ignored_keys", ())),
         )

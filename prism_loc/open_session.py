@@ -50,7 +50,7 @@ def open_session(
     world = None
     if map_path:
         world = load_map_of_kind(spec.map_kind, map_path, f"backend {backend}", max_map_cells)
-    elif spec.map_kind == "point_cloud":
+    elif spec.map_kind == "point_cloud" and spec.map_required:
         raise UserError(f"backend {backend} needs a point-cloud map: give it with --map map.pcd")
     return Session(
         log_path,

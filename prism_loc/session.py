@@ -24,6 +24,15 @@ import numpy as np
 
 from prism_loc.backend import EstimatorState, UpdateResult, full_pose
 from prism_loc.backends import backend_spec
+from prism_loc.diagnostics import (
+    DiagnosticsParams,
+    DiagnosticStatus,
+    DiagnosticTimeline,
+    SessionView,
+    diagnose,
+    status_name,
+    tick_times,
+)
 from prism_loc.errors import UserError
 from prism_loc.evaluation.history import History, PoseHistory, StampHistory, UpdateArrays, UpdateHistory
 from prism_loc.evaluation.pose3d import compose3d, inverse3d, lift_planar
@@ -66,8 +75,11 @@ class Session:
     `odometry_path()`, `reference_path()` ((K, 4) t, x, y, yaw), `reference_poses()` ((K, 8) t, x, y, z, qx, qy,
     qz, qw), `pose_at(t)`, `odom_at(t)`,
     `scan_trajectory()` (the TF-tree pose at every scan since the first update). Status: `state()` (the estimator's,
-    with the log's unusable messages), `skipped_messages()`.
+    with the log's unusable messages), `skipped_messages()`, `diagnostics(now)` (the seed's status, thresholds
+    `diagnostics_params`) and `diagnostic_timeline()` (that status at every second of log the replay passed).
     """
+
+    diagnostics_params: DiagnosticsParams = DiagnosticsParams()  # frozen: assign another to change it
 
     def __init__(
         self,
@@ -99,8 +111,11 @@ class Session:
             wanted = " or ".join(ROLES[role][0][0] for role in self._backend.inputs if role in UPDATE_ROLES)
             raise UserError(f"{self.log_path}: no {wanted} topic for backend {backend} to localize with")
         if grid is None and self._backend.map_kind == "point_cloud":
-            raise UserError(f"backend {backend} needs a point-cloud map (.pcd); a log's /map is a 2D grid")
-        self.grid = grid if grid is not None else self._map_from_log()
+            if self._backend.map_required:
+                raise UserError(f"backend {backend} needs a point-cloud map (.pcd); a log's /map is a 2D grid")
+            self.grid = None  # this backend also runs without a map
+        else:
+            self.grid = grid if grid is not None else self._map_from_log()
         self.seed = int(seed)
         self.use_log_initial_pose = use_log_initial_pose
         self.snapshot_interval = float(snapshot_interval)
@@ -245,6 +260,7 @@ class Session:
         self._applied = 0
         self._open_replay(None)
         self._snapshots = SnapshotStore(self._take_snapshot(-math.inf), self.snapshot_interval)
+        self._diagnostic_ticks = DiagnosticTimeline(self.start)
 
     # --- seeking ----------------------------------------------------------------------------------------
     def seek(self, t: float) -> None:
@@ -322,6 +338,35 @@ class Session:
             state.message = f"{state.message}; {note}" if state.message else note
         return state
 
+    def diagnostics(self, now: float | None = None) -> DiagnosticStatus:
+        """The seed's diagnostic status (`prism_loc.diagnostics`) at log time `now` (default: the replay clock), from
+        what has been processed so far; evaluate's /diagnostics calls it once per second of log time."""
+        role = next((r for r in ("scan", "points") if r in self._backend.inputs), None)
+        topic = None if role is None else self.topics.get(role)
+        last_update = self._updates.items()[-1].stamp if len(self._updates) else None
+        view = SessionView(
+            start=self.start,
+            has_map=self.grid is not None,
+            input_topic=topic,
+            input_kind="cloud" if role == "points" else "scan",
+            input_stamps=self._scans.arrays(),
+            last_update_stamp=last_update,
+            zero_stamps_dropped=int(self._replay.dropped_zero_stamps.get(topic, 0)) if topic else 0,
+        )
+        now = self.time if now is None else float(now)
+        return diagnose(view, self.state(), now, self.diagnostics_params, status_name(self.backend))
+
+    def diagnostic_timeline(self) -> list[tuple[float, str]]:
+        """(tick s, level) at every start + k s the replay has passed, in time order (kept across seeks; ticks from
+        an inserted event on are dropped until replayed). At the end of the log, the ticks up to its end too."""
+        timeline = self._diagnostic_ticks
+        timeline.events_changed(self.events)
+        if self.done:
+            for k in tick_times(self.start, -math.inf, self.end, timeline.period):
+                if k not in timeline.ticks:
+                    timeline.record(k, self.diagnostics(timeline.time_of(k)))
+        return timeline.levels()
+
     def skipped_messages(self) -> dict[str, Any]:
         """What the log reader skipped as undecodable or unusable (LogReader.skipped): total `count`, `per_topic`
         counts and the first reason per topic (`reasons`). Counted once per message however often it is read."""
@@ -372,6 +417,7 @@ class Session:
         stamp = timeline_stamp(item)
         if stamp > self._cursor:
             self._maybe_snapshot()
+            self._diagnostic_tick(stamp)
         self._cursor = max(self._cursor, stamp)
         if isinstance(item, Event):
             self._applied += 1
@@ -465,6 +511,15 @@ class Session:
     def _take_snapshot(self, stamp: float) -> Snapshot:
         lengths = tuple(len(history) for history in self._histories)
         return Snapshot(stamp, self._estimator.snapshot(), lengths, self._params_now, dict(self.counts))
+
+    def _diagnostic_tick(self, stamp: float) -> None:
+        """Every tick in (cursor, stamp]: its status sees every message stamped before it."""
+        timeline = self._diagnostic_ticks
+        ticks = tick_times(self.start, self._cursor, stamp, timeline.period)
+        if len(ticks):
+            timeline.events_changed(self.events)
+            for k in ticks:
+                timeline.record(k, self.diagnostics(timeline.time_of(k)))
 
     def _maybe_snapshot(self) -> None:
         """Called when everything with stamp <= cursor is processed and the next item is later."""

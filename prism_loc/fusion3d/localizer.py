@@ -54,6 +54,7 @@ class Fusion3dLocalizer:
     map_kind: ClassVar[str] = "point_cloud"
     inputs: ClassVar[tuple[str, ...]] = ("imu", "gnss", "points")
     capabilities: ClassVar[frozenset] = frozenset()
+    map_required: ClassVar[bool] = False  # without a map: IMU + GNSS only (no NDT corrections)
 
     def __init__(self, params: Fusion3dParams, cloud_map: Any = None, seed: int = 0) -> None:
         if not isinstance(params, Fusion3dParams):
