@@ -10,6 +10,7 @@ from __future__ import annotations
 from app.studio.cloud_layers import EllipsoidLayer, EstimatePath3dLayer, MapCloudLayer, PoseAxesLayer, ScoredCloudLayer
 from app.studio.diagnostics_panel import DiagnosticsPanel
 from app.studio.layers import LikelihoodFieldLayer, MapLayer, MetricGridLayer
+from app.studio.record_panel import RecordPanel
 from app.studio.replay_panel import ReplayPanel
 from app.studio.robot_layers import (
     CandidateLayer,
@@ -52,4 +53,5 @@ PANELS = (
     TuningPanel,
     SourcePanel,
     ViewPanel,
+    RecordPanel,
 )

@@ -1,0 +1,70 @@
+"""A Frame captured from a Session: the one place that decides what a frame holds, for the studio and `record`.
+
+Called on the thread that owns the Session (the studio's replay thread, or `record`'s own loop). It copies
+what it takes, so the frame can be drawn on another thread while the Session moves on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Protocol
+
+import numpy as np
+
+from app.studio.frame import Frame, as_path, history_from_arrays
+
+
+class ReplaySettings(Protocol):
+    """What a frame shows of the replay clock: the studio's `ReplayController`, or `record`'s fixed settings."""
+
+    playing: bool
+    speed: float
+    rate: float  # log seconds per wall second, measured
+    loop: bool
+
+
+@dataclasses.dataclass
+class FixedReplay:
+    """Replay settings that do not change: a headless recording plays at `speed` from start to end."""
+
+    playing: bool = True
+    speed: float = 1.0
+    rate: float = 0.0
+    loop: bool = False
+
+
+def copy_state(state: Any) -> Any:
+    """A copy of the arrays of an EstimatorState, so drawing never races the filter's in-place updates."""
+    changes = {
+        f.name: np.array(v) for f in dataclasses.fields(state) if isinstance(v := getattr(state, f.name), np.ndarray)
+    }
+    changes["diagnostics"] = dict(state.diagnostics or {})
+    # drawables by kind: {"cloud": {"points": ..., "values": ...}, ...}, copied array by array as the fields are
+    if getattr(state, "drawables", None) is not None:
+        changes["drawables"] = {
+            kind: {k: np.array(v) if isinstance(v, np.ndarray) else v for k, v in (parts or {}).items()}
+            for kind, parts in state.drawables.items()
+        }
+    return dataclasses.replace(state, **changes)
+
+
+def capture_frame(session: Any, replay: ReplaySettings, error: str = "") -> Frame:
+    """The frame of `session` now (None: an empty frame with the replay settings), with the page's `error`."""
+    frame = Frame(playing=replay.playing, speed=replay.speed, rate=replay.rate, loop=replay.loop, error=error)
+    if session is None:
+        return frame
+    frame.time, frame.start, frame.end, frame.done = session.time, session.start, session.end, session.done
+    frame.grid = session.grid if hasattr(session.grid, "data") else None
+    frame.map_cloud = getattr(session.grid, "xyz", None)
+    measurement_field = getattr(session.estimator, "measurement_field", None)
+    frame.measurement_field = measurement_field() if measurement_field is not None else None
+    frame.state = copy_state(session.state())  # the estimator's, with the log's skipped messages folded in
+    frame.history = history_from_arrays(session.update_arrays())
+    h = frame.history
+    frame.estimate_path = np.column_stack([h["t"], h["x"], h["y"], h["yaw"]])
+    frame.odometry_path = as_path(session.odometry_path())
+    frame.reference_path = as_path(session.reference_path())
+    frame.seeds = [np.asarray(e.payload[0]) for e in session.events if e.kind == "initial_pose"]
+    if hasattr(session, "diagnostics"):  # the seed's status and its per-second levels (prism_loc.diagnostics)
+        frame.diagnostic, frame.diagnostic_timeline = session.diagnostics(), session.diagnostic_timeline()
+    return frame
