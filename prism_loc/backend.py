@@ -29,6 +29,8 @@ class EstimatorState:
     position: np.ndarray | None = None  # (3,) m, map -> base_link; None: the planar pose with z = 0
     orientation: np.ndarray | None = None  # (4,) x y z w; None: yaw only
     pose_covariance: np.ndarray | None = None  # (6, 6) x y z roll pitch yaw (ROS order); None: from `covariance`
+    twist: np.ndarray | None = None  # (6,) vx vy vz wx wy wz in base_link (m/s, rad/s); None: not estimated
+    twist_covariance: np.ndarray | None = None  # (6, 6)
     map_to_odom: np.ndarray | None = None  # (3,)
     particles: np.ndarray | None = None  # (N, 3)
     weights: np.ndarray | None = None  # (N,), sum 1
