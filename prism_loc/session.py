@@ -346,7 +346,7 @@ class Session:
         last_update = self._updates.items()[-1].stamp if len(self._updates) else None
         view = SessionView(
             start=self.start,
-            has_map=self.grid is not None,
+            has_map=self.grid is not None or not self._backend.map_required,  # fusion3d also runs without one
             input_topic=topic,
             input_kind="cloud" if role == "points" else "scan",
             input_stamps=self._scans.arrays(),

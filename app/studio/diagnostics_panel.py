@@ -1,32 +1,23 @@
-"""Diagnostics: level + message, the estimator's numbers, and live plots over the replay time.
+"""Diagnostics: the seed's status (name, level, message, values) and live plots over the replay time.
 
-Values come from `EstimatorState.diagnostics` (whatever the backend reports, known keys first) and the
-Session's update history; the app computes only display quantities (scan rate, seconds since, errors
-against the reference for the plot).
+The status is `Session.diagnostics()` (`prism_loc.diagnostics`), the very source of evaluate's /diagnostics
+in localization.mcap: this panel shows its values as they are, computing none. Whatever else the backend
+reports is in the collapsed "All diagnostics" table; the plots come from the Session's update history.
 """
 
 from __future__ import annotations
 
-import collections
 import time
+from typing import Any
 
 import numpy as np
 
 from app.studio.frame import Frame, errors_against_reference
 from app.studio.panel import Panel
 
-# Known diagnostics keys, in display order, with their label and format.
-KNOWN = (
-    ("ess", "effective sample size", "{:.0f}"),
-    ("particle_count", "particles", "{:.0f}"),
-    ("cov_trace_xy", "position cov trace (m²)", "{:.4f}"),
-    ("yaw_var", "yaw variance (rad²)", "{:.5f}"),
-    ("update_ms", "update time (ms)", "{:.2f}"),
-)
 LEVEL_COLORS = {"OK": "green", "WARN": "orange", "ERROR": "red"}
 PLOT_PERIOD_S = 0.5  # plots resend their whole arrays: refresh at 2 Hz, not at the frame rate
 PLOT_MAX_POINTS = 1500  # decimated evenly beyond this
-SCAN_RATE_WINDOW_S = 2.0  # log seconds
 
 
 def decimate(arrays: tuple[np.ndarray, ...], limit: int = PLOT_MAX_POINTS) -> tuple[np.ndarray, ...]:
@@ -35,22 +26,6 @@ def decimate(arrays: tuple[np.ndarray, ...], limit: int = PLOT_MAX_POINTS) -> tu
         return arrays
     keep = np.linspace(0, n - 1, limit).astype(np.int64)
     return tuple(a[keep] for a in arrays)
-
-
-class ScanRate:
-    """Scans per second of log time over the last few seconds, from the running scan counter."""
-
-    def __init__(self) -> None:
-        self._samples: collections.deque[tuple[float, float]] = collections.deque()
-
-    def add(self, t: float, scans: float) -> float | None:
-        if self._samples and t < self._samples[-1][0]:
-            self._samples.clear()  # seek backwards
-        self._samples.append((t, scans))
-        while len(self._samples) > 2 and t - self._samples[0][0] > SCAN_RATE_WINDOW_S:
-            self._samples.popleft()
-        (t0, s0), (t1, s1) = self._samples[0], self._samples[-1]
-        return (s1 - s0) / (t1 - t0) if t1 - t0 > 0.5 else None
 
 
 def relocalization_rows(state) -> list[tuple[str, str]]:
@@ -68,30 +43,32 @@ def relocalization_rows(state) -> list[tuple[str, str]]:
     return rows
 
 
-def diagnostics_markdown(frame: Frame, scan_rate: float | None) -> str:
-    state = frame.state
-    d = state.diagnostics or {}
-    color = LEVEL_COLORS.get(state.level, "gray")
-    lines = [f"<span style='color:{color}'>**{state.level}**</span> {state.message or ''}", "", "| | |", "|---|---|"]
-    for key, label, fmt in KNOWN:
-        if key in d and d[key] is not None and np.isfinite(d[key]):
-            lines.append(f"| {label} | {fmt.format(d[key])} |")
-    lines.append(f"| scan rate (Hz) | {'—' if scan_rate is None else f'{scan_rate:.1f}'} |")
-    for key, label in (("last_scan_stamp", "s since last scan"), ("last_update_stamp", "s since last update")):
-        stamp = d.get(key)
-        value = "—" if stamp is None or not np.isfinite(stamp) else f"{frame.time - stamp:.2f}"
-        lines.append(f"| {label} | {value} |")
-    lines.extend(f"| {label} | {value} |" for label, value in relocalization_rows(state))
+def status_markdown(status: Any, state: Any = None) -> str:
+    """The status as published: `name`, level and message, then its values in their order, as they are.
+
+    Below them, only while a global relocalization runs, its search time (the backend's, not a status value).
+    """
+    if status is None:
+        return "waiting for data"
+    color = LEVEL_COLORS.get(status.level, "gray")
+    lines = [
+        f"<span style='color:{color}'>**{status.level}**</span> {status.message}",
+        "",
+        f"| {status.name} | |",
+        "|---|---|",
+        *(f"| {key} | {value} |" for key, value in status.values.items()),
+    ]
+    if state is not None:
+        lines.extend(f"| {label} | {value} |" for label, value in relocalization_rows(state) if "search" in label)
     return "\n".join(lines)
 
 
 def other_diagnostics_markdown(diagnostics: dict) -> str:
     """Whatever else the backend reports (counters, recovery weights, ...), as a table."""
-    shown = {k for k, _, _ in KNOWN} | {"last_scan_stamp", "last_update_stamp"}
     rows = [
         f"| {key} | {float(value):.4g} |"
         for key, value in sorted(diagnostics.items())
-        if key not in shown and isinstance(value, (int, float, np.floating, np.integer))
+        if isinstance(value, (int, float, np.floating, np.integer))
     ]
     return "\n".join(["| | |", "|---|---|", *rows]) if rows else "nothing else reported"
 
@@ -127,16 +104,11 @@ class DiagnosticsPanel(Panel):
                 (empty, empty), (x_axis, up.Series(label="update (ms)", stroke="#dc143c", width=2)),
                 title="update time", height=130, visible=False, scales=seconds,
             )  # fmt: skip
-        self._scan_rate = ScanRate()
         self._last_plot = 0.0
         self._plotted_len = -1
 
     def update(self, frame: Frame) -> None:
-        scans = (frame.state.diagnostics or {}).get("scans_received")
-        rate = None if scans is None else self._scan_rate.add(frame.time, float(scans))
-        if rate is None and scans is not None and frame.time - frame.start > SCAN_RATE_WINDOW_S:
-            rate = float(scans) / (frame.time - frame.start)  # just after a seek: the average since the start
-        self.values.content = diagnostics_markdown(frame, rate)
+        self.values.content = status_markdown(getattr(frame, "diagnostic", None), frame.state)
         self.others.content = other_diagnostics_markdown(frame.state.diagnostics or {})
         now = time.monotonic()
         history = frame.history

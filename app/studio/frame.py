@@ -39,6 +39,8 @@ class Frame:
     history: dict[str, np.ndarray] = field(default_factory=dict)  # per update: t, ess, particle_count, update_ms, ...
     seeds: list[np.ndarray] = field(default_factory=list)  # (3,) initial poses posted so far
     error: str = ""  # the last user error, shown in the page
+    diagnostic: Any = None  # prism_loc.diagnostics.DiagnosticStatus at `time` (Session.diagnostics)
+    diagnostic_timeline: list[tuple[float, str]] = field(default_factory=list)  # (tick s, level) so far
 
     @property
     def duration(self) -> float:

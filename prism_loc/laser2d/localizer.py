@@ -178,6 +178,7 @@ class Laser2dLocalizer:
             laser_pose, mirrored = self._laser_pose(base, scan.frame_id, scan.stamp)
         except TransformError as exc:
             c["tf_failures"] += 1
+            c["last_tf_failure_stamp"] = float(scan.stamp)  # the diagnostics: is the last scan's TF failing?
             f.level, f.message = "WARN", f"scan at {scan.stamp:.3f} s skipped: {exc}"
             return None
         if self._reloc.active:

@@ -160,6 +160,7 @@ class Ndt3dLocalizer:
             mount = self.tf.lookup(base, cloud.frame_id, stamp, p.transform_tolerance)
         except TransformError as exc:
             c["tf_failures"] += 1
+            c["last_tf_failure_stamp"] = stamp  # the diagnostics: is the last cloud's TF failing?
             f.level = "WARN"
             f.message = f"cloud at {stamp:.3f} s skipped: no TF {p.odom_frame_id} -> {base} -> {cloud.frame_id}: {exc}"
             return None
