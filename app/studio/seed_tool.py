@@ -96,6 +96,7 @@ class InitialPosePanel(Panel):
         self._armed = False
         self._lock = threading.Lock()
         self.last_pose: np.ndarray | None = None
+        self._seed_settled = False  # a frame has shown last_pose in effect
         self._marker = None
         self._plane_grid = None
         self._drag_start: np.ndarray | None = None
@@ -158,7 +159,7 @@ class InitialPosePanel(Panel):
 
     def _post(self, pose: np.ndarray) -> None:
         sigma_xy, sigma_yaw = float(value_of(self.sigma_xy)), float(value_of(self.sigma_yaw))
-        self.last_pose = pose
+        self.last_pose, self._seed_settled = pose, False
         self.status.content = f"seeded at ({pose[0]:.2f}, {pose[1]:.2f}) m, {math.degrees(pose[2]):.0f}°"
         self.studio.post_initial_pose(pose, seed_covariance(sigma_xy, sigma_xy, sigma_yaw))
 
@@ -187,13 +188,15 @@ class InitialPosePanel(Panel):
 
     def update(self, frame) -> None:
         self._ground = (frame.state.drawables or {}).get("ground")
-        # "seeded at ..." only while that seed stands: gone after a reopen, a re-run without it, a global search
-        superseded = self.last_pose is not None and (
-            frame.state.relocalization is not None or not any(np.allclose(seed, self.last_pose) for seed in frame.seeds)
-        )
-        if superseded:
-            self.last_pose = None
-            self.status.content = ""
+        # "seeded at ..." only while that seed stands: gone after a reopen, a re-run without it, a global search.
+        # Judged only once a frame has shown the seed in effect: frames captured before it arrived say nothing.
+        if self.last_pose is not None:
+            present = any(np.allclose(seed, self.last_pose) for seed in frame.seeds)
+            if present and frame.state.relocalization is None:
+                self._seed_settled = True
+            if self._seed_settled and (not present or frame.state.relocalization is not None):
+                self.last_pose, self._seed_settled = None, False
+                self.status.content = ""
         self._ensure_drag_plane(frame.grid)
         # A log without /initialpose leaves the filter waiting: say what to do, where the button is.
         waiting = frame.grid is not None and not frame.state.initialized and frame.state.relocalization is None

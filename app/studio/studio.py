@@ -45,20 +45,6 @@ class Source:
         return dataclasses.replace(self, **changes)
 
 
-def _copy_state(state: Any) -> Any:
-    """A copy of the arrays of an EstimatorState, so drawing never races the filter's in-place updates."""
-    changes = {
-        f.name: np.array(v) for f in dataclasses.fields(state) if isinstance(v := getattr(state, f.name), np.ndarray)
-    }
-    changes["diagnostics"] = dict(state.diagnostics or {})
-    # drawables by kind: {"cloud": {"points": ..., "values": ...}, ...}, copied array by array as the fields are
-    changes["drawables"] = {
-        kind: {k: np.array(v) if isinstance(v, np.ndarray) else v for k, v in (parts or {}).items()}
-        for kind, parts in (getattr(state, "drawables", None) or {}).items()
-    }
-    return dataclasses.replace(state, **changes)
-
-
 class Studio:
     def __init__(
         self,
