@@ -278,3 +278,18 @@ def test_colormap_clips_and_interpolates():
     )
     assert drawing.height_colors(np.zeros(0)).shape == (0, 3)
     np.testing.assert_array_equal(drawing.height_colors(np.full(3, 2.0)), np.tile(drawing.HEIGHT_STOPS[0], (3, 1)))
+
+
+def test_markers_draw_accepted_fixes_green_and_rejected_ones_red(server):
+    from app.studio.cloud_layers import MarkerLayer
+
+    layer = MarkerLayer(server)
+    points = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [2.0, 0.0, 1.0]], dtype=np.float32)
+    frame = Frame(state=EstimatorState(drawables={"markers": {"points": points, "values": np.array([1.0, 0.0, 1.0])}}))
+    layer.update(frame)
+    handle = layer._handles["points"]
+    colors = np.asarray(handle.colors).reshape(-1, 3)
+    assert colors[0][1] > colors[0][0] and colors[1][0] > colors[1][1]  # green accepted, red rejected
+    assert handle.point_size == 0.25 and np.asarray(handle.points).dtype == np.float32
+    layer.update(Frame(state=EstimatorState()))
+    assert "points" not in layer._handles

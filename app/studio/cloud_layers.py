@@ -84,13 +84,15 @@ class ScoredCloudLayer(Layer):
 
     key = "scored_cloud"
     label = "Scan cloud, scored"
+    drawable = "cloud"  # the drawables kind this layer shows
+    point_size = None  # m; None: SCAN_POINT_SIZE_M
 
     def __init__(self, server: Any) -> None:
         super().__init__(server)
         self._shown: tuple | None = None
 
     def update(self, frame: Frame) -> None:
-        cloud = frame.state.drawables.get("cloud")
+        cloud = frame.state.drawables.get(self.drawable)
         if cloud is None or len(cloud["points"]) == 0:
             self._drop("points")
             self._shown = None
@@ -110,13 +112,23 @@ class ScoredCloudLayer(Layer):
                 f"/{self.key}/points",
                 xyz,
                 colors,
-                point_size=SCAN_POINT_SIZE_M,
+                point_size=self.point_size or SCAN_POINT_SIZE_M,
                 point_shape="circle",
                 precision="float32",
             )
             self._keep("points", handle)
         else:
             handle.points, handle.colors = xyz, colors
+
+
+class MarkerLayer(ScoredCloudLayer):
+    """`drawables["markers"]`: a few points of interest, e.g. GNSS fixes, green when accepted (1), red when
+    rejected (0) by the filter's gate; drawn larger than scan points."""
+
+    key = "markers"
+    label = "Fixes (accepted / rejected)"
+    drawable = "markers"
+    point_size = 0.25
 
 
 class EllipsoidLayer(Layer):

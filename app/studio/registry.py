@@ -7,7 +7,14 @@ to the replay thread) were added.
 
 from __future__ import annotations
 
-from app.studio.cloud_layers import EllipsoidLayer, EstimatePath3dLayer, MapCloudLayer, PoseAxesLayer, ScoredCloudLayer
+from app.studio.cloud_layers import (
+    EllipsoidLayer,
+    EstimatePath3dLayer,
+    MapCloudLayer,
+    MarkerLayer,
+    PoseAxesLayer,
+    ScoredCloudLayer,
+)
 from app.studio.diagnostics_panel import DiagnosticsPanel
 from app.studio.layers import LikelihoodFieldLayer, MapLayer, MetricGridLayer
 from app.studio.record_panel import RecordPanel
@@ -37,6 +44,7 @@ LAYERS = (
     ParticleLayer,
     ScanLayer,
     ScoredCloudLayer,
+    MarkerLayer,
     EstimateLayer,
     PoseAxesLayer,
     SeedLayer,
