@@ -1,9 +1,11 @@
 """Update time of Laser2dLocalizer (motion + sensor + resample) against particle and beam counts.
 
-Run on demand: `python benchmarks/laser2d.py [--repeats 30] [--model likelihood_field]`. Prints a table of the
-median and p95 of `UpdateResult.update_ms` for 100 .. 20000 particles at 60 beams and at all 720 beams, and the
-largest particle count that still updates at 10 Hz (median under 100 ms, searched in steps of x1.5). The particle count is pinned
-(min_particles = max_particles) so KLD sampling does not change it between updates.
+Run on demand: `python benchmarks/laser2d.py [--repeats 30] [--model likelihood_field] [--numpy]`. Prints a table of
+the median and p95 of `UpdateResult.update_ms` for 100 .. 20000 particles at 60 beams and at all 720 beams, and the
+largest particle count that still updates at 10 Hz (median under 100 ms, searched in steps of x1.5). The particle
+count is pinned (min_particles = max_particles) so KLD sampling does not change it between updates. With numba
+installed the likelihood-field models run its fused kernels; `--numpy` forces the numpy reference (the code before
+numba; KLD binning uses numba either way, with the same integers).
 
 The world: a 30 m x 20 m map at 0.05 m with walls and boxes, a 720-beam scan ray cast from the true pose, the
 particles spread 0.5 m / 0.26 rad around it, and the robot driving 0.4 m between scans so every scan passes
@@ -23,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from prism_loc.geometry import compose, quaternion_from_yaw  # noqa: E402
 from prism_loc.laser2d import Laser2dLocalizer, Laser2dParams  # noqa: E402
 from prism_loc.laser2d.beam_model import RayCaster  # noqa: E402
+from prism_loc.laser2d.likelihood_field import numba_kernels, use_numba  # noqa: E402
 from prism_loc.maps.occupancy import OccupancyGrid  # noqa: E402
 from prism_loc.messages import LaserScan, Odometry, Transform  # noqa: E402
 
@@ -84,19 +87,27 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--model", default="likelihood_field_prob")
     parser.add_argument("--particles", type=int, nargs="*", default=list(PARTICLES))
+    parser.add_argument("--beams", type=int, nargs="*", default=list(BEAMS))
+    parser.add_argument("--numpy", action="store_true", help="force the numpy sensor model (no numba kernels)")
+    parser.add_argument("--no-search", action="store_true", help="skip the search for the 10 Hz particle count")
     args = parser.parse_args()
+    use_numba(not args.numpy)
     grid = benchmark_world()
-    print(f"laser_model_type={args.model}, {args.repeats} updates each; update_ms = motion + sensor + resample")
+    backend = "numba" if numba_kernels() is not None and args.model != "beam" else "numpy"
+    print(
+        f"laser_model_type={args.model} ({backend}), {args.repeats} updates each; "
+        "update_ms = motion + sensor + resample"
+    )
     print(f"{'particles':>9} {'beams':>5} {'median ms':>10} {'p95 ms':>8}")
-    best_at_10hz = {b: 0 for b in BEAMS}
-    for beams in BEAMS:
+    best_at_10hz = {b: 0 for b in args.beams}
+    for beams in args.beams:
         for n in args.particles:
             t = time_updates(grid, n, beams, args.repeats, args.model)
             med, p95 = np.median(t), np.percentile(t, 95)
             print(f"{n:>9} {beams:>5} {med:>10.2f} {p95:>8.2f}", flush=True)
             if med < RATE_BUDGET_MS:
                 best_at_10hz[beams] = max(best_at_10hz[beams], n)
-    for beams in BEAMS:
+    for beams in [] if args.no_search else args.beams:
         # Grow the count by half until the median update no longer fits 100 ms.
         n = best_at_10hz[beams]
         while n > 0:

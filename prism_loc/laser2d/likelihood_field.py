@@ -15,10 +15,18 @@ Both return log(p) per particle; the filter multiplies weights by p in the log d
 
 Everything per cell is precomputed into a padded table (pz^3 or log pz for the scan's range_max), so an update is
 one integer gather of N x B float32 values and a row sum.
+
+With numba installed (the optional `fast` extra) the transform, gather and sum run fused in
+`likelihood_field_numba`, imported on the first update; `use_numba(False)` forces the numpy path, which stays the
+reference. The endpoints fall into the same cells either way, but the float64 sums over beams are taken in another
+order, so numba and numpy runs may differ in the last bits (~1e-12 relative) and a filter run with one is not
+byte-identical to a run with the other. Each is deterministic: same seed, same log, same backend, same bytes.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+from types import ModuleType
 from typing import Protocol
 
 import numpy as np
@@ -26,6 +34,51 @@ from scipy import ndimage
 
 from prism_loc.laser2d.scan import GridIndexer, ScanBeams, particle_blocks
 from prism_loc.maps.occupancy import OccupancyGrid
+
+_numba_enabled = True  # the one switch, set by use_numba()
+
+
+def use_numba(enabled: bool) -> bool:
+    """Run the likelihood-field models on the numba kernels when numba is installed (True, the default) or force the
+    numpy reference (False). Returns the previous setting, so a caller can restore it."""
+    global _numba_enabled
+    previous, _numba_enabled = _numba_enabled, bool(enabled)
+    return previous
+
+
+def numba_kernels() -> ModuleType | None:
+    """The `likelihood_field_numba` module, or None when use_numba(False) is set, numba is not installed, or this
+    machine's numpy rounds complex products in a way the kernels do not mirror."""
+    if not _numba_enabled or _complex64_multiply_is_fused() is None:
+        return None
+    return _load_kernels()
+
+
+@lru_cache(maxsize=1)
+def _load_kernels() -> ModuleType | None:
+    try:
+        from prism_loc.laser2d import likelihood_field_numba
+    except ImportError:
+        return None
+    return likelihood_field_numba
+
+
+@lru_cache(maxsize=1)
+def _complex64_multiply_is_fused() -> bool | None:
+    """Whether numpy's complex64 multiply (broadcast as in GridIndexer.flat_indices) rounds like an FMA (its SIMD
+    loops) or product by product (its plain loop); None if neither, and then the numpy path runs."""
+    rng = np.random.default_rng(0)
+    heading = np.exp(1j * rng.uniform(-4.0, 4.0, 16)).astype(np.complex64)[:, None]
+    beam = (rng.uniform(0.0, 300.0, 67) * np.exp(1j * rng.uniform(-4.0, 4.0, 67))).astype(np.complex64)[None, :]
+    product = np.multiply(heading, beam)
+    hr, hi, br, bi = heading.real, heading.imag, beam.real, beam.imag
+    fused_re = (hr.astype(np.float64) * br - hi * bi).astype(np.float32)
+    fused_im = (hr.astype(np.float64) * bi + hi * br).astype(np.float32)
+    if np.array_equal(product.real, fused_re) and np.array_equal(product.imag, fused_im):
+        return True
+    if np.array_equal(product.real, hr * br - hi * bi) and np.array_equal(product.imag, hr * bi + hi * br):
+        return False
+    return None
 
 
 class SensorModel(Protocol):
@@ -82,12 +135,31 @@ class _EndpointTableModel:
     def _make_table(self, pz: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def _kernel_frame(self) -> np.ndarray:
+        """grid_from_map as (x, y, cos, sin, yaw) and 1 / resolution, for likelihood_field_numba._cell_pose."""
+        if getattr(self, "_frame", None) is None:
+            g = np.asarray(self.indexer._grid_from_map, dtype=float)
+            c, s = np.cos(g[..., 2]), np.sin(g[..., 2])  # as geometry.compose takes them
+            self._frame = np.array([g[0], g[1], c, s, g[2], self.indexer._inv_res])
+        return self._frame
+
+    def _kernel_args(self, laser_poses: np.ndarray, offsets: np.ndarray) -> tuple:
+        """The numba kernels' leading arguments: poses, the grid frame, the beams' float32 endpoints in cells."""
+        poses = np.ascontiguousarray(laser_poses, dtype=np.float64)
+        return poses, self._kernel_frame(), np.ascontiguousarray(offsets.real), np.ascontiguousarray(offsets.imag)
+
+    def _kernel_grid(self) -> tuple[int, int, bool]:
+        return self.indexer.height, self.indexer.width, bool(_complex64_multiply_is_fused())
+
     def _row_sums(self, laser_poses: np.ndarray, beams: ScanBeams, keep: np.ndarray | None = None) -> np.ndarray:
         """(N,) float64 sum over beams (all, or where `keep`) of the table values at the endpoints, block by block."""
         table = self._table(beams.range_max)
         offsets = self.indexer.beam_offsets(beams)
         if keep is not None:
             offsets = offsets[keep]
+        kernels = numba_kernels()
+        if kernels is not None:
+            return kernels.endpoint_sums(*self._kernel_args(laser_poses, offsets), table, *self._kernel_grid())
         out = np.empty(len(laser_poses))
         for block in particle_blocks(len(laser_poses), len(offsets)):
             out[block] = np.take(table, self.indexer.flat_indices(laser_poses[block], offsets)).sum(
@@ -152,9 +224,15 @@ class LikelihoodFieldProbModel(_EndpointTableModel):
             return self._row_sums(laser_poses, beams)
         # First pass: per beam, how many particles see its endpoint near an obstacle.
         offsets = self.indexer.beam_offsets(beams)
-        agree = np.zeros(len(offsets), dtype=np.int64)
-        for block in particle_blocks(len(laser_poses), len(offsets)):
-            agree += np.take(self._agree, self.indexer.flat_indices(laser_poses[block], offsets)).sum(axis=0)
+        kernels = numba_kernels()
+        if kernels is not None:
+            poses, frame, bx, by = self._kernel_args(laser_poses, offsets)
+            cells = kernels.cell_poses(poses, frame)
+            agree = kernels.endpoint_counts(*cells, bx, by, self._agree, *self._kernel_grid())
+        else:
+            agree = np.zeros(len(offsets), dtype=np.int64)
+            for block in particle_blocks(len(laser_poses), len(offsets)):
+                agree += np.take(self._agree, self.indexer.flat_indices(laser_poses[block], offsets)).sum(axis=0)
         keep = agree / len(laser_poses) > self.beam_skip_threshold
         skipped = int(len(keep) - keep.sum())
         if skipped >= len(keep) * self.beam_skip_error_threshold:

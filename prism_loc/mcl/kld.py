@@ -12,6 +12,8 @@ itself, not as a probability; we do the same so nav2 parameter files give nav2's
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from prism_loc.geometry import wrap_angle
@@ -25,6 +27,14 @@ _SPAN = 1 << 21
 
 def bin_coordinates(poses: np.ndarray) -> np.ndarray:
     """(N, 3) int64 bin numbers (x, y, yaw) of poses; yaw bins are wrapped to 0 .. 35."""
+    kernels = _kernels()
+    if kernels is not None and poses.ndim == 2 and poses.dtype == np.float64 and len(poses) > 0:
+        return kernels.bin_coordinates(np.ascontiguousarray(poses), BIN_SIZE_XY, BIN_SIZE_YAW, YAW_BINS)
+    return bin_coordinates_numpy(poses)
+
+
+def bin_coordinates_numpy(poses: np.ndarray) -> np.ndarray:
+    """The numpy reference of `bin_coordinates` (the same integers)."""
     kx = np.floor(poses[:, 0] / BIN_SIZE_XY).astype(np.int64)
     ky = np.floor(poses[:, 1] / BIN_SIZE_XY).astype(np.int64)
     # nav2 bins the unwrapped yaw; wrapping first keeps one heading in one bin whatever its history.
@@ -54,15 +64,40 @@ def kld_sample_count(keys: np.ndarray, pf_err: float, pf_z: float, min_particles
     """How many of the candidate samples (in draw order, bin keys (M,)) KLD sampling keeps.
 
     nav2 draws one sample at a time and stops as soon as count > limit(bins occupied so far) (pf_update_resample);
-    here the occupied-bin count of every prefix comes from the first occurrence of each key, all at once.
+    here the occupied-bin count of every prefix comes all at once (`occupied_bins`), and the limit is evaluated
+    once per distinct count (the same elementwise numbers as on every prefix).
     """
     m = len(keys)
     if m == 0:
         return 0
-    _, first = np.unique(keys, return_index=True)
-    is_new = np.zeros(m, dtype=np.int64)
-    is_new[first] = 1
-    occupied = np.cumsum(is_new)
-    count = np.arange(1, m + 1)
-    stop = np.flatnonzero(count > kld_sample_limit(occupied, pf_err, pf_z, min_particles, max_particles))
+    occupied = occupied_bins(keys)
+    limits = kld_sample_limit(np.arange(1, occupied[-1] + 1), pf_err, pf_z, min_particles, max_particles)
+    stop = np.flatnonzero(np.arange(1, m + 1) > limits[occupied - 1])
     return int(stop[0] + 1) if len(stop) else m
+
+
+def occupied_bins(keys: np.ndarray) -> np.ndarray:
+    """(M,) int64 number of distinct keys in keys[: i + 1] for every i: by hashing with numba when it is installed
+    (`kld_numba`, linear), else from the first occurrence of each key (`np.unique`, a sort). Integers: equal."""
+    kernels = _kernels()
+    if kernels is not None:
+        return kernels.occupied_bins(np.ascontiguousarray(keys, dtype=np.int64))
+    return occupied_bins_numpy(keys)
+
+
+def occupied_bins_numpy(keys: np.ndarray) -> np.ndarray:
+    """The numpy reference of `occupied_bins`."""
+    _, first = np.unique(keys, return_index=True)
+    is_new = np.zeros(len(keys), dtype=np.int64)
+    is_new[first] = 1
+    return np.cumsum(is_new)
+
+
+@lru_cache(maxsize=1)
+def _kernels():
+    """The kld_numba module, or None without numba (imported on the first resampling only)."""
+    try:
+        from prism_loc.mcl import kld_numba
+    except ImportError:
+        return None
+    return kld_numba
