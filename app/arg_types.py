@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from prism_loc.errors import UserError
+
 MAX_SEED = 2**32 - 1  # numpy's SeedSequence takes any non-negative int; this keeps seeds printable and portable
 
 
@@ -59,6 +61,29 @@ def add_max_map_cells(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help=f"largest map image read, in cells (default {DEFAULT_MAX_MAP_CELLS:.0e}: ~200 MB to read)",
     )
+
+
+def add_initial_pose(parser: argparse.ArgumentParser) -> None:
+    """`--initial-pose X Y YAW` (m, m, rad), or X Y Z YAW for a 3D backend: one option instead of four --set."""
+    parser.add_argument(
+        "--initial-pose",
+        nargs="+",
+        type=float,
+        metavar="V",
+        help="seed the filter at X Y YAW (m, m, rad), or X Y Z YAW for a 3D backend (as RViz's 2D Pose Estimate)",
+    )
+
+
+def initial_pose_values(values: list[float] | None, has_z: bool) -> list[float] | None:
+    """`--initial-pose` checked: [x, y, yaw] or [x, y, z, yaw] (m and rad), None when not given."""
+    if not values:
+        return None
+    if len(values) not in (3, 4) or (len(values) == 4 and not has_z):
+        expected = "X Y YAW or X Y Z YAW" if has_z else "X Y YAW"
+        raise UserError(f"--initial-pose: expected {expected}, got {len(values)} numbers")
+    if not all(math.isfinite(v) for v in values):
+        raise UserError(f"--initial-pose: expected finite numbers, got {' '.join(str(v) for v in values)}")
+    return [float(v) for v in values]
 
 
 def port(text: str) -> int:

@@ -252,6 +252,7 @@ class Session:
         self._reference = PoseHistory()
         self._map_to_odom = PoseHistory()
         self._scans = StampHistory()  # header stamps of every sensor message dispatched
+        self._seeds = StampHistory()  # stamps at which the filter was given a pose (log /initialpose or the user's)
         self._update_map_to_odom = PoseHistory()  # the map -> odom each filter update published
         self._params_now = self.params
         self.counts: Counter[str] = Counter()
@@ -296,6 +297,10 @@ class Session:
         """(K, 4) t, x, y, yaw of the reference topic so far (empty without one)."""
         stamps, poses = self._reference.arrays()
         return np.column_stack([stamps, poses]).reshape(-1, 4)
+
+    def seed_stamps(self) -> np.ndarray:
+        """(K,) stamps (s) at which the filter was given a pose so far: the log's /initialpose or the user's seeds."""
+        return self._seeds.arrays()
 
     def reference_poses(self) -> np.ndarray:
         """(K, 8) t, x, y, z, qx, qy, qz, qw of the reference topic so far, its poses as given (empty without one)."""
@@ -431,6 +436,7 @@ class Session:
             pose, covariance = event.payload
             self._estimator.set_initial_pose(event.stamp, pose, covariance)
             self._record_map_to_odom(event.stamp)
+            self._seeds.add(event.stamp)
         elif event.kind == "params":
             self._estimator.set_params(event.payload)
             self._params_now = event.payload
@@ -460,6 +466,7 @@ class Session:
                 covariance = np.asarray(msg.covariance, dtype=float).reshape(6, 6)[np.ix_(PLANAR, PLANAR)]
                 self._estimator.set_initial_pose(stamp, planar_pose_of(msg), covariance)
                 self._record_map_to_odom(stamp)
+                self._seeds.add(stamp)
             elif role == "reference":
                 self._reference.add(stamp, planar_pose_of(msg), *pose_of(msg))
             elif role == "scan":
@@ -506,7 +513,15 @@ class Session:
 
     @property
     def _histories(self) -> tuple[History, ...]:
-        return self._updates, self._odom, self._reference, self._map_to_odom, self._scans, self._update_map_to_odom
+        return (
+            self._updates,
+            self._odom,
+            self._reference,
+            self._map_to_odom,
+            self._scans,
+            self._update_map_to_odom,
+            self._seeds,
+        )
 
     def _take_snapshot(self, stamp: float) -> Snapshot:
         lengths = tuple(len(history) for history in self._histories)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from sim_fixtures import make_sim_world
 from app.commands import evaluate
 from prism_loc.errors import UserError
 from prism_loc.evaluation.tum import read_tum
+from prism_loc.io.log_reader import open_log
 
 
 @pytest.fixture(scope="module")
@@ -257,3 +259,30 @@ def test_an_out_path_that_is_a_file_is_a_user_error(world, tmp_path):
     taken.write_text("{}")
     with pytest.raises(UserError, match=r"^--out .*metrics\.json: is a file, expected a folder"):
         _run(world, taken)
+
+
+def test_time_to_converge_counts_from_the_seed(world, first):
+    _, metrics = first
+    with open_log(world.log_path) as reader:
+        seed = next(iter(reader.messages(["/initialpose"]))).msg.stamp
+    assert metrics["converge_from"] == {"what": "initial pose", "stamp": seed}
+    assert metrics["time_to_converge_s"] == pytest.approx(max(0.0, metrics["converged_at"] - seed))
+    assert metrics["converged_at"] >= seed
+
+
+def test_initial_pose_option_seeds_at_the_start_and_wins_over_the_logs(world, tmp_path):
+    with open_log(world.log_path) as reader:
+        truth = next(iter(reader.messages(["/ground_truth"]))).msg
+        start = reader.index.start
+    yaw = 2 * math.atan2(truth.orientation[2], truth.orientation[3])
+    x, y = truth.position[:2]
+    metrics = _run(world, tmp_path / "given", "--initial-pose", f"{x}", f"{y}", f"{yaw}")
+    assert metrics["run"]["initial_pose"] == [x, y, yaw]
+    assert metrics["converge_from"]["what"] == "initial pose"
+    assert metrics["converge_from"]["stamp"] <= start + 0.2  # the start, not the log's /initialpose
+    assert metrics["final_state"]["diagnostics"] is not None
+    assert metrics["position_error_m"]["after_settle"]["max"] < 0.15
+    far = _run(world, tmp_path / "far", "--initial-pose", f"{x + 8.0}", f"{y}", f"{yaw}")  # not undone by the log
+    assert far["position_error_m"]["all"]["mean"] > 1.0
+    with pytest.raises(UserError, match=r"--initial-pose: expected X Y YAW or X Y Z YAW, got 2 numbers"):
+        _run(world, tmp_path / "bad", "--initial-pose", "1", "2")

@@ -28,11 +28,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
 from app import arg_types
 from app.topic_option import named_topics
 from prism_loc import params as P
+from prism_loc.backends import backend_spec
+from prism_loc.errors import UserError
 from prism_loc.evaluation.metrics import compute_metrics
 from prism_loc.evaluation.reference import ReferencePath
 from prism_loc.evaluation.relocalization import relocalization_metrics
@@ -46,6 +49,8 @@ from prism_loc.open_session import open_session
 from prism_loc.session import PROGRESS_EVERY
 
 HELP = "replay a log through a backend and write trajectory.tum, metrics.json, params.yaml and localization.mcap"
+# "evaluate:  41%|████      | 24.6/60.0 s of log [00:03<00:04, 8.1x real time]"
+BAR_FORMAT = "{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s of log [{elapsed}<{remaining}, {postfix}]"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -70,7 +75,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="start without an initial pose (the log's /initialpose is ignored) and localize globally",
     )
     parser.add_argument("--out", required=True, help="output folder (created)")
+    arg_types.add_initial_pose(parser)
     arg_types.add_max_map_cells(parser)
+
+
+RVIZ_SEED_STD = (0.5, 0.5, math.pi / 12)  # m, m, rad: RViz's 2D Pose Estimate, for a backend without initial_std_*
+
+
+def initial_covariance(params: Any) -> np.ndarray:
+    """(3, 3) covariance of a pose the user gives: the backend's initial_std_* (x, y, yaw), else RViz's."""
+    names = ("initial_std_x", "initial_std_y", "initial_std_yaw")
+    return np.diag(
+        np.square([getattr(params, name, default) for name, default in zip(names, RVIZ_SEED_STD, strict=True)])
+    )
 
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
@@ -78,23 +95,40 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     topics = named_topics(getattr(args, "topic", []))
     if args.reference:
         topics["reference"] = args.reference
+    spec = backend_spec(args.backend)
+    has_z = "initial_pose_z" in {info.name for info in P.spec(spec.Params)}
+    # --initial-pose is the user's pose, as a click in the studio is: an event at the log's start, so it wins
+    # over a /initialpose recorded later; z (3D) goes to the backend's initial_pose.z
+    given = arg_types.initial_pose_values(getattr(args, "initial_pose", None), has_z)
+    pose = [] if given is None or len(given) == 3 else [f"initial_pose.z={given[2]!r}"]
     session = open_session(
         args.log,
         map_path=args.map,
         backend=args.backend,
         params_path=args.params,
-        overrides=args.set,
+        overrides=[*args.set, *pose],
         seed=args.seed,
         topics=topics,
         global_localization=bool(getattr(args, "global_localization", False)),
         max_map_cells=getattr(args, "max_map_cells", DEFAULT_MAX_MAP_CELLS),
     )
     global_start = not session.use_log_initial_pose
+    if given is not None:
+        if global_start:
+            raise UserError("--initial-pose and --global: give a pose or search for one, not both")
+        session.post_initial_pose(
+            np.array([given[0], given[1], given[-1]]), initial_covariance(session.params), session.start
+        )
     out = output_folder(args.out)
-    with tqdm(total=1000, desc="evaluate", unit="‰", file=sys.stderr, leave=False) as bar:
+    # progress in seconds of log replayed, the unit the user thinks in, and the speed as x real time
+    span = max(session.duration, 1e-3)
+    with tqdm(total=round(span, 1), desc="evaluate", file=sys.stderr, leave=False, bar_format=BAR_FORMAT) as bar:
 
         def advance(progress: float) -> None:
-            bar.update(int(progress * 1000) - bar.n)
+            bar.update(round(progress * span, 1) - bar.n)
+            elapsed = bar.format_dict.get("elapsed") or 0.0
+            if elapsed > 0:
+                bar.set_postfix_str(f"{bar.n / elapsed:.1f}x real time", refresh=False)
 
         # Session.run_to_end's loop, with the recorder reading the state after updates and sensor messages
         # (localization.mcap's particles, candidates and 1 Hz diagnostics); run_to_end then finds nothing left
@@ -141,6 +175,19 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         orientations=updates.orientation,
     )
     metrics["settle_from"] = "start" if commit is None else "relocalization commit"
+    # Time to converge counts from when the filter got its pose: the seed (the log's /initialpose or the
+    # --initial-pose), or the relocalization commit; from the log's start it would include the wait for a seed.
+    seeds = session.seed_stamps()
+    converge_from = commit if commit is not None else (float(seeds[0]) if len(seeds) else None)
+    if metrics.get("converged_at") is not None and converge_from is not None:
+        metrics["time_to_converge_s"] = max(0.0, metrics["converged_at"] - converge_from)
+    metrics["converge_from"] = (
+        {"what": "relocalization commit", "stamp": commit}
+        if commit is not None
+        else {"what": "initial pose", "stamp": converge_from}
+        if converge_from is not None
+        else {"what": "start of the log (no pose was given)", "stamp": session.start}
+    )
     metrics["relocalization"] = relocalization
     metrics["reference_topic"] = session.topics["reference"]
     state = session.state()  # the estimator's, WARN when the reader skipped unusable messages
@@ -158,6 +205,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "params": None if args.params is None else str(Path(args.params).resolve()),
         "overrides": list(args.set),
         "global": global_start,
+        # --initial-pose is an event, not a parameter: give it again (with params.yaml and --seed) to reproduce
+        "initial_pose": given,
         "log_initial_pose_used": session.use_log_initial_pose and session.topics["initialpose"] is not None,
         "topics": session.topics,
     }
@@ -247,10 +296,11 @@ def summary(metrics: dict[str, Any], out: str) -> str:
             f"max {_format(position.get('max'), 'm')}; after {metrics['settle_time_s']:g} s: "
             f"max {_format(settled.get('max'), 'm')}",
             f"yaw error: mean {_format(yaw.get('mean'), 'rad')}, max {_format(yaw.get('max'), 'rad')}",
-            f"time to converge: {_format(metrics['time_to_converge_s'], 's', 1)}",
+            f"time to converge: {_format(metrics['time_to_converge_s'], 's', 1)} from the "
+            f"{metrics['converge_from']['what']} (error within {metrics['converge_tolerance_m']:g} m from then on)",
         ]
     else:
-        lines.append("no reference topic: errors not computed (--reference TOPIC)")
+        lines.append("no reference topic: errors and the time to converge not computed (--reference TOPIC)")
     if metrics["update_ms"]:
         lines.append(
             f"update time: median {metrics['update_ms']['median']:.2f} ms, p95 {metrics['update_ms']['p95']:.2f} ms"
