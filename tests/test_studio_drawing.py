@@ -87,7 +87,7 @@ def test_occupancy_texture_rows_follow_the_grid_and_the_three_states_differ():
     # viser puts image row 0 at the -y edge, which is where the grid's row 0 (the origin) is: no flip
     np.testing.assert_array_equal(image[0, 0], [20, 20, 28])
     np.testing.assert_array_equal(image[2, 3], drawing.UNKNOWN_RGB)
-    np.testing.assert_array_equal(image[1, 1], [250, 250, 250])
+    np.testing.assert_array_equal(image[1, 1], drawing.FREE_RGB.astype(np.uint8))
     position, wxyz = drawing.grid_center_pose(grid, width, height)
     np.testing.assert_allclose(position, [11.0, 20.75, 0.0])
     np.testing.assert_allclose(wxyz, [1, 0, 0, 0])

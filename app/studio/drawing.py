@@ -17,7 +17,7 @@ MAX_TEXTURE_PX = 2048
 # Map colours (RGB). Unknown is a blue-grey, not RViz's grey, so that it cannot be mistaken for
 # "50 % occupied" on the grey ramp between free and occupied.
 UNKNOWN_RGB = np.array([176, 186, 204], dtype=np.uint8)
-FREE_RGB = np.array([250, 250, 250], dtype=np.float32)
+FREE_RGB = np.array([236, 240, 246], dtype=np.float32)  # a blue-white: free space must not vanish into the white page
 OCCUPIED_RGB = np.array([20, 20, 28], dtype=np.float32)
 
 

@@ -158,7 +158,7 @@ class MetricGridLayer(StaticGridLayer):
             position=(
                 float(np.round(cx / GRID_SECTION_M) * GRID_SECTION_M),
                 float(np.round(cy / GRID_SECTION_M) * GRID_SECTION_M),
-                0.001,
+                -0.01,  # under the map image (z = -0.002): the map reads as one surface, the grid shows around it
             ),
         )
         self._keep("grid", handle)

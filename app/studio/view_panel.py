@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from app.studio import camera
+from app.studio import camera, drawing
 from app.studio.frame import Frame
 from app.studio.panel import Panel
 from app.studio.robot_layers import SCAN_RGB, TrajectoryLayer
@@ -23,6 +23,10 @@ TOP_DOWN, ORBIT = "top-down", "orbit"
 def _swatch(rgb: tuple[int, int, int], text: str) -> str:
     r, g, b = rgb
     return f"<span style='color:rgb({r},{g},{b})'>■</span> {text}"
+
+
+def _rgb(color) -> tuple[int, int, int]:
+    return tuple(int(round(float(c))) for c in color)
 
 
 def legend() -> str:
@@ -36,8 +40,8 @@ def legend() -> str:
         _swatch(SCAN_RGB, "scan at the estimate") + " · " + _swatch((150, 40, 220), "initial poses"),
         "particles and candidates by weight: " + _swatch((40, 90, 200), "light") + " "
         + _swatch((235, 130, 20), "") + " " + _swatch((200, 20, 20), "heavy"),
-        "2D map: " + _swatch((250, 250, 250), "free") + " " + _swatch((20, 20, 28), "occupied") + " "
-        + _swatch((176, 186, 204), "unknown"),
+        "2D map: " + _swatch(_rgb(drawing.FREE_RGB), "free") + " " + _swatch(_rgb(drawing.OCCUPIED_RGB), "occupied")
+        + " " + _swatch(_rgb(drawing.UNKNOWN_RGB), "unknown"),
         "3D: map by height " + _swatch((68, 1, 84), "low") + " " + _swatch((253, 231, 37), "high")
         + " · scan by score " + _swatch((215, 25, 28), "poor") + " " + _swatch((26, 170, 65), "good"),
     ]  # fmt: skip

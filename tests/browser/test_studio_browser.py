@@ -16,6 +16,7 @@ import pytest
 from browser_helpers import canvas_pixels, settled_pixels, wait_for_the_studio, wait_until
 from PIL import Image
 
+from app.studio import drawing
 from app.studio.replay_panel import format_clock
 from prism_loc.session import Session
 
@@ -74,7 +75,7 @@ def test_the_page_renders_the_map_and_the_particles(viewer, served, tmp_path):
     whole = settled_pixels(page, tmp_path / "map.png")
     # Not blank, and the map's three states are all on screen (colours of app/studio/drawing.py)
     assert whole.std() > 20
-    assert near(whole, (250, 250, 250)) > 0.05, "free space"
+    assert near(whole, drawing.FREE_RGB) > 0.05, "free space"
     assert near(whole, (20, 20, 28), 30) > 0.003, "walls"
     assert near(whole, (176, 186, 204)) > 0.01, "unknown space"
 
