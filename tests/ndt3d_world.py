@@ -18,7 +18,7 @@ from prism_loc.messages import Odometry, PointCloud, Transform
 ROOM = (20.0, 15.0, 3.0)  # m, x y wall height
 RAMP = (6.0, 12.0, 6.0, 10.0, 0.1)  # x0 x1 y0 y1 (m), slope: z = 0.1 (x - 6) on the ramp
 PLATEAU = (12.0, 16.0, 6.0, 10.0, 0.6)  # x0 x1 y0 y1 z (m)
-MOUNT = np.array([0.1, 0.0, 0.5])  # m, lidar origin in base_footprint
+MOUNT = np.array([0.1, 0.0, 0.5])  # m, lidar origin in base_link
 RINGS = np.deg2rad(np.linspace(-15.0, 15.0, 16))  # rad, elevations of a 16-ring lidar
 AZIMUTHS = 720  # columns per sweep (0.5 deg)
 SWEEP = 0.1  # s
@@ -116,7 +116,7 @@ def trajectory(t: np.ndarray) -> np.ndarray:
 
 
 def true_pose(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(positions (K, 3), rotations (K, 3, 3)) of base_footprint standing on the ground: z along the ground's
+    """(positions (K, 3), rotations (K, 3, 3)) of base_link standing on the ground: z along the ground's
     normal, x the heading projected onto the ground plane (built from axes, not from Euler angles)."""
     planar = trajectory(np.atleast_1d(t))
     z, n = ground(planar[:, 0], planar[:, 1])
@@ -173,11 +173,11 @@ def lidar_sweep(stamp: float, rng: np.random.Generator, polys: list[np.ndarray] 
 
 
 def mount_transform() -> Transform:
-    return Transform(0.0, "base_footprint", "lidar", MOUNT.copy(), np.array([0.0, 0.0, 0.0, 1.0]))
+    return Transform(0.0, "base_link", "lidar", MOUNT.copy(), np.array([0.0, 0.0, 0.0, 1.0]))
 
 
 def drifting_odometry(times: np.ndarray, rng: np.random.Generator, scale: float = 0.02, yaw_rate_bias: float = 0.02):
-    """Odometry messages (odom -> base_footprint, planar) integrating the true planar motion with a 2 % scale
+    """Odometry messages (odom -> base_link, planar) integrating the true planar motion with a 2 % scale
     error, a yaw-rate bias (rad/s) and small white noise; velocities in the base frame."""
     planar = trajectory(times)
     out = [planar[0].copy()]
@@ -207,7 +207,7 @@ def drifting_odometry(times: np.ndarray, rng: np.random.Generator, scale: float 
         half = 0.5 * poses[k, 2]
         msgs.append(
             Odometry(
-                stamp=float(t), frame_id="odom", child_frame_id="base_footprint",
+                stamp=float(t), frame_id="odom", child_frame_id="base_link",
                 position=np.array([poses[k, 0], poses[k, 1], 0.0]),
                 orientation=np.array([0.0, 0.0, np.sin(half), np.cos(half)]), pose_covariance=np.zeros((6, 6)),
                 linear_velocity=v, angular_velocity=np.array([0.0, 0.0, d[2] / dt]), twist_covariance=np.zeros((6, 6)),

@@ -117,7 +117,7 @@ def test_snapshot_then_restore_replays_identically(world_map):
 def _odometry(t: float, frame: str = "odom") -> Odometry:
     p = trajectory(np.array([t]))[0]
     return Odometry(
-        stamp=float(t), frame_id=frame, child_frame_id="base_footprint", position=np.array([p[0], p[1], 0.0]),
+        stamp=float(t), frame_id=frame, child_frame_id="base_link", position=np.array([p[0], p[1], 0.0]),
         orientation=np.array([0.0, 0.0, np.sin(p[2] / 2), np.cos(p[2] / 2)]), pose_covariance=np.zeros((6, 6)),
         linear_velocity=np.array([1.0, 0.0, 0.0]), angular_velocity=np.zeros(3), twist_covariance=np.zeros((6, 6)),
     )  # fmt: skip
@@ -148,7 +148,7 @@ def test_no_motion_no_update_and_the_first_update_is_forced(world_map):
 
 
 def test_a_cloud_without_tf_gives_no_update_and_a_warning(world_map):
-    loc = Ndt3dLocalizer(Ndt3dParams(), world_map, seed=0)  # no base_footprint -> lidar mount
+    loc = Ndt3dLocalizer(Ndt3dParams(), world_map, seed=0)  # no base_link -> lidar mount
     start = trajectory(np.array([0.1]))[0]
     loc.set_initial_pose(None, start, SEED_COV)
     loc.add_odometry(_odometry(0.1))

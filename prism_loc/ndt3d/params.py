@@ -149,8 +149,9 @@ class Ndt3dParams:
         "ground", 0.1, 10.0, 0.05,
     )  # fmt: skip
     base_height: float = _length(
-        0.0, "Height of the base frame's origin above the ground (0 for base_footprint)", "ground", -5.0, 5.0, 0.01
-    )
+        0.0, "Height of the base frame's origin above the ground (0 for a base_link at the wheels' contact)",
+        "ground", -5.0, 5.0, 0.01,
+    )  # fmt: skip
     # --- particles (nav2_amcl/src/pf/pf.c); fewer than laser2d's 2000 / 500: a particle scores 3D points
     min_particles: int = P.param(
         200, doc="Fewest particles KLD sampling keeps", group="particles", low=1, high=1_000_000, step=1,
@@ -222,7 +223,10 @@ class Ndt3dParams:
         nav2="recovery_alpha_fast",
     )
     # --- frames
-    base_frame_id: str = P.param("base_footprint", doc="Robot base frame", group="frames", nav2="base_frame_id")
+    # base_link, not nav2_amcl's base_footprint: the estimate is a full pose (z, roll, pitch from the ground), the
+    # pose of the body frame REP-105 names base_link; REP-120's base_footprint is its projection on the floor and
+    # carries no roll or pitch. 3D localizers (fusion3d, Autoware's ndt_scan_matcher, lidar_localization_ros2) use base_link.
+    base_frame_id: str = P.param("base_link", doc="Robot base frame", group="frames", nav2="base_frame_id")
     odom_frame_id: str = P.param("odom", doc="Odometry frame", group="frames", nav2="odom_frame_id")
     global_frame_id: str = P.param(
         "map", doc="Map frame the estimate is given in", group="frames", nav2="global_frame_id"

@@ -1,0 +1,144 @@
+"""The studio in a real browser on the 3D sample (`maps/sample3d`, backend ndt3d): the map cloud draws in its
+height colours, the scored scan cloud draws its green / red score colours around the robot, and the NDT voxel
+ellipsoids (off by default) change the view when turned on and leave it when turned off.
+
+The checks are pixel statistics on screenshots (kept in pytest's tmp_path for a human), each taken once the view
+has settled (`settled_pixels`), and what they count is tied to a layer by hiding it: colours that go with the layer
+were drawn by it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from browser_helpers import free_port, settled_pixels, wait_for_the_studio, wait_until
+
+from app.studio import drawing
+from prism_loc.backend import full_pose
+
+pytestmark = pytest.mark.browser
+
+SAMPLE3D = Path(__file__).resolve().parents[2] / "maps" / "sample3d"
+VIEWPORT = {"width": 1280, "height": 800}
+CANVAS_CENTRE = (640, 400)  # the camera's look-at point on screen: the canvas fills the viewport
+ADVANCE_S = 5.0  # s of replay: past the /initialpose (0.5 s) and the first updates (converged at 3.3 s)
+
+
+def on_colormap(image: np.ndarray, stops: np.ndarray, tolerance: float = 25.0) -> np.ndarray:
+    """(K,) position t in [0, 1] along the colour map of every pixel within `tolerance` of it (NaN: farther).
+
+    Points are a few pixels each and anti-aliased into the background; their cores keep the map's colour.
+    """
+    curve = drawing.colormap(np.linspace(0.0, 1.0, 64), stops).astype(float)  # (64, 3)
+    pixels = image.reshape(-1, 3).astype(float)
+    pixels = pixels[np.ptp(pixels, axis=1) > 40]  # saturated: not the white background or grey text
+    t = np.full(len(pixels), np.nan)
+    for start in range(0, len(pixels), 10_000):  # (10000, 64) distances at a time
+        chunk = pixels[start : start + 10_000]
+        distance = np.linalg.norm(chunk[:, None, :] - curve[None, :, :], axis=-1)
+        nearest = distance.argmin(axis=1)
+        close = distance[np.arange(len(chunk)), nearest] <= tolerance
+        t[start : start + 10_000][close] = nearest[close] / 63.0
+    return t
+
+
+def layer(studio, key: str):
+    return next(candidate for candidate in studio.layers if candidate.key == key)
+
+
+def show(studio, key: str, visible: bool) -> None:
+    """What the Layers folder's checkbox does (`Studio._toggle`): the layer's visibility, then a fresh frame."""
+    studio._toggle(layer(studio, key), visible)
+
+
+def look_at(client, target, height: float, south: float) -> None:
+    """Camera `south` m south of and `height` m above `target` (3,), looking at it (position first, as viser
+    moves look_at along with a new position)."""
+    x, y, z = (float(v) for v in target)
+    client.camera.position = (x, y - south, z + height)
+    client.camera.look_at = (x, y, z)
+
+
+@pytest.fixture(scope="module")
+def served3d():
+    from app.studio.server import start_studio
+    from app.studio.studio import Source
+
+    if not (SAMPLE3D / "map.pcd").exists():
+        pytest.skip(f"{SAMPLE3D} not found")
+    server, studio = start_studio("127.0.0.1", free_port(), None)
+    source = Source(log_path=str(SAMPLE3D / "drive.mcap"), map_path=str(SAMPLE3D / "map.pcd"), backend="ndt3d")
+    studio.open(source).result(120)
+    yield server, studio
+    studio.close()
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def page3d(chromium, served3d):
+    """(page, client) of one page for the module: a page load costs seconds of software WebGL on 2 cores."""
+    server, studio = served3d
+    before = set(server.get_clients())
+    page = chromium.new_page(viewport=VIEWPORT)
+    page.goto(studio.url)  # the link with the token
+    new = wait_until(lambda: set(server.get_clients()) - before, what="the page to connect")
+    wait_for_the_studio(page, studio)
+    yield page, server.get_clients()[max(new)]
+    page.close()
+
+
+def test_map_cloud_scan_cloud_and_voxels_draw(page3d, served3d, tmp_path):
+    page, client = page3d
+    _, studio = served3d
+    studio.controller.call(lambda s: s.run_until(s.start + ADVANCE_S))
+    state = studio.controller.call(lambda s: s.estimator.state())
+    assert state.initialized and state.level == "OK", state.message
+    assert len(state.drawables["cloud"]["points"]) > 100 and len(state.drawables["ellipsoids"]["means"]) > 100
+    robot = full_pose(state.pose, state.covariance, state.position, state.orientation)[0]
+
+    # 1. The whole map from the oblique view: viridis by height, purple ground at z = 0 to yellow roofs.
+    look_at(client, (0.0, 0.0, 0.0), height=30.0, south=25.0)
+    whole = settled_pixels(page, tmp_path / "map_cloud.png")
+    t = on_colormap(whole, drawing.HEIGHT_STOPS)
+    t = t[np.isfinite(t)]
+    # 58,499 points of 0.05 m from ~40 m, anti-aliased: 1.5 % of the view is on the viridis curve (measured), low
+    # (the ground, the wall bases) to high (roofs at 4-7 m)
+    assert len(t) > 0.005 * whole.shape[0] * whole.shape[1], f"{len(t)} height-coloured pixels ({tmp_path})"
+    low, high = np.mean(t < 0.3), np.mean(t > 0.7)
+    assert low > 0.2 and high > 0.03, f"heights low {low:.2f}, high {high:.2f} of the cloud's pixels ({tmp_path})"
+
+    # 2. Close to the robot: the scored scan cloud around it, green where it fits the map, red / amber where not.
+    look_at(client, robot, height=9.0, south=6.0)
+    close = settled_pixels(page, tmp_path / "scan_cloud.png", unlike=whole)
+    show(studio, "scored_cloud", False)
+    no_scan = settled_pixels(page, tmp_path / "no_scan_cloud.png", unlike=close)
+    show(studio, "scored_cloud", True)
+    cx, cy = CANVAS_CENTRE
+    window = (slice(cy - 300, cy + 300), slice(cx - 400, None))  # around the robot, up to the panel's edge
+
+    def score_pixels(image: np.ndarray) -> tuple[int, int]:
+        """(red, green) pixels on the score colour map: values < 0.25 and > 0.75 (amber between)."""
+        t = on_colormap(image[window], drawing.SCORE_STOPS, tolerance=30.0)
+        return int(np.sum(t < 0.25)), int(np.sum(t > 0.75))
+
+    (red, green), (red0, green0) = score_pixels(close), score_pixels(no_scan)
+    # 600 points of 0.08 m from ~11 m, values spread over [0, 1] (ndt3d's per-point term of Magnusson eq. 6.10
+    # over its best: ~1/4 above 0.75, ~1/3 below 0.25 at 5 s): measured +2000 red, +1600 green pixels. Without
+    # the layer what stays is the 6-DoF axes' red and green and a few map pixels.
+    assert red - red0 > 500 and green - green0 > 500, f"red {red0} -> {red}, green {green0} -> {green} ({tmp_path})"
+
+    # 3. The NDT voxels, off by default: on, they cover the view near the robot in plasma colours; off, gone.
+    voxels = layer(studio, "ellipsoids")
+    assert not voxels.visible
+    before = settled_pixels(page, tmp_path / "voxels_off.png")
+    show(studio, "ellipsoids", True)
+    with_voxels = settled_pixels(page, tmp_path / "voxels_on.png", unlike=before)
+    changed = np.any(np.abs(with_voxels.astype(int) - before.astype(int)) > 30, axis=-1)
+    # up to 3000 ellipsoids of about 1 m in the nearest metres: a large part of the view changes
+    assert changed.mean() > 0.10, f"voxels changed {changed.mean():.3f} of the view ({tmp_path})"
+    show(studio, "ellipsoids", False)
+    after = settled_pixels(page, tmp_path / "voxels_off_again.png", unlike=with_voxels)
+    back = np.any(np.abs(after.astype(int) - before.astype(int)) > 30, axis=-1)
+    assert back.mean() < 0.02, f"{back.mean():.3f} of the view still differs with the voxels off ({tmp_path})"
