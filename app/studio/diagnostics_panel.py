@@ -56,7 +56,8 @@ def status_markdown(status: Any, state: Any = None) -> str:
         "",
         f"| {status.name} | |",
         "|---|---|",
-        *(f"| {key} | {value} |" for key, value in status.values.items()),
+        # "nan" is what the status carries before a value is measured (as ROS diagnostics do); a dash reads better
+        *(f"| {key} | {'—' if value == 'nan' else value} |" for key, value in status.values.items()),
     ]
     if state is not None:
         lines.extend(f"| {label} | {value} |" for label, value in relocalization_rows(state) if "search" in label)
