@@ -420,3 +420,16 @@ def test_shift_drag_on_the_map_seeds_from_the_press_towards_the_release(fresh):
     event = fresh.controller.call(lambda s: s.events[-1])
     assert event.kind == "initial_pose"
     np.testing.assert_allclose(event.payload[0], [3.0, 2.0, math.atan2(2.0, 3.0)])
+
+
+def test_the_reference_is_chosen_in_the_page_and_odometry_is_labelled_a_stand_in(fresh):
+    choices = fresh.reference_choices
+    assert choices["/ground_truth"] == "/ground_truth" and fresh.reference_in_use == "/ground_truth"
+    assert choices["/odom (odometry: a stand-in, it drifts)"] == "/odom"
+    source = panel(fresh, "Data")
+    wait_until(lambda: source.reference.value == "/ground_truth", what="the Reference dropdown")
+    fresh.set_reference("/odom").result(30)
+    assert fresh.controller.call(lambda s: s.topics["reference"]) == "/odom"
+    wait_until(lambda: source.reference.value.startswith("/odom"), what="the dropdown to follow")
+    fresh.set_reference("/ground_truth").result(30)
+    assert fresh.controller.call(lambda s: s.topics["reference"]) == "/ground_truth"

@@ -9,9 +9,25 @@ are those under the data roots (`app/studio/data_roots.py`); the page never send
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from app.studio.panel import Panel, quietly
 from prism_loc.errors import UserError
+
+NO_REFERENCE = "(none)"
+
+
+def reference_choices(session: Any) -> dict[str, str | None]:
+    """label -> topic of every pose-like topic of the session's log (the page's Reference choices). Odometry
+    is a common stand-in when nothing better exists, and is labelled so: it drifts, it is not ground truth."""
+    from prism_loc.evaluation.reference import REFERENCE_TYPES
+
+    choices: dict[str, str | None] = {NO_REFERENCE: None}
+    for name, info in sorted(session.reader.index.topics.items()):
+        if info.ros_type in REFERENCE_TYPES:
+            stand_in = " (odometry: a stand-in, it drifts)" if info.ros_type.endswith("/Odometry") else ""
+            choices[f"{name}{stand_in}"] = name
+    return choices
 
 
 class ErrorBanner(Panel):
@@ -62,6 +78,11 @@ class SourcePanel(Panel):
                 "Params", params, hint="Upload a parameter file under Tuning; the command line's --params is listed"
             )
             self.open = gui.add_button("Open", icon="folder-open", hint="Open this map and log (the replay restarts)")
+            self.reference = gui.add_dropdown(
+                "Reference",
+                (NO_REFERENCE,),
+                hint="The pose topic errors are measured against (PoseStamped, PoseWithCovarianceStamped, Odometry)",
+            )
             self.rescan = gui.add_button("Rescan folders", icon="refresh", hint="List the data roots' files again")
             self.roots = gui.add_markdown(
                 "Files under: " + ", ".join(f"`{folder}`" for folder in roots.folders)
@@ -70,6 +91,8 @@ class SourcePanel(Panel):
             self.summary = gui.add_markdown("")
         self._fill_choices(map_path=source.map_path, log_path=source.log_path)
         self.open.on_click(self.callback(self._on_open))
+        self.reference.on_update(self.callback(self._on_reference))
+        self._reference_options: tuple[str, ...] = ()
         self.rescan.on_click(self.callback(self._on_rescan))
 
     def _cli_label(self) -> str:
@@ -103,5 +126,20 @@ class SourcePanel(Panel):
             keep_params=params == KEEP_PARAMS,
         )
 
+    def _on_reference(self, _event) -> None:
+        choices = self.studio.reference_choices
+        self.studio.set_reference(choices.get(self.reference.value))
+
     def update(self, frame) -> None:
         self.summary.content = self.studio.summary
+        choices = self.studio.reference_choices
+        options = tuple(choices) or (NO_REFERENCE,)
+        current = self.studio.source.topics.get("reference") or self._reference_in_use()
+        chosen = next((label for label, topic in choices.items() if topic == current), NO_REFERENCE)
+        if options != self._reference_options:
+            self.reference.options, self._reference_options = options, options
+        if self.reference.value != chosen:
+            self.reference.value = chosen
+
+    def _reference_in_use(self) -> str | None:
+        return self.studio.reference_in_use

@@ -24,6 +24,7 @@ from app.studio.panel import quietly, user_callback
 from app.studio.registry import LAYERS, PANELS
 from app.studio.render import FrameRenderer
 from app.studio.replay import ReplayController, step_one_scan
+from app.studio.source_panel import reference_choices
 from prism_loc import params as P
 from prism_loc.errors import UserError
 from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS
@@ -58,6 +59,8 @@ class Studio:
         self.source = source
         self.data_roots = data_roots or DataRoots.around(source)
         self.url = ""  # the link with the token, set by start_studio
+        self.reference_choices: dict[str, str | None] = {}  # label -> topic the page may pick as the reference
+        self.reference_in_use: str | None = None  # the session's reference topic (named, or found by type)
         self.guard: Any = None
         self.seed = int(source.seed)
         self.lock = threading.Lock()  # guards params, seed, error and the texts below
@@ -109,6 +112,8 @@ class Studio:
                 self.source, self.seed, self.error = source, int(source.seed), ""
                 self.params, self.params_type = session.params, type(session.params)
                 self.summary = self._summarize(session)
+                self.reference_choices = reference_choices(session)
+                self.reference_in_use = session.topics.get("reference")
             self._refresh_tuning_status()
             for panel in self.panels:
                 getattr(panel, "on_open", lambda _p: None)(session.params)
@@ -119,6 +124,15 @@ class Studio:
         return self.controller.post(action)
 
     # --- actions from the panels ------------------------------------------------------------------------
+    def set_reference(self, topic: str | None):
+        """Compare against another reference topic (or none): the log is reopened with the parameters in effect."""
+        with self.lock:
+            source = self.source
+        topics = {role: t for role, t in source.topics.items() if role != "reference"}
+        if topic is not None:
+            topics["reference"] = topic
+        return self.open(source.with_paths(topics=topics), keep_params=True)
+
     def step_scan(self):
         return self.controller.post(
             lambda s: s and step_one_scan(s, lambda r: r.topic in (s.topics["scan"], s.topics["points"]))
