@@ -346,7 +346,9 @@ class Session:
     def diagnostics(self, now: float | None = None) -> DiagnosticStatus:
         """The seed's diagnostic status (`prism_loc.diagnostics`) at log time `now` (default: the replay clock), from
         what has been processed so far; evaluate's /diagnostics calls it once per second of log time."""
-        role = next((r for r in ("scan", "points") if r in self._backend.inputs), None)
+        declared = [r for r in SCAN_ROLES if r in self._backend.inputs]
+        # the sensor this run reads: the first declared one whose topic was found (else the first declared)
+        role = next((r for r in declared if self.topics.get(r) is not None), declared[0] if declared else None)
         topic = None if role is None else self.topics.get(role)
         last_update = self._updates.items()[-1].stamp if len(self._updates) else None
         view = SessionView(

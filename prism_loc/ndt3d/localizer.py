@@ -82,6 +82,8 @@ class Ndt3dLocalizer:
     name: ClassVar[str] = "ndt3d"
     Params: ClassVar[type] = Ndt3dParams
     map_kind: ClassVar[str] = "point_cloud"  # the session loads a .pcd (prism_loc.maps.pcd.read_pcd) for it
+    inputs: ClassVar[tuple[str, ...]] = ("points",)  # PointCloud2 only: a LaserScan topic is not read
+    capabilities: ClassVar[frozenset[str]] = frozenset({"particles"})  # no global localization on a cloud yet
 
     def __init__(self, params: Ndt3dParams, cloud_map: PcdCloud | np.ndarray, seed: int = 0) -> None:
         if not isinstance(params, Ndt3dParams):
