@@ -79,3 +79,11 @@ def test_a_click_lands_on_the_ground_field_of_a_3d_map():
     t = 11.0 / 13.0
     np.testing.assert_allclose(point, [5 + 5 * t, -6 + 11 * t, 12 - 12 * t], atol=0.03)  # within a cell's step
     assert ray_surface_point(origin, np.array([0.0, 0.0, 1.0]), ground) is None  # pointing up
+
+
+def test_the_robot_is_drawn_readable_on_a_large_map_and_true_to_scale_on_a_small_one():
+    from app.studio.robot_layers import ROBOT_SIZE_M, robot_size_m
+
+    assert robot_size_m(_grid(200, 200, 0.05)) == ROBOT_SIZE_M  # a 10 m room: as it is
+    assert robot_size_m(_grid(4000, 2000, 0.05)) == pytest.approx(3.0)  # 200 m: 1.5 % of the view
+    assert robot_size_m(None) == ROBOT_SIZE_M

@@ -97,6 +97,18 @@ class ParticleLayer(Layer):
         self.drawn = n
 
 
+ROBOT_SIZE_M = 0.6  # axes length on a room-sized map: a TurtleBot's footprint
+ROBOT_SIZE_FRACTION = 0.015  # of the map's larger side: on a 200 m map the robot is 3 m, still seen from above
+
+
+def robot_size_m(grid: Any) -> float:
+    """The estimate's drawn size: readable on a whole-map view of a large map, true to scale on a small one."""
+    extent = getattr(grid, "extent", None)
+    if extent is None:
+        return ROBOT_SIZE_M
+    return float(np.clip(ROBOT_SIZE_FRACTION * max(extent), ROBOT_SIZE_M, 10.0))
+
+
 class EstimateLayer(Layer):
     """The estimate as a robot frame, its 2-sigma position ellipse and the 2-sigma heading wedge."""
 
@@ -112,12 +124,17 @@ class EstimateLayer(Layer):
         pose = np.asarray(pose, dtype=float)
         position = np.array([pose[0], pose[1], Z_PATHS])
         wxyz = drawing.wxyz_from_yaw(pose[2])
+        size = robot_size_m(frame.grid)
         handle = self._handles.get("frame")
-        if handle is None:
+        if handle is None or getattr(self, "_size", None) != size:
+            self._drop("frame")
             handle = self._keep(
                 "frame",
-                self.scene.add_frame(f"/{self.key}/frame", axes_length=0.6, axes_radius=0.035, origin_radius=0.08),
+                self.scene.add_frame(
+                    f"/{self.key}/frame", axes_length=size, axes_radius=0.06 * size, origin_radius=0.13 * size
+                ),
             )
+            self._size = size
         handle.position, handle.wxyz = position, wxyz
         if cov is None:
             return
