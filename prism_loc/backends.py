@@ -36,6 +36,7 @@ class BackendSpec:
     inputs: tuple[str, ...]
     capabilities: frozenset[str]
     map_required: bool = True
+    needs_odometry: bool = True  # false: runs without odom -> base_link (it then publishes map -> base_link)
     nav2_node: str | None = None
     nav2_ignored_keys: frozenset[str] = frozenset()
 
@@ -58,6 +59,7 @@ class BackendSpec:
             inputs=inputs,
             capabilities=frozenset(getattr(backend, "capabilities", ())),
             map_required=bool(getattr(backend, "map_required", True)),
+            needs_odometry=bool(getattr(backend, "needs_odometry", True)),
             nav2_node=getattr(backend, "nav2_node", None),
             nav2_ignored_keys=frozenset(getattr(backend, "nav2_ignored_keys", ())),
         )

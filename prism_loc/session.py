@@ -121,7 +121,12 @@ class Session:
         self.snapshot_interval = float(snapshot_interval)
         self.reorder_window = float(reorder_window)
         odom_frame = getattr(self.params, "odom_frame_id", "odom")  # a backend's frame parameter, if it has one
-        self.odometry: OdometrySource = find_odometry(self.reader, self.topics, self.log_path, odom_frame)
+        try:
+            self.odometry: OdometrySource = find_odometry(self.reader, self.topics, self.log_path, odom_frame)
+        except UserError:
+            if self._backend.needs_odometry:
+                raise
+            self.odometry = OdometrySource()  # none: the backend publishes map -> base_link itself (IMU + GNSS)
         # /tf_static is latched at the start of a log: fed whole at every restart, so a cold start has the mounts.
         self._static_transforms = self.reader.static_transforms()
         self._roles: dict[str, list[str]] = {}
@@ -316,9 +321,26 @@ class Session:
     def scan_trajectory(self) -> ScanTrajectory:
         """The pose at every scan so far from the first filter update on, as the TF tree gives it: map -> odom of
         the latest update at or before the scan's stamp (+) odom -> base at that stamp (`evaluation.trajectory`)."""
+        if not self.odometry.topic and not self.odometry.parent:
+            return self._update_trajectory()  # no odom -> base_link: the estimates themselves, one per update
         path = self._update_map_to_odom.path()
         return poses_at_scans(
             self._scans.arrays(), path.stamps, path.poses, self._odom.path(), path.positions, path.orientations
+        )
+
+    def _update_trajectory(self) -> ScanTrajectory:
+        """The trajectory of a run without odometry: the filter's full pose at each update (map -> base_link)."""
+        u = self.update_arrays()
+        n = len(u.stamp)
+        zeros = np.zeros((n, 3))
+        return ScanTrajectory(
+            stamp=np.asarray(u.stamp, dtype=float),
+            pose=np.asarray(u.pose, dtype=float).reshape(n, 3),
+            map_to_odom=zeros,
+            odom=zeros,
+            update_index=np.arange(n),
+            position=np.asarray(u.position, dtype=float).reshape(n, 3),
+            orientation=np.asarray(u.orientation, dtype=float).reshape(n, 4),
         )
 
     def pose_at(self, t: float) -> np.ndarray | None:

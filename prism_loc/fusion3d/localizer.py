@@ -1,16 +1,22 @@
-"""Fusion3dLocalizer: the ESKF over IMU and GNSS as a `prism_loc.backend.Estimator` (NDT registration comes next).
+"""Fusion3dLocalizer: the ESKF over IMU, GNSS and NDT registration as a `prism_loc.backend.Estimator`.
 
 One IMU sample: mount (TF base_link <- imu frame, else the imu_mount_* parameters) -> before the first state, the
 initializer (still window, yaw source) -> after it, one ESKF propagation over [previous stamp, stamp] with the mean of
 the two samples (trapezoid in the measurements, mid-point in the rotation: eskf.py).
 One NavSatFix: ENU around the datum (gnss.py) -> antenna lever arm in the IMU body -> chi-square-gated point update
 (measurements.point_measurement). The filter's body is the IMU; base_link's pose is composed from it for the output.
+One PointCloud (with a map): deskewed with the IMU-propagated twist, registered from the predicted pose
+(ndt_correction.py) -> a gated 6-DoF pose update of base_link (measurements.pose_measurement). Before the first state,
+without an initial pose, a cloud at the first fix's position gives the yaw by an NDT yaw sweep.
+Both corrections pass the chi-square gate with a lock-out guard (gate.LockoutGuard). The status and the values of
+`prism_loc_fusion: fusion` are in `state()` (`fusion_values`).
 """
 
 from __future__ import annotations
 
 import copy
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -19,16 +25,29 @@ import numpy as np
 from prism_loc.backend import PLANAR_ROWS, EstimatorState, UpdateResult
 from prism_loc.errors import UserError
 from prism_loc.fusion3d.eskf import DAB, DP, DTH, DV, DWB, ERROR_DIM, Eskf, ImuNoise, NominalState
+from prism_loc.fusion3d.gate import LockoutGuard
 from prism_loc.fusion3d.gnss import Datum, convert_fix
 from prism_loc.fusion3d.initialization import Initializer, InitialState, StillSettings
-from prism_loc.fusion3d.measurements import body_pose_of, point_measurement
+from prism_loc.fusion3d.measurements import Measurement, body_pose_of, point_measurement, pose_measurement
+from prism_loc.fusion3d.ndt_correction import MIN_SCAN_POINTS, NdtCorrector, ScanSettings, prepare_scan
+from prism_loc.fusion3d.output import base_twist
 from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.fusion3d.so3 import quaternion_from_rpy, rotation_matrix, rpy_from_quaternion, skew
-from prism_loc.geometry import compose, inverse, quaternion_conjugate, quaternion_rotate
+from prism_loc.geometry import (
+    compose,
+    inverse,
+    quaternion_conjugate,
+    quaternion_multiply,
+    quaternion_rotate,
+    quaternion_to_matrix,
+)
+from prism_loc.maps.pcd import PcdCloud
 from prism_loc.messages import Imu, LaserScan, NavSatFix, Odometry, PointCloud, Transform
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
-NDT_NOT_WIRED = "point clouds are not fused yet: NDT registration is not wired into fusion3d"
+IMU_RATE_WINDOW = 200  # IMU samples over which imu_rate_hz is measured
+GNSS_MARKERS = 300  # recent fixes drawn
+YAW_SWEEP_ATTEMPTS = 3  # clouds tried for the NDT yaw sweep before leaving yaw to the GNSS track
 
 
 @dataclass
@@ -46,6 +65,15 @@ class _Run:
     level: str = "OK"
     message: str = ""
     counters: dict[str, float] = field(default_factory=dict)
+    rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
+    guard: LockoutGuard = field(default_factory=LockoutGuard)
+    started_at: float | None = None  # s, the filter's first stamp
+    last_ndt: float | None = None  # s, filter time of the last fused registration
+    last_gnss: float | None = None  # s, filter time of the last fused fix
+    imu_stamps: deque = field(default_factory=lambda: deque(maxlen=IMU_RATE_WINDOW))
+    fixes: deque = field(default_factory=lambda: deque(maxlen=GNSS_MARKERS))  # (antenna ENU (3,), accepted)
+    cloud: dict[str, np.ndarray] | None = None  # drawables["cloud"] of the last registration
+    sweeps: int = 0  # NDT yaw sweeps tried
 
 
 class Fusion3dLocalizer:
@@ -55,14 +83,23 @@ class Fusion3dLocalizer:
     inputs: ClassVar[tuple[str, ...]] = ("imu", "gnss", "points")
     capabilities: ClassVar[frozenset] = frozenset()
     map_required: ClassVar[bool] = False  # without a map: IMU + GNSS only (no NDT corrections)
+    needs_odometry: ClassVar[bool] = False  # without wheel odometry it publishes map -> base_link
 
     def __init__(self, params: Fusion3dParams, cloud_map: Any = None, seed: int = 0) -> None:
         if not isinstance(params, Fusion3dParams):
             raise UserError(f"fusion3d: expected Fusion3dParams, got {type(params).__name__}")
         self.params = params
-        self.cloud_map = cloud_map  # for NDT registration, not used yet
+        self.cloud_map = cloud_map
+        self._map_points = None
+        if cloud_map is not None:
+            xyz = cloud_map.xyz if isinstance(cloud_map, PcdCloud) else cloud_map
+            self._map_points = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+            if len(self._map_points) == 0:
+                raise UserError("fusion3d: the point-cloud map is empty")
+        self.ndt: NdtCorrector | None = None
+        self._build_ndt(params)
         self.tf = TfBuffer()
-        self._r = _Run(counters=dict.fromkeys(_COUNTERS, 0.0))
+        self._r = _Run(counters=dict.fromkeys(_COUNTERS, 0.0), rng=np.random.default_rng(seed))
         self._r.datum = None if params.datum_from_first_fix else self._param_datum(params)
         self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -72,18 +109,29 @@ class Fusion3dLocalizer:
         """Noise and gate changes apply at the next sample; mount, datum and still settings at the next start."""
         if not isinstance(params, Fusion3dParams):
             raise UserError(f"fusion3d: expected Fusion3dParams, got {type(params).__name__}")
+        self._build_ndt(params)
         self.params = params
         if self._r.filter is not None:
             self._r.filter.noise = _noise(params)
 
     def set_initial_pose(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray) -> None:
-        """A planar x y yaw (z = 0); roll and pitch come from gravity. A running filter restarts from it."""
+        """A planar x y yaw. Before the start: the yaw source (roll and pitch from gravity, position from the fix
+        when there is one). A running filter keeps its attitude, height, biases: its yaw and x y are moved there,
+        their uncertainty reset to the initial_* standard deviations."""
+        r, p = self._r, self.params
+        if not p.use_initial_pose:
+            r.counters["initial_poses_ignored"] += 1
+            return
         pose = np.asarray(pose, dtype=float)
         position = np.array([pose[0], pose[1], 0.0])
         orientation = quaternion_from_rpy(0.0, 0.0, float(pose[2]))
-        self._r.filter = None
-        self._r.initializer = None
-        self._pending_pose = (position, orientation)
+        if r.filter is None:
+            self._pending_pose = (position, orientation)
+            if r.initializer is not None:  # keep its still window: a new one would wait for another
+                r.initializer.set_initial_pose(position, orientation)
+                self._try_start(r.initializer)
+            return
+        self._reseed(float(pose[0]), float(pose[1]), float(pose[2]))
 
     def add_transform(self, transform: Transform, static: bool) -> None:
         self.tf.add(transform, static)
@@ -95,9 +143,55 @@ class Fusion3dLocalizer:
         return None  # a 3D backend
 
     def add_point_cloud(self, cloud: PointCloud) -> UpdateResult | None:
-        self._r.counters["clouds_ignored"] += 1
-        self._r.message = NDT_NOT_WIRED if self._r.filter is not None else self._r.message
-        return None
+        r, p, c = self._r, self.params, self._r.counters
+        c["clouds"] += 1
+        if self.ndt is None:
+            c["clouds_without_map"] += 1
+            return None
+        try:
+            mount = self.tf.lookup(p.base_frame_id, cloud.frame_id, None)
+        except TransformError as exc:
+            c["cloud_tf_failures"] += 1
+            r.level, r.message = (
+                "WARN",
+                f"cloud at {cloud.stamp:.3f} s skipped: no TF {p.base_frame_id} <- {cloud.frame_id}: {exc}",
+            )
+            return None
+        if r.filter is None:
+            self._yaw_sweep(cloud, mount)
+            return None
+        start = time.perf_counter()
+        lead = float(cloud.stamp) - r.stamp  # the points are deskewed to the filter's time
+        twist = base_twist(r.filter, r.imu_sample[1], r.mount, 0.0)[0]
+        points = prepare_scan(cloud, mount, self._scan_settings(), r.rng, (twist[:3], twist[3:]), lead)
+        if len(points) < MIN_SCAN_POINTS:
+            c["ndt_empty"] += 1
+            r.level, r.message = (
+                "WARN",
+                f"cloud at {cloud.stamp:.3f} s: {len(points)} points left (ndt_min_range, ndt_max_range)",
+            )
+            return None
+        position, orientation, _ = self._base_pose()
+        predicted = np.eye(4)
+        predicted[:3, :3], predicted[:3, 3] = quaternion_to_matrix(orientation), position
+        found = self.ndt.register(points, predicted)
+        transform = found.registration.transform
+        map_points = points @ transform[:3, :3].T + transform[:3, 3]
+        r.cloud = {"points": map_points.astype(np.float32), "values": self.ndt.point_values(transform, points)}
+        c["ndt_registrations"] += 1
+        c["ndt_score_per_point"] = found.score_per_point
+        if found.refusal:
+            c["ndt_not_converged" if not found.registration.converged else "ndt_low_score"] += 1
+            r.level, r.message = "WARN", f"registration at {cloud.stamp:.3f} s not fused: {found.refusal}"
+            return None
+        t_ib, q_ib = self._base_in_imu()
+        m = pose_measurement(r.filter.x, found.position, found.orientation, found.covariance, t_ib, q_ib)
+        if not self._fuse("ndt", m, float(cloud.stamp)):
+            return None
+        r.last_ndt = r.stamp
+        c["ndt_fused"] += 1
+        c["update_ms"] = (time.perf_counter() - start) * 1e3
+        return self._result(r.stamp, c["update_ms"])
 
     def add_imu(self, msg: Imu) -> None:
         r, p = self._r, self.params
@@ -114,6 +208,7 @@ class Fusion3dLocalizer:
         if r.imu_stamp is not None and stamp <= r.imu_stamp:
             r.counters["imu_out_of_order"] += 1
             return
+        r.imu_stamps.append(stamp)
         dt = stamp - r.imu_stamp
         if dt > p.imu_max_dt:
             r.counters["imu_gaps"] += 1
@@ -146,19 +241,17 @@ class Fusion3dLocalizer:
             return None
         start = time.perf_counter()
         lever = self._antenna_in_imu(p.gnss_frame_id or msg.frame_id)
-        m = point_measurement(r.filter.x, lever, out.fix.position, out.fix.covariance)
-        outcome = r.filter.update(m.residual, m.jacobian, m.noise, gate_probability=p.gate_probability)
-        if not outcome.accepted:
-            r.counters["gnss_rejected"] += 1
-            r.level = "WARN"
-            r.message = (
-                f"GNSS fix at {msg.stamp:.3f} s rejected by the gate: Mahalanobis^2 "
-                f"{outcome.gate.mahalanobis_squared:.1f} > {outcome.gate.threshold:.1f} (gate_probability)"
-            )
+        # The fix is of its stamp, the state of the last IMU sample (at most one IMU period apart): the antenna moved
+        # by v dt in between (its rotation-induced part is second order over a few ms).
+        measured = out.fix.position - r.filter.x.v * (float(msg.stamp) - r.stamp)
+        m = point_measurement(r.filter.x, lever, measured, out.fix.covariance)
+        accepted = self._fuse("gnss", m, float(msg.stamp))
+        r.fixes.append((out.fix.position.copy(), accepted))
+        if not accepted:
             return None
         r.counters["gnss_fused"] += 1
-        r.level, r.message = "OK", f"tracking (yaw from {r.yaw_source})"
-        return self._result(float(msg.stamp), (time.perf_counter() - start) * 1e3)
+        r.last_gnss = r.stamp
+        return self._result(r.stamp, (time.perf_counter() - start) * 1e3)
 
     def snapshot(self) -> Any:
         return copy.deepcopy((self._r, self._pending_pose, self.params))
@@ -168,10 +261,14 @@ class Fusion3dLocalizer:
 
     def state(self) -> EstimatorState:
         r = self._r
-        diagnostics = dict(r.counters)
+        diagnostics: dict[str, Any] = dict(r.counters)
+        drawables = self._drawables()
         if r.filter is None:
             waiting = r.initializer.waiting_for() if r.initializer is not None else "waiting for IMU samples"
-            return EstimatorState(stamp=r.stamp, initialized=False, message=waiting, diagnostics=diagnostics)
+            diagnostics.update(self.fusion_values())
+            return EstimatorState(
+                stamp=r.stamp, initialized=False, message=waiting, diagnostics=diagnostics, drawables=drawables
+            )
         position, orientation, cov6 = self._base_pose()
         yaw = float(rpy_from_quaternion(orientation)[2])
         map_to_odom = self._map_to_odom(position, yaw)
@@ -179,6 +276,15 @@ class Fusion3dLocalizer:
         if map_to_odom is None and not self.params.map_to_base_fallback:
             level = "WARN"
             message = f"no {self.params.odom_frame_id} -> {self.params.base_frame_id} TF and map_to_base_fallback off"
+        values = self.fusion_values()
+        quiet = min(values["seconds_since_ndt_correction"], values["seconds_since_gnss_correction"])
+        if quiet > self.params.correction_timeout:
+            level = "ERROR" if level == "ERROR" else "WARN"
+            message = (
+                f"no GNSS or NDT correction for {quiet:.1f} s (> correction_timeout): dead reckoning on the IMU, "
+                f"the covariance grows (position trace {values['covariance_trace_position']:.3f} m^2)"
+            )
+        diagnostics.update(values)
         diagnostics.update(
             gate_rejected=float(r.filter.rejected),
             cov_trace_xy=float(cov6[0, 0] + cov6[1, 1]),
@@ -186,6 +292,8 @@ class Fusion3dLocalizer:
             accel_bias_norm=float(np.linalg.norm(r.filter.x.accel_bias)),
             gyro_bias_norm=float(np.linalg.norm(r.filter.x.gyro_bias)),
         )
+        gyro_var = self.params.gyro_noise_density**2 * max(values["imu_rate_hz"], 1.0)
+        twist, twist_cov = base_twist(r.filter, r.imu_sample[1], r.mount, gyro_var)
         return EstimatorState(
             stamp=r.stamp,
             initialized=True,
@@ -194,11 +302,45 @@ class Fusion3dLocalizer:
             position=position,
             orientation=orientation,
             pose_covariance=cov6,
+            twist=twist,
+            twist_covariance=twist_cov,
             map_to_odom=map_to_odom,
             level=level,
             message=message,
             diagnostics=diagnostics,
+            drawables=drawables,
         )
+
+    def fusion_values(self) -> dict[str, Any]:
+        """The values of the `prism_loc_fusion: fusion` status (`FUSION_VALUE_KEYS`). Seconds since a correction
+        count from the filter's start when none came yet; the frames say what the published TF is."""
+        r, p = self._r, self.params
+        stamps = r.imu_stamps
+        rate = (len(stamps) - 1) / (stamps[-1] - stamps[0]) if len(stamps) > 1 and stamps[-1] > stamps[0] else 0.0
+        now = r.stamp if r.stamp is not None else 0.0
+        since = {}
+        for key, last in (("ndt", r.last_ndt), ("gnss", r.last_gnss)):
+            ref = last if last is not None else r.started_at
+            since[key] = float(now - ref) if ref is not None else 0.0
+        trace = 0.0
+        odom = False
+        if r.filter is not None:
+            position, orientation, cov6 = self._base_pose()
+            trace = float(np.trace(cov6[:3, :3]))
+            odom = self._map_to_odom(position, float(rpy_from_quaternion(orientation)[2])) is not None
+        fallback = not odom and p.map_to_base_fallback
+        return {
+            "imu_rate_hz": float(rate),
+            "imu_gaps_total": float(r.counters["imu_gaps"]),
+            "seconds_since_ndt_correction": since["ndt"],
+            "seconds_since_gnss_correction": since["gnss"],
+            "ndt_rejected_total": float(r.counters["ndt_rejected"]),
+            "gnss_rejected_total": float(r.counters["gnss_rejected"]),
+            "covariance_trace_position": trace,
+            "tf_child_frame": p.odom_frame_id if odom else p.base_frame_id,
+            "map_to_base_fallback_active": float(fallback),
+            "yaw_source": r.yaw_source,
+        }
 
     def measurement_field(self) -> np.ndarray | None:
         return None
@@ -219,6 +361,115 @@ class Fusion3dLocalizer:
             orientation=orientation,
             pose_covariance=cov6,
         )
+
+    def _fuse(self, source: str, m: Measurement, stamp: float) -> bool:
+        """One gated update of `source` ("gnss" or "ndt"), counted; after gate_lockout_rejections rejections in a
+        row the measurement is fused ungated, the uncertainty first widened by its residual squared (position, and
+        attitude for a pose), so that it is a one-sigma innovation (the lock-out guard, gate.LockoutGuard)."""
+        r, p = self._r, self.params
+        forced = r.guard.due(source, p.gate_lockout_rejections)
+        if forced:
+            f = r.filter
+            f.P[DP, DP] += np.diag(m.residual[:3] ** 2)
+            if len(m.residual) == 6:
+                f.P[DTH, DTH] += np.eye(3) * float(m.residual[3:] @ m.residual[3:])
+            outcome = f.update(m.residual, m.jacobian, m.noise, gate_probability=None)
+        else:
+            outcome = r.filter.update(m.residual, m.jacobian, m.noise, gate_probability=p.gate_probability)
+        r.guard.record(source, outcome.accepted, forced)
+        name = "GNSS fix" if source == "gnss" else "NDT registration"
+        if forced:
+            r.counters[f"{source}_lockout_resets"] += 1
+            r.level = "WARN"
+            r.message = (
+                f"{name} at {stamp:.3f} s fused ungated after {p.gate_lockout_rejections} consecutive gate rejections "
+                f"(gate_lockout_rejections): uncertainty widened to its residual {np.linalg.norm(m.residual[:3]):.2f} m"
+            )
+            return True
+        if not outcome.accepted:
+            r.counters[f"{source}_rejected"] += 1
+            r.level = "WARN"
+            r.message = (
+                f"{name} at {stamp:.3f} s rejected by the gate: Mahalanobis^2 "
+                f"{outcome.gate.mahalanobis_squared:.1f} > {outcome.gate.threshold:.1f} (gate_probability)"
+            )
+            return False
+        r.level, r.message = "OK", f"tracking (yaw from {r.yaw_source})"
+        return True
+
+    def _drawables(self) -> dict[str, Any]:
+        r = self._r
+        out: dict[str, Any] = {}
+        if r.cloud is not None:
+            out["cloud"] = r.cloud
+        if r.fixes:
+            out["markers"] = {
+                "points": np.array([f[0] for f in r.fixes], dtype=float),
+                "values": np.array([1.0 if f[1] else 0.0 for f in r.fixes]),
+            }
+        return out
+
+    def _build_ndt(self, params: Fusion3dParams) -> None:
+        """The NDT voxel map, built once (again only when ndt_resolution changes); None without a map."""
+        if self._map_points is None:
+            self.ndt = None
+            return
+        if self.ndt is None or self.ndt.resolution != params.ndt_resolution:
+            self.ndt = NdtCorrector(self._map_points, params.ndt_resolution, params.ndt_max_iterations,
+                                    params.ndt_min_score, params.ndt_independent_points, params.ndt_neighbours)  # fmt: skip
+        self.ndt.configure(params.ndt_max_iterations, params.ndt_min_score, params.ndt_independent_points,
+                           params.ndt_neighbours, params.ndt_transformation_epsilon)  # fmt: skip
+
+    def _scan_settings(self) -> ScanSettings:
+        p = self.params
+        return ScanSettings(p.ndt_min_range, p.ndt_max_range, p.ndt_scan_leaf_size, p.ndt_scan_points, p.ndt_deskew)
+
+    def _yaw_sweep(self, cloud: PointCloud, mount: tuple[np.ndarray, np.ndarray]) -> None:
+        """Before the start, without an initial pose: the yaw of the best NDT registration over yaw_sweep_count yaws
+        at the fix's position (roll and pitch from gravity); tried on YAW_SWEEP_ATTEMPTS clouds at most."""
+        r, p = self._r, self.params
+        init = r.initializer
+        if init is None or p.yaw_sweep_count == 0 or r.sweeps >= YAW_SWEEP_ATTEMPTS:
+            return
+        origin = init.sweep_origin()
+        if origin is None:
+            return
+        r.sweeps += 1
+        points = prepare_scan(cloud, mount, self._scan_settings(), r.rng, None)
+        found = self.ndt.yaw_sweep(points, *origin, p.yaw_sweep_count) if len(points) >= MIN_SCAN_POINTS else None
+        if found is None:
+            r.counters["yaw_sweeps_failed"] += 1
+            return
+        init.set_yaw(found[0], "ndt_yaw_sweep")
+        self._try_start(init)
+
+    def _reseed(self, x: float, y: float, yaw: float) -> None:
+        """Move a running filter's base_link to (x, y, yaw): the state turned about the world's z (velocity with it)
+        and shifted; the position and yaw covariance reset to initial_position_std / initial_yaw_std, uncorrelated."""
+        r, p = self._r, self.params
+        f = r.filter
+        position, orientation, _ = self._base_pose()
+        turn = quaternion_from_rpy(0.0, 0.0, yaw - float(rpy_from_quaternion(orientation)[2]))
+        rz = rotation_matrix(turn)
+        f.x.q = quaternion_multiply(turn, f.x.q)
+        f.x.q /= np.linalg.norm(f.x.q)
+        f.x.v = rz @ f.x.v
+        # the IMU body moves with base_link about base_link's (new) position
+        f.x.p = np.array([x, y, position[2]]) + rz @ (f.x.p - position)
+        pos_yaw = [0, 1, 2, 8]  # dp and the local dtheta_z (~ yaw for a near-level IMU)
+        f.P[pos_yaw, :] = 0.0
+        f.P[:, pos_yaw] = 0.0
+        f.P[DP, DP] = np.eye(3) * p.initial_position_std**2
+        f.P[8, 8] = p.initial_yaw_std**2
+        r.yaw_source = "initial_pose"
+        r.counters["reseeds"] += 1
+        r.level, r.message = "OK", f"re-seeded at x {x:.2f} y {y:.2f} yaw {yaw:.3f} (initial pose)"
+
+    def _base_in_imu(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t_ib, q_ib): base_link in the IMU frame, the inverse of the mount."""
+        t_bi, q_bi = self._r.mount
+        q_ib = quaternion_conjugate(q_bi)
+        return -quaternion_rotate(q_ib, t_bi), q_ib
 
     @staticmethod
     def _param_datum(p: Fusion3dParams) -> Datum:
@@ -287,7 +538,7 @@ class Fusion3dLocalizer:
         if start.position_covariance is not None:  # the fix the position came from
             covariance[DP, DP] = start.position_covariance
         r.filter = Eskf(state, covariance, _noise(p), p.gravity)
-        r.stamp, r.yaw_source = start.stamp, start.yaw_source
+        r.stamp, r.yaw_source, r.started_at = start.stamp, start.yaw_source, start.stamp
         r.level, r.message = "OK", f"started: yaw from {start.yaw_source}, position from {start.position_source}"
 
     def _base_pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -297,9 +548,7 @@ class Fusion3dLocalizer:
         world-axes rotation error R dtheta (q Exp(dtheta) = Exp(R dtheta) q, Solà eq. 186).
         """
         f = self._r.filter
-        t_bi, q_bi = self._r.mount
-        q_ib = quaternion_conjugate(q_bi)
-        t_ib = -quaternion_rotate(q_ib, t_bi)
+        t_ib, q_ib = self._base_in_imu()
         position, orientation = body_pose_of(f.x, t_ib, q_ib)
         rot = rotation_matrix(f.x.q)
         j = np.zeros((6, ERROR_DIM))
@@ -329,7 +578,34 @@ _COUNTERS = (
     "gnss_rejected",
     "gnss_fused",
     "gnss_before_imu",
-    "clouds_ignored",
+    "gnss_lockout_resets",
+    "clouds",
+    "clouds_without_map",
+    "cloud_tf_failures",
+    "ndt_empty",
+    "ndt_registrations",
+    "ndt_not_converged",
+    "ndt_low_score",
+    "ndt_rejected",
+    "ndt_fused",
+    "ndt_lockout_resets",
+    "ndt_score_per_point",
+    "yaw_sweeps_failed",
+    "initial_poses_ignored",
+    "reseeds",
+    "update_ms",
+)
+FUSION_VALUE_KEYS = (
+    "imu_rate_hz",
+    "imu_gaps_total",
+    "seconds_since_ndt_correction",
+    "seconds_since_gnss_correction",
+    "ndt_rejected_total",
+    "gnss_rejected_total",
+    "covariance_trace_position",
+    "tf_child_frame",
+    "map_to_base_fallback_active",
+    "yaw_source",
 )
 
 
