@@ -63,7 +63,7 @@ def _replay(world, global_localization: bool = False):
     at_updates, at_ticks, first_scan = [], [], None
     while (result := session.step()) is not None:
         while len(at_ticks) <= session.duration and session.start + len(at_ticks) <= result.stamp:
-            at_ticks.append(session.state())
+            at_ticks.append(session.diagnostics(now=session.start + len(at_ticks)))
         if result.update is not None:
             at_updates.append(session.estimator.state())
         if result.topic == session.topics["scan"] and first_scan is None:
@@ -144,13 +144,14 @@ def test_diagnostics_at_one_hertz_carry_the_sessions_state(tracked) -> None:
         assert _stamp(array.header) == _ros_stamp(session.start + k)
     k = 10
     (status,) = diagnostics[k][1].status
-    state = at_ticks[k]
-    assert status.name == DIAGNOSTIC_NAME and status.hardware_id == ""
-    assert status.level == {"OK": 0, "WARN": 1, "ERROR": 2}[state.level] and status.message == state.message
+    expected = at_ticks[k]  # the seed's status, as the studio's diagnostics panel shows it
+    assert status.name == DIAGNOSTIC_NAME == expected.name and status.hardware_id == ""
+    assert status.level == {"OK": 0, "WARN": 1, "ERROR": 2}[expected.level] and status.message == expected.message
     values = {kv.key: kv.value for kv in status.values}
-    assert list(values) == list(state.diagnostics)
-    assert float(values["scans_received"]) == state.diagnostics["scans_received"] > 0
-    assert float(values["cov_trace_xy"]) == state.diagnostics["cov_trace_xy"]  # str(float) reads back exactly
+    assert values == expected.values
+    assert list(values)[:7] == ["n_eff", "particles", "covariance_trace_xy", "covariance_yaw", "input_rate_hz",
+                                "seconds_since_last_input", "seconds_since_last_update"]  # fmt: skip
+    assert float(values["particles"]) > 0 and float(values["input_rate_hz"]) == pytest.approx(10.0, rel=0.05)
 
 
 def test_candidates_when_global_localization_ran(tmp_path_factory) -> None:
@@ -223,6 +224,10 @@ def _fake_session(updates: list[UpdateResult]) -> SimpleNamespace:
         updates=updates,
         update_arrays=lambda: _Arrays(arrays, len(updates)),
         odom_at=lambda t: None,
+        end=2.5,
+        diagnostics=lambda now=None: SimpleNamespace(
+            name=DIAGNOSTIC_NAME, level=estimator.state().level, message=estimator.state().message, values={}
+        ),
     )
 
 
@@ -258,7 +263,10 @@ def test_without_map_to_odom_tf_is_map_to_base_and_a_twist_gives_odometry(tmp_pa
 
 
 def test_particles_past_the_budget_keep_every_stride_th_update() -> None:
-    session = SimpleNamespace(topics={"scan": "/scan"}, start=0.0, duration=0.0)
+    status = SimpleNamespace(name=DIAGNOSTIC_NAME, level="OK", message="", values={})
+    session = SimpleNamespace(
+        topics={"scan": "/scan"}, start=0.0, duration=0.0, end=0.0, diagnostics=lambda now: status
+    )
     particles, weights = np.zeros((10, 3)), np.full(10, 0.1)  # 320 B a cloud
     state = EstimatorState(particles=particles, weights=weights, map_to_odom=np.zeros(3))
     session.estimator = SimpleNamespace(state=lambda: state)

@@ -10,7 +10,8 @@ Foxglove and rosbags open them beside the log (`Ros2McapWriter`: ros2msg schemas
 - /odometry/filtered (nav_msgs/Odometry) at every update whose state carries a `twist` ((6,) vx vy vz wx wy wz
   in the base frame, m/s and rad/s, with an optional (6, 6) `twist_covariance`), as robot_localization publishes;
 - /diagnostics (diagnostic_msgs/DiagnosticArray) at 1 Hz of log time, start + k s for k = 0 .. floor(duration):
-  one status "prism_loc: localization" with the session's level, message and diagnostics;
+  one status, the seed's (`Session.diagnostics`: "prism_loc: localization" for the MCL backends, "prism_loc_fusion:
+  fusion" for fusion3d), with its level, message and values, as the studio's diagnostics panel shows it;
 - /relocalization/candidates (geometry_msgs/PoseArray) at every change of the global-localization candidates
   (an empty array when they are dropped), when global localization ran.
 Log time = header stamp. The poses come from the session's histories; what they do not keep (particles,
@@ -74,7 +75,7 @@ class ResultsRecorder:
         self._cloud_bytes = 0
         self.candidates: list[tuple[float, np.ndarray]] = []  # (stamp, (K, 3)) at each change
         self._last_candidates: np.ndarray | None = None
-        self.diagnostics: list[tuple[float, str, str, dict[str, Any]]] = []  # (tick, level, message, values)
+        self.diagnostics: list[tuple[float, str, str, str, dict[str, Any]]] = []  # (tick, name, level, message, values)
         self._ticks = int(math.floor(max(session.duration, 0.0) / DIAGNOSTIC_PERIOD)) + 1
 
     def after_step(self, result: StepResult) -> None:
@@ -96,11 +97,11 @@ class ResultsRecorder:
         return None if k >= self._ticks else self.session.start + k * DIAGNOSTIC_PERIOD
 
     def _diagnose(self, stamp: float) -> None:
-        """The state after the first message at or past each tick, for every tick up to `stamp`."""
-        state = None
+        """The seed's status (`Session.diagnostics`, the source the studio's panel shows) at each tick up to
+        `stamp`, from what the replay had processed by then."""
         while (tick := self._next_tick()) is not None and tick <= stamp:
-            state = state or self.session.state()  # with the log's unusable messages (a WARN)
-            self.diagnostics.append((tick, state.level, state.message, dict(state.diagnostics)))
+            status = self.session.diagnostics(now=min(tick, self.session.end))
+            self.diagnostics.append((tick, status.name, status.level, status.message, dict(status.values)))
 
     def _record_update(self, update: UpdateResult, state: EstimatorState) -> None:
         twist = getattr(state, "twist", None)
@@ -169,8 +170,8 @@ def write_results_mcap(path: str | Path, session: Any, recorder: ResultsRecorder
     for stamp, poses in recorder.candidates:
         candidates = pose_array_dict(stamp, frames[0], poses)
         out.append((stamp, 4, TOPICS["candidates"], "geometry_msgs/msg/PoseArray", candidates))
-    for tick, level, message, values in recorder.diagnostics:
-        array = diagnostic_array_dict(tick, DIAGNOSTIC_NAME, level, message, values)
+    for tick, name, level, message, values in recorder.diagnostics:
+        array = diagnostic_array_dict(tick, name, level, message, values)
         out.append((tick, 5, TOPICS["diagnostics"], "diagnostic_msgs/msg/DiagnosticArray", array))
     out.sort(key=lambda item: (item[0], item[1]))  # stable: each topic's messages keep their order
     with Ros2McapWriter(path) as writer:
