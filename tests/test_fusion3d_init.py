@@ -131,6 +131,11 @@ def test_every_out_of_range_value_is_refused_naming_the_field():
     assert checked >= len(P.spec(Fusion3dParams))
     with pytest.raises(UserError, match=r"gate_probability"):
         Fusion3dParams(gate_probability=1.5)  # the constructor checks too
+    # in range alone but not together, or not one of the kernel's neighbourhoods: named too
+    with pytest.raises(UserError, match=r"ndt_max_range \(5.0\) must exceed ndt_min_range \(10.0\)"):
+        P.replace(defaults, ndt_min_range=10.0, ndt_max_range=5.0)
+    with pytest.raises(UserError, match=r"ndt_neighbours 8: expected 1, 7 or 27"):
+        P.replace(defaults, ndt_neighbours=8)
 
 
 def test_yaml_round_trip(tmp_path):

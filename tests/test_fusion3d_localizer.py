@@ -8,7 +8,7 @@ import pymap3d
 from prism_loc import params as P
 from prism_loc.backend import EstimatorState
 from prism_loc.fusion3d.eskf import STANDARD_GRAVITY
-from prism_loc.fusion3d.localizer import NDT_NOT_WIRED, Fusion3dLocalizer
+from prism_loc.fusion3d.localizer import Fusion3dLocalizer
 from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.fusion3d.so3 import quaternion_from_rpy, rotation_matrix, rpy_from_quaternion
 from prism_loc.geometry import wrap_angle
@@ -108,18 +108,22 @@ def test_imu_gnss_drive_tracks_pose_and_rejects_the_jump():
     assert abs(state.diagnostics["gyro_bias_norm"] - true_bias_norm) < 0.002
 
 
-def test_snapshot_restore_is_bit_identical_and_clouds_are_not_fused_yet():
+def test_snapshot_restore_is_bit_identical_and_clouds_without_a_map_are_counted():
     params = P.replace(Fusion3dParams(), datum_latitude=DATUM[0], datum_longitude=DATUM[1], datum_altitude=DATUM[2])
     loc = Fusion3dLocalizer(params)
     loc.set_initial_pose(0.0, np.array([0.0, 0.0, np.radians(20.0)]), np.eye(3))
     _run(loc, duration=3.0)
     assert loc.state().initialized and "initial_pose" in loc.state().message
     snap = loc.snapshot()
-    first = loc.add_gnss(NavSatFix(3.1, "gnss", DATUM[0], DATUM[1], DATUM[2] + 1.2, 2, 1, np.eye(3) * 1e-3, 2))
+    p, _, _, yaw, _ = _truth(3.0)  # the antenna where it is, 5 cm off: an accepted fix
+    enu = p + rotation_matrix(quaternion_from_rpy(0.0, 0.0, yaw)) @ ANTENNA + np.array([0.05, 0.0, 0.0])
+    fix = NavSatFix(3.0, "gnss", *pymap3d.enu2geodetic(*enu, *DATUM), 2, 1, np.eye(3) * 1e-3, 2)
+    first = loc.add_gnss(fix)
     loc.restore(snap)
-    second = loc.add_gnss(NavSatFix(3.1, "gnss", DATUM[0], DATUM[1], DATUM[2] + 1.2, 2, 1, np.eye(3) * 1e-3, 2))
+    second = loc.add_gnss(fix)
+    assert first is not None
     assert np.array_equal(first.position, second.position) and np.array_equal(
         first.pose_covariance, second.pose_covariance
     )
     cloud = PointCloud(3.2, "lidar", np.zeros((10, 3), dtype=np.float32))
-    assert loc.add_point_cloud(cloud) is None and loc.state().message == NDT_NOT_WIRED
+    assert loc.add_point_cloud(cloud) is None and loc.state().diagnostics["clouds_without_map"] == 1

@@ -5,11 +5,15 @@ Under the filter's model the squared Mahalanobis distance d^2 = r^T S^-1 r of an
 covariance S = H P H^T + R (Solà 2017 eq. 274's denominator) is chi-square with m degrees of freedom, so the gate
 accepts when d^2 <= chi2.ppf(probability, m): with probability = 0.999 a consistent measurement is refused once in
 a thousand.
+
+`LockoutGuard`: a filter that drifted (or was started wrong) sees every later fix as an outlier and would refuse
+them all; after `limit` consecutive rejections of one source, its next measurement is to be fused ungated (the
+caller widens the covariance first), as robot_localization's rejection thresholds cannot.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -51,3 +55,20 @@ def gate(residual: np.ndarray, innovation_covariance: np.ndarray, probability: f
     d2 = mahalanobis_squared(r, innovation_covariance)
     threshold = chi_square_threshold(len(r), float(probability))
     return GateResult(accepted=bool(d2 <= threshold), mahalanobis_squared=d2, threshold=threshold, dof=len(r))
+
+
+@dataclass
+class LockoutGuard:
+    """Consecutive gate rejections per source ("gnss", "ndt") and how often each was let through ungated."""
+
+    consecutive: dict[str, int] = field(default_factory=dict)
+    forced: dict[str, int] = field(default_factory=dict)
+
+    def due(self, source: str, limit: int) -> bool:
+        """True when `source` was rejected `limit` times in a row: fuse its next measurement ungated."""
+        return self.consecutive.get(source, 0) >= limit
+
+    def record(self, source: str, accepted: bool, forced: bool = False) -> None:
+        self.consecutive[source] = 0 if accepted else self.consecutive.get(source, 0) + 1
+        if forced:
+            self.forced[source] = self.forced.get(source, 0) + 1

@@ -14,7 +14,8 @@ the best source available.
   the body turned more than `yaw_track_max_turn` rad along it; for a constant-rate arc the chord's heading is the
   heading at mid-chord, so half of the gyro's turn along the chord is added to give the heading now.
 - After the still window, the gyro (bias removed) carries the attitude forward, so roll and pitch stay those of now.
-Position: base_link = antenna - R l (lever arm l in base_link) at the latest valid fix, or the given pose's.
+Position: base_link = antenna - R l (lever arm l in base_link) at the latest valid fix, or the given pose's when no
+fix came yet (a given pose is planar, z = 0). `sweep_origin` gives where an NDT yaw sweep should start.
 """
 
 from __future__ import annotations
@@ -190,7 +191,7 @@ class Initializer:
         q = quaternion_multiply(quaternion_from_rpy(0.0, 0.0, yaw - self._gyro_yaw()), self._q_base)
         q = q / np.linalg.norm(q)
         position_covariance = None
-        if self._given is not None:
+        if self._given is not None and not self._fixes:  # a planar pose (z = 0): a fix, when there is one, is better
             position, position_source = self._given[0].copy(), "initial_pose"
         else:
             position, position_source = self._fixes[-1][1] - quaternion_rotate(q, self.lever_arm), "gnss"
@@ -207,6 +208,16 @@ class Initializer:
             yaw_std=self._track_yaw_std if yaw_source == "gnss_track" else None,
             position_covariance=position_covariance,
         )
+
+    def sweep_origin(self) -> tuple[np.ndarray, float, float] | None:
+        """(base_link position (3,) m, roll, pitch rad) to sweep yaws from, once the attitude and a fix are known and
+        no other yaw source has spoken; None otherwise. The lever arm is taken out at yaw 0: the horizontal error,
+        at most its horizontal length, is left to the registration."""
+        if self._q_base is None or not self._fixes or self._given is not None or self._caller_yaw is not None:
+            return None
+        roll, pitch, _ = rpy_from_quaternion(self._q_base)
+        level = quaternion_from_rpy(float(roll), float(pitch), 0.0)
+        return self._fixes[-1][1] - quaternion_rotate(level, self.lever_arm), float(roll), float(pitch)
 
     def _track_velocity(self) -> np.ndarray:
         """(3,) m/s at the latest fix: the slope of a quadratic least-squares fit over the chord's last 2 s of fixes

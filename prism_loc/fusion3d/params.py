@@ -4,6 +4,8 @@ IMU noise follows the continuous-time convention of Kalibr's imu.yaml (`accelero
 `gyroscope_noise_density`, `accelerometer_random_walk`, `gyroscope_random_walk`, named in each doc): a datasheet /
 Allan-variance number pastes in unchanged (not as `nav2=` aliases: nav2 has no such node). The filter integrates
 them over each IMU interval (Solà 2017 eq. 271, see eskf.process_noise).
+NDT registration settings are `ndt_*` (the Newton settings themselves keep prism_loc.ndt.registration's PCL
+defaults); the gate's lock-out guard `gate_lockout_*`; the corrections' watchdog `correction_timeout`.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import math
 from dataclasses import dataclass
 
 from prism_loc import params as P
+from prism_loc.errors import UserError
 from prism_loc.fusion3d.eskf import STANDARD_GRAVITY
 
 PI = math.pi
@@ -27,7 +30,7 @@ def _frame(default: str, doc: str) -> str:
 
 @dataclass(frozen=True)
 class Fusion3dParams:
-    """ESKF fusion of IMU, GNSS (and, later, NDT registration) over a .pcd map."""
+    """ESKF fusion of IMU, GNSS and NDT registration against a .pcd map (without a map: IMU + GNSS)."""
 
     # --- imu noise (Solà 2017 eqs. 270-271)
     accel_noise_density: float = _f(
@@ -78,6 +81,56 @@ class Fusion3dParams:
     gate_probability: float = _f(
         0.999, "Chi-square gate: a measurement whose Mahalanobis distance lies beyond this quantile for its degrees "
         "of freedom is not fused (and counted); 1 disables the gate", "gating", "", 0.5, 1.0, 0.0001,
+    )  # fmt: skip
+
+    # --- gating lock-out guard
+    gate_lockout_rejections: int = P.param(
+        10, doc="After this many consecutive gate rejections of one source (GNSS or NDT), its next measurement is "
+        "fused ungated, the position (and for NDT attitude) uncertainty first widened to cover its residual, so a "
+        "filter that drifted cannot refuse every fix forever", group="gating", unit="rejections", low=1, high=1000,
+        step=1,
+    )  # fmt: skip
+
+    # --- ndt registration (prism_loc.ndt.registration, Magnusson 2009 ch. 6)
+    ndt_resolution: float = _f(
+        1.0, "Voxel edge of the NDT map built from the .pcd (PCL's resolution)", "ndt", "m", 0.1, 10.0, 0.05
+    )
+    ndt_scan_leaf_size: float = _f(
+        0.5, "Voxel edge of the scan's downsampling before registration (first point per voxel)", "ndt", "m",
+        0.05, 5.0, 0.05,
+    )  # fmt: skip
+    ndt_scan_points: int = P.param(
+        2000, doc="At most this many scan points registered (a seeded draw after the downsampling)", group="ndt",
+        unit="points", low=50, high=100000, step=50,
+    )  # fmt: skip
+    ndt_min_range: float = _f(1.0, "Scan points closer to the sensor are dropped", "ndt", "m", 0.0, 100.0, 0.1)
+    ndt_max_range: float = _f(60.0, "Scan points farther from the sensor are dropped", "ndt", "m", 0.5, 1000.0, 0.5)
+    ndt_independent_points: float = _f(
+        100.0, "The registration's Hessian covariance takes every point as independent and shrinks as 1 / N; it is "
+        "scaled by N / this, as if this many points were independent (larger: NDT trusted more)", "ndt", "points",
+        1.0, 100000.0, 1.0,
+    )  # fmt: skip
+    ndt_min_score: float = _f(
+        0.3, "A registration whose score per point, over the best a point can score (-d1, Magnusson 2009 eq. 6.8), "
+        "is below this is not fused (counted in ndt_low_score)", "ndt", "per point", 0.0, 10.0, 0.01,
+    )  # fmt: skip
+    ndt_max_iterations: int = P.param(
+        35, doc="Newton iterations at most per registration (PCL's maximum_iterations); a registration that did "
+        "not converge within them is not fused", group="ndt", unit="iterations", low=1, high=1000, step=1,
+    )  # fmt: skip
+    ndt_transformation_epsilon: float = _f(
+        0.001, "A registration has converged when a Newton step is shorter than this, a norm over m and rad (PCL's "
+        "transformation_epsilon, whose 0.01 stopped a start 0.07 rad off 0.04 rad short on simulate3d: a biased "
+        "first fix the gate then defended)", "ndt", "m | rad", 1e-6, 0.1, 1e-4,
+    )  # fmt: skip
+    ndt_neighbours: int = P.param(
+        7, doc="Map voxels each scan point is scored against: 7 = its own and the 6 face neighbours (ndt_omp DIRECT7), "
+        "27 = those whose mean is within one resolution (PCL's radius search, ~1.6x slower), 1 = its own (DIRECT1)",
+        group="ndt", unit="voxels", low=1, high=27, step=1,
+    )  # fmt: skip
+    ndt_deskew: bool = P.param(
+        True, doc="Deskew each sweep with the IMU-propagated motion (per-point times) before registering it",
+        group="ndt",
     )  # fmt: skip
 
     # --- gnss
@@ -142,10 +195,24 @@ class Fusion3dParams:
         "initialization", "rad", 0.001, 1.0, 0.001,
     )  # fmt: skip
 
+    yaw_sweep_count: int = P.param(
+        16, doc="Without an initial pose and with a map, yaw from NDT registrations at this many yaws evenly "
+        "spread over the circle at the first fix's position (best score wins); 0: no sweep", group="initialization",
+        unit="yaws", low=0, high=360, step=1,
+    )  # fmt: skip
+    use_initial_pose: bool = P.param(
+        True, doc="Take yaw from /initialpose (or a pose set in the studio); off: auto-initialisation only (NDT "
+        "yaw sweep, else the GNSS track)", group="initialization",
+    )  # fmt: skip
+
     # --- frames and output
     map_to_base_fallback: bool = P.param(
         True, doc="When the log has no odom -> base_link TF, report map -> base_link directly (map -> odom = identity)",
         group="frames",
+    )  # fmt: skip
+    correction_timeout: float = _f(
+        2.0, "WARN when neither GNSS nor NDT corrected the filter for this long (the covariance grows)",
+        "frames", "s", 0.1, 600.0, 0.1,
     )  # fmt: skip
     map_frame_id: str = _frame("map", "World frame of the estimate (ENU around the datum)")
     odom_frame_id: str = _frame("odom", "Odometry frame (REP-105)")
@@ -155,3 +222,9 @@ class Fusion3dParams:
 
     def __post_init__(self) -> None:
         P.validate(self, "Fusion3dParams")
+        if self.ndt_neighbours not in (1, 7, 27):
+            raise UserError(f"Fusion3dParams: ndt_neighbours {self.ndt_neighbours}: expected 1, 7 or 27")
+        if self.ndt_max_range <= self.ndt_min_range:
+            raise UserError(
+                f"Fusion3dParams: ndt_max_range ({self.ndt_max_range}) must exceed ndt_min_range ({self.ndt_min_range})"
+            )
