@@ -4,5 +4,5 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 python -m pip install --quiet --disable-pip-version-check -e '.[test]'
-bash .ci/install_browser.sh
+bash .ci/install_browser.sh && bash .ci/install_postgres.sh
 python -m pytest "$@"
