@@ -28,7 +28,9 @@ def test_defaults_are_the_bundled_sample_on_localhost():
 def test_the_3d_sample_opens_with_its_backend_and_does_not_mix_with_a_log():
     source = source_from_args(build_parser().parse_args(["--sample", "3d"])) if SAMPLES["3d"][1].exists() else None
     if source is not None:
-        assert (source.backend, Path(source.map_path).name) == ("ndt3d", "map.pcd")
+        assert (source.backend, Path(source.map_path).name, source.params_path) == ("ndt3d", "map.pcd", None)
+        fusion = source_from_args(build_parser().parse_args(["--sample", "3d", "--backend", "fusion3d"]))
+        assert Path(fusion.params_path).name == "fusion3d.yaml"  # the sample's GNSS datum comes with it
     with pytest.raises(UserError, match=r"--sample opens a bundled world; it cannot be combined with --log"):
         source_from_args(build_parser().parse_args(["--sample", "3d", "--log", "drive.mcap"]))
 

@@ -44,6 +44,10 @@ def source_from_args(args: argparse.Namespace) -> Source:
         if not sample_log.exists():
             raise UserError(f"--sample {sample or '2d'}: {sample_log} is missing from this checkout")
         log, map_path, backend = str(sample_log), map_path or str(sample_map), backend or sample_backend
+        # a sample may carry parameters for a backend (the 3D sample's GNSS datum for fusion3d)
+        sample_params = sample_log.parent / f"{backend}.yaml"
+        if getattr(args, "params", None) is None and sample_params.exists():
+            args = argparse.Namespace(**{**vars(args), "params": str(sample_params)})
     return Source(
         log_path=str(log),
         map_path=map_path,
