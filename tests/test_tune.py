@@ -157,22 +157,24 @@ def test_seeded_run_is_reproducible_and_two_objectives_give_a_front(world, tmp_p
 
 
 def test_bad_base_is_recovered(world, tmp_path, capsys):
-    """sigma_hit = 2.0 m (10x the default, so every beam looks likely): measured position rmse 0.146 m on this world
-    against 0.023 m with the defaults. Tuning sigma_hit alone for 8 trials finds ~0.2 m (measured rmse 0.020 m);
-    the bound asks for 60 % of the gap back."""
+    """sigma_hit = 5.0 m (the spec's top, 25x the default: every beam looks likely): measured position rmse 0.160 m
+    on this world against 0.017 m with the defaults (0.42 / 0.023 m on the world before simulate2d's clutter).
+    Tuning sigma_hit alone for 8 trials (trial 0 is the bad base) measured rmse 0.0175 m; the bound asks
+    for 60 % of the gap back."""
     pytest.importorskip("optuna")
     out = tmp_path / "recover"
-    args = tune_args(world, out, "--space", "sigma_hit", "--set", "sigma_hit=2.0", "--trials", "8", "--seed", "0")
+    args = tune_args(world, out, "--space", "sigma_hit", "--set", "sigma_hit=5.0", "--trials", "8", "--seed", "0")
     assert main(args) == 0
     printed = capsys.readouterr().out
     assert "position rmse" in printed and "base" in printed  # evaluate of base and best, side by side
     runs = Runs([str(world.log_path)], str(world.map_yaml), "laser2d", Laser2dParams(), {"reference": "/ground_truth"})
-    bad = metric_value(runs.metrics(runs.logs[0], P.replace(Laser2dParams(), sigma_hit=2.0), 0), "position_rmse")
+    bad = metric_value(runs.metrics(runs.logs[0], P.replace(Laser2dParams(), sigma_hit=5.0), 0), "position_rmse")
     default = metric_value(runs.metrics(runs.logs[0], Laser2dParams(), 0), "position_rmse")
     best_params = load_params_file("laser2d", out / "best.yaml")  # best.yaml loads as evaluate loads it
     best = metric_value(runs.metrics(runs.logs[0], best_params, 0), "position_rmse")
     assert bad > 0.1 and default < 0.04, (bad, default)
     assert bad - best >= 0.6 * (bad - default), (bad, default, best)
+    print(f"bad {bad:.4f} default {default:.4f} best {best:.4f}")
     assert (out / "report.html").is_file() and (out / "evaluate" / "best").is_dir()
 
 

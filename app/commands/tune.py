@@ -213,6 +213,9 @@ def run(args: argparse.Namespace) -> int:
     study = open_study(
         optuna, storage, args.study, config, trial_seeded_sampler(optuna, args.seed, len(objectives) > 1)
     )
+    if not study.trials and args.trials > 0:
+        # trial 0 is the base set itself: the best is never worse than where the user started
+        study.enqueue_trial({d.name: getattr(base, d.name) for d in dims}, user_attrs={"base": True})
     print(f"study {args.study} in {where}: {len(study.trials)} trials so far", file=sys.stderr)
     for d in dims:
         print(f"  {d.describe()}", file=sys.stderr)
