@@ -88,3 +88,13 @@ def test_bundled_sample_is_what_the_readme_command_generates(tmp_path):
         )
     np.testing.assert_array_equal(ranges, fresh, err_msg="regenerate maps/sample: the scans differ")
     assert (SAMPLE / "drive.mcap").stat().st_size < 4_000_000  # a few MB at most
+
+
+def test_command_options_for_real_buildings(tmp_path, capsys):
+    out = tmp_path / "world"
+    argv = ["--out", str(out), "--duration", "3", "--layout", "corridor", "--boxes", "2", "--people", "2"]
+    argv += ["--glass", "0.3", "--wheel-slip", "10", "--odom-noise", "2", "--lidar-rate", "5", "--lidar-beams", "360"]
+    assert command.run(parse(argv)) == 0
+    printed = capsys.readouterr().out
+    assert "corridor world" in printed and "/scan 15, " in printed  # 3 s at 5 Hz
+    assert "2 people" in printed and "odometry noise x2" in printed and "lidar 5 Hz, 360 beams" in printed

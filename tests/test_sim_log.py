@@ -210,10 +210,49 @@ def test_same_seed_gives_byte_identical_files(tmp_path):
         ({"duration": 0.5}, "duration: expected 1 to 3600 s, got 0.5"),
         ({"stand_still": 70.0}, r"stand_still: expected 0 <= seconds < duration \(60 s\), got 70.0"),
         ({"scan_gap": (61.0, 2.0)}, r"scan_gap: expected START:LEN with 0 <= START < 60 s and LEN > 0"),
-        ({"layout": "maze"}, "layout: expected one of rooms, twin_rooms, got 'maze'"),
+        ({"layout": "maze"}, "layout: expected one of rooms, twin_rooms, office4, corridor, got 'maze'"),
     ],
 )
 def test_bad_arguments_are_user_errors_naming_the_field(tmp_path, kwargs, message):
     with pytest.raises(UserError, match=message):
         simulate2d(tmp_path, **kwargs)
     assert not (tmp_path / "drive.mcap").exists()
+
+
+def test_the_real_building_options_are_seeded_and_change_only_what_they_name(tmp_path):
+    # Every option at once (sim/clutter.py, sim/odometry.py, a 5 Hz 360-beam lidar): same seed, same bytes.
+    from prism_loc.sim.clutter import Clutter
+    from prism_loc.sim.lidar import LidarModel
+
+    options = dict(
+        seed=5,
+        duration=5.0,
+        layout="office4",
+        clutter=Clutter(boxes=4, people=3, glass_miss=0.5),
+        wheel_slip=20.0,
+        odometry_noise_scale=2.0,
+        lidar=LidarModel(beams=360, scan_time=0.2),
+    )
+    a = simulate2d(tmp_path / "a", **options)
+    simulate2d(tmp_path / "b", **options)
+    plain = simulate2d(tmp_path / "c", seed=5, duration=5.0, layout="office4")
+    assert digest(tmp_path / "a") == digest(tmp_path / "b")
+    assert a.counts["/scan"] == 25 and a.laser_model.beams == 360  # 5 s at 5 Hz
+    # The unmapped boxes are seen by the lidar and the planner, never written to the map.
+    assert digest(tmp_path / "a")["map.pgm"] == digest(tmp_path / "c")["map.pgm"]
+    assert len(a.scene.boxes) >= 1 and (a.scene.grid.data != plain.grid.data).any()
+    # The drive is the same building's, the odometry worse: errors doubled and slip bursts on top.
+    assert len(a.slip_bursts) >= 1
+    assert "wheel slip" in a.summary() and "odometry noise x2" in a.summary()
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"odometry_noise_scale": -1.0}, "odometry_noise_scale: expected 0 to 20"),
+        ({"wheel_slip": 100.0}, "wheel_slip: expected 0 to 30 bursts per minute"),
+    ],
+)
+def test_bad_options_are_user_errors_naming_them(tmp_path, kwargs, message):
+    with pytest.raises(UserError, match=message):
+        simulate2d(tmp_path, duration=2.0, **kwargs)

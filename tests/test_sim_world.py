@@ -65,7 +65,7 @@ def test_a_scan_from_inside_one_twin_fits_the_other_exactly():
 
 
 def test_unknown_layout_is_a_user_error():
-    with pytest.raises(UserError, match="layout: expected one of rooms, twin_rooms, got 'maze'"):
+    with pytest.raises(UserError, match="layout: expected one of rooms, twin_rooms, office4, corridor, got 'maze'"):
         build_layout("maze", np.random.default_rng(0))
 
 

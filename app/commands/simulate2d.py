@@ -9,7 +9,9 @@ from tqdm import tqdm
 
 from app import arg_types
 from prism_loc.errors import UserError
+from prism_loc.sim.clutter import Clutter
 from prism_loc.sim.layout import LAYOUTS
+from prism_loc.sim.lidar import LidarModel
 from prism_loc.sim.simulate import simulate2d
 
 HELP = "generate a synthetic 2D world: a Nav2 map and a ROS 2 MCAP drive with scans, odometry and ground truth"
@@ -41,10 +43,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="s without motion at the start",
     )
+    # What real buildings have; each off by default, any combination allowed. Ranges are checked by simulate2d.
+    parser.add_argument("--boxes", type=int, default=0, metavar="N", help="N static boxes that are not in the map")
+    parser.add_argument("--people", type=int, default=0, metavar="N", help="N people walking (0.25 m discs)")
+    parser.add_argument(
+        "--glass",
+        type=float,
+        default=0.0,
+        metavar="FRACTION",
+        help="glass stretches in the corridor walls; FRACTION of the beams reaching them pass through or return max range",
+    )
+    parser.add_argument(
+        "--odom-noise", type=float, default=1.0, metavar="SCALE", help="odometry errors times SCALE (default 1)"
+    )
+    parser.add_argument(
+        "--wheel-slip", type=float, default=0.0, metavar="PER_MIN", help="bursts of wheel slip per minute (0.3-1 s)"
+    )
+    parser.add_argument("--lidar-rate", type=float, default=10.0, metavar="HZ", help="lidar rotation rate (default 10)")
+    parser.add_argument("--lidar-beams", type=int, default=720, metavar="N", help="beams per scan (default 720)")
 
 
 def run(args: argparse.Namespace) -> int:
     gap = parse_gap(args.scan_gap) if args.scan_gap else None
+    if not args.lidar_rate > 0.0:
+        raise UserError(f"--lidar-rate: expected a rate in Hz above 0, got {args.lidar_rate:g}")
+    lidar = LidarModel(beams=args.lidar_beams, scan_time=1.0 / args.lidar_rate)
+    if lidar == LidarModel():
+        lidar = None
     bars: dict[str, tqdm] = {}
 
     def progress(stage: str, done: int, total: int) -> None:
@@ -64,7 +89,11 @@ def run(args: argparse.Namespace) -> int:
         layout=args.layout,
         scan_gap=gap,
         stand_still=args.stand_still,
+        lidar=lidar,
         progress=progress,
+        clutter=Clutter(boxes=args.boxes, people=args.people, glass_miss=args.glass),
+        odometry_noise_scale=args.odom_noise,
+        wheel_slip=args.wheel_slip,
     )
     print(world.summary())
     return 0

@@ -59,13 +59,30 @@ SENSOR_FIELDS = (
 )
 
 
-def _alpha(nav2: str, doc: str) -> float:
-    return P.param(0.2, doc=f"{doc}; also known as {nav2}", group="motion", low=0.0, high=10.0, step=0.01, nav2=nav2)
+# Not nav2's 0.2: a translation std of sqrt(0.2) = 45 % of the distance driven spreads the cloud far beyond any
+# wheel odometry's error (1-5 %), and where the scan says little (a long corridor) the estimate random-walks with
+# it. 0.05 (22 %, still 5x the simulated drift, 3x noise and slip bursts included) improves every world of the
+# accuracy matrix (tests/test_laser2d_matrix.py, README "How well it localizes"), the corridor most: 0.086 / 0.265 m
+# -> 0.056 / 0.105 m mean / max after 10 s together with sigma_hit 0.1 and max_beams 240.
+NAV2_ALPHA = 0.2
+
+
+def _alpha(nav2: str, doc: str, default: float = 0.05) -> float:
+    return P.param(
+        default,
+        doc=f"{doc}; also known as {nav2} (nav2: {NAV2_ALPHA})",
+        group="motion",
+        low=0.0,
+        high=10.0,
+        step=0.01,
+        nav2=nav2,
+        nav2_default=NAV2_ALPHA if default != NAV2_ALPHA else None,
+    )
 
 
 @dataclass(frozen=True)
 class Laser2dParams(RelocalizationParams):
-    """Likelihood-field KLD-MCL, nav2_amcl's parameters with nav2's defaults.
+    """Likelihood-field KLD-MCL, nav2_amcl's parameters with nav2's defaults except where `nav2_default` says.
 
     The global-relocalization fields (`bbs_*`) come from the base class, so one file tunes both.
     """
@@ -86,7 +103,9 @@ class Laser2dParams(RelocalizationParams):
         "alpha4", "Variance factor of the translation noise from rotation (rad^2 to m^2 in the translation std)"
     )
     strafe_noise_from_trans: float = _alpha(
-        "alpha5", "Omnidirectional model only: variance factor of the sideways (strafe) noise from translation"
+        "alpha5",
+        "Omnidirectional model only: variance factor of the sideways (strafe) noise from translation",
+        NAV2_ALPHA,  # nav2's: the matrix has no omnidirectional robot to choose another on
     )
     robot_model_type: str = P.param(
         "differential",
@@ -146,24 +165,33 @@ class Laser2dParams(RelocalizationParams):
         doc="Move each beam to the pose at the scan's stamp with the odometry velocity (nav2 does not: off = nav2)",
         group="sensor",
     )
+    # Not nav2's 60: at 6 deg apart, beams miss the few features a long corridor has (a door 5 m away along a side
+    # wall spans about 2 deg), and the along-corridor error grows with the distance from the last one. 240 (1.5 deg)
+    # improves every world of the accuracy matrix and the sample (0.019 / 0.045 -> 0.011 / 0.033 m after 10 s, with
+    # sigma_hit 0.1 and the alphas at 0.05); the fused numba kernel keeps an update of 2000 x 240 within a few ms.
     max_beams: int = P.param(
-        60,
-        doc="Beams per scan used in an update, taken evenly from the valid returns",
+        240,
+        doc="Beams per scan used in an update, taken evenly from the valid returns (nav2: 60)",
         group="sensor",
         low=2,
         high=10000,
         step=1,
         nav2="max_beams",
+        nav2_default=60,
     )
+    # Not nav2's 0.2: the map is drawn at 0.05 m and a lidar's range noise is 0.01-0.03 m, so 0.2 m blurs away the
+    # shape of door jambs and furniture; 0.1 m sharpens the fit on every world of the matrix (alone: the sample
+    # 0.019 -> 0.016 m mean; with the other two departures see max_beams).
     sigma_hit: float = P.param(
-        0.2,
-        doc="Std of the Gaussian hit model",
+        0.1,
+        doc="Std of the Gaussian hit model (nav2: 0.2)",
         group="sensor",
         unit="m",
         low=0.005,
         high=5.0,
         step=0.005,
         nav2="sigma_hit",
+        nav2_default=0.2,
     )
     z_hit: float = P.param(
         0.5, doc="Mixture weight of the hit part", group="sensor", low=0.0, high=1.0, step=0.01, nav2="z_hit"

@@ -4,9 +4,10 @@ A building is described as boxes of whole cells: free space (rooms, the corridor
 furniture. Walls are the cells within `WALL_CELLS` of free space that are not free themselves and
 everything further out is unknown, which is how a map_saver map of a real building looks. Working in
 whole cells makes two rooms built from the same description identical cell for cell, which the
-"twin_rooms" layout needs (a scan from inside one twin must fit the other just as well).
+"twin_rooms" and "office4" layouts need (a scan from inside one twin must fit the other just as well).
 
-Rooms sit in two rows on either side of a horizontal corridor; each has one door onto it.
+Rooms sit in two rows on either side of a horizontal corridor; each has one door onto it. "corridor" is the
+exception: a 36 m corridor with four small offices spread along it and plain walls between their doors.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ MARGIN_CELLS = 20  # 1 m of unknown around the building
 DOOR_CELLS = 22  # 1.1 m doors: a 0.55 m clearance at the centre of the opening
 CORRIDOR_CELLS = 40  # 2 m corridor
 LENGTH_CELLS = 480  # 24 m building length along the corridor
-LAYOUTS = ("rooms", "twin_rooms")
+CORRIDOR_LAYOUT_CELLS = 720  # 36 m: the "corridor" layout's length
+LAYOUTS = ("rooms", "twin_rooms", "office4", "corridor")
 
 Box = tuple[int, int, int, int]  # (row0, col0, row1, col1), half-open, in cells
 
@@ -173,13 +175,39 @@ def _corridor_pillars(
     return pillars
 
 
-def _frame(rows_below: int, rows_above: int) -> tuple[int, int, Box]:
+def _frame(rows_below: int, rows_above: int, length: int = LENGTH_CELLS) -> tuple[int, int, Box]:
     """Grid height, width and the corridor box for rooms up to `rows_below` / `rows_above` cells deep."""
     height = 2 * MARGIN_CELLS + 4 * WALL_CELLS + rows_below + CORRIDOR_CELLS + rows_above
-    width = 2 * MARGIN_CELLS + 2 * WALL_CELLS + LENGTH_CELLS
+    width = 2 * MARGIN_CELLS + 2 * WALL_CELLS + length
     row0 = MARGIN_CELLS + 2 * WALL_CELLS + rows_below
     col0 = MARGIN_CELLS + WALL_CELLS
-    return height, width, (row0, col0, row0 + CORRIDOR_CELLS, col0 + LENGTH_CELLS)
+    return height, width, (row0, col0, row0 + CORRIDOR_CELLS, col0 + length)
+
+
+def _side_room(
+    rng: np.random.Generator,
+    name: str,
+    corridor: Box,
+    col: int,
+    width: int,
+    depth: int,
+    north: bool,
+    door_offset: int,
+    furniture: tuple[Box, ...] | None = None,
+) -> Room:
+    """A room of `width` x `depth` cells on one side of the corridor from column `col`, its door `door_offset`
+    cells from its left edge; furnished at random unless `furniture` (absolute boxes) is given."""
+    if north:
+        box = (corridor[2] + WALL_CELLS, col, corridor[2] + WALL_CELLS + depth, col + width)
+        door = (corridor[2], col + door_offset, corridor[2] + WALL_CELLS, col + door_offset + DOOR_CELLS)
+        far_rows = (box[0] + depth // 2, box[2])
+    else:
+        box = (corridor[0] - WALL_CELLS - depth, col, corridor[0] - WALL_CELLS, col + width)
+        door = (corridor[0] - WALL_CELLS, col + door_offset, corridor[0], col + door_offset + DOOR_CELLS)
+        far_rows = (box[0], box[0] + depth // 2)
+    if furniture is None:
+        furniture = _furnish(rng, box, far_rows, None)
+    return Room(name, box, door, None, furniture)
 
 
 def _grid(data: np.ndarray) -> OccupancyGrid:
@@ -268,9 +296,71 @@ def twin_rooms_layout(rng: np.random.Generator) -> Building:
     )
 
 
+def office4_layout(rng: np.random.Generator) -> Building:
+    """Four identical 5 x 6 m offices in a row north of the corridor (same furniture, same door offset), a
+    narrow kitchen after them, and differently furnished rooms south of the corridor.
+
+    The robot starts in `office1` and visits the other three offices before the south rooms: a scan from
+    any office fits all four, only the corridor's ends and the south doors tell them apart.
+    """
+    height, width, corridor = _frame(rows_below=120, rows_above=120)
+    c0 = corridor[1]
+    office_w, office_d, door_offset = 100, 120, 30
+    first = _side_room(rng, "office0", corridor, c0, office_w, office_d, True, door_offset)
+    rooms = [first]
+    for i in range(1, 4):
+        shift = i * (office_w + WALL_CELLS)
+        moved = tuple((r0, a + shift, r1, b + shift) for r0, a, r1, b in first.furniture)
+        rooms.append(_side_room(rng, f"office{i}", corridor, c0 + shift, office_w, office_d, True, door_offset, moved))
+    kitchen_c0 = c0 + 4 * (office_w + WALL_CELLS)
+    kitchen_w = LENGTH_CELLS - 4 * (office_w + WALL_CELLS)
+    rooms.append(_side_room(rng, "kitchen", corridor, kitchen_c0, kitchen_w, 90, True, (kitchen_w - DOOR_CELLS) // 2))
+    south_count = 3
+    widths = _partition(rng, south_count, 120)
+    col = c0
+    for i, w in enumerate(widths):
+        depth = int(rng.integers(90, 121))
+        offset = int(rng.integers(8, w - 8 - DOOR_CELLS))
+        rooms.append(_side_room(rng, f"south{i}", corridor, col, w, depth, False, offset))
+        col += w + WALL_CELLS
+    data = _rasterise(height, width, rooms, corridor, [])
+    offices = ("office0", "office1", "office2", "office3")
+    return Building(
+        _grid(data), "office4", tuple(rooms), corridor, (), "office1", ("office0", "office2", "office3"), offices
+    )
+
+
+def corridor_layout(rng: np.random.Generator) -> Building:
+    """A 36 m x 2 m corridor with few features: four 4 x 4 m offices, two at its ends and two spread along it
+    on alternating sides, and nothing but plain wall between their doors (8-12 m stretches)."""
+    depth = 80
+    height, width, corridor = _frame(rows_below=depth, rows_above=depth, length=CORRIDOR_LAYOUT_CELLS)
+    c0 = corridor[1]
+    room_w = 80
+    # Columns of the four rooms: the ends, and two drawn in the middle thirds so each world differs.
+    cols = [
+        c0,
+        c0 + int(rng.integers(200, 260)),
+        c0 + int(rng.integers(420, 480)),
+        c0 + CORRIDOR_LAYOUT_CELLS - room_w,
+    ]
+    rooms = [
+        _side_room(
+            rng, f"office{i}", corridor, col, room_w, depth, i % 2 == 0, int(rng.integers(8, room_w - 8 - DOOR_CELLS))
+        )
+        for i, col in enumerate(cols)
+    ]
+    data = _rasterise(height, width, rooms, corridor, [])
+    return Building(_grid(data), "corridor", tuple(rooms), corridor, (), "office0", ("office2", "office3", "office1"))
+
+
 def build_layout(layout: str, rng: np.random.Generator) -> Building:
     if layout == "rooms":
         return rooms_layout(rng)
     if layout == "twin_rooms":
         return twin_rooms_layout(rng)
+    if layout == "office4":
+        return office4_layout(rng)
+    if layout == "corridor":
+        return corridor_layout(rng)
     raise UserError(f"layout: expected one of {', '.join(LAYOUTS)}, got {layout!r}")

@@ -7,6 +7,10 @@ scale error on rotation and on translation). Both are drawn once per world. On t
 zero-mean random error whose VARIANCE is proportional to the motion of the step (a random walk in
 distance travelled and angle turned, the same whatever the step size), so a robot that stands still
 gets no error at all, as its encoders do not tick.
+
+Wheel slip (`WheelSlip`) comes on top: short bursts in which the wheels spin or skid on a smooth floor, a
+threshold, a cable. During a burst the encoders report a fraction more or less distance than the robot
+moved and a turn it did not make (one wheel slipping more than the other); between bursts nothing.
 """
 
 from __future__ import annotations
@@ -27,6 +31,49 @@ class OdometryNoise:
     heading_walk_std_deg: float = 0.3  # deg per sqrt(m driven)
     rotation_walk_std_deg: float = 0.5  # deg per sqrt(rad turned)
 
+    def scaled(self, factor: float) -> OdometryNoise:
+        """Every error (systematic bounds and random walks) times `factor`: 2 = twice as bad an odometry."""
+        return OdometryNoise(
+            translation_scale_error=(
+                self.translation_scale_error[0] * factor,
+                self.translation_scale_error[1] * factor,
+            ),
+            heading_drift_deg_per_m=(
+                self.heading_drift_deg_per_m[0] * factor,
+                self.heading_drift_deg_per_m[1] * factor,
+            ),
+            rotation_scale_error=(self.rotation_scale_error[0] * factor, self.rotation_scale_error[1] * factor),
+            translation_walk_std=self.translation_walk_std * factor,
+            heading_walk_std_deg=self.heading_walk_std_deg * factor,
+            rotation_walk_std_deg=self.rotation_walk_std_deg * factor,
+        )
+
+
+@dataclass(frozen=True)
+class WheelSlip:
+    """Bursts of odometry error: a Poisson process of `bursts_per_minute`, each lasting `duration_s`."""
+
+    bursts_per_minute: float = 2.0
+    duration_s: tuple[float, float] = (0.3, 1.0)  # s, uniform
+    translation_error: tuple[float, float] = (0.1, 0.3)  # |fraction| of the distance over- or under-reported
+    turn_rate_error_deg_s: tuple[float, float] = (3.0, 8.0)  # |deg/s| of phantom turn while moving
+
+    def bursts(self, duration: float, rng: np.random.Generator) -> np.ndarray:
+        """(K, 4) start s, end s, translation fraction (signed), phantom turn rate rad/s (signed)."""
+        out = []
+        t = 0.0
+        rate = self.bursts_per_minute / 60.0  # 1/s
+        while rate > 0.0:
+            t += float(rng.exponential(1.0 / rate))
+            if t >= duration:
+                break
+            length = float(rng.uniform(*self.duration_s))
+            scale = float(rng.choice([-1.0, 1.0]) * rng.uniform(*self.translation_error))
+            turn = float(rng.choice([-1.0, 1.0]) * np.deg2rad(rng.uniform(*self.turn_rate_error_deg_s)))
+            out.append((t, t + length, scale, turn))
+            t += length
+        return np.array(out, dtype=float).reshape(-1, 4)
+
 
 @dataclass
 class DriftingOdometry:
@@ -39,9 +86,17 @@ class DriftingOdometry:
 
 
 def simulate_odometry(
-    truth: np.ndarray, step: float, rng: np.random.Generator, noise: OdometryNoise | None = None
+    truth: np.ndarray,
+    step: float,
+    rng: np.random.Generator,
+    noise: OdometryNoise | None = None,
+    slip_bursts: np.ndarray | None = None,
 ) -> DriftingOdometry:
-    """Integrate the true per-step motion of `truth` (N, 3), every `step` s, with drift; vectorised."""
+    """Integrate the true per-step motion of `truth` (N, 3), every `step` s, with drift; vectorised.
+
+    `slip_bursts` (K, 4) from `WheelSlip.bursts`: in each, the reported distance is off by its fraction and a
+    phantom turn at its rate is added wherever the robot moves (a slipping wheel turns without the robot).
+    """
     noise = noise or OdometryNoise()
     n = len(truth)
 
@@ -56,11 +111,20 @@ def simulate_odometry(
     delta[np.all(truth[1:] == truth[:-1], axis=1)] = 0.0  # between(a, a) may leave 1e-17 of rounding
     dist = np.hypot(delta[:, 0], delta[:, 1])
     turn = np.abs(delta[:, 2])
+    slip_scale = np.zeros(n - 1)
+    slip_turn = np.zeros(n - 1)
+    if slip_bursts is not None and len(slip_bursts):
+        t = np.arange(n - 1) * step
+        for start, end, fraction, rate in slip_bursts:  # once per burst
+            inside = (t >= start) & (t < end) & (dist > 0.0)
+            slip_scale[inside] = fraction
+            slip_turn[inside] = rate * step
     walk = rng.standard_normal((n - 1, 3))
-    dx = delta[:, 0] * (1.0 + scale) + noise.translation_walk_std * np.sqrt(dist) * walk[:, 0]
-    dy = delta[:, 1] * (1.0 + scale)
+    dx = delta[:, 0] * (1.0 + scale + slip_scale) + noise.translation_walk_std * np.sqrt(dist) * walk[:, 0]
+    dy = delta[:, 1] * (1.0 + scale + slip_scale)
     dyaw = (
         delta[:, 2] * (1.0 + rot_scale)
+        + slip_turn
         + drift * dist
         + np.deg2rad(noise.heading_walk_std_deg) * np.sqrt(dist) * walk[:, 1]
         + np.deg2rad(noise.rotation_walk_std_deg) * np.sqrt(turn) * walk[:, 2]
@@ -72,6 +136,6 @@ def simulate_odometry(
     y = np.concatenate([[0.0], np.cumsum(s * dx + c * dy)])
     # The reported twist: wheel speeds with the systematic errors, without the random walk (a controller
     # averages encoder ticks; the walk is what accumulates between the poses).
-    v = np.append(delta[:, 0] * (1.0 + scale) / step, 0.0)
-    w = np.append((delta[:, 2] * (1.0 + rot_scale) + drift * dist) / step, 0.0)
+    v = np.append(delta[:, 0] * (1.0 + scale + slip_scale) / step, 0.0)
+    w = np.append((delta[:, 2] * (1.0 + rot_scale) + slip_turn + drift * dist) / step, 0.0)
     return DriftingOdometry(np.stack([x, y, yaw], axis=-1), v, w, scale, drift, rot_scale)

@@ -3,13 +3,15 @@
 Output: a Nav2 map (map.yaml + map.pgm) and a ROS 2 MCAP (drive.mcap) with /scan, /tf_static, /tf,
 /odom, /map, /initialpose, /ground_truth and /cmd_vel. The seed is split (numpy SeedSequence.spawn) into
 one stream per part (layout, drive, odometry, lidar, initial pose), so changing the duration does not
-change the building, and the same arguments give byte-identical files.
+change the building, and the same arguments give byte-identical files. The options for what real buildings
+have (`Clutter`: unmapped boxes, people, glass; wheel slip; heavier odometry noise; another lidar) draw from
+three more streams spawned after those five, so a world without them is the world it always was.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,10 +21,11 @@ from prism_loc.geometry import compose, wrap_angle
 from prism_loc.io.output_folder import output_folder
 from prism_loc.maps.nav2_yaml import save_map_yaml
 from prism_loc.maps.occupancy import OccupancyGrid
+from prism_loc.sim.clutter import Clutter, Scene, build_scene, scene_ranges
 from prism_loc.sim.drive import STEP_S, Drive, simulate_drive
 from prism_loc.sim.layout import LAYOUTS, Building, build_layout
 from prism_loc.sim.lidar import LidarModel, noisy_ranges, true_ranges
-from prism_loc.sim.odometry import DriftingOdometry, simulate_odometry
+from prism_loc.sim.odometry import DriftingOdometry, OdometryNoise, WheelSlip, simulate_odometry
 from prism_loc.sim.recording import LogPlan, write_log
 
 START_STAMP = 1_700_000_000.0  # s: a realistic epoch, so float32 or float precision slips show
@@ -31,6 +34,11 @@ INITIAL_POSE_AFTER = 0.5  # s after the start, as if someone clicked "2D Pose Es
 INITIAL_POSE_OFFSET = (0.2, 0.1)  # m, rad: how far off the click is from the truth
 SCAN_BATCH = 50  # scans ray cast together (36,000 rays)
 MAX_DURATION = 3600.0  # s
+MAX_BOXES, MAX_PEOPLE = 40, 20
+MAX_ODOMETRY_NOISE_SCALE = 20.0
+MAX_SLIP_PER_MINUTE = 30.0
+LIDAR_RATE_HZ = (1.0, 50.0)
+LIDAR_BEAMS = (16, 10000)
 
 # base_footprint -> base_link -> laser. The laser is mounted backwards (yaw = pi) and off centre, so an
 # estimator that ignores /tf_static gets the scan rotated by 180 degrees.
@@ -65,6 +73,11 @@ class SimWorld:
     stand_still: float
     counts: dict[str, int] = field(default_factory=dict)  # messages written per topic
     scans_removed: int = 0  # by the scan gap
+    clutter: Clutter = field(default_factory=Clutter)
+    scene: Scene | None = None  # what the lidar saw beyond the map (None without clutter)
+    odometry_noise_scale: float = 1.0
+    wheel_slip: float = 0.0  # bursts per minute
+    slip_bursts: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))  # (K, 4) start, end s, fraction, rad/s
 
     @property
     def distance(self) -> float:
@@ -78,6 +91,18 @@ class SimWorld:
     def summary(self) -> str:
         topics = ", ".join(f"{topic} {n}" for topic, n in self.counts.items())
         gap = f"; {self.scans_removed} scans removed by the gap" if self.scan_gap else ""
+        extras = []
+        if self.clutter.any:
+            extras.append(
+                f"unmapped: {len(self.scene.boxes)} boxes, {len(self.scene.walkers)} people, "
+                f"{int(self.scene.glass.sum())} glass cells missing {self.clutter.glass_miss:.0%} of echoes"
+            )
+        if self.wheel_slip > 0.0:
+            extras.append(f"wheel slip: {len(self.slip_bursts)} bursts")
+        if self.odometry_noise_scale != 1.0:
+            extras.append(f"odometry noise x{self.odometry_noise_scale:g}")
+        lidar = self.laser_model
+        extras.append(f"lidar {1.0 / lidar.scan_time:g} Hz, {lidar.beams} beams")
         return (
             f"{self.layout} world, seed {self.seed}: map {self.grid.width} x {self.grid.height} cells at "
             f"{self.grid.resolution} m -> {self.map_yaml}\n"
@@ -85,8 +110,28 @@ class SimWorld:
             f"{gap} -> {self.log_path}\n"
             f"messages: {topics}\n"
             f"odometry drift: scale {self.odometry.translation_scale:+.3f}, "
-            f"heading {np.rad2deg(self.odometry.heading_drift_per_m):+.2f} deg/m"
+            f"heading {np.rad2deg(self.odometry.heading_drift_per_m):+.2f} deg/m\n" + "; ".join(extras)
         )
+
+
+def _check_options(clutter: Clutter, odometry_noise_scale: float, wheel_slip: float, lidar: LidarModel) -> None:
+    if not 0 <= clutter.boxes <= MAX_BOXES:
+        raise UserError(f"boxes: expected 0 to {MAX_BOXES}, got {clutter.boxes!r}")
+    if not 0 <= clutter.people <= MAX_PEOPLE:
+        raise UserError(f"people: expected 0 to {MAX_PEOPLE}, got {clutter.people!r}")
+    if not 0.0 <= clutter.glass_miss <= 1.0:
+        raise UserError(f"glass: expected a fraction 0 to 1, got {clutter.glass_miss!r}")
+    if not 0.0 <= odometry_noise_scale <= MAX_ODOMETRY_NOISE_SCALE:
+        raise UserError(
+            f"odometry_noise_scale: expected 0 to {MAX_ODOMETRY_NOISE_SCALE:g}, got {odometry_noise_scale!r}"
+        )
+    if not 0.0 <= wheel_slip <= MAX_SLIP_PER_MINUTE:
+        raise UserError(f"wheel_slip: expected 0 to {MAX_SLIP_PER_MINUTE:g} bursts per minute, got {wheel_slip!r}")
+    rate = 1.0 / lidar.scan_time if lidar.scan_time > 0 else float("inf")
+    if not LIDAR_RATE_HZ[0] <= rate <= LIDAR_RATE_HZ[1]:
+        raise UserError(f"lidar rate: expected {LIDAR_RATE_HZ[0]:g} to {LIDAR_RATE_HZ[1]:g} Hz, got {rate:g}")
+    if not LIDAR_BEAMS[0] <= lidar.beams <= LIDAR_BEAMS[1]:
+        raise UserError(f"lidar beams: expected {LIDAR_BEAMS[0]} to {LIDAR_BEAMS[1]}, got {lidar.beams!r}")
 
 
 def _check_arguments(duration: float, layout: str, scan_gap: tuple[float, float] | None, stand_still: float) -> None:
@@ -118,22 +163,33 @@ def simulate2d(
     stand_still: float = 0.0,
     lidar: LidarModel | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    clutter: Clutter | None = None,
+    odometry_noise_scale: float = 1.0,
+    wheel_slip: float = 0.0,
 ) -> SimWorld:
     """Generate a world into `out_dir` (map.yaml, map.pgm, drive.mcap) and return what is known about it.
 
     `scan_gap` = (start, length) s after the start: no /scan in that window (odometry goes on).
     `stand_still` s at the start with no motion at all. `progress(stage, done, total)` is called as the
-    ray casting and the writing advance.
+    ray casting and the writing advance. `clutter`: unmapped boxes, people and glass (sim/clutter.py);
+    `odometry_noise_scale` multiplies every odometry error; `wheel_slip` bursts of slip per minute
+    (sim/odometry.py); `lidar` another lidar (rate = 1 / scan_time, beams).
     """
     _check_arguments(duration, layout, scan_gap, stand_still)
     lidar = lidar or LidarModel()
+    clutter = clutter or Clutter()
+    _check_options(clutter, odometry_noise_scale, wheel_slip, lidar)
     out_dir = output_folder(out_dir)
-    layout_rng, drive_rng, odom_rng, lidar_rng, pose_rng = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)
-    )
+    sequence = np.random.SeedSequence(seed)
+    layout_rng, drive_rng, odom_rng, lidar_rng, pose_rng = (np.random.default_rng(s) for s in sequence.spawn(5))
+    scene_rng, glass_rng, slip_rng = (np.random.default_rng(s) for s in sequence.spawn(3))
     building = build_layout(layout, layout_rng)
-    drive = simulate_drive(building, duration, stand_still, drive_rng, extra=2 * lidar.scan_time)
-    odometry = simulate_odometry(drive.pose, STEP_S, odom_rng)
+    scene = build_scene(building, clutter, scene_rng) if clutter.any else None
+    seen = building if scene is None else replace(building, grid=scene.grid)  # the planner avoids the boxes
+    drive = simulate_drive(seen, duration, stand_still, drive_rng, extra=2 * lidar.scan_time)
+    noise = OdometryNoise() if odometry_noise_scale == 1.0 else OdometryNoise().scaled(odometry_noise_scale)
+    slip_bursts = WheelSlip(bursts_per_minute=wheel_slip).bursts(duration, slip_rng) if wheel_slip > 0 else None
+    odometry = simulate_odometry(drive.pose, STEP_S, odom_rng, noise, slip_bursts)
 
     # Scans: stamp = first beam, each beam cast from the laser pose at its own time.
     stamps_rel = np.arange(int(np.floor((duration - lidar.scan_time) / lidar.scan_time + 1e-9)) + 1) * lidar.scan_time
@@ -148,9 +204,19 @@ def simulate2d(
         batch = stamps_rel[first : first + SCAN_BATCH]
         beam_times = batch[:, None] + lidar.beam_offsets()[None, :]
         laser_poses = compose(drive.at(beam_times), mount)
-        ranges[first : first + len(batch)] = noisy_ranges(
-            true_ranges(building.grid, laser_poses, lidar), lidar, lidar_rng
-        )
+        if scene is None:
+            exact = true_ranges(building.grid, laser_poses, lidar)
+        else:
+            angles = laser_poses[..., 2] + lidar.beam_angles()
+            exact = scene_ranges(
+                scene,
+                laser_poses[..., :2].reshape(-1, 2),
+                angles.reshape(-1),
+                beam_times.reshape(-1),
+                lidar.range_max,
+                glass_rng,
+            ).reshape(beam_times.shape)
+        ranges[first : first + len(batch)] = noisy_ranges(exact, lidar, lidar_rng)
         if progress is not None:
             progress("ray casting", first + len(batch), len(stamps_rel))
 
@@ -218,4 +284,9 @@ def simulate2d(
         stand_still=float(stand_still),
         counts=counts,
         scans_removed=scans_removed,
+        clutter=clutter,
+        scene=scene,
+        odometry_noise_scale=float(odometry_noise_scale),
+        wheel_slip=float(wheel_slip),
+        slip_bursts=np.zeros((0, 4)) if slip_bursts is None else slip_bursts,
     )
