@@ -14,7 +14,7 @@ import sys
 from app.arg_types import OneLineParser
 from prism_loc.errors import UserError
 
-COMMANDS = ("info", "simulate2d", "simulate3d", "evaluate", "register", "record", "tune")
+COMMANDS = ("info", "simulate2d", "simulate3d", "evaluate", "register", "record", "compare", "tune")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -48,8 +48,11 @@ def copy_state(state: Any) -> Any:
     return dataclasses.replace(state, **changes)
 
 
-def capture_frame(session: Any, replay: ReplaySettings, error: str = "") -> Frame:
-    """The frame of `session` now (None: an empty frame with the replay settings), with the page's `error`."""
+def capture_frame(session: Any, replay: ReplaySettings, error: str = "", companion: Any = None) -> Frame:
+    """The frame of `session` now (None: an empty frame with the replay settings), with the page's `error`.
+
+    `companion`: the A/B `Companion` (its `session` and `name`), whose frame goes to `frame.b`; None: no B.
+    """
     frame = Frame(playing=replay.playing, speed=replay.speed, rate=replay.rate, loop=replay.loop, error=error)
     if session is None:
         return frame
@@ -65,6 +68,10 @@ def capture_frame(session: Any, replay: ReplaySettings, error: str = "") -> Fram
     frame.odometry_path = as_path(session.odometry_path())
     frame.reference_path = as_path(session.reference_path())
     frame.seeds = [np.asarray(e.payload[0]) for e in session.events if e.kind == "initial_pose"]
+    frame.params = getattr(session, "params_in_effect", None)
     if hasattr(session, "diagnostics"):  # the seed's status and its per-second levels (prism_loc.diagnostics)
         frame.diagnostic, frame.diagnostic_timeline = session.diagnostics(), session.diagnostic_timeline()
+    if companion is not None:
+        frame.b = capture_frame(companion.session, replay)
+        frame.b.label = companion.name
     return frame

@@ -3,6 +3,8 @@
 The status is `Session.diagnostics()` (`prism_loc.diagnostics`), the very source of evaluate's /diagnostics
 in localization.mcap: this panel shows its values as they are, computing none. Whatever else the backend
 reports is in the collapsed "All diagnostics" table; the plots come from the Session's update history.
+
+A/B: with a B loaded (`frame.b`), the error plot gives way to one with both sets' errors on a common time axis.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import numpy as np
 
 from app.studio.frame import Frame, errors_against_reference
 from app.studio.panel import Panel
+from app.studio.robot_layers import B_HEX
 
 LEVEL_COLORS = {"OK": "green", "WARN": "orange", "ERROR": "red"}
 PLOT_PERIOD_S = 0.5  # plots resend their whole arrays: refresh at 2 Hz, not at the frame rate
@@ -26,6 +29,23 @@ def decimate(arrays: tuple[np.ndarray, ...], limit: int = PLOT_MAX_POINTS) -> tu
         return arrays
     keep = np.linspace(0, n - 1, limit).astype(np.int64)
     return tuple(a[keep] for a in arrays)
+
+
+def on_common_times(t_a: np.ndarray, series_a: tuple, t_b: np.ndarray, series_b: tuple) -> tuple[np.ndarray, ...]:
+    """(t, *series_a, *series_b) on the union of both sets' update times: each series interpolated linearly
+    between its own finite points, NaN outside their span (A and B update at their own stamps)."""
+    t = np.union1d(t_a, t_b)
+    out = [t]
+    for times, series in ((t_a, series_a), (t_b, series_b)):
+        for values in series:
+            finite = np.isfinite(values)
+            if np.count_nonzero(finite) < 2:
+                out.append(np.full(len(t), np.nan))
+                continue
+            tf, vf = times[finite], values[finite]
+            inside = (t >= tf[0]) & (t <= tf[-1])
+            out.append(np.where(inside, np.interp(t, tf, vf), np.nan))
+    return tuple(out)
 
 
 def relocalization_rows(state) -> list[tuple[str, str]]:
@@ -95,6 +115,14 @@ class DiagnosticsPanel(Panel):
                  up.Series(label="yaw error (rad)", stroke="#ff9600", width=2)),
                 title="error vs reference", height=150, visible=False, scales=seconds,
             )  # fmt: skip
+            self.ab_error_plot = gui.add_uplot(
+                (empty, empty, empty, empty, empty),
+                (x_axis, up.Series(label="A position (m)", stroke="#1e5aff", width=2),
+                 up.Series(label="A yaw (rad)", stroke="#ff9600", width=2),
+                 up.Series(label="B position (m)", stroke=B_HEX, width=2),
+                 up.Series(label="B yaw (rad)", stroke=B_HEX, width=2, dash=(6.0, 4.0))),
+                title="error vs reference: A and B", height=170, visible=False, scales=seconds,
+            )  # fmt: skip
             self.ess_plot = gui.add_uplot(
                 (empty, empty, empty),
                 (x_axis, up.Series(label="ESS", stroke="#00aa50", width=2),
@@ -106,7 +134,7 @@ class DiagnosticsPanel(Panel):
                 title="update time", height=130, visible=False, scales=seconds,
             )  # fmt: skip
         self._last_plot = 0.0
-        self._plotted_len = -1
+        self._plotted_len: tuple = ()
 
     def update(self, frame: Frame) -> None:
         self.values.content = status_markdown(getattr(frame, "diagnostic", None), frame.state)
@@ -114,10 +142,12 @@ class DiagnosticsPanel(Panel):
         now = time.monotonic()
         history = frame.history
         count = len(history["t"]) if history else 0
-        if now - self._last_plot < PLOT_PERIOD_S or count == self._plotted_len:
+        b = getattr(frame, "b", None)
+        b_count = len(b.history["t"]) if b is not None and b.history else -1  # -1: no B
+        if now - self._last_plot < PLOT_PERIOD_S or (count, b_count) == self._plotted_len:
             return
-        self._last_plot, self._plotted_len = now, count
-        plots = (self.ess_plot, self.time_plot, self.error_plot)
+        self._last_plot, self._plotted_len = now, (count, b_count)
+        plots = (self.ess_plot, self.time_plot, self.error_plot, self.ab_error_plot)
         if count < 2:
             # viser 1.1.1's uPlot fixes its x range when it is mounted: mounted on fewer than two distinct times
             # (empty, or after a restart) it never draws what it is sent later (seen in chromium). So a plot is
@@ -130,7 +160,19 @@ class DiagnosticsPanel(Panel):
         self.time_plot.data = decimate((t, history["update_ms"]))
         self.ess_plot.visible = self.time_plot.visible = True
         has_reference = len(frame.reference_path) >= 2
-        if has_reference:
+        both = has_reference and b_count >= 2
+        if both:
+            a_errors = errors_against_reference(history, frame.reference_path)
+            b_errors = errors_against_reference(b.history, frame.reference_path)  # B runs on A's log: A's reference
+            self.ab_error_plot.data = decimate(
+                on_common_times(
+                    t, (a_errors["position_error"], a_errors["yaw_error"]),
+                    b.history["t"] - frame.start, (b_errors["position_error"], b_errors["yaw_error"]),
+                )
+            )  # fmt: skip
+        elif has_reference:
             errors = errors_against_reference(history, frame.reference_path)
             self.error_plot.data = decimate((t, errors["position_error"], errors["yaw_error"]))
-        self.error_plot.visible = has_reference
+        if self.ab_error_plot.visible != both:
+            self.ab_error_plot.visible = both
+        self.error_plot.visible = has_reference and not both

@@ -41,6 +41,9 @@ class Frame:
     error: str = ""  # the last user error, shown in the page
     diagnostic: Any = None  # prism_loc.diagnostics.DiagnosticStatus at `time` (Session.diagnostics)
     diagnostic_timeline: list[tuple[float, str]] = field(default_factory=list)  # (tick s, level) so far
+    params: Any = None  # the parameters the estimator runs with now (Session.params_in_effect)
+    b: Frame | None = None  # A/B: B's frame at the same time (its `label` says what B's parameters came from)
+    label: str = ""
 
     @property
     def duration(self) -> float:

@@ -7,6 +7,7 @@ to the replay thread) were added.
 
 from __future__ import annotations
 
+from app.studio.ab_panel import ABPanel
 from app.studio.cloud_layers import (
     EllipsoidLayer,
     EstimatePath3dLayer,
@@ -22,6 +23,9 @@ from app.studio.replay_panel import ReplayPanel
 from app.studio.robot_layers import (
     CandidateLayer,
     EstimateLayer,
+    GhostEstimateLayer,
+    GhostParticleLayer,
+    GhostTrajectoryLayer,
     ParticleLayer,
     ScanLayer,
     SeedLayer,
@@ -40,12 +44,15 @@ LAYERS = (
     LikelihoodFieldLayer,
     EllipsoidLayer,
     TrajectoryLayer,
+    GhostTrajectoryLayer,  # A/B: B's ghost, drawn from frame.b; nothing without a B
     EstimatePath3dLayer,
     ParticleLayer,
+    GhostParticleLayer,
     ScanLayer,
     ScoredCloudLayer,
     MarkerLayer,
     EstimateLayer,
+    GhostEstimateLayer,
     PoseAxesLayer,
     SeedLayer,
     CandidateLayer,
@@ -59,6 +66,7 @@ PANELS = (
     GlobalLocalizationPanel,
     DiagnosticsPanel,
     TuningPanel,
+    ABPanel,
     SourcePanel,
     ViewPanel,
     RecordPanel,

@@ -4,6 +4,10 @@ GUI callbacks never call the Session. They change settings (play, speed, loop) u
 action (a function of the session) to a queue; this thread runs the actions between messages, steps the
 session as fast as the clock allows, and every `frame_period` hands a captured frame to `publish`, which
 must not block (the renderer keeps only the newest frame, so slow drawing skips frames, never updates).
+
+A/B: `companion` (None unless a B is loaded, `app.studio.ab_session.Companion`) is a second Session that follows
+this one: after every action and seek it takes the session's events and clock (`follow`), after every message
+the session steps its clock (`follow_clock`), so seeks, re-runs and play move both.
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ class ReplayController:
         self._speed = 1.0
         self.loop = False
         self.session: Any = None  # only this thread uses it once started
+        self.companion: Any = None  # B beside the session (A/B), or None; only this thread uses it
         self.rate = 0.0  # measured log seconds per wall second while playing
         self.frames_published = 0
         self._dirty = True
@@ -150,6 +155,7 @@ class ReplayController:
             seek, self._pending_seek = self._pending_seek, None
         if seek is not None and self.session is not None:
             self._safe(lambda: self.session.seek(seek))
+            self._follow()
             self._anchor = None
             self._dirty = True
         while True:
@@ -158,10 +164,13 @@ class ReplayController:
             except queue.Empty:
                 return
             try:
-                future.set_result(action(self.session))
+                result = action(self.session)
+                self._follow()  # before the future resolves: whoever waits on it sees B in step
+                future.set_result(result)
             except BaseException as exc:  # the future carries it; the page shows it
                 future.set_exception(exc)
                 self._report(exc)
+                self._follow()
             self._anchor = None
             self._dirty = True
 
@@ -170,6 +179,7 @@ class ReplayController:
         if session.done:
             if self.loop:
                 self._safe(lambda: session.seek(session.start))
+                self._follow()
                 self._anchor = None
             else:
                 self._playing = False
@@ -187,6 +197,8 @@ class ReplayController:
             if not self._safe(session.step):
                 self._playing = False
                 break
+            if self.companion is not None:
+                self._follow(clock_only=True)
             stepped = True
         if stepped:
             self._dirty = True
@@ -196,6 +208,19 @@ class ReplayController:
         if not stepped:
             self._wake.wait(min(self.frame_period, 0.01))
             self._wake.clear()
+
+    def _follow(self, clock_only: bool = False) -> None:
+        """B onto the session's events and clock (or its clock only); a B that fails is cleared, A plays on."""
+        companion, session = self.companion, self.session
+        if companion is None or session is None:
+            return
+        try:
+            companion.follow_clock(session) if clock_only else companion.follow(session)
+        except Exception as exc:
+            self.companion = None
+            if not isinstance(exc, UserError):
+                traceback.print_exception(exc)
+            self._on_error(f"B stopped and was cleared: {exc}")
 
     def _safe(self, fn: Callable[[], Any]) -> bool:
         try:

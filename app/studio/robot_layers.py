@@ -2,6 +2,9 @@
 
 Each draws fields of `EstimatorState` (or the Session's histories) and nothing else; a backend without
 particles simply leaves `state.particles` None and the layer stays empty.
+
+A/B: the `Ghost*` layers are second instances of the particle, estimate and trajectory layers, drawn from B's
+frame (`frame.b`) in B_RGB under `/ab/...`; with no B they hold no scene node.
 """
 
 from __future__ import annotations
@@ -20,6 +23,9 @@ PARTICLE_ARROW_MIN_M, PARTICLE_ARROW_MAX_M = 0.2, 0.8
 Z_PARTICLES = 0.02  # m above the map, so they never z-fight with the texture
 Z_SCAN = 0.05
 Z_PATHS = 0.03
+# lime: B's ghost, a colour nothing of A's uses (weights blue-orange-red; paths blue, orange, green)
+B_RGB = (140, 210, 0)
+B_HEX = "#8cd200"
 
 
 class ParticleLayer(Layer):
@@ -69,7 +75,7 @@ class ParticleLayer(Layer):
         positions = np.column_stack([poses[:, :2], np.full(capacity, Z_PARTICLES)]).astype(np.float32)
         wxyzs = drawing.wxyz_from_yaw(poses[:, 2]).astype(np.float32)
         colors = np.zeros((capacity, 3), dtype=np.uint8)
-        colors[:n] = drawing.weight_colors(weights)
+        colors[:n] = self._colors(weights)
         scales = np.zeros(capacity, dtype=np.float32)
         scales[:n] = 1.0
         if handle is None or capacity != self._capacity:
@@ -96,6 +102,9 @@ class ParticleLayer(Layer):
             handle.batched_colors = colors
         self.drawn = n
 
+    def _colors(self, weights: np.ndarray) -> np.ndarray:
+        return drawing.weight_colors(weights)
+
 
 ROBOT_SIZE_M = 0.6  # axes length on a room-sized map: a TurtleBot's footprint
 ROBOT_SIZE_FRACTION = 0.015  # of the map's larger side: on a 200 m map the robot is 3 m, still seen from above
@@ -114,6 +123,8 @@ class EstimateLayer(Layer):
 
     key = "estimate"
     label = "Estimate + 2-sigma"
+    ELLIPSE_RGB, WEDGE_RGB = (255, 0, 200), (255, 140, 0)
+    ORIGIN_RGB = (236, 236, 0)  # viser's own default
 
     def update(self, frame: Frame) -> None:
         pose, cov = frame.state.pose, frame.state.covariance
@@ -131,7 +142,11 @@ class EstimateLayer(Layer):
             handle = self._keep(
                 "frame",
                 self.scene.add_frame(
-                    f"/{self.key}/frame", axes_length=size, axes_radius=0.06 * size, origin_radius=0.13 * size
+                    f"/{self.key}/frame",
+                    axes_length=size,
+                    axes_radius=0.06 * size,
+                    origin_radius=0.13 * size,
+                    origin_color=self.ORIGIN_RGB,
                 ),
             )
             self._size = size
@@ -141,8 +156,8 @@ class EstimateLayer(Layer):
         cov = np.asarray(cov, dtype=float)
         ellipse = drawing.closed_segments(drawing.covariance_ellipse(pose[:2], cov[:2, :2]), Z_PATHS)
         wedge = drawing.polyline_segments(drawing.heading_wedge(pose, float(np.sqrt(max(cov[2, 2], 0.0)))), Z_PATHS)
-        self._segments("ellipse", ellipse, (255, 0, 200), thickness=0.04)
-        self._segments("wedge", wedge, (255, 140, 0), thickness=0.04)
+        self._segments("ellipse", ellipse, self.ELLIPSE_RGB, thickness=0.04)
+        self._segments("wedge", wedge, self.WEDGE_RGB, thickness=0.04)
 
 
 SCAN_RGB = (0, 175, 230)  # cyan: apart from the green reference path and the red heavy particles
@@ -182,8 +197,7 @@ class TrajectoryLayer(Layer):
     MAX_POINTS = 4000  # per path; longer paths are decimated evenly (the browser draws ~12k segments fast)
 
     def update(self, frame: Frame) -> None:
-        paths = {"estimate": frame.estimate_path, "odometry": frame.odometry_path, "reference": frame.reference_path}
-        for name, path in paths.items():
+        for name, path in self._paths(frame).items():
             if len(path) < 2:
                 self._drop(name)
                 continue
@@ -191,6 +205,47 @@ class TrajectoryLayer(Layer):
                 path = path[np.linspace(0, len(path) - 1, self.MAX_POINTS).astype(np.int64)]
             thickness, z = self.STYLE[name]
             self._segments(name, drawing.polyline_segments(path[:, 1:3], z), self.COLORS[name], thickness=thickness)
+
+    def _paths(self, frame: Frame) -> dict[str, np.ndarray]:
+        return {"estimate": frame.estimate_path, "odometry": frame.odometry_path, "reference": frame.reference_path}
+
+
+class Ghost:
+    """Mixin: the layer drawn from B's frame (`frame.b`); without a B, from an empty frame, so it drops its nodes."""
+
+    def update(self, frame: Frame) -> None:
+        b = getattr(frame, "b", None)
+        super().update(b if b is not None else Frame())
+
+
+class GhostParticleLayer(Ghost, ParticleLayer):
+    """B's particles, all in B's colour."""
+
+    key = "ab/particles"
+    label = "B: particles"
+
+    def _colors(self, weights: np.ndarray) -> np.ndarray:
+        return np.tile(np.array(B_RGB, dtype=np.uint8), (len(weights), 1))
+
+
+class GhostEstimateLayer(Ghost, EstimateLayer):
+    """B's estimate, its ellipse and heading wedge in B's colour."""
+
+    key = "ab/estimate"
+    label = "B: estimate + 2-sigma"
+    ELLIPSE_RGB = WEDGE_RGB = ORIGIN_RGB = B_RGB
+
+
+class GhostTrajectoryLayer(Ghost, TrajectoryLayer):
+    """B's estimated path (B's odometry and reference are A's), above A's so it shows where they differ."""
+
+    key = "ab/trajectories"
+    label = "B: trajectory"
+    COLORS = {"estimate": B_RGB}
+    STYLE = {"estimate": (0.04, Z_PATHS + 0.025)}
+
+    def _paths(self, frame: Frame) -> dict[str, np.ndarray]:
+        return {"estimate": frame.estimate_path}
 
 
 class SeedLayer(Layer):

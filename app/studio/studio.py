@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from app.studio import params_io
+from app.studio.ab_session import ABCompare
 from app.studio.capture import capture_frame
 from app.studio.data_roots import DataRoots
 from app.studio.frame import Frame
@@ -70,6 +71,7 @@ class Studio:
         self.summary = ""
         self.tuning_status = ""
         self.controller = ReplayController(self._capture, on_error=self.show_error)
+        self.ab = ABCompare(self)  # A/B: B beside A (controller.companion), its actions
         self.renderer = FrameRenderer(self._draw)
         self.layers = [cls(server) for cls in layers]
         self.panels = [cls(self) for cls in panels]
@@ -107,7 +109,7 @@ class Studio:
                 max_map_cells=source.max_map_cells,
             )
             self.controller.playing = False
-            self.controller.session = session
+            self.controller.session, self.controller.companion = session, None  # B was on the old data set
             with self.lock:
                 self.source, self.seed, self.error = source, int(source.seed), ""
                 self.params, self.params_type = session.params, type(session.params)
@@ -177,6 +179,8 @@ class Studio:
         def action(session: Any) -> None:
             session.events[:] = [e for e in session.events if e.kind != "params"]
             session.restart(seed=int(seed), params=params)
+            if self.controller.companion is not None:  # A/B: B from the start too, with B's parameters
+                self.controller.companion.session.restart(seed=int(seed))
             self.notify("Re-running", f"from the start with these parameters, seed {int(seed)}")
 
         self._refresh_tuning_status()
@@ -209,6 +213,13 @@ class Studio:
         if params is None:
             raise UserError("no data set is open: open a map and a log under Data first")
         return params_io.params_bytes(params, self.source.backend, nav2=nav2)
+
+    def show_params_in_effect(self, params: Any) -> None:
+        """The panels show `params`, already in effect in the session (A/B swap and adopt): no event is posted."""
+        with self.lock:
+            self.params = params
+        self._show_params(params)
+        self._refresh_tuning_status()
 
     def show_error(self, message: str) -> None:
         with self.lock:
@@ -302,7 +313,7 @@ class Studio:
         """On the replay thread: copy what the frame needs and hand it to the renderer (never blocks)."""
         with self.lock:
             error = self.error
-        self.renderer.submit(capture_frame(session, controller, error=error))
+        self.renderer.submit(capture_frame(session, controller, error=error, companion=controller.companion))
 
     def _draw(self, frame: Frame) -> None:
         with self.server.atomic(), quietly():
