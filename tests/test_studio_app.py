@@ -77,7 +77,7 @@ def test_every_parameter_of_the_spec_has_a_control_of_its_kind(fresh):
 
 def test_a_slider_change_reaches_the_estimator_from_the_next_update(fresh):
     slider = panel(fresh, "Tuning").controls["sigma_hit"]
-    assert slider.value == 0.2
+    assert slider.value == Laser2dParams().sigma_hit
     slider.value = 0.35  # as a browser edit arrives: from a thread pool, not the renderer
     assert fresh.params.sigma_hit == 0.35
     events = fresh.controller.call(lambda s: [(e.kind, e.payload) for e in s.events])
@@ -105,7 +105,7 @@ def test_download_reset_upload_round_trips_ours_and_nav2(fresh):
     assert b"amcl:" in nav2 and b"ros__parameters" in nav2 and b"backend: laser2d" in ours
     for name, content in (("ours.yaml", ours), ("nav2.yaml", nav2)):
         fresh.set_all_params(Laser2dParams())
-        assert controls["sigma_hit"].value == 0.2 and fresh.params == Laser2dParams()
+        assert controls["sigma_hit"].value == Laser2dParams().sigma_hit and fresh.params == Laser2dParams()
         fresh.load_params_bytes(name, content)
         assert fresh.params == changed if name == "ours.yaml" else fresh.params.sigma_hit == 0.3
         assert controls["max_beams"].value == 90 and fresh.error == ""

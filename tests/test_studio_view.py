@@ -22,21 +22,26 @@ def test_top_down_frames_the_whole_map_from_straight_above():
     grid = _grid(400, 300, 0.05)  # 20 m x 15 m
     centre, size = camera.extent_of(grid)
     np.testing.assert_allclose(centre, [7.0, 12.5, 0.0])
-    view = camera.top_down(centre, size, aspect=1.6)
+    view = camera.top_down(centre, size, aspect=1.6, panel=0.3)
     height = view.position[2] - view.look_at[2]
-    # the vertical field of view covers the map's height with the margin; the horizontal covers its width
     visible_height = 2 * height * math.tan(view.fov / 2)
-    assert visible_height == pytest.approx(camera.MARGIN * 15.0)
-    assert visible_height * 1.6 >= 20.0
+    visible_width = 1.6 * visible_height
+    free_width = 0.7 * visible_width  # left of the control panel
+    # the map fits the free part with the margin on its binding side (here the width: 20 m in 1.12 x the height)
+    assert free_width == pytest.approx(camera.MARGIN * 20.0) and visible_height >= 15.0
+    # and is centred in it: the free part's centre is the map's centre
+    free_centre_x = view.look_at[0] - visible_width / 2 + free_width / 2
+    assert free_centre_x == pytest.approx(7.0)
     tilt = math.degrees(math.atan2(view.look_at[1] - view.position[1], height))
     assert 0 < tilt < 1.5 and view.position[0] == view.look_at[0]  # north up, a hair south of vertical
     assert view.fov == pytest.approx(math.radians(20.0))
 
 
 def test_a_wide_map_is_fitted_by_its_width():
-    view = camera.top_down(np.zeros(3), np.array([100.0, 10.0]), aspect=1.6)
+    view = camera.top_down(np.zeros(3), np.array([100.0, 10.0]), aspect=1.6, panel=0.0)
     height = view.position[2]
     assert 2 * height * math.tan(view.fov / 2) * 1.6 == pytest.approx(camera.MARGIN * 100.0)
+    assert view.look_at[0] == 0.0  # no panel, no shift
 
 
 def test_a_point_cloud_map_is_framed_on_its_bulk_not_its_outliers():

@@ -18,6 +18,9 @@ ORBIT_FOV_RAD = math.radians(75.0)  # viser's default (three.js PerspectiveCamer
 TOP_DOWN_TILT = 0.02  # southward offset / height: ~1 deg off vertical
 ORBIT_SOUTH, ORBIT_HEIGHT = 0.35, 1.0  # fractions of the map size, the studio's old default view
 MARGIN = 1.1  # the map's larger side fills this fraction of the view's smaller side
+# the studio's control panel (viser's "large" width, ~400 of 1280 px) covers the right of the view: the map is
+# fitted into, and centred in, what is left of it
+PANEL_FRACTION = 0.3
 
 
 @dataclass(frozen=True)
@@ -40,11 +43,16 @@ def extent_of(world) -> tuple[np.ndarray, np.ndarray] | None:
     return None
 
 
-def top_down(centre: np.ndarray, size: np.ndarray, aspect: float = 1.6) -> View:
-    """Looking straight down at `centre` from high enough that an area `size` (m) fits with a margin."""
-    half_height = 0.5 * MARGIN * max(float(size[1]), float(size[0]) / max(aspect, 1e-3), 1.0)
+def top_down(centre: np.ndarray, size: np.ndarray, aspect: float = 1.6, panel: float = PANEL_FRACTION) -> View:
+    """Looking straight down at `centre` from high enough that an area `size` (m) fits with a margin in the part of
+    the view the control panel leaves free (the left `1 - panel` of it), centred there."""
+    free_aspect = max(aspect * (1.0 - panel), 1e-3)
+    half_height = 0.5 * MARGIN * max(float(size[1]), float(size[0]) / free_aspect, 1.0)
     height = half_height / math.tan(TOP_DOWN_FOV_RAD / 2)
     cx, cy, cz = (float(v) for v in centre)
+    # the view's half-width at the map's plane is half_height * aspect; the free part's centre lies `panel` of it
+    # left of the view's centre, so the camera looks that far east of the map's centre
+    cx += half_height * aspect * panel
     return View((cx, cy - TOP_DOWN_TILT * height, cz + height), (cx, cy, cz), TOP_DOWN_FOV_RAD)
 
 

@@ -44,6 +44,7 @@ def look_at(client, xy, height: float, south: float) -> None:
 
     Position first: viser's position setter moves look_at along by the same offset.
     """
+    client.camera.fov = math.radians(75.0)  # the geometry below assumes it; the View panel's top-down uses 20
     client.camera.position = (float(xy[0]), float(xy[1]) - south, height)
     client.camera.look_at = (float(xy[0]), float(xy[1]), 0.0)
 
@@ -80,6 +81,8 @@ def test_the_page_renders_the_map_and_the_particles(viewer, served, tmp_path):
     assert near(whole, (176, 186, 204)) > 0.01, "unknown space"
 
     pose = studio.controller.call(lambda s: s.estimator.state().pose)
+    # a freshly seeded cloud (RViz's sigmas): a tracking filter's particles sit under the robot, a seed spreads them
+    studio.post_initial_pose(pose, np.diag([0.25, 0.25, 0.0685])).result(30)
     look_at(client, pose[:2], height=4.0, south=1.0)
     with_particles = settled_pixels(page, tmp_path / "particles.png", unlike=whole)
     particles = next(layer for layer in studio.layers if layer.key == "particles")
@@ -91,10 +94,26 @@ def test_the_page_renders_the_map_and_the_particles(viewer, served, tmp_path):
     changed = np.any(np.abs(with_particles.astype(int) - without.astype(int)) > 30, axis=-1)
     # hundreds of arrows ~0.2 m long seen from 4 m: thousands of pixels change when they are hidden
     assert changed.sum() > 2000, f"only {changed.sum()} pixels show particles ({tmp_path})"
+    studio.open(studio.source).result(60)  # the seed posted here is not the later tests' business
 
 
 def clock_text(page) -> str:
     return page.get_by_text(re.compile(r"\d:\d\d\.\d / \d:\d\d\.\d")).first.inner_text()
+
+
+def test_the_default_view_is_top_down_on_the_whole_map(viewer, served, tmp_path):
+    _, studio, _, _ = served
+    page = viewer.page
+    before = canvas_pixels(page, tmp_path / "before_fit.png")
+    view = panel(studio, "View")
+    view.mode.value = "top-down"
+    view.fit_map()  # what a new page gets on open: the View panel's top-down fit
+    shot = settled_pixels(page, tmp_path / "top_down.png", unlike=before if before.std() > 0 else None)
+    free = np.all(np.abs(shot.astype(int) - drawing.FREE_RGB.astype(int)) <= 6, axis=-1)
+    assert free.mean() > 0.25, f"{free.mean():.2f} of the view is free space ({tmp_path})"
+    # the map's centre is in the middle of the view the panel leaves free, not under the panel
+    cols = np.flatnonzero(free.sum(axis=0) > 0.2 * free.shape[0])
+    assert abs((cols[0] + cols[-1]) / 2 - free.shape[1] / 2) < 0.1 * free.shape[1], (cols[0], cols[-1])
 
 
 def test_play_advances_time_and_every_browser_sees_the_same(viewer, chromium, served, tmp_path):
