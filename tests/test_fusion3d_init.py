@@ -142,3 +142,30 @@ def test_yaml_round_trip(tmp_path):
     params = P.replace(Fusion3dParams(), datum_latitude=48.1, gnss_min_status=2, imu_frame_id="imu_link")
     P.dump_yaml(params, tmp_path / "f.yaml", backend="fusion3d")
     assert P.load_yaml(Fusion3dParams, tmp_path / "f.yaml", backend="fusion3d") == params
+
+
+def test_a_1_hz_track_started_in_motion_gives_the_chord_velocity_with_its_std():
+    """Driving at 7 m/s along 60 deg from the first sample, fixes at 1 Hz with 0.3 m noise: fewer than 3 fixes fall in
+    2 s, so the quadratic fit cannot run. The chord's end fixes give the velocity (it gave zero before, which left a
+    moving car's filter 7 m/s off behind a small initial_velocity_std). The std is the fixes' noise over dt,
+    sqrt(2 * 0.09) / 1 s = 0.42 m/s, and 2 m/s^2 held for dt / 2 = 1.0 m/s: hypot = 1.09 m/s."""
+    heading = np.radians(60.0)
+    q_wb = quaternion_from_rpy(0.0, 0.0, heading)
+    velocity = 7.0 * np.array([np.cos(heading), np.sin(heading), 0.0])
+    rng = np.random.default_rng(3)
+    init = Initializer(np.array([0.0, 0.0, 0.0, 1.0]), StillSettings(window=1.0), yaw_track_min_distance=5.0)
+    result = None
+    for k in range(0, 100 * 5):  # 100 Hz IMU, constant velocity: the specific force is gravity alone
+        t = k * 0.01
+        init.add_imu(t, rotation_matrix(q_wb).T @ UP, np.zeros(3))
+        if k % 100 == 50:  # 1 Hz fixes from 0.5 s on
+            antenna = velocity * t + rng.normal(0.0, 0.3, 3)
+            init.add_fix(GnssPosition(t, "gnss", antenna, np.eye(3) * 0.09, 2, True))
+            result = init.result()
+            if result is not None:
+                break
+    assert result is not None and result.yaw_source == "gnss_track"
+    assert result.velocity_std == pytest.approx(np.hypot(np.sqrt(2 * 0.09), 1.0), rel=1e-12)
+    # Two fixes 1 s apart: the error is their noise difference, within 3 std of 0.42 m/s per axis.
+    assert np.linalg.norm(result.velocity - velocity) < 3 * np.sqrt(2 * 0.09) * np.sqrt(3)
+    assert np.linalg.norm(result.velocity) > 5.0

@@ -44,11 +44,11 @@ KITTI_OVERRIDES = [
     # No still second in the drive (module docstring): the first 1 s window under these is taken, in motion.
     "still_accel_std_max=0.12",
     "still_gyro_std_max=0.015",
-    # The initializer starts with zero velocity when the yaw chord holds fewer than 3 fixes in 2 s (1 Hz GPS, 7 m/s:
-    # 2 fixes), so the first velocity std must cover the car's speed, or every later fix is gated out.
-    "initial_velocity_std=10",
-    # Gate open: with it (0.999) the filter, overconfident after the turn at ~205 s, refuses the fixes and diverges
-    # (see the report in README "fusion3d on real data"); the GPS here has no outliers to gate.
+    # Gate open: at the sharp turn at ~200-205 s the accelerometer's specific force is ~0.2-0.3 m/s^2 short of what
+    # the GPS track's centripetal acceleration implies (mean |f| 9.80 m/s^2 over 202-205 s where a level turn at the
+    # GPS's v * yaw rate needs ~9.95-10.1), so the filter, held to the metadata's white-noise densities, dead-reckons
+    # its vertical velocity to -0.7 m/s at 0.04 m/s std; with the gate (0.999) it then refuses every later fix and
+    # diverges (README "fusion3d on real data"). The GPS here has no outliers to gate.
     "gate_probability=1",
 ]
 # husky_test1: gravity reads on the IMU's +y, its gyro y follows the wheel odometry's yaw rate (correlation +0.86)
@@ -163,12 +163,12 @@ def test_kitti_drift_over_withheld_gps_and_error_with_it(kitti):
     log, track = kitti
     errors = kitti_errors(log, track)
     assert track.diagnostics["gnss_fused"] >= 400  # of 460: all from the start (at ~39 s) on
-    # Measured 2025 on this tree (IMU + GNSS, the overrides above), bounds ~1.5x:
-    # gap max 75.4 m = gap end 75.4 m (10 s of IMU only: the drift grows to the last withheld fix),
-    # RMS 5.57 m where fixes are fused (the fixes right after the gap included).
-    assert errors["gap_max_m"] < 115.0
-    assert errors["gap_end_m"] < 115.0
-    assert errors["present_rms_m"] < 8.5
+    # Measured on this tree (IMU + GNSS, the overrides above, the start velocity from the track's chord), bounds
+    # ~1.5x: gap max 75.4 m = gap end 75.4 m (10 s of IMU only: the drift grows to the last withheld fix), RMS 5.22 m
+    # where fixes are fused (the fixes right after the gap included).
+    assert errors["gap_max_m"] < 113.0
+    assert errors["gap_end_m"] < 113.0
+    assert errors["present_rms_m"] < 7.8
 
 
 @pytest.fixture(scope="module")

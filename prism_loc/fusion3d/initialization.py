@@ -29,6 +29,10 @@ from prism_loc.fusion3d.gnss import GnssPosition
 from prism_loc.fusion3d.so3 import exp_quaternion, quaternion_from_rpy, rpy_from_quaternion
 from prism_loc.geometry import quaternion_conjugate, quaternion_multiply, quaternion_rotate, wrap_angle
 
+# m/s^2, the acceleration a road vehicle or robot may hold along a chord (a car's gentle braking / accelerating): it
+# bounds how far the velocity at the chord's end is from the chord's mean velocity (_track_velocity).
+TRACK_ACCELERATION = 2.0
+
 
 @dataclass(frozen=True)
 class StillSettings:
@@ -49,6 +53,7 @@ class InitialState:
     position_source: str  # "initial_pose" or "gnss"
     yaw_std: float | None = None  # rad, from the track's chord and its fixes' noise; None: the source gives none
     position_covariance: np.ndarray | None = None  # (3, 3) m^2 of the fix the position came from; None: given pose
+    velocity_std: float | None = None  # m/s of `velocity` from the track's fixes; None: the source gives none
 
 
 def still_statistics(
@@ -97,6 +102,7 @@ class Initializer:
         self._track_gyro_yaw = 0.0  # the gyro-carried yaw when _track_yaw was taken
         self._track_yaw_std = 0.0  # rad
         self._velocity = np.zeros(3)
+        self._velocity_std: float | None = None  # m/s, None: no track velocity (zero is a guess)
 
     # -- inputs ---------------------------------------------------------------------------------------------
 
@@ -134,7 +140,7 @@ class Initializer:
                 self._fixes, self._fix_covariances = [], []
         self._fixes.append((float(fix.stamp), np.asarray(fix.position, dtype=float), yaw_now))
         self._fix_covariances.append(np.asarray(fix.covariance, dtype=float))
-        self._velocity = self._track_velocity()
+        self._velocity, self._velocity_std = self._track_velocity()
         start_stamp, start, start_yaw = self._fixes[0]
         chord = fix.position - start
         if (
@@ -196,7 +202,8 @@ class Initializer:
         else:
             position, position_source = self._fixes[-1][1] - quaternion_rotate(q, self.lever_arm), "gnss"
             position_covariance = self._fix_covariances[-1].copy()
-        velocity = self._velocity.copy() if yaw_source == "gnss_track" else np.zeros(3)
+        from_track = yaw_source == "gnss_track"
+        velocity = self._velocity.copy() if from_track else np.zeros(3)
         return InitialState(
             stamp=float(self._imu_stamp),
             position=position,
@@ -205,8 +212,9 @@ class Initializer:
             gyro_bias=self.gyro_bias.copy(),
             yaw_source=yaw_source,
             position_source=position_source,
-            yaw_std=self._track_yaw_std if yaw_source == "gnss_track" else None,
+            yaw_std=self._track_yaw_std if from_track else None,
             position_covariance=position_covariance,
+            velocity_std=self._velocity_std if from_track else None,
         )
 
     def sweep_origin(self) -> tuple[np.ndarray, float, float] | None:
@@ -219,15 +227,24 @@ class Initializer:
         level = quaternion_from_rpy(float(roll), float(pitch), 0.0)
         return self._fixes[-1][1] - quaternion_rotate(level, self.lever_arm), float(roll), float(pitch)
 
-    def _track_velocity(self) -> np.ndarray:
-        """(3,) m/s at the latest fix: the slope of a quadratic least-squares fit over the chord's last 2 s of fixes
-        (exact for constant acceleration; two noisy fixes 0.1 s apart would give ~0.4 m/s of error at 3 cm)."""
+    def _track_velocity(self) -> tuple[np.ndarray, float | None]:
+        """((3,) m/s at the latest fix, its std m/s or None). With 3 or more fixes in the chord's last 2 s: the slope
+        of a quadratic least-squares fit (exact for constant acceleration; two noisy fixes 0.1 s apart would give
+        ~0.4 m/s of error at 3 cm). With fewer (a 1 Hz receiver): the chord's end fixes, displacement over their time
+        difference, i.e. the mean velocity over the chord; its std is the two fixes' noise over dt plus what an
+        acceleration of TRACK_ACCELERATION m/s^2 moves the end's velocity from the chord's mean in dt / 2 (at 1 Hz
+        and 0.3 m fixes: 0.42 + 1.0 m/s, not the 7 m/s of a zero velocity for a car moving)."""
         recent = [f for f in self._fixes if f[0] >= self._fixes[-1][0] - 2.0]
-        if len(recent) < 3:
-            return np.zeros(3)
-        t = np.array([f[0] for f in recent]) - recent[-1][0]
-        coeffs = np.polyfit(t, np.array([f[1] for f in recent]), 2)  # (3, 3): t^2, t, 1 rows per axis
-        return coeffs[1]
+        if len(recent) >= 3:
+            t = np.array([f[0] for f in recent]) - recent[-1][0]
+            coeffs = np.polyfit(t, np.array([f[1] for f in recent]), 2)  # (3, 3): t^2, t, 1 rows per axis
+            return coeffs[1], None
+        (t0, p0, _), (t1, p1, _) = self._fixes[0], self._fixes[-1]
+        dt = t1 - t0
+        if len(self._fixes) < 2 or dt <= 0.0:
+            return np.zeros(3), None
+        noise = np.sqrt(np.trace(self._fix_covariances[0] + self._fix_covariances[-1]) / 3.0) / dt
+        return (p1 - p0) / dt, float(np.hypot(noise, TRACK_ACCELERATION * 0.5 * dt))
 
     def _gyro_yaw(self) -> float | None:
         return None if self._q_base is None else float(rpy_from_quaternion(self._q_base)[2])

@@ -528,7 +528,8 @@ class Fusion3dLocalizer:
         state = NominalState(p=p_i, v=start.velocity, q=q_i, gyro_bias=start.gyro_bias)
         sd = np.zeros(ERROR_DIM)
         sd[DP] = p.initial_position_std
-        sd[DV] = p.initial_velocity_std
+        # A velocity from the GNSS track comes with its own std (a zero guess takes initial_velocity_std).
+        sd[DV] = p.initial_velocity_std if start.velocity_std is None else start.velocity_std
         # Local dtheta of the IMU ~ base_link's roll, pitch, yaw errors for a near-level mount (first order).
         yaw_std = p.initial_yaw_std if start.yaw_std is None else max(start.yaw_std, 1e-3)
         sd[DTH] = [p.initial_roll_pitch_std, p.initial_roll_pitch_std, yaw_std]
