@@ -70,8 +70,11 @@ class DiagnosticsParams:
         5.0, doc="ERROR when no scan / cloud came for this many observed periods (or input_timeout_s, the longer)",
         group="diagnostics", unit="periods", low=1.0, high=1000.0, step=0.5,
     )  # fmt: skip
+    # 0.005: right after a sharp measurement (laser2d's product of 240 tempered beam likelihoods) a well-localised
+    # filter's n_eff is often 1-5 % of its particles while it tracks to 1-2 cm, and a warning on good updates teaches
+    # the user to ignore it; 0.5 % is ~10 of 2000: a handful of particles carry the estimate, the depletion this is for.
     min_neff_fraction: float = param(
-        0.1, doc="WARN when the effective particle count falls below this fraction of the particles",
+        0.005, doc="WARN when the effective particle count falls below this fraction of the particles",
         group="diagnostics", unit="", low=0.0, high=1.0, step=0.01,
     )  # fmt: skip
 
