@@ -15,7 +15,9 @@ already folded in by `Session.state()`), at a log time `now` (never wall time). 
 Values (KeyValue strings): `VALUE_KEYS`. The studio's diagnostics panel, its timeline strip and evaluate's
 /diagnostics in localization.mcap all read `Session.diagnostics(now)` / `Session.diagnostic_timeline()`.
 
-fusion3d gets its own status (`FUSION_STATUS_NAME`, its IMU / correction rules) later: `status_name(backend)`
+fusion3d has its own status (`FUSION_STATUS_NAME`, `diagnose_fusion`): ERROR with no IMU or no initialisation after
+`startup_timeout_s`, or the IMU stopped; WARN with no accepted correction (NDT with a map, else GNSS) for
+`correction_timeout_s` (the covariance grows), IMU gaps, and the estimator's own warnings; `status_name(backend)`
 names it already, and `diagnose` is where a `diagnose_fusion` would be dispatched from.
 """
 
@@ -34,7 +36,20 @@ from prism_loc.params import from_mapping, param
 from prism_loc.yaml_safe import load_yaml_file
 
 STATUS_NAME = "prism_loc: localization"  # laser2d, ndt3d
-FUSION_STATUS_NAME = "prism_loc_fusion: fusion"  # fusion3d: its own rules, not yet (see the module docstring)
+FUSION_STATUS_NAME = "prism_loc_fusion: fusion"  # fusion3d: its own rules (diagnose_fusion)
+# the seed's values of the fusion status, in its order (the estimator's diagnostics carry them)
+FUSION_VALUE_KEYS = (
+    "imu_rate_hz",
+    "imu_gaps_total",
+    "seconds_since_ndt_correction",
+    "seconds_since_gnss_correction",
+    "ndt_rejected_total",
+    "gnss_rejected_total",
+    "covariance_trace_position",
+    "tf_child_frame",
+    "map_to_base_fallback_active",
+    "yaw_source",
+)
 LEVELS = ("OK", "WARN", "ERROR")  # rising severity
 VALUE_KEYS = (
     "n_eff",
@@ -73,6 +88,10 @@ class DiagnosticsParams:
     # 0.005: right after a sharp measurement (laser2d's product of 240 tempered beam likelihoods) a well-localised
     # filter's n_eff is often 1-5 % of its particles while it tracks to 1-2 cm, and a warning on good updates teaches
     # the user to ignore it; 0.5 % is ~10 of 2000: a handful of particles carry the estimate, the depletion this is for.
+    correction_timeout_s: float = param(
+        5.0, doc="fusion3d: WARN when no NDT (with a map) or GNSS correction was accepted for this long",
+        group="diagnostics", unit="s", low=0.1, high=3600.0, step=0.1,
+    )  # fmt: skip
     min_neff_fraction: float = param(
         0.005, doc="WARN when the effective particle count falls below this fraction of the particles",
         group="diagnostics", unit="", low=0.0, high=1.0, step=0.01,
@@ -106,12 +125,13 @@ class SessionView:
     """What the session knows that the estimator does not, on the log's clock (s)."""
 
     start: float  # the log's first stamp
-    has_map: bool
+    has_map: bool  # the backend has what it needs of a map (fusion3d also runs without one)
     input_topic: str | None  # the scan / cloud topic; None: the log has none
     input_kind: str = "scan"  # "scan" or "cloud", for the messages
     input_stamps: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (K,) header stamps so far, sorted
     last_update_stamp: float | None = None  # the last filter update's stamp
     zero_stamps_dropped: int = 0  # input messages with stamp 0 the replay dropped (since its last restart / seek)
+    map_given: bool = False  # a map was given (fusion3d: NDT corrections expected)
 
 
 def status_name(backend: str) -> str:
@@ -130,10 +150,56 @@ def input_timeout(params: DiagnosticsParams, stamps: np.ndarray) -> float:
     return max(params.input_timeout_s, params.input_timeout_periods * period if period else 0.0)
 
 
+def diagnose_fusion(
+    view: SessionView, state: EstimatorState, now: float, params: DiagnosticsParams | None = None
+) -> DiagnosticStatus:
+    """fusion3d's status at log time `now` (s): its IMU and correction rules (module docstring) and its values."""
+    params = params or DiagnosticsParams()
+    d = state.diagnostics or {}
+    since_start = now - view.start
+    problems: list[tuple[str, str]] = []
+    imu_samples = float(d.get("imu_samples", 0.0))
+    last_imu = state.stamp  # the filter's clock is its last IMU sample
+    if imu_samples == 0:
+        if since_start > params.startup_timeout_s:
+            problems.append(("ERROR", f"no IMU after {params.startup_timeout_s:g} s (startup_timeout_s)"))
+    elif last_imu is not None and now - last_imu > params.input_timeout_s:
+        problems.append(
+            ("ERROR", f"IMU stopped: none for {now - last_imu:.1f} s (timeout {params.input_timeout_s:g} s)")
+        )
+    if not state.initialized and since_start > params.startup_timeout_s:
+        problems.append(("ERROR", f"not initialised after {params.startup_timeout_s:g} s (startup_timeout_s)"))
+    if state.initialized:
+        source, since = (
+            ("NDT", "seconds_since_ndt_correction") if view.map_given else ("GNSS", "seconds_since_gnss_correction")
+        )
+        age = float(d.get(since, math.nan))
+        if math.isfinite(age) and age > params.correction_timeout_s:
+            problems.append(("WARN", f"no accepted {source} correction for {age:.1f} s: the covariance grows"))
+    gaps = int(d.get("imu_gaps_total", 0))
+    if gaps:
+        problems.append(("WARN", f"{gaps} IMU gap{'s' if gaps != 1 else ''}"))
+    level, message = _compose(problems, state.level, state.message)
+    values = {key: _value_text(d.get(key)) for key in FUSION_VALUE_KEYS}
+    return DiagnosticStatus(FUSION_STATUS_NAME, level, message, values)
+
+
+def _value_text(value) -> str:
+    """A fusion value as ROS diagnostics carry it: strings as they are, counts as integers, the rest as numbers."""
+    if isinstance(value, str):
+        return value
+    if value is None or not math.isfinite(float(value)):
+        return "nan"
+    number = float(value)
+    return str(int(number)) if number.is_integer() else _number(number, 6 if abs(number) < 1 else 3)
+
+
 def diagnose(
     view: SessionView, state: EstimatorState, now: float, params: DiagnosticsParams | None = None, name: str = ""
 ) -> DiagnosticStatus:
     """The status at log time `now` (s); see the module docstring for the rules."""
+    if name == FUSION_STATUS_NAME:
+        return diagnose_fusion(view, state, now, params)
     params = params or DiagnosticsParams()
     d = state.diagnostics or {}
     stamps = np.asarray(view.input_stamps, dtype=float)

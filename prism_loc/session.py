@@ -376,6 +376,7 @@ class Session:
         view = SessionView(
             start=self.start,
             has_map=self.grid is not None or not self._backend.map_required,  # fusion3d also runs without one
+            map_given=self.grid is not None,
             input_topic=topic,
             input_kind="cloud" if role == "points" else "scan",
             input_stamps=self._scans.arrays(),

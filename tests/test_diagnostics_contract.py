@@ -179,7 +179,9 @@ def test_a_log_with_only_odometry_has_no_map_and_no_scans(base, tmp_path):
 
 def test_the_thresholds_are_declared_params_and_load_from_a_diagnostics_section(tmp_path):
     names = [info.name for info in spec(DiagnosticsParams)]
-    assert names == ["startup_timeout_s", "input_timeout_s", "input_timeout_periods", "min_neff_fraction"]
+    assert names == [
+        "startup_timeout_s", "input_timeout_s", "input_timeout_periods", "correction_timeout_s", "min_neff_fraction"
+    ]  # fmt: skip
     assert all(info.doc and info.low is not None and info.high is not None for info in spec(DiagnosticsParams))
     path = tmp_path / "p.yaml"
     path.write_text("backend: laser2d\ndiagnostics:\n  startup_timeout_s: 12\n  min_neff_fraction: 0.2\n")
