@@ -170,7 +170,10 @@ def _write_log(path, with_scan=True, with_odom=True, with_map=True, odom_tf=Fals
 
 
 def test_log_errors_name_what_is_missing(tmp_path, recording):
-    with pytest.raises(UserError, match=r"no_scan\.mcap: no sensor_msgs/msg/LaserScan or sensor_msgs/msg/PointCloud2 topic for backend recording"):
+    with pytest.raises(
+        UserError,
+        match=r"no_scan\.mcap: no sensor_msgs/msg/LaserScan or sensor_msgs/msg/PointCloud2 topic for backend recording",
+    ):
         Session(_write_log(tmp_path / "no_scan.mcap", with_scan=False), backend="recording")
     with pytest.raises(
         UserError, match=r"no_odom\.mcap: no odometry: no nav_msgs/msg/Odometry topic and no /tf odom -> base"
