@@ -52,3 +52,6 @@ def wait_for_the_studio(page, studio, timeout_ms: int = 60000) -> None:
     )
     play = next(p for p in studio.panels if p.title == "Replay").play
     page.locator(f'[id="{play._impl.uuid}"]').wait_for(state="visible", timeout=timeout_ms)
+    # the studio's toasts ("Opened ...", "Initial pose ...") come and go over the 3D view on their own clock:
+    # pixel comparisons between two screenshots must not see them
+    page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
