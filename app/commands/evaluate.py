@@ -50,7 +50,7 @@ from prism_loc.session import PROGRESS_EVERY
 
 HELP = "replay a log through a backend and write trajectory.tum, metrics.json, params.yaml and localization.mcap"
 # "evaluate:  41%|████      | 24.6/60.0 s of log [00:03<00:04, 8.1x real time]"
-BAR_FORMAT = "{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s of log [{elapsed}<{remaining}, {postfix}]"
+BAR_FORMAT = "{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s of log [{elapsed}<{remaining}{postfix}]"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
