@@ -293,3 +293,25 @@ def test_markers_draw_accepted_fixes_green_and_rejected_ones_red(server):
     assert handle.point_size == 0.25 and np.asarray(handle.points).dtype == np.float32
     layer.update(Frame(state=EstimatorState()))
     assert "points" not in layer._handles
+
+
+def test_the_full_pose_covariance_is_a_2_sigma_ellipsoid_at_the_pose(server):
+    from app.studio.cloud_layers import PoseCovarianceLayer
+
+    layer = PoseCovarianceLayer(server)
+    cov = np.zeros((6, 6))
+    cov[:3, :3] = np.diag([0.04, 0.01, 0.0025])  # sigmas 0.2, 0.1, 0.05 m
+    state = EstimatorState(
+        pose=np.array([1.0, 2.0, 0.0]), position=np.array([1.0, 2.0, 0.5]), orientation=np.array([0, 0, 0, 1.0]),
+        pose_covariance=cov,
+    )  # fmt: skip
+    layer.update(Frame(state=state))
+    handle = layer._handles["mesh"]
+    np.testing.assert_allclose(np.asarray(handle.batched_positions).reshape(3), [1.0, 2.0, 0.5], atol=1e-6)
+    np.testing.assert_allclose(np.sort(np.asarray(handle.batched_scales).reshape(3)), [0.1, 0.2, 0.4], rtol=1e-5)
+    moved = EstimatorState(**{**state.__dict__, "position": np.array([3.0, 2.0, 0.5])})
+    layer.update(Frame(state=moved))
+    assert layer._handles["mesh"] is handle  # updated in place, not re-sent whole
+    np.testing.assert_allclose(np.asarray(handle.batched_positions).reshape(3), [3.0, 2.0, 0.5], atol=1e-6)
+    layer.update(Frame(state=EstimatorState(pose=np.zeros(3), covariance=np.eye(3))))  # planar: not drawn
+    assert "mesh" not in layer._handles

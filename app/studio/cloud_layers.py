@@ -229,6 +229,51 @@ class PoseAxesLayer(Layer):
         handle.position, handle.wxyz = position, drawing3d.wxyz_from_xyzw(orientation)
 
 
+class PoseCovarianceLayer(Layer):
+    """The 6-DoF estimate's 2-sigma position ellipsoid (the x y z block of `pose_covariance`), when the backend
+    reports a full pose with its covariance (ndt3d, fusion3d); a planar backend's 2-sigma ellipse is `EstimateLayer`'s.
+    """
+
+    key = "pose_covariance"
+    label = "Estimate, 2-sigma ellipsoid"
+
+    def __init__(self, server: Any) -> None:
+        super().__init__(server)
+        self.sphere = drawing3d.unit_icosphere(2)
+
+    def update(self, frame: Frame) -> None:
+        state = frame.state
+        if state.pose is None or state.position is None or state.pose_covariance is None:
+            self._drop("mesh")
+            return
+        covariance = np.asarray(state.pose_covariance, dtype=np.float64)[:3, :3]
+        wxyz, scale = drawing3d.ellipsoid_instances(covariance[None], ELLIPSOID_SIGMA)
+        # at least 2 cm across, so a converged estimate's ellipsoid is still seen around the axes
+        scale = np.maximum(scale, 0.01).astype(np.float32)
+        position = np.asarray(state.position, dtype=np.float32)[None]
+        handle = self._handles.get("mesh")
+        if handle is None:
+            handle = self.scene.add_batched_meshes_simple(
+                f"/{self.key}/mesh",
+                *self.sphere,
+                batched_wxyzs=wxyz.astype(np.float32),
+                batched_positions=position,
+                batched_scales=scale,
+                batched_colors=np.array([[255, 0, 200]], dtype=np.uint8),  # the planar ellipse's magenta
+                lod="off",
+                opacity=0.35,
+                cast_shadow=False,
+                receive_shadow=False,
+            )
+            self._keep("mesh", handle)
+        else:
+            handle.batched_wxyzs, handle.batched_positions, handle.batched_scales = (
+                wxyz.astype(np.float32),
+                position,
+                scale,
+            )
+
+
 class EstimatePath3dLayer(Layer):
     """The estimate's path at its own height, when the history carries z (`frame.estimate_z`).
 

@@ -14,6 +14,7 @@ from app.studio.cloud_layers import (
     MapCloudLayer,
     MarkerLayer,
     PoseAxesLayer,
+    PoseCovarianceLayer,
     ScoredCloudLayer,
 )
 from app.studio.diagnostics_panel import DiagnosticsPanel
@@ -54,6 +55,7 @@ LAYERS = (
     EstimateLayer,
     GhostEstimateLayer,
     PoseAxesLayer,
+    PoseCovarianceLayer,
     SeedLayer,
     CandidateLayer,
 )
