@@ -104,11 +104,14 @@ def clock_text(page) -> str:
 def test_the_default_view_is_top_down_on_the_whole_map(viewer, served, tmp_path):
     _, studio, _, _ = served
     page = viewer.page
-    before = canvas_pixels(page, tmp_path / "before_fit.png")
+    # first somewhere else (a close view of the map's corner), so the fit is a change the page must draw
+    grid = studio.controller.call(lambda s: s.grid)
+    look_at(viewer.client, grid.origin[:2] + 1.0, height=3.0, south=1.0)
+    elsewhere = settled_pixels(page, tmp_path / "before_fit.png")
     view = panel(studio, "View")
     view.mode.value = "top-down"
     view.fit_map()  # what a new page gets on open: the View panel's top-down fit
-    shot = settled_pixels(page, tmp_path / "top_down.png", unlike=before if before.std() > 0 else None)
+    shot = settled_pixels(page, tmp_path / "top_down.png", unlike=elsewhere)
     free = np.all(np.abs(shot.astype(int) - drawing.FREE_RGB.astype(int)) <= 6, axis=-1)
     assert free.mean() > 0.25, f"{free.mean():.2f} of the view is free space ({tmp_path})"
     # the map's centre is in the middle of the view the panel leaves free, not under the panel
