@@ -7,8 +7,12 @@ shipped. What is buried (box and trunk bases below the ground, box floors) is le
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import trimesh
+
+if TYPE_CHECKING:
+    import trimesh
 
 from prism_loc.cloud.preprocess import voxel_downsample
 from prism_loc.sim3d.world import ground_height
@@ -20,6 +24,8 @@ BURIED = 0.05  # m below the ground: buried
 
 def survey_map(mesh: trimesh.Trimesh, rng: np.random.Generator, voxel: float = 0.1) -> np.ndarray:
     """(M, 3) float32 map points in the mesh frame."""
+    import trimesh
+
     count = int(mesh.area * SAMPLES_PER_CELL / voxel**2)
     points, _ = trimesh.sample.sample_surface(mesh, count, seed=rng)
     points = points + NOISE_STD * rng.standard_normal(points.shape)

@@ -15,9 +15,12 @@ observable by a scan matcher.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
+
+if TYPE_CHECKING:  # trimesh is imported where meshes are built: the simulator only, never on import
+    import trimesh
 
 EXTENT = ((-20.0, 20.0), (-16.0, 16.0))  # m, (x min, x max), (y min, y max)
 RAMP_START = 0.0  # m, x where the ground starts to rise
@@ -88,6 +91,8 @@ class World:
 
 
 def ground_mesh() -> trimesh.Trimesh:
+    import trimesh
+
     (x0, x1), (y0, y1) = EXTENT
     xs = np.linspace(x0, x1, int(round((x1 - x0) / GROUND_STEP[0])) + 1)
     ys = np.linspace(y0, y1, int(round((y1 - y0) / GROUND_STEP[1])) + 1)
@@ -101,6 +106,8 @@ def ground_mesh() -> trimesh.Trimesh:
 
 
 def _pose(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarray:
+    import trimesh
+
     m = trimesh.transformations.rotation_matrix(yaw, (0.0, 0.0, 1.0))
     m[:3, 3] = (x, y, z)
     return m
@@ -113,6 +120,8 @@ def _distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarra
 
 def build_world(rng: np.random.Generator, loop: np.ndarray) -> World:
     """The world for one seed; `loop` (P, 2) is the drive's centre line sampled every ~0.1 m (kept clear)."""
+    import trimesh
+
     meshes = [ground_mesh()]
     objects: list[dict] = []
     slots = np.array(BUILDING_SLOTS)  # (S, 4, 2)
