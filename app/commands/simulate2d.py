@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
-
-from tqdm import tqdm
 
 from app import arg_types
+from app.progress import stage_progress
 from prism_loc.errors import UserError
 from prism_loc.sim.clutter import Clutter
 from prism_loc.sim.layout import LAYOUTS
@@ -70,17 +68,7 @@ def run(args: argparse.Namespace) -> int:
     lidar = LidarModel(beams=args.lidar_beams, scan_time=1.0 / args.lidar_rate)
     if lidar == LidarModel():
         lidar = None
-    bars: dict[str, tqdm] = {}
-
-    def progress(stage: str, done: int, total: int) -> None:
-        bar = bars.get(stage)
-        if bar is None:
-            bar = bars[stage] = tqdm(
-                total=total, desc=stage, unit="msg" if stage == "writing" else "scan", file=sys.stderr
-            )
-        bar.update(done - bar.n)
-        if done >= total:
-            bar.close()
+    progress = stage_progress()
 
     world = simulate2d(
         args.out,

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
-
-from tqdm import tqdm
 
 from app import arg_types
+from app.progress import stage_progress
 from prism_loc.errors import UserError
 
 HELP = (
@@ -50,17 +48,7 @@ def run(args: argparse.Namespace) -> int:
     jump = parse_pair(args.gnss_jump, "--gnss-jump", "T:METRES (s, m)", "30:2") if args.gnss_jump else None
     if not 0.01 <= args.map_voxel <= 5.0:
         raise UserError(f"--map-voxel {args.map_voxel!r}: expected 0.01 to 5 m")
-    bars: dict[str, tqdm] = {}
-
-    def progress(stage: str, done: int, total: int) -> None:
-        bar = bars.get(stage)
-        if bar is None:
-            bar = bars[stage] = tqdm(
-                total=total, desc=stage, unit="msg" if stage == "writing" else "scan", file=sys.stderr
-            )
-        bar.update(done - bar.n)
-        if done >= total:
-            bar.close()
+    progress = stage_progress()
 
     world = simulate3d(
         args.out,
