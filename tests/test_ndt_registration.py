@@ -198,6 +198,29 @@ def test_numba_and_numpy_registrations_agree(world, neighbours):
     np.testing.assert_allclose(a.transform, b.transform, atol=1e-9)
 
 
+def test_a_map_builds_its_kernel_tables_once_and_a_rebuilt_map_its_own(world, monkeypatch):
+    pytest.importorskip("numba")
+    from prism_loc.ndt import score_numba
+
+    _, source, _ = world
+    builds = []
+    real = score_numba.FusedScore
+
+    def counting(*args):
+        builds.append(args[1])
+        return real(*args)
+
+    monkeypatch.setattr(score_numba, "FusedScore", counting)
+    twin = NdtVoxelMap.build(room(np.random.default_rng(7), 40_000), 1.0)  # the same map, another object
+    params = NdtRegistrationParams(backend="numba", neighbours=7)
+    first = register(twin, source[:1000], None, params)
+    again = register(twin, source[:1000], None, params)
+    assert builds == [7]  # the second registration reused the first's tables
+    np.testing.assert_array_equal(first.transform, again.transform)
+    register(twin, source[:1000], None, NdtRegistrationParams(backend="numba", neighbours=1))
+    assert builds == [7, 1]  # one table set per neighbourhood
+
+
 # ---- accuracy and covariance ------------------------------------------------------------------------------
 
 

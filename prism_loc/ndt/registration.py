@@ -28,7 +28,9 @@ of `score_numba`; backend="numpy" uses `score.score_derivatives`, the reference 
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -113,6 +115,19 @@ def pose_covariance(hessian: np.ndarray, resolution: float, outlier_ratio: float
     return 0.5 * (cov + cov.T)
 
 
+# The kernel's tables of each map, per neighbourhood, built on a map's first registration and kept while the map
+# lives: on a 200 m x 200 m map (79,000 voxels at 1 m) they take 12 / 61 / 225 ms to build for 1 / 7 / 27
+# neighbours, once per scan in fusion3d without this (benchmarks/ndt_kernel_tables.py). A map is immutable.
+_KERNELS: weakref.WeakKeyDictionary[NdtVoxelMap, dict[int, Any]] = weakref.WeakKeyDictionary()
+
+
+def _fused_score(ndt_map: NdtVoxelMap, neighbours: int, kernel_class: type) -> Any:
+    tables = _KERNELS.setdefault(ndt_map, {})
+    if neighbours not in tables:
+        tables[neighbours] = kernel_class(ndt_map, neighbours)
+    return tables[neighbours]
+
+
 class _Objective:
     """The score and its derivatives at pose vectors, by the numpy reference or the numba kernel."""
 
@@ -128,7 +143,7 @@ class _Objective:
                 if params.backend == "numba":
                     raise ValueError("backend 'numba' needs the numba package (pip install numba)") from None
             else:
-                self.kernel = FusedScore(ndt_map, params.neighbours)
+                self.kernel = _fused_score(ndt_map, params.neighbours, FusedScore)
         self.evaluations = 0
 
     def __call__(self, pose: np.ndarray, order: int, convention: str | None = None) -> NdtScore:
