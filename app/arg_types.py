@@ -101,3 +101,20 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message: str):  # noqa: D401 - argparse's name
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def number_pair(text: str | None, option: str, shape: str, example: str) -> tuple[float, float] | None:
+    """'A:B' -> (A, B), both finite, or a UserError naming the option, its shape and an example; None (the option
+    not given) -> None. The one parser of simulate2d's --scan-gap and simulate3d's --gnss-outage / --gnss-jump."""
+    if text is None:
+        return None
+    first, sep, second = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        pair = float(first), float(second)
+    except ValueError:
+        pair = (math.nan, math.nan)
+    if not all(math.isfinite(v) for v in pair):
+        raise UserError(f"{option} {text!r}: expected {shape}, e.g. {example}")
+    return pair

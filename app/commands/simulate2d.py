@@ -15,17 +15,6 @@ from prism_loc.sim.simulate import simulate2d
 HELP = "generate a synthetic 2D world: a Nav2 map and a ROS 2 MCAP drive with scans, odometry and ground truth"
 
 
-def parse_gap(text: str) -> tuple[float, float]:
-    """'START:LEN' (s) -> (start, length)."""
-    start, sep, length = text.partition(":")
-    try:
-        if not sep:
-            raise ValueError
-        return float(start), float(length)
-    except ValueError:
-        raise UserError(f"--scan-gap {text!r}: expected START:LEN in seconds, e.g. 20:5") from None
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output folder (created): map.yaml, map.pgm, drive.mcap")
     parser.add_argument("--seed", type=arg_types.seed, default=0, help="random seed (default 0); same seed, same bytes")
@@ -62,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    gap = parse_gap(args.scan_gap) if args.scan_gap else None
+    gap = arg_types.number_pair(args.scan_gap, "--scan-gap", "START:LEN in seconds", "20:5")
     if not args.lidar_rate > 0.0:
         raise UserError(f"--lidar-rate: expected a rate in Hz above 0, got {args.lidar_rate:g}")
     lidar = LidarModel(beams=args.lidar_beams, scan_time=1.0 / args.lidar_rate)

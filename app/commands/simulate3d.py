@@ -14,17 +14,6 @@ HELP = (
 )
 
 
-def parse_pair(text: str, option: str, shape: str, example: str) -> tuple[float, float]:
-    """'A:B' -> (A, B) as floats, or a UserError naming the option."""
-    first, sep, second = text.partition(":")
-    try:
-        if not sep:
-            raise ValueError
-        return float(first), float(second)
-    except ValueError:
-        raise UserError(f"{option} {text!r}: expected {shape}, e.g. {example}") from None
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output folder (created): map.pcd, drive.mcap, world.yaml")
     parser.add_argument("--seed", type=arg_types.seed, default=0, help="random seed (default 0); same seed, same bytes")
@@ -44,8 +33,8 @@ def run(args: argparse.Namespace) -> int:
     from prism_loc.sim3d.lidar import SpinningLidar  # lazy: open3d and trimesh load only for this command
     from prism_loc.sim3d.simulate import simulate3d
 
-    outage = parse_pair(args.gnss_outage, "--gnss-outage", "START:LEN in seconds", "20:5") if args.gnss_outage else None
-    jump = parse_pair(args.gnss_jump, "--gnss-jump", "T:METRES (s, m)", "30:2") if args.gnss_jump else None
+    outage = arg_types.number_pair(args.gnss_outage, "--gnss-outage", "START:LEN in seconds", "20:5")
+    jump = arg_types.number_pair(args.gnss_jump, "--gnss-jump", "T:METRES (s, m)", "30:2")
     if not 0.01 <= args.map_voxel <= 5.0:
         raise UserError(f"--map-voxel {args.map_voxel!r}: expected 0.01 to 5 m")
     progress = stage_progress()
