@@ -23,6 +23,7 @@ from polling import wait_until
 from app.commands.record import decimated
 from app.entry import main
 from prism_loc.backend import EstimatorState
+from prism_loc.errors import UserError
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_MAP, SAMPLE_LOG = ROOT / "maps/sample/map.yaml", ROOT / "maps/sample/drive.mcap"
@@ -158,3 +159,13 @@ def test_the_record_panel_records_the_scene_as_it_plays_and_offers_both_download
     finally:
         studio.close()
         server.stop()
+
+
+def test_a_missing_page_template_is_named_before_anything_is_recorded(tmp_path):
+    from app.studio.demo_page import TEMPLATE, template_text
+
+    assert "$player" in template_text()  # the checkout's static/demo.html
+    with pytest.raises(UserError) as caught:
+        template_text(tmp_path / "static" / "demo.html")
+    assert str(caught.value).startswith(f"the recording page's template {tmp_path / 'static' / 'demo.html'} is missing")
+    assert "pip install -e ." in str(caught.value) and TEMPLATE.name == "demo.html"

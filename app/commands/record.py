@@ -82,11 +82,12 @@ def record(args: argparse.Namespace, progress: bool = True) -> tuple[Path, Path]
 
     from app.studio.camera import extent_of, orbit, top_down
     from app.studio.capture import FixedReplay, capture_frame
-    from app.studio.demo_page import DemoInfo, demo_html, params_rows
+    from app.studio.demo_page import DemoInfo, demo_html, params_rows, template_text
     from app.studio.panel import quietly
     from app.studio.registry import LAYERS
     from app.studio.status_labels import StatusLabels
 
+    template_text()  # before the replay: a missing template fails now, not after minutes of recording
     session = open_session(
         args.log,
         map_path=args.map,

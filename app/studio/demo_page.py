@@ -20,6 +20,7 @@ from pathlib import Path
 import viser
 
 import prism_loc
+from prism_loc.errors import UserError
 
 STATIC = Path(__file__).resolve().parents[2] / "static"
 TEMPLATE = STATIC / "demo.html"
@@ -51,6 +52,17 @@ def player_html(scene: bytes, dark_mode: bool = False) -> str:
     return client[:head_end] + inject + client[head_end:]
 
 
+def template_text(template: Path = TEMPLATE) -> str:
+    """static/demo.html, or a UserError saying why it is missing: static/ sits beside the packages in a checkout,
+    not inside them, so a wheel does not carry it (`record` checks this before it replays)."""
+    if not template.is_file():
+        raise UserError(
+            f"the recording page's template {template} is missing: record and the studio's Record button run from "
+            "a checkout of prism_loc installed with `pip install -e .` (README), not from a wheel"
+        )
+    return template.read_text(encoding="utf-8")
+
+
 def demo_html(scene: bytes, info: DemoInfo) -> str:
     """The standalone page: title, what it shows, the player, the parameters as a table, the command."""
     rows = "\n".join(
@@ -58,7 +70,7 @@ def demo_html(scene: bytes, info: DemoInfo) -> str:
         for name, value in info.params
     )
     notes = "".join(f"<p>{html.escape(line)}</p>" for line in info.notes)
-    return string.Template(TEMPLATE.read_text(encoding="utf-8")).substitute(
+    return string.Template(template_text()).substitute(
         title=html.escape(info.title),
         summary=html.escape(info.summary),
         player=html.escape(player_html(scene), quote=True),
