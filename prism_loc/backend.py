@@ -48,8 +48,16 @@ class EstimatorState:
     # "cloud": {"points" (M, 3) map frame, "values" (M,) in [0, 1]} the last scan at the estimate, scored;
     # "ellipsoids": {"means" (V, 3), "covariances" (V, 3, 3), "values" (V,)} e.g. NDT voxels near the robot;
     # "ground": {"origin" (2,) m, "cell" m, "heights" (H, W) m, row 0 at the origin, NaN unknown} the surface a
-    # 3D backend puts its robot on (clicks to seed the pose land on it).
+    # 3D backend puts its robot on (clicks to seed the pose land on it);
+    # "markers": {"points" (F, 3), "values" (F,) 1 accepted, 0 rejected} e.g. the recent GNSS fixes;
+    # "track": {"points" (T, 3)} a measured path through such points, e.g. every GNSS fix, drawn as a polyline.
     drawables: dict[str, Any] = field(default_factory=dict)
+    # What the backend recorded over time, by kind (the studio plots the columns it knows): each a copy of an
+    # `evaluation.history.Record` (its `arrays()`: column -> (K,), "stamp" in s first), copied in O(chunk), built
+    # into arrays by the reader. fusion3d: "gnss" and "ndt", one row per correction (mahalanobis_squared, threshold
+    # (chi-square at gate_probability), dof, accepted, forced); "filter", sampled in filter time (accel_bias_* m/s^2,
+    # gyro_bias_* rad/s, seconds_since_*_correction s: the sawtooth's envelope, fusion3d's `_sample`).
+    series: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass

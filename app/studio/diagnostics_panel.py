@@ -2,7 +2,9 @@
 
 The status is `Session.diagnostics()` (`prism_loc.diagnostics`), the very source of evaluate's /diagnostics
 in localization.mcap: this panel shows its values as they are, computing none. Whatever else the backend
-reports is in the collapsed "All diagnostics" table; the plots come from the Session's update history.
+reports is in the collapsed "All diagnostics" table; the plots come from the Session's update history (ESS and
+particles only for a backend with particles) and from what the backend records over time (`state.series`:
+innovations with their gate, IMU biases, time since each correction; `app/studio/series_plots.py`).
 
 A/B: with a B loaded (`frame.b`), the error plot gives way to one with both sets' errors on a common time axis.
 """
@@ -17,18 +19,24 @@ import numpy as np
 from app.studio.frame import Frame, errors_against_reference
 from app.studio.panel import Panel
 from app.studio.robot_layers import B_HEX
+from app.studio.series_plots import SeriesPlots, lengths
 
 LEVEL_COLORS = {"OK": "green", "WARN": "orange", "ERROR": "red"}
 PLOT_PERIOD_S = 0.5  # plots resend their whole arrays: refresh at 2 Hz, not at the frame rate
 PLOT_MAX_POINTS = 1500  # decimated evenly beyond this
 
 
-def decimate(arrays: tuple[np.ndarray, ...], limit: int = PLOT_MAX_POINTS) -> tuple[np.ndarray, ...]:
+def decimate(
+    arrays: tuple[np.ndarray, ...], limit: int = PLOT_MAX_POINTS, keep: np.ndarray | None = None
+) -> tuple[np.ndarray, ...]:
+    """`limit` rows evenly spaced, plus every row where `keep` (n,) is True."""
     n = len(arrays[0])
     if n <= limit:
         return arrays
-    keep = np.linspace(0, n - 1, limit).astype(np.int64)
-    return tuple(a[keep] for a in arrays)
+    rows = np.linspace(0, n - 1, limit).astype(np.int64)
+    if keep is not None:
+        rows = np.union1d(rows, np.flatnonzero(keep))
+    return tuple(a[rows] for a in arrays)
 
 
 def on_common_times(t_a: np.ndarray, series_a: tuple, t_b: np.ndarray, series_b: tuple) -> tuple[np.ndarray, ...]:
@@ -133,6 +141,7 @@ class DiagnosticsPanel(Panel):
                 (empty, empty), (x_axis, up.Series(label="update (ms)", stroke="#dc143c", width=2)),
                 title="update time", height=130, visible=False, scales=seconds,
             )  # fmt: skip
+            self.series_plots = SeriesPlots(gui, decimate)
         self._last_plot = 0.0
         self._plotted_len: tuple = ()
 
@@ -144,9 +153,12 @@ class DiagnosticsPanel(Panel):
         count = len(history["t"]) if history else 0
         b = getattr(frame, "b", None)
         b_count = len(b.history["t"]) if b is not None and b.history else -1  # -1: no B
-        if now - self._last_plot < PLOT_PERIOD_S or (count, b_count) == self._plotted_len:
+        series = frame.state.series or {}
+        plotted = (count, b_count, lengths(series))
+        if now - self._last_plot < PLOT_PERIOD_S or plotted == self._plotted_len:
             return
-        self._last_plot, self._plotted_len = now, (count, b_count)
+        self._last_plot, self._plotted_len = now, plotted
+        self.series_plots.update(series, frame.start)
         plots = (self.ess_plot, self.time_plot, self.error_plot, self.ab_error_plot)
         if count < 2:
             # viser 1.1.1's uPlot fixes its x range when it is mounted: mounted on fewer than two distinct times
@@ -156,9 +168,12 @@ class DiagnosticsPanel(Panel):
                 plot.visible = False
             return
         t = history["t"] - frame.start
-        self.ess_plot.data = decimate((t, history["ess"], history["particle_count"]))
+        particles = bool(np.any(history["particle_count"] > 0))  # a backend without particles (fusion3d): no ESS plot
+        if particles:
+            self.ess_plot.data = decimate((t, history["ess"], history["particle_count"]))
+        self.ess_plot.visible = particles
         self.time_plot.data = decimate((t, history["update_ms"]))
-        self.ess_plot.visible = self.time_plot.visible = True
+        self.time_plot.visible = True
         has_reference = len(frame.reference_path) >= 2
         both = has_reference and b_count >= 2
         if both:

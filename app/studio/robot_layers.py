@@ -186,14 +186,20 @@ class ScanLayer(Layer):
 
 
 class TrajectoryLayer(Layer):
-    """Estimate (blue), odometry placed in the map (orange) and the reference (green), when there is one."""
+    """Estimate (blue), odometry placed in the map (orange), the reference (green), when there is one, and the
+    backend's measured track (teal; `drawables["track"]`, e.g. fusion3d's GNSS fixes: the antenna's path)."""
 
     key = "trajectories"
     label = "Trajectories"
-    COLORS = {"estimate": (30, 90, 255), "odometry": (255, 150, 0), "reference": (0, 170, 80)}
-    # The reference is drawn widest and lowest, the estimate thinnest and highest, so where they agree
-    # (the usual case) all three stay visible as nested stripes instead of z-fighting (m).
-    STYLE = {"estimate": (0.03, Z_PATHS + 0.02), "odometry": (0.05, Z_PATHS + 0.01), "reference": (0.08, Z_PATHS)}
+    COLORS = {"estimate": (30, 90, 255), "odometry": (255, 150, 0), "reference": (0, 170, 80), "track": (0, 165, 200)}
+    # The measured (GNSS) track is drawn widest and lowest, then the reference, the estimate thinnest and highest, so where
+    # they agree (the usual case) all of them stay visible as nested stripes instead of z-fighting (m).
+    STYLE = {
+        "estimate": (0.03, Z_PATHS + 0.02),
+        "odometry": (0.05, Z_PATHS + 0.01),
+        "reference": (0.08, Z_PATHS),
+        "track": (0.12, Z_PATHS - 0.005),
+    }
     MAX_POINTS = 4000  # per path; longer paths are decimated evenly (the browser draws ~12k segments fast)
 
     def update(self, frame: Frame) -> None:
@@ -207,7 +213,20 @@ class TrajectoryLayer(Layer):
             self._segments(name, drawing.polyline_segments(path[:, 1:3], z), self.COLORS[name], thickness=thickness)
 
     def _paths(self, frame: Frame) -> dict[str, np.ndarray]:
-        return {"estimate": frame.estimate_path, "odometry": frame.odometry_path, "reference": frame.reference_path}
+        return {
+            "estimate": frame.estimate_path,
+            "odometry": frame.odometry_path,
+            "reference": frame.reference_path,
+            "track": track_path(frame.state.drawables.get("track")),
+        }
+
+
+def track_path(track: dict | None) -> np.ndarray:
+    """(T, 4) rows t, x, y, yaw (t and yaw 0: not drawn) of a `drawables["track"]`, as the planar paths are."""
+    if track is None or len(track["points"]) == 0:
+        return np.zeros((0, 4))
+    points = np.asarray(track["points"], dtype=float).reshape(-1, 3)
+    return np.column_stack([np.zeros(len(points)), points[:, :2], np.zeros(len(points))])
 
 
 class Ghost:

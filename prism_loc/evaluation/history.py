@@ -1,9 +1,11 @@
 """Growing histories of a replay (poses over time, filter updates) that a session cuts back to restore a
-snapshot, and that the app and the metrics read as numpy arrays.
+snapshot, and that the app and the metrics read as numpy arrays; and `Record`, the bounded table an estimator keeps
+in its own state (each gated correction, its biases over time) that its snapshot copies cheaply.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -190,3 +192,68 @@ class UpdateHistory(History):
             )
 
         return self._cached(build)
+
+
+class Record:
+    """A bounded table an estimator appends rows to in its own state: named float64 columns, oldest row first.
+
+    Made for `Estimator.snapshot()`, a deep copy taken every few seconds of log: rows fill chunks of `chunk` rows, a
+    full chunk is sealed read-only and shared by every copy, only the open one is copied. A copy so costs O(chunk)
+    rather than O(rows), keeps the snapshots' memory O(rows) in all, and behaves exactly as a full copy would (what
+    is shared is never written again). Beyond `capacity` rows the oldest chunk is dropped (`dropped` counts them).
+    A state hands a copy to whoever draws it (`copy.deepcopy`), who reads it with `arrays()` on their own thread.
+    """
+
+    def __init__(self, columns: tuple[str, ...], capacity: int = 65536, chunk: int = 512) -> None:
+        if not 0 < chunk <= capacity:
+            raise ValueError(f"chunk {chunk}, capacity {capacity}: expected 0 < chunk <= capacity")
+        self.columns = tuple(columns)
+        self.capacity, self.chunk = int(capacity), int(chunk)
+        self.dropped = 0  # rows dropped from the front
+        self._sealed: list[np.ndarray] = []  # (chunk, C) each, read-only, shared with copies
+        self._open = np.full((self.chunk, len(self.columns)), np.nan)
+        self._filled = 0  # rows used in `_open`
+        self._cache: tuple[int, np.ndarray] | None = None  # (appended, table)
+
+    def __len__(self) -> int:
+        return len(self._sealed) * self.chunk + self._filled
+
+    @property
+    def appended(self) -> int:
+        """Rows appended since the start, dropped ones included: a version that changes with every append."""
+        return self.dropped + len(self)
+
+    def append(self, *values: float) -> None:
+        """One row, a value per column in `columns` order."""
+        if len(values) != len(self.columns):
+            raise ValueError(f"{len(values)} values for the {len(self.columns)} columns {self.columns}")
+        self._open[self._filled] = values
+        self._filled += 1
+        if self._filled == self.chunk:
+            self._open.flags.writeable = False
+            self._sealed.append(self._open)
+            self._open = np.full_like(self._sealed[-1], np.nan)
+            self._filled = 0
+            while len(self) > self.capacity:
+                del self._sealed[0]
+                self.dropped += self.chunk
+
+    def table(self) -> np.ndarray:
+        """(K, C) rows, oldest first, read-only; rebuilt only after an append."""
+        if self._cache is None or self._cache[0] != self.appended:
+            table = np.concatenate([*self._sealed, self._open[: self._filled]])
+            table.flags.writeable = False
+            self._cache = (self.appended, table)
+        return self._cache[1]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Column name -> (K,) values, oldest first: views of `table()`."""
+        table = self.table()
+        return {name: table[:, k] for k, name in enumerate(self.columns)}
+
+    def __deepcopy__(self, memo: dict) -> Record:
+        other = copy.copy(self)  # the sealed chunks and the cached table are read-only: shared
+        other._sealed = list(self._sealed)
+        other._open = self._open.copy()
+        memo[id(self)] = other
+        return other

@@ -9,12 +9,15 @@ One PointCloud (with a map): deskewed with the IMU-propagated twist, registered 
 (ndt_correction.py) -> a gated 6-DoF pose update of base_link (measurements.pose_measurement). Before the first state,
 without an initial pose, a cloud at the first fix's position gives the yaw by an NDT yaw sweep.
 Both corrections pass the chi-square gate with a lock-out guard (gate.LockoutGuard). The status and the values of
-`prism_loc_fusion: fusion` are in `state()` (`fusion_values`).
+`prism_loc_fusion: fusion` are in `state()` (`fusion_values`); every correction's gate numbers and, every
+SAMPLE_PERIOD_S of filter time, the biases and the seconds since each correction are kept in bounded `Record`s that
+the snapshot copies (`state().series`, for plots over time).
 """
 
 from __future__ import annotations
 
 import copy
+import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -24,8 +27,9 @@ import numpy as np
 
 from prism_loc.backend import PLANAR_ROWS, EstimatorState, UpdateResult
 from prism_loc.errors import UserError
+from prism_loc.evaluation.history import Record
 from prism_loc.fusion3d.eskf import DAB, DP, DTH, DV, DWB, ERROR_DIM, Eskf, ImuNoise, NominalState
-from prism_loc.fusion3d.gate import LockoutGuard
+from prism_loc.fusion3d.gate import GateResult, LockoutGuard, gate
 from prism_loc.fusion3d.gnss import Datum, convert_fix
 from prism_loc.fusion3d.initialization import Initializer, InitialState, StillSettings
 from prism_loc.fusion3d.measurements import Measurement, body_pose_of, point_measurement, pose_measurement
@@ -46,7 +50,16 @@ from prism_loc.messages import Imu, LaserScan, NavSatFix, Odometry, PointCloud, 
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
 IMU_RATE_WINDOW = 200  # IMU samples over which imu_rate_hz is measured
-GNSS_MARKERS = 300  # recent fixes drawn
+GNSS_MARKERS = 300  # recent fixes drawn as markers (the track is drawn through every recorded one)
+# One row per gated correction: the squared Mahalanobis distance of its innovation, the gate's chi-square threshold
+# at gate_probability and its degrees of freedom (NaN when refused before the gate: an NDT registration that did not
+# converge or scored low), whether it was fused (1) and whether ungated by the lock-out guard (1).
+CORRECTION_COLUMNS = ("stamp", "mahalanobis_squared", "threshold", "dof", "accepted", "forced")
+GNSS_COLUMNS = (*CORRECTION_COLUMNS, "x", "y", "z")  # m, the fix (antenna) in the map frame (ENU)
+SAMPLE_COLUMNS = ("stamp", "accel_bias_x", "accel_bias_y", "accel_bias_z", "gyro_bias_x", "gyro_bias_y",
+                  "gyro_bias_z", "seconds_since_gnss_correction", "seconds_since_ndt_correction")  # fmt: skip
+SAMPLE_PERIOD_S = 0.1  # s of filter time between rows of the "filter" series
+RECORD_ROWS = 36_000  # rows kept per series: an hour of 10 Hz NDT corrections or of samples
 YAW_SWEEP_ATTEMPTS = 3  # clouds tried for the NDT yaw sweep before leaving yaw to the GNSS track
 
 
@@ -71,7 +84,11 @@ class _Run:
     last_ndt: float | None = None  # s, filter time of the last fused registration
     last_gnss: float | None = None  # s, filter time of the last fused fix
     imu_stamps: deque = field(default_factory=lambda: deque(maxlen=IMU_RATE_WINDOW))
-    fixes: deque = field(default_factory=lambda: deque(maxlen=GNSS_MARKERS))  # (antenna ENU (3,), accepted)
+    gnss: Record = field(default_factory=lambda: Record(GNSS_COLUMNS, RECORD_ROWS))  # every gated fix
+    ndt: Record = field(default_factory=lambda: Record(CORRECTION_COLUMNS, RECORD_ROWS))  # every registration
+    samples: Record = field(default_factory=lambda: Record(SAMPLE_COLUMNS, RECORD_ROWS))  # biases, seconds since
+    next_sample: float = -math.inf  # s, filter time of the next row of `samples`
+    closed_gap: dict[str, float] = field(default_factory=dict)  # s, source -> the gap its last correction closed
     cloud: dict[str, np.ndarray] | None = None  # drawables["cloud"] of the last registration
     sweeps: int = 0  # NDT yaw sweeps tried
 
@@ -182,13 +199,14 @@ class Fusion3dLocalizer:
         c["ndt_score_per_point"] = found.score_per_point
         if found.refusal:
             c["ndt_not_converged" if not found.registration.converged else "ndt_low_score"] += 1
+            self._record("ndt", float(cloud.stamp), None, accepted=False, forced=False)
             r.level, r.message = "WARN", f"registration at {cloud.stamp:.3f} s not fused: {found.refusal}"
             return None
         t_ib, q_ib = self._base_in_imu()
         m = pose_measurement(r.filter.x, found.position, found.orientation, found.covariance, t_ib, q_ib)
         if not self._fuse("ndt", m, float(cloud.stamp)):
             return None
-        r.last_ndt = r.stamp
+        self._corrected("ndt")
         c["ndt_fused"] += 1
         c["update_ms"] = (time.perf_counter() - start) * 1e3
         return self._result(r.stamp, c["update_ms"])
@@ -217,6 +235,8 @@ class Fusion3dLocalizer:
             prev_accel, prev_gyro = r.imu_sample
             r.filter.propagate(0.5 * (prev_accel + accel), 0.5 * (prev_gyro + gyro), dt)
         r.imu_stamp, r.imu_sample, r.stamp = stamp, (accel, gyro), stamp
+        if stamp >= r.next_sample:
+            self._sample()
 
     def add_gnss(self, msg: NavSatFix) -> UpdateResult | None:
         r, p = self._r, self.params
@@ -245,12 +265,11 @@ class Fusion3dLocalizer:
         # by v dt in between (its rotation-induced part is second order over a few ms).
         measured = out.fix.position - r.filter.x.v * (float(msg.stamp) - r.stamp)
         m = point_measurement(r.filter.x, lever, measured, out.fix.covariance)
-        accepted = self._fuse("gnss", m, float(msg.stamp))
-        r.fixes.append((out.fix.position.copy(), accepted))
+        accepted = self._fuse("gnss", m, float(msg.stamp), out.fix.position)
         if not accepted:
             return None
         r.counters["gnss_fused"] += 1
-        r.last_gnss = r.stamp
+        self._corrected("gnss")
         return self._result(r.stamp, (time.perf_counter() - start) * 1e3)
 
     def snapshot(self) -> Any:
@@ -267,7 +286,12 @@ class Fusion3dLocalizer:
             waiting = r.initializer.waiting_for() if r.initializer is not None else "waiting for IMU samples"
             diagnostics.update(self.fusion_values())
             return EstimatorState(
-                stamp=r.stamp, initialized=False, message=waiting, diagnostics=diagnostics, drawables=drawables
+                stamp=r.stamp,
+                initialized=False,
+                message=waiting,
+                diagnostics=diagnostics,
+                drawables=drawables,
+                series=self._series(),
             )
         position, orientation, cov6 = self._base_pose()
         yaw = float(rpy_from_quaternion(orientation)[2])
@@ -309,6 +333,7 @@ class Fusion3dLocalizer:
             message=message,
             diagnostics=diagnostics,
             drawables=drawables,
+            series=self._series(),
         )
 
     def fusion_values(self) -> dict[str, Any]:
@@ -317,11 +342,7 @@ class Fusion3dLocalizer:
         r, p = self._r, self.params
         stamps = r.imu_stamps
         rate = (len(stamps) - 1) / (stamps[-1] - stamps[0]) if len(stamps) > 1 and stamps[-1] > stamps[0] else 0.0
-        now = r.stamp if r.stamp is not None else 0.0
-        since = {}
-        for key, last in (("ndt", r.last_ndt), ("gnss", r.last_gnss)):
-            ref = last if last is not None else r.started_at
-            since[key] = float(now - ref) if ref is not None else 0.0
+        since = self._seconds_since()
         trace = 0.0
         odom = False
         if r.filter is not None:
@@ -362,21 +383,26 @@ class Fusion3dLocalizer:
             pose_covariance=cov6,
         )
 
-    def _fuse(self, source: str, m: Measurement, stamp: float) -> bool:
-        """One gated update of `source` ("gnss" or "ndt"), counted; after gate_lockout_rejections rejections in a
-        row the measurement is fused ungated, the uncertainty first widened by its residual squared (position, and
-        attitude for a pose), so that it is a one-sigma innovation (the lock-out guard, gate.LockoutGuard)."""
+    def _fuse(self, source: str, m: Measurement, stamp: float, position: np.ndarray | None = None) -> bool:
+        """One gated update of `source` ("gnss" or "ndt"), counted and recorded (`position`: a fix's, for the track);
+        after gate_lockout_rejections rejections in a row the measurement is fused ungated, the uncertainty first
+        widened by its residual squared (position, and attitude for a pose), so that it is a one-sigma innovation
+        (the lock-out guard, gate.LockoutGuard)."""
         r, p = self._r, self.params
         forced = r.guard.due(source, p.gate_lockout_rejections)
         if forced:
             f = r.filter
+            # what the gate would have said, for the record: the update below is not gated
+            checked = gate(m.residual, f.innovation_covariance(m.jacobian, m.noise), p.gate_probability)
             f.P[DP, DP] += np.diag(m.residual[:3] ** 2)
             if len(m.residual) == 6:
                 f.P[DTH, DTH] += np.eye(3) * float(m.residual[3:] @ m.residual[3:])
             outcome = f.update(m.residual, m.jacobian, m.noise, gate_probability=None)
         else:
             outcome = r.filter.update(m.residual, m.jacobian, m.noise, gate_probability=p.gate_probability)
+            checked = outcome.gate
         r.guard.record(source, outcome.accepted, forced)
+        self._record(source, stamp, checked, outcome.accepted, forced, position)
         name = "GNSS fix" if source == "gnss" else "NDT registration"
         if forced:
             r.counters[f"{source}_lockout_resets"] += 1
@@ -397,16 +423,76 @@ class Fusion3dLocalizer:
         r.level, r.message = "OK", f"tracking (yaw from {r.yaw_source})"
         return True
 
+    def _record(
+        self,
+        source: str,
+        stamp: float,
+        checked: GateResult | None,
+        accepted: bool,
+        forced: bool,
+        position: np.ndarray | None = None,
+    ) -> None:
+        """A row of the `source` series (CORRECTION_COLUMNS; a fix's position after them); NaN gate numbers for a
+        registration refused before the gate."""
+        gate_numbers = (
+            (math.nan,) * 3 if checked is None else (checked.mahalanobis_squared, checked.threshold, checked.dof)
+        )
+        row = (stamp, *gate_numbers, float(accepted), float(forced))
+        if source == "gnss":
+            self._r.gnss.append(*row, *np.asarray(position, dtype=float))
+        else:
+            self._r.ndt.append(*row)
+
+    def _corrected(self, source: str) -> None:
+        """A fused correction of `source` ("gnss", "ndt") at the filter's time: the gap it closes is kept (for the
+        samples), then the clock of seconds since it restarts."""
+        r = self._r
+        r.closed_gap[source] = self._seconds_since()[source]
+        if source == "gnss":
+            r.last_gnss = r.stamp
+        else:
+            r.last_ndt = r.stamp
+
+    def _sample(self) -> None:
+        """A row of the "filter" series (SAMPLE_COLUMNS) at the filter's time, the next one SAMPLE_PERIOD_S later.
+
+        Its seconds since each correction are the sawtooth's envelope: the time since the last correction or, when
+        longer, the gap that correction closed. Steady, that is the corrections' period (0.2 s for 5 Hz fixes); in an
+        outage it climbs with the time since, until a correction comes and the next closes a short gap. The sawtooth
+        itself, sampled at 10 Hz, would alias into zigzags between 0.1 and 0.2 s."""
+        r = self._r
+        since = self._seconds_since()
+        held = {key: max(value, r.closed_gap.get(key, 0.0)) for key, value in since.items()}
+        r.samples.append(r.stamp, *r.filter.x.accel_bias, *r.filter.x.gyro_bias, held["gnss"], held["ndt"])
+        r.next_sample = r.stamp + SAMPLE_PERIOD_S
+
+    def _seconds_since(self) -> dict[str, float]:
+        """Filter seconds since the last fused correction of each source ("gnss", "ndt"), from the filter's start
+        when none came yet (0 before it)."""
+        r = self._r
+        now = r.stamp if r.stamp is not None else 0.0
+        since = {}
+        for key, last in (("ndt", r.last_ndt), ("gnss", r.last_gnss)):
+            ref = last if last is not None else r.started_at
+            since[key] = float(now - ref) if ref is not None else 0.0
+        return since
+
+    def _series(self) -> dict[str, Record]:
+        """Copies of the records for `state().series`: O(chunk) each (Record shares its sealed rows)."""
+        r = self._r
+        return {"gnss": copy.deepcopy(r.gnss), "ndt": copy.deepcopy(r.ndt), "filter": copy.deepcopy(r.samples)}
+
     def _drawables(self) -> dict[str, Any]:
         r = self._r
         out: dict[str, Any] = {}
         if r.cloud is not None:
             out["cloud"] = r.cloud
-        if r.fixes:
-            out["markers"] = {
-                "points": np.array([f[0] for f in r.fixes], dtype=float),
-                "values": np.array([1.0 if f[1] else 0.0 for f in r.fixes]),
-            }
+        if len(r.gnss):
+            table = r.gnss.table()  # read-only, rebuilt once per fix: views of it cost nothing per state()
+            points = table[:, len(CORRECTION_COLUMNS) :]
+            accepted = table[-GNSS_MARKERS:, CORRECTION_COLUMNS.index("accepted")]
+            out["markers"] = {"points": points[-GNSS_MARKERS:], "values": accepted}
+            out["track"] = {"points": points}
         return out
 
     def _build_ndt(self, params: Fusion3dParams) -> None:

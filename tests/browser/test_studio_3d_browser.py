@@ -146,3 +146,84 @@ def test_map_cloud_scan_cloud_and_voxels_draw(page3d, served3d, tmp_path):
     assert back.mean() < 0.25 * changed.mean(), (
         f"{back.mean():.3f} still differs, {changed.mean():.3f} did ({tmp_path})"
     )
+
+
+def color_pixels(image: np.ndarray, rgb, tolerance: int = 40) -> int:
+    return int(np.count_nonzero(np.abs(image.astype(int) - np.array(rgb)).max(axis=-1) < tolerance))
+
+
+def hex_rgb(color: str) -> tuple[int, int, int]:
+    return tuple(int(color[k : k + 2], 16) for k in (1, 3, 5))
+
+
+def test_fusion3d_plots_over_time_and_the_gnss_track(page3d, served3d, tmp_path):
+    """fusion3d on the sample: the innovation, bias and since-correction plots mount and draw their series, the ESS
+    plot stays hidden, and the GNSS fixes' track is drawn with the trajectories (teal, gone when they are hidden)."""
+    from PIL import Image
+
+    from app.studio.robot_layers import TrajectoryLayer
+    from app.studio.series_plots import AXIS_HEX, SOURCES
+    from app.studio.studio import Source
+
+    page, client = page3d
+    _, studio = served3d
+    source = Source(log_path=str(SAMPLE3D / "drive.mcap"), map_path=str(SAMPLE3D / "map.pcd"), backend="fusion3d",
+                    params_path=str(SAMPLE3D / "fusion3d.yaml"))  # fmt: skip
+    studio.open(source).result(120)
+    studio.controller.call(lambda s: s.run_until(s.start + 10.0))
+    state = studio.controller.call(lambda s: s.estimator.state())
+    assert state.initialized and len(state.drawables["track"]["points"]) > 40, state.message
+    trajectories = layer(studio, "trajectories")
+    diagnostics = next(p for p in studio.panels if p.title == "Diagnostics")
+    plots = diagnostics.series_plots
+    wait_until(
+        lambda: (
+            studio.controller.request_frame()
+            or (all(p.visible for p in plots.plots) and "track" in trajectories._handles)
+        ),
+        timeout=60.0,
+        what="the fusion plots and the GNSS track",
+    )
+    assert not diagnostics.ess_plot.visible and diagnostics.time_plot.visible
+
+    # the track from 4 m above its start, on the ground with the other paths, with the markers hidden (their 0.25 m
+    # spheres over the antenna's fixes hide what is under them): teal pixels, which go with the trajectories' layer
+    show(studio, "markers", False)
+    start = state.drawables["track"]["points"][:10].mean(axis=0)
+    look_at(client, (start[0], start[1], 0.0), height=4.0, south=1.0)
+    with_track = settled_pixels(page, tmp_path / "gnss_track.png")
+    show(studio, "trajectories", False)
+    without = settled_pixels(page, tmp_path / "gnss_track_hidden.png", unlike=with_track)
+    show(studio, "trajectories", True)
+    show(studio, "markers", True)
+    teal = TrajectoryLayer.COLORS["track"]
+    # lit lines render a little lighter: (0, 165, 200) is drawn (44, 180, 202)
+    on, off = color_pixels(with_track, teal, tolerance=50), color_pixels(without, teal, tolerance=50)
+    # the 0.12 m stripe's 2 cm edges beside the reference's 0.08 m one, seen from 4 m over several metres: hundreds
+    assert on - off > 150, f"teal {off} -> {on} pixels of the GNSS track ({tmp_path})"
+
+    # each plot in the page draws its series' colours in its own box
+    sources = [color for _, color in SOURCES.values()]
+    titles = (
+        ("innovations", "innovations: d²/dof, log (gate dashed)", sources),
+        ("accel", "accelerometer bias (m/s²)", list(AXIS_HEX)),
+        ("gyro", "gyro bias (mrad/s)", list(AXIS_HEX)),
+        ("since", "time since each correction", sources),
+    )
+    for name, text, colors in titles:
+        title = page.get_by_text(text, exact=True)
+        plot = page.locator("div", has=title).filter(has=page.locator("canvas")).last
+        wait_until(lambda plot=plot: plot.is_visible(), timeout=60.0, what=f"the plot {text!r} in the page")
+        plot.evaluate("e => e.scrollIntoView({block: 'center', behavior: 'instant'})")
+        shot = tmp_path / f"plot_{name}.png"
+
+        def drawn(plot=plot, shot=shot, colors=colors) -> bool:
+            page.screenshot(path=str(shot), clip=plot.bounding_box())
+            pixels = np.asarray(Image.open(shot).convert("RGB"))
+            return all(color_pixels(pixels, hex_rgb(c)) > 30 for c in colors)
+
+        wait_until(drawn, timeout=60.0, what=f"the series of {text!r} drawn ({shot})")
+    page.locator("div", has=page.get_by_text("innovations: d²/dof, log (gate dashed)", exact=True)).filter(
+        has=page.locator("canvas")
+    ).last.evaluate("e => e.scrollIntoView({block: 'start', behavior: 'instant'})")
+    page.screenshot(path=str(tmp_path / "fusion3d_studio.png"))
