@@ -154,6 +154,28 @@ def test_covariance_of_a_still_imu_grows_as_the_random_walk_says():
     assert np.allclose(filt.x.p, 0.0, atol=1e-12) and np.allclose(filt.x.v, 0.0, atol=1e-12)
 
 
+@pytest.mark.parametrize("rate, duration", [(0.5, 2.0), (0.25, 4.0), (-1.0, 1.0)])
+def test_turn_noise_grows_with_the_angle_turned_not_the_time(rate, duration):
+    # Only the turn terms: a level turn of 1 rad about z at any rate leaves yaw variance s_w^2 * 1 rad and velocity
+    # variance s_a^2 * 1 rad per axis (process_noise: s^2 |w| dt summed over the turn = s^2 A). Roll and pitch get
+    # none (no rate about x, y), and the yaw error does not leak into the velocity: the specific force [0, 0, g] is
+    # parallel to the turn's axis ([a]x e_z = 0 in Fx's dv / dtheta block).
+    noise = ImuNoise(gyro_turn_std=0.04, accel_turn_std=0.4)
+    filt = Eskf(NominalState(), np.zeros((15, 15)), noise)
+    steps = round(duration / 0.01)
+    for _ in range(steps):
+        filt.propagate(np.array([0.0, 0.0, STANDARD_GRAVITY]), np.array([0.0, 0.0, rate]), 0.01)
+    assert abs(rate) * duration == pytest.approx(1.0)
+    assert filt.P[8, 8] == pytest.approx(0.04**2 * 1.0, rel=1e-9)
+    assert filt.P[6, 6] == 0.0 and filt.P[7, 7] == 0.0
+    assert np.diag(filt.P)[3:6] == pytest.approx([0.4**2 * 1.0] * 3, rel=1e-9)
+    # Without a turn the same noise adds nothing: a still IMU keeps a zero covariance.
+    still = Eskf(NominalState(), np.zeros((15, 15)), noise)
+    for _ in range(100):
+        still.propagate(np.array([0.0, 0.0, STANDARD_GRAVITY]), np.zeros(3), 0.01)
+    assert np.all(still.P == 0.0)
+
+
 # -- update, injection, reset ---------------------------------------------------------------------------------------
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from real_data.kitti_to_mcap import convert
+from real_data.kitti_to_mcap import convert, read_kitti
 
 from prism_loc import params as P
 from prism_loc.fusion3d.gnss import Datum
@@ -41,15 +41,16 @@ KITTI_OVERRIDES = [
     "gyro_noise_density=0.000175",
     "accel_bias_random_walk=0.000167",
     "gyro_bias_random_walk=0.00000291",
+    # The IMU's errors that come with turning, measured on this data (not tuned on the result; README "fusion3d on
+    # real data"): across 3 of its 22 turns of more than 0.5 rad the integrated gyro yaw misses the GPS course on the
+    # straights either side by +0.13, -0.21, +0.14 rad (the other 19 within 0.025; test_kitti_gyro_misses_the_course
+    # _in_three_turns): rms jump / sqrt(angle turned) 0.040 rad/sqrt(rad). IMU-only fits of the raw data across each
+    # turn with a free yaw and velocity step at its middle give 0.05 rad/sqrt(rad) and 0.19 m/s/sqrt(rad) per axis.
+    "gyro_turn_std=0.04",
+    "accel_turn_std=0.2",
     # No still second in the drive (module docstring): the first 1 s window under these is taken, in motion.
     "still_accel_std_max=0.12",
     "still_gyro_std_max=0.015",
-    # Gate open: at the sharp turn at ~200-205 s the accelerometer's specific force is ~0.2-0.3 m/s^2 short of what
-    # the GPS track's centripetal acceleration implies (mean |f| 9.80 m/s^2 over 202-205 s where a level turn at the
-    # GPS's v * yaw rate needs ~9.95-10.1), so the filter, held to the metadata's white-noise densities, dead-reckons
-    # its vertical velocity to -0.7 m/s at 0.04 m/s std; with the gate (0.999) it then refuses every later fix and
-    # diverges (README "fusion3d on real data"). The GPS here has no outliers to gate.
-    "gate_probability=1",
 ]
 # husky_test1: gravity reads on the IMU's +y, its gyro y follows the wheel odometry's yaw rate (correlation +0.86)
 # and its accelerometer z follows minus the wheels' forward acceleration (-0.46): imu y = base up, imu z = base
@@ -163,12 +164,70 @@ def test_kitti_drift_over_withheld_gps_and_error_with_it(kitti):
     log, track = kitti
     errors = kitti_errors(log, track)
     assert track.diagnostics["gnss_fused"] >= 400  # of 460: all from the start (at ~39 s) on
-    # Measured on this tree (IMU + GNSS, the overrides above, the start velocity from the track's chord), bounds
-    # ~1.5x: gap max 75.4 m = gap end 75.4 m (10 s of IMU only: the drift grows to the last withheld fix), RMS 5.22 m
-    # where fixes are fused (the fixes right after the gap included).
-    assert errors["gap_max_m"] < 113.0
-    assert errors["gap_end_m"] < 113.0
-    assert errors["present_rms_m"] < 7.8
+    assert track.diagnostics["gnss_rejected"] == 0  # the chi-square gate on (0.999): no fix refused, none forced
+    assert track.diagnostics["gnss_lockout_resets"] == 0
+    # Measured on this tree (IMU + GNSS, the overrides above), bounds ~1.5x: gap max 1.8 m, gap end 1.7 m (10 s of
+    # IMU only over ~55 m of a stop and go), RMS 0.40 m where fixes are fused (the fixes right after the gap
+    # included). Without the turn terms: 75 m over the gap, RMS 4.7 m, and the gate had to be off.
+    assert errors["gap_max_m"] < 2.7
+    assert errors["gap_end_m"] < 2.6
+    assert errors["present_rms_m"] < 0.6
+
+
+def turn_heading_jumps(folder) -> np.ndarray:
+    """(K, 3): for each turn between two straights, its middle (s from the IMU's first stamp), the angle turned
+    (integrated |gyro z|, rad) and how far the GPS course moved against the integrated gyro yaw across it (rad).
+
+    Straights: fixes at > 4 m/s with |gyro z| < 0.06 rad/s within 1.5 s, at least 3 in a row; on each the course
+    (central difference of the fixes) minus the integrated gyro z is constant (median taken): the car's heading without
+    side slip, against the gyro's. A gyro that integrates a turn right leaves it unchanged across the turn."""
+    data = read_kitti(folder)
+    t, wz = data.imu_stamps, data.gyro[:, 2]
+    dt = np.diff(t, prepend=t[0])
+    yaw, turned = np.cumsum(wz * dt), np.cumsum(np.abs(wz) * dt)
+    g, xy = data.gps_stamps, data.gps_positions[:, :2]
+    velocity = (xy[2:] - xy[:-2]) / (g[2:] - g[:-2])[:, None]
+    stamps = g[1:-1]
+    course = np.unwrap(np.arctan2(velocity[:, 1], velocity[:, 0]))
+    offset = course - np.interp(stamps, t, yaw)
+    near = [np.abs(wz[(t > s - 1.5) & (t < s + 1.5)]).max() for s in stamps]
+    straight = (np.hypot(velocity[:, 0], velocity[:, 1]) > 4.0) & (np.array(near) < 0.06)
+    runs, run = [], []
+    for k, ok in enumerate(straight):
+        if ok:
+            run.append(k)
+            continue
+        if len(run) >= 3:
+            runs.append(run)
+        run = []
+    if len(run) >= 3:
+        runs.append(run)
+    rows = []
+    for before, after in zip(runs[:-1], runs[1:], strict=False):
+        a, b = stamps[before[-1]], stamps[after[0]]
+        angle = float(np.interp(b, t, turned) - np.interp(a, t, turned))
+        jump = float(np.median(offset[after]) - np.median(offset[before]))
+        rows.append((0.5 * (a + b) - t[0], angle, jump))
+    return np.array(rows)
+
+
+def test_kitti_gyro_misses_the_course_in_three_turns(shared_data):
+    """The cause of the drift, in the data (README "fusion3d on real data"): the gyro is good to 0.025 rad over 19 of
+    the 22 turns, but misses the GPS course by 0.13-0.21 rad over three, the first of them at ~218-222 s, 10 s
+    before the withheld fixes. Held to the metadata's white-noise density (yaw std 5e-4 rad over such a turn), the
+    filter used to enter the gap 0.23 rad off in yaw and 3.5 m/s off in velocity, and drifted 75 m in it."""
+    folder = shared_data / "kitti-imu-gps"
+    if not folder.is_dir():
+        pytest.skip(f"{folder} not found")
+    turns = turn_heading_jumps(folder)
+    big = turns[turns[:, 1] > 0.5]
+    assert len(big) == 22
+    missed = big[np.abs(big[:, 2]) > 0.1]
+    # Measured: +0.133 rad (the turn at ~218-222 s), -0.209 (~279-281 s), +0.144 (~309-311 s); the rest <= 0.025.
+    assert missed[:, 2] == pytest.approx([0.133, -0.209, 0.144], abs=0.01)
+    assert np.abs(big[np.abs(big[:, 2]) <= 0.1, 2]).max() < 0.03
+    # gyro_turn_std in KITTI_OVERRIDES: the rms of jump / sqrt(angle turned) over the 22 turns.
+    assert np.sqrt(np.mean(big[:, 2] ** 2 / big[:, 1])) == pytest.approx(0.040, abs=0.002)
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,8 @@ q * Exp(dtheta). P is its (15, 15) covariance.
 rotation: the specific force is rotated by the orientation at the interval's middle, q * Exp(w dt / 2), instead of
 Solà eq. 260's Euler start-of-interval R; position and velocity then follow eq. 260 with that rotation. Its error
 Jacobian Fx is the exact one of this discrete step (Solà eq. 269 is its first-order form); the noise enters as
-Fi Qi Fi^T (eqs. 270-271) with the densities integrated over dt.
+Fi Qi Fi^T (eqs. 270-271) with the densities integrated over dt, plus optional turn terms that grow with the angle
+turned (`process_noise`).
 `update` is the Kalman update (eqs. 274-276, Joseph form), the error injection (eqs. 282-283) and the reset (eqs.
 285-287), behind an optional chi-square gate (gate.py).
 """
@@ -55,6 +56,8 @@ class ImuNoise:
     gyro_noise_density: float = 0.0  # rad/s/sqrt(Hz)
     accel_bias_random_walk: float = 0.0  # m/s^3/sqrt(Hz)
     gyro_bias_random_walk: float = 0.0  # rad/s^2/sqrt(Hz)
+    gyro_turn_std: float = 0.0  # rad/sqrt(rad): attitude noise per square root of the angle turned (process_noise)
+    accel_turn_std: float = 0.0  # m/s/sqrt(rad): velocity noise per square root of the angle turned (process_noise)
 
 
 @dataclass(frozen=True)
@@ -126,11 +129,16 @@ def transition_jacobian(state: NominalState, accel: np.ndarray, gyro: np.ndarray
     return fx
 
 
-def process_noise(noise: ImuNoise, dt: float) -> np.ndarray:
+def process_noise(noise: ImuNoise, dt: float, rate: np.ndarray | None = None) -> np.ndarray:
     """(15, 15) Fi Qi Fi^T, Solà eqs. 270-271: Fi puts the 12 impulses on dv, dtheta, da_b, dw_b, and
 
     Qi = diag(V_i, Theta_i, A_i, Omega_i) = diag(n_a^2 dt, n_w^2 dt, b_a^2 dt, b_w^2 dt) I3: Solà's sigma^2 dt^2 with
     his discrete std sigma = density / sqrt(dt), i.e. the white noise of density n integrated over dt.
+
+    With `rate` (3,) rad/s, the body rate (bias removed), Theta_i also takes s^2 |w_k| dt on each gyro axis k for
+    s = `gyro_turn_std`: an angle random walk in the angle turned rather than in time, so a turn of angle A about an
+    axis adds s sqrt(A) of attitude std there whatever its duration (a gyro's scale-factor and axis-misalignment
+    errors grow with the rotation, which a white-noise density, growing with time, cannot express).
     """
     q = np.zeros((ERROR_DIM, ERROR_DIM))
     for block, density in (
@@ -140,6 +148,10 @@ def process_noise(noise: ImuNoise, dt: float) -> np.ndarray:
         (DWB, noise.gyro_bias_random_walk),
     ):
         q[block, block] = np.eye(3) * (density * density * dt)
+    if rate is not None:
+        rate = np.abs(np.asarray(rate, dtype=float))
+        q[DTH, DTH] += np.diag(noise.gyro_turn_std**2 * rate * dt)
+        q[DV, DV] += np.eye(3) * (noise.accel_turn_std**2 * float(np.linalg.norm(rate)) * dt)
     return q
 
 
@@ -168,8 +180,9 @@ class Eskf:
         if not dt > 0.0:
             raise ValueError(f"dt {dt}: expected > 0 s")
         fx = transition_jacobian(self.x, accel, gyro, dt)
+        rate = np.asarray(gyro, dtype=float) - self.x.gyro_bias
         self.x = nominal_step(self.x, accel, gyro, dt, self.gravity)
-        p = fx @ self.P @ fx.T + process_noise(self.noise, dt)  # Solà eq. 268's P <- Fx P Fx^T + Fi Qi Fi^T
+        p = fx @ self.P @ fx.T + process_noise(self.noise, dt, rate)  # Solà eq. 268's P <- Fx P Fx^T + Fi Qi Fi^T
         self.P = 0.5 * (p + p.T)
 
     def innovation_covariance(self, jacobian: np.ndarray, noise: np.ndarray) -> np.ndarray:

@@ -697,4 +697,7 @@ FUSION_VALUE_KEYS = (
 
 
 def _noise(p: Fusion3dParams) -> ImuNoise:
-    return ImuNoise(p.accel_noise_density, p.gyro_noise_density, p.accel_bias_random_walk, p.gyro_bias_random_walk)
+    return ImuNoise(
+        p.accel_noise_density, p.gyro_noise_density, p.accel_bias_random_walk, p.gyro_bias_random_walk, p.gyro_turn_std,
+        p.accel_turn_std,
+    )  # fmt: skip

@@ -3,7 +3,8 @@
 IMU noise follows the continuous-time convention of Kalibr's imu.yaml (`accelerometer_noise_density`,
 `gyroscope_noise_density`, `accelerometer_random_walk`, `gyroscope_random_walk`, named in each doc): a datasheet /
 Allan-variance number pastes in unchanged (not as `nav2=` aliases: nav2 has no such node). The filter integrates
-them over each IMU interval (Solà 2017 eq. 271, see eskf.process_noise).
+them over each IMU interval (Solà 2017 eq. 271, see eskf.process_noise). `gyro_turn_std` and `accel_turn_std` are not
+Kalibr's: attitude and velocity noise per square root of the angle turned, for IMU errors that come with rotation.
 NDT registration settings are `ndt_*` (the Newton settings themselves keep prism_loc.ndt.registration's PCL
 defaults); the gate's lock-out guard `gate_lockout_*`; the corrections' watchdog `correction_timeout`.
 """
@@ -48,6 +49,15 @@ class Fusion3dParams:
     gyro_bias_random_walk: float = _f(
         0.00005, "Gyroscope bias random walk; also known as gyroscope_random_walk (Kalibr)",
         "imu noise", "rad/s^2/sqrt(Hz)", 0.0, 0.01, 0.000001,
+    )  # fmt: skip
+    gyro_turn_std: float = _f(
+        0.0, "Attitude noise per square root of the angle turned about each gyro axis: an angle random walk in "
+        "rotation, not time, for scale-factor and misalignment errors that a turn brings (0: none)",
+        "imu noise", "rad/sqrt(rad)", 0.0, 1.0, 0.001,
+    )  # fmt: skip
+    accel_turn_std: float = _f(
+        0.0, "Velocity noise per square root of the angle turned: the accelerometer's counterpart of gyro_turn_std "
+        "(0: none)", "imu noise", "m/s/sqrt(rad)", 0.0, 10.0, 0.001,
     )  # fmt: skip
     gravity: float = _f(
         STANDARD_GRAVITY, "Magnitude of gravity, along -z of the world (ENU)", "imu noise", "m/s^2", 9.7, 9.9, 0.00001
