@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from prism_loc.maps.occupancy import OccupancyGrid
-from prism_loc.sim.raycast import cast_rays
+from prism_loc.sim.layout import LAYOUTS, build_layout
+from prism_loc.sim.raycast import cast_rays, surfaces_through_cell_centres
 
 
 def wall_map(origin=(0.0, 0.0, 0.0)) -> OccupancyGrid:
@@ -96,3 +97,39 @@ def test_axis_aligned_rays_have_no_division_trouble(angle):
     # From the centre (2.5, 2.5) of a free 3 x 3 block inside a 1-cell wall ring: 1.5 m in every axis direction.
     ranges = cast_rays(grid, np.array([[2.5, 2.5]]), np.array([angle]), max_range=10.0)
     np.testing.assert_allclose(ranges, [1.5], atol=1e-12)
+
+
+def thick_wall_map(origin=(0.0, 0.0, 0.0)) -> OccupancyGrid:
+    """10 x 10 cells of 0.1 m; columns 8-9 (x in [0.8, 1.0) in the grid frame) are a wall 2 cells thick."""
+    data = np.zeros((10, 10), dtype=np.int8)
+    data[:, 8:] = 100
+    return OccupancyGrid(data, 0.1, np.array(origin))
+
+
+@pytest.mark.parametrize("yaw", [0.0, np.pi / 2])
+def test_surfaces_run_through_the_middle_of_the_boundary_cells(yaw):
+    grid = thick_wall_map(origin=(0.0, 0.0, yaw))
+    c, s = np.cos(yaw), np.sin(yaw)
+    origin = np.array([[0.25 * c - 0.25 * s, 0.25 * s + 0.25 * c]])  # (0.25, 0.25) in the grid frame
+    angles = yaw + np.array([0.0, np.pi / 4])
+    ranges = cast_rays(surfaces_through_cell_centres(grid), np.repeat(origin, 2, axis=0), angles, max_range=12.0)
+    # The face of column 8 is at x = 0.8, the middle of its cells at x = 0.85: 0.6 m straight on, 0.6 sqrt(2) m at
+    # 45 deg (reaching y = 0.85, inside the wall's rows). The map's own cells end the rays 0.05 m (0.05 sqrt 2) sooner.
+    np.testing.assert_allclose(ranges, [0.6, 0.6 * np.sqrt(2.0)], atol=1e-9)
+    np.testing.assert_allclose(
+        cast_rays(grid, np.repeat(origin, 2, axis=0), angles, max_range=12.0), [0.55, 0.55 * np.sqrt(2.0)], atol=1e-9
+    )
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_no_layout_has_a_feature_too_thin_for_its_surfaces(layout):
+    # surfaces_through_cell_centres keeps a cell's middle where the 2 x 2 block of cells around a corner is occupied:
+    # an occupied cell in no such block would vanish from the world the lidar sees while staying in the map.
+    for seed in range(3):
+        occupied = build_layout(layout, np.random.default_rng(seed)).grid.occupied
+        blocks = occupied[:-1, :-1] & occupied[1:, :-1] & occupied[:-1, 1:] & occupied[1:, 1:]
+        covered = np.zeros_like(occupied)
+        for dr in (0, 1):
+            for dc in (0, 1):
+                covered[dr : dr + blocks.shape[0], dc : dc + blocks.shape[1]] |= blocks
+        assert not np.any(occupied & ~covered), (layout, seed)

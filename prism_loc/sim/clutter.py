@@ -20,7 +20,7 @@ import numpy as np
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.sim.layout import WALL_CELLS, Box, Building
 from prism_loc.sim.planner import clearance_map
-from prism_loc.sim.raycast import cast_rays
+from prism_loc.sim.raycast import cast_rays, surfaces_through_cell_centres
 
 PERSON_RADIUS = 0.25  # m
 PERSON_SPEED = (0.6, 1.2)  # m/s
@@ -182,8 +182,9 @@ def _ray_disc(origins: np.ndarray, angles: np.ndarray, centres: np.ndarray, radi
 def scene_ranges(
     scene: Scene, origins: np.ndarray, angles: np.ndarray, times: np.ndarray, max_range: float, rng: np.random.Generator
 ) -> np.ndarray:
-    """(R,) exact ranges (m, inf for none) of rays (origins (R, 2), world angles (R,), times (R,) s)."""
-    ranges = cast_rays(scene.grid, origins, angles, max_range)
+    """(R,) exact ranges (m, inf for none) of rays (origins (R, 2), world angles (R,), times (R,) s), to surfaces
+    through the middle of the occupied cells as `lidar.true_ranges` casts them."""
+    ranges = cast_rays(surfaces_through_cell_centres(scene.grid), origins, angles, max_range)
     if scene.glass.any():
         hit = np.isfinite(ranges)
         ahead = origins + (ranges + 0.25 * scene.grid.resolution)[:, None] * np.stack(
@@ -201,7 +202,9 @@ def scene_ranges(
             clear = scene.grid.data.copy()
             clear[scene.glass] = 0
             clear_grid = OccupancyGrid(data=clear, resolution=scene.grid.resolution, origin=scene.grid.origin)
-            ranges[through] = cast_rays(clear_grid, origins[through], angles[through], max_range)
+            ranges[through] = cast_rays(
+                surfaces_through_cell_centres(clear_grid), origins[through], angles[through], max_range
+            )
     for walker in scene.walkers:
         ranges = np.minimum(ranges, _ray_disc(origins, angles, walker.at(times), PERSON_RADIUS))
     return np.where(ranges <= max_range, ranges, np.inf)

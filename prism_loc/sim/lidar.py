@@ -5,6 +5,7 @@ rotation: 5 cm at full speed, the skew real scans carry). Range errors follow th
 Thrun et al. sec. 6.3.1: gaussian noise around the true range (p_hit), a few short readings from
 things not in the map (p_short, here uniform between range_min and the true range), misses beyond
 range_max reported as +inf as REP-117 asks (p_max), plus a few NaN returns (no echo at all).
+The surfaces the beams hit run through the middle of the map's occupied cells (raycast.py says why).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from prism_loc.maps.occupancy import OccupancyGrid
-from prism_loc.sim.raycast import cast_rays
+from prism_loc.sim.raycast import cast_rays, surfaces_through_cell_centres
 
 
 @dataclass(frozen=True)
@@ -52,10 +53,13 @@ class LidarModel:
 
 
 def true_ranges(grid: OccupancyGrid, laser_poses: np.ndarray, model: LidarModel) -> np.ndarray:
-    """(S, B) exact ranges (m, inf for no hit within range_max) from laser poses (S, B, 3), one per beam."""
+    """(S, B) exact ranges (m, inf for no hit within range_max) from laser poses (S, B, 3), one per beam, to the
+    surfaces the map `grid` stands for (through the middle of its occupied cells)."""
     shape = laser_poses.shape[:-1]
     angles = laser_poses[..., 2] + model.beam_angles()
-    ranges = cast_rays(grid, laser_poses[..., :2].reshape(-1, 2), angles.reshape(-1), model.range_max)
+    ranges = cast_rays(
+        surfaces_through_cell_centres(grid), laser_poses[..., :2].reshape(-1, 2), angles.reshape(-1), model.range_max
+    )
     return ranges.reshape(shape)
 
 

@@ -4,6 +4,12 @@ The grid traversal of Amanatides & Woo, "A fast voxel traversal algorithm for ra
 run in lock step over every ray: each iteration moves every live ray into its next cell, across the
 nearer of the two cell borders, and retires the rays that entered an occupied cell, left the grid or
 passed `max_range`. The range returned is the exact distance to the border of the first occupied cell.
+
+The lidar does not cast on the map itself but on `surfaces_through_cell_centres(map)`: a map built from scans
+marks the cell each return fell in, so a surface lies on average through the middle of its cells, and a
+likelihood field (nav2's, ours) scores an endpoint by the cell it falls in. Surfaces on the cells' borders
+would put every return half a cell (2.5 cm) in front of the cells the map has for it: balanced between
+opposite walls in a room, a bias towards the one wall in view at the end of a long corridor.
 """
 
 from __future__ import annotations
@@ -69,3 +75,18 @@ def cast_rays(grid: OccupancyGrid, origins: np.ndarray, angles: np.ndarray, max_
         step_c, step_r, delta_c, delta_r = step_c[keep], step_r[keep], delta_c[keep], delta_r[keep]
         was_inside = was_inside[keep]
     return ranges
+
+
+def surfaces_through_cell_centres(grid: OccupancyGrid) -> OccupancyGrid:
+    """The world a map stands for: its occupied space with every surface moved into the middle of its cells.
+
+    That is the occupied space eroded by half a cell, which on a grid is the grid of the cells' corners: a cell
+    of the returned grid (offset by half a cell, one row and column fewer) is occupied when all four map cells
+    it spans are. Features one cell thin vanish; the simulator's walls are 3 cells, its furniture and boxes 8.
+    """
+    occupied = grid.occupied
+    corners = occupied[:-1, :-1] & occupied[1:, :-1] & occupied[:-1, 1:] & occupied[1:, 1:]
+    c, s = np.cos(grid.origin[2]), np.sin(grid.origin[2])
+    half = 0.5 * grid.resolution
+    origin = grid.origin + np.array([half * (c - s), half * (s + c), 0.0])  # half a cell along both grid axes
+    return OccupancyGrid(np.where(corners, 100, 0).astype(np.int8), grid.resolution, origin, grid.frame_id)
