@@ -46,12 +46,12 @@ WORLDS: dict[str, dict] = {
 }
 _BUILT: dict[tuple[str, str], SimWorld] = {}
 
-# Not yet held: the 36 m corridor. Its middle stretches have 8-12 m of plain wall between doors, the estimate
-# drifts along the corridor (0.26 m behind the truth at the worst with nav2's alphas, sigma_hit and max_beams;
-# the odometry alone is 0.09 m behind over that stretch), and no default tried brings it under the bounds: the
-# chosen ones give 0.056 / 0.105 m, the best of 25 sets tried 0.042 / 0.099 m (deskew_scan off, which loses
-# elsewhere). strict: when a change makes it pass, this mark must go.
-NOT_YET_HELD = {"corridor": "a long featureless corridor: the estimate drifts along it between doors (README)"}
+# The 36 m corridor held last: between doors 8-12 m apart only the one end wall in range says where the robot is
+# along it, and two one-sided biases pulled the estimate towards that wall (0.056 / 0.105 m, 0.05 m behind the truth
+# on average, where odometry alone drifts 0.09 m over the stretch). The simulator cast its beams to the borders of
+# the occupied cells, half a cell in front of the cells the map has for them (sim/raycast.py), and nav2's likelihood
+# field scores an endpoint inside a thick wall as well as one on its face (laser2d/likelihood_field.py). With both
+# fixed it gives 0.013 / 0.049 m (README "How well it localizes").
 
 
 def matrix_world(tmp_path_factory: pytest.TempPathFactory, name: str) -> SimWorld:
@@ -74,15 +74,7 @@ def errors_after_settling(world: SimWorld) -> tuple[np.ndarray, np.ndarray]:
     return position[settled], np.abs(yaw[settled])
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(name, marks=pytest.mark.xfail(reason=NOT_YET_HELD[name], strict=True))
-        if name in NOT_YET_HELD
-        else name
-        for name in ["sample", *WORLDS]
-    ],
-)
+@pytest.mark.parametrize("name", ["sample", *WORLDS])
 def test_defaults_hold_across_the_matrix(tmp_path_factory, name):
     world = matrix_world(tmp_path_factory, name)
     position, yaw = errors_after_settling(world)

@@ -10,10 +10,19 @@ import pytest
 from prism_loc.geometry import compose
 from prism_loc.laser2d.beam_model import BeamModel, RayCaster
 from prism_loc.laser2d.deskew import deskew_beams
-from prism_loc.laser2d.likelihood_field import LikelihoodFieldModel, LikelihoodFieldProbModel, obstacle_distance
+from prism_loc.laser2d.likelihood_field import (
+    LikelihoodFieldModel,
+    LikelihoodFieldProbModel,
+    obstacle_distance,
+    surface_cells,
+)
+from prism_loc.laser2d.models import make_sensor_model
+from prism_loc.laser2d.params import Laser2dParams
 from prism_loc.laser2d.scan import ScanBeams, evenly_spaced, select_beams
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.messages import LaserScan
+from prism_loc.sim.layout import build_layout
+from prism_loc.sim.lidar import LidarModel, true_ranges
 
 
 def five_by_five() -> OccupancyGrid:
@@ -55,6 +64,66 @@ def test_distance_map_is_capped_euclidean():
     d = obstacle_distance(five_by_five(), max_dist=2.0)
     assert d[2, 2] == 0.0 and d[2, 1] == 1.0 and d[1, 1] == pytest.approx(math.sqrt(2))
     assert d[0, 0] == 2.0  # sqrt(8) capped
+
+
+def thick_wall() -> OccupancyGrid:
+    """1 m cells, 1 row x 8 columns: free 0-3, a wall 3 cells thick at columns 4-6, unknown at column 7."""
+    return OccupancyGrid(np.array([[0, 0, 0, 0, 100, 100, 100, -1]], dtype=np.int8), 1.0, np.zeros(3))
+
+
+def test_surface_cells_face_free_space():
+    # Column 4 faces the free cell 3; columns 5 and 6 are inside the wall (6 faces only unknown).
+    np.testing.assert_array_equal(surface_cells(thick_wall()), [[0, 0, 0, 0, 1, 0, 0, 0]])
+    # A wall drawn inside unknown space, touching no free cell, keeps every cell: nothing the map shows is lost.
+    island = OccupancyGrid(np.array([[0, 100, -1, 100, 100, -1]], dtype=np.int8), 1.0, np.zeros(3))
+    np.testing.assert_array_equal(surface_cells(island), [[0, 1, 0, 1, 1, 0]])
+
+
+def test_distance_to_surfaces_counts_the_depth_inside_a_wall():
+    # nav2: 0 anywhere in the wall. To the face at column 4: 1 and 2 m deep at columns 5 and 6, 3 m at 7.
+    np.testing.assert_array_equal(obstacle_distance(thick_wall(), 5.0)[0], [4, 3, 2, 1, 0, 0, 0, 1])
+    np.testing.assert_array_equal(obstacle_distance(thick_wall(), 5.0, surfaces_only=True)[0], [4, 3, 2, 1, 0, 1, 2, 3])
+
+
+def test_an_endpoint_inside_a_thick_wall_scores_as_low_as_one_short_of_it():
+    # From the laser at (0.5, 0.5) facing +x the face is 4 m away (the centre of its cell 4.5 m). A reading 1 m long
+    # ends at column 5 (inside) and one 1 m short at column 3 (in front): with surfaces both are 1 m off, with nav2's
+    # field the long one scores as a hit.
+    pose = np.array([[0.5, 0.5, 0.0]])
+    long, short = beams([5.0], [0.0]), beams([3.0], [0.0])
+    for surfaces in (True, False):
+        model = LikelihoodFieldProbModel(thick_wall(), 0.5, 0.5, 1.0, 5.0, surfaces_only=surfaces)
+        long_score, short_score = model.log_likelihood(pose, long)[0], model.log_likelihood(pose, short)[0]
+        assert long_score == pytest.approx(short_score if surfaces else math.log(0.55), abs=1e-6)
+
+
+@pytest.mark.parametrize("from_end_wall", [3.0, 5.0, 8.0])
+def test_a_scan_down_a_corridor_fits_best_where_it_was_taken(from_end_wall):
+    # simulate2d's 36 m corridor (layout seed of `simulate2d --seed 2`): from `from_end_wall` m east of its west end,
+    # facing east, the only walls that say where along the corridor are the west end wall and the doors. An exact,
+    # static 720-beam scan scored at poses shifted along the corridor by +-0.1 m; the likelihood-weighted mean shift
+    # is where a cloud spread along the corridor settles. Measured: within 1 mm of the truth with the defaults (the
+    # field measured to faces), 10-26 mm into the end wall with nav2's field, which scores the inside of the 3-cell
+    # wall as a hit.
+    building = build_layout("corridor", np.random.default_rng(np.random.SeedSequence(2).spawn(5)[0]))
+    grid = building.grid
+    r0, c0, r1, _ = building.corridor
+    pose = grid.origin + np.array([c0 * grid.resolution + from_end_wall, 0.5 * (r0 + r1) * grid.resolution + 0.1, 0.0])
+    lidar = LidarModel()
+    ranges = true_ranges(grid, np.tile(pose, (1, lidar.beams, 1)), lidar)[0]
+    valid = np.flatnonzero(np.isfinite(ranges))
+    chosen = valid[evenly_spaced(len(valid), 240)]
+    scan = ScanBeams(ranges[chosen], lidar.beam_angles()[chosen], lidar.range_max, lidar.range_min, len(valid), 0)
+    shifts = np.linspace(-0.1, 0.1, 201)
+    poses = pose + shifts[:, None] * np.array([1.0, 0.0, 0.0])
+
+    def settles(params: Laser2dParams) -> float:
+        log_p = make_sensor_model(params, grid).log_likelihood(poses, scan)
+        p = np.exp(log_p - log_p.max())
+        return float(np.sum(p * shifts) / np.sum(p))
+
+    assert abs(settles(Laser2dParams())) < 0.003
+    assert settles(Laser2dParams(field_from_surfaces=False)) < -0.008
 
 
 def test_beam_skipping_drops_beams_the_particles_disagree_with_once_converged():

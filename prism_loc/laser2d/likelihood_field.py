@@ -6,7 +6,12 @@ endpoint at distance d from an obstacle nav2 scores
 
     pz = z_hit * exp(-d^2 / (2 sigma_hit^2)) + z_rand / range_max
 
-(no 1/(sqrt(2 pi) sigma) normalisation, as nav2's comment admits). The two models differ in how beams combine:
+(no 1/(sqrt(2 pi) sigma) normalisation, as nav2's comment admits). With `surfaces_only` (laser2d's default,
+the parameter field_from_surfaces) d is measured to the occupied cells that face free space, not to any occupied
+cell: a return comes from a wall's face, so an endpoint that falls inside a thick wall is as far off as one that
+falls short of it. nav2 scores the inside of a wall d = 0, which makes the field one-sided wherever a wall is
+thicker than a cell: a cloud spread along a corridor is pulled into the one end wall it sees (tests/
+test_laser2d_matrix.py, the corridor: 0.040 -> 0.013 m mean error). The two models differ in how beams combine:
 - likelihood_field: p = 1 + sum_beams pz^3, nav2's "ad-hoc weighting scheme ... works well, though"
   (nav2_amcl/src/sensors/laser/likelihood_field_model.cpp; beluga keeps it, beluga/sensor/likelihood_field_model.hpp);
 - likelihood_field_prob: log p = sum_beams log pz, with optional beam skipping
@@ -89,9 +94,22 @@ class SensorModel(Protocol):
         ...
 
 
-def obstacle_distance(grid: OccupancyGrid, max_dist: float) -> np.ndarray:
-    """(H, W) float32 distance (m) from each cell centre to the nearest occupied cell centre, capped at max_dist."""
+def surface_cells(grid: OccupancyGrid) -> np.ndarray:
+    """(H, W) bool: the occupied cells a beam from the map's free space can end in, those with a free cell among
+    their 8 neighbours. An occupied region that touches no free cell at all (drawn inside unknown space, or a map
+    without free cells) keeps all its cells, so nothing the map shows is lost."""
     occupied = grid.occupied
+    facing = occupied & ndimage.binary_dilation(grid.free, structure=np.ones((3, 3), dtype=bool))
+    labels, count = ndimage.label(occupied, structure=np.ones((3, 3), dtype=bool))
+    has_face = np.zeros(count + 1, dtype=bool)
+    has_face[labels[facing]] = True
+    return facing | (occupied & ~has_face[labels])
+
+
+def obstacle_distance(grid: OccupancyGrid, max_dist: float, surfaces_only: bool = False) -> np.ndarray:
+    """(H, W) float32 distance (m) from each cell centre to the nearest occupied cell centre, capped at max_dist;
+    with `surfaces_only` to the nearest of the `surface_cells` (inside a wall: the depth below its face)."""
+    occupied = surface_cells(grid) if surfaces_only else grid.occupied
     if not occupied.any():
         return np.full(grid.data.shape, max_dist, dtype=np.float32)
     # The EDT measures to the nearest zero of its input: zeros at the occupied cells.
@@ -102,10 +120,18 @@ def obstacle_distance(grid: OccupancyGrid, max_dist: float) -> np.ndarray:
 class _EndpointTableModel:
     """Shared part: the distance map, the padded tables per range_max, the endpoint gather."""
 
-    def __init__(self, grid: OccupancyGrid, z_hit: float, z_rand: float, sigma_hit: float, max_dist: float) -> None:
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        z_hit: float,
+        z_rand: float,
+        sigma_hit: float,
+        max_dist: float,
+        surfaces_only: bool = False,
+    ) -> None:
         self.indexer = GridIndexer(grid)
         self.z_hit, self.z_rand, self.sigma_hit, self.max_dist = z_hit, z_rand, sigma_hit, max_dist
-        distance = obstacle_distance(grid, max_dist)
+        distance = obstacle_distance(grid, max_dist, surfaces_only)
         # The hit part per cell; the border cell is "off the map", scored at the maximum distance as in nav2.
         hit = np.exp(-(distance.astype(np.float64) ** 2) / (2.0 * sigma_hit**2))
         self._hit = self.indexer.pad(hit, float(np.exp(-(max_dist**2) / (2.0 * sigma_hit**2))))
@@ -195,8 +221,9 @@ class LikelihoodFieldProbModel(_EndpointTableModel):
         beam_skip_threshold: float = 0.3,
         beam_skip_error_threshold: float = 0.9,
         importance_factor: float = 1.0,
+        surfaces_only: bool = False,
     ) -> None:
-        super().__init__(grid, z_hit, z_rand, sigma_hit, max_dist)
+        super().__init__(grid, z_hit, z_rand, sigma_hit, max_dist, surfaces_only)
         self.importance_factor = importance_factor
         self.do_beamskip = do_beamskip
         self.beam_skip_threshold = beam_skip_threshold

@@ -27,8 +27,16 @@ def make_sensor_model(params: Laser2dParams, grid: OccupancyGrid) -> SensorModel
             params.beam_skip_threshold,
             params.beam_skip_error_threshold,
             params.importance_factor,
+            params.field_from_surfaces,
         )
-    return LikelihoodFieldModel(grid, params.z_hit, params.z_rand, params.sigma_hit, params.laser_likelihood_max_dist)
+    return LikelihoodFieldModel(
+        grid,
+        params.z_hit,
+        params.z_rand,
+        params.sigma_hit,
+        params.laser_likelihood_max_dist,
+        params.field_from_surfaces,
+    )
 
 
 def make_motion_model(params: Laser2dParams) -> MotionModel:

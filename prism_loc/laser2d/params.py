@@ -45,6 +45,7 @@ ROBOT_MODEL_ALIASES = {
 SENSOR_FIELDS = (
     "laser_model_type",
     "laser_likelihood_max_dist",
+    "field_from_surfaces",
     "sigma_hit",
     "z_hit",
     "z_rand",
@@ -163,6 +164,17 @@ class Laser2dParams(RelocalizationParams):
     deskew_scan: bool = P.param(
         True,
         doc="Move each beam to the pose at the scan's stamp with the odometry velocity (nav2 does not: off = nav2)",
+        group="sensor",
+    )
+    # nav2 measures the likelihood field to any occupied cell, so an endpoint inside a wall thicker than a cell scores
+    # as well as one on its face, and the field is one-sided at every thick wall: where the scan sees one end wall (a
+    # long corridor) the cloud's spread along it is pulled into that wall. Measured to the faces (likelihood_field.py),
+    # the corridor of the accuracy matrix goes from 0.040 / 0.087 m to 0.013 / 0.044 m (mean / max after 10 s, 3
+    # seeds), every other world and the sample improve, and the Olin TurtleBot 4 scans fit as well (median 0.967).
+    field_from_surfaces: bool = P.param(
+        True,
+        doc="Likelihood field measured to the occupied cells facing free space, so an endpoint inside a thick wall is "
+        "penalised (nav2 measures to any occupied cell: off = nav2)",
         group="sensor",
     )
     # Not nav2's 60: at 6 deg apart, beams miss the few features a long corridor has (a door 5 m away along a side
