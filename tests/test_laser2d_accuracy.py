@@ -8,8 +8,9 @@
 
 The truth is the simulator's own 300 Hz trajectory (`SimWorld.truth_at`), not the /ground_truth topic, so
 these numbers do not depend on the evaluation code they would otherwise be checking. Parameters are
-laser2d's defaults: nav2_amcl's except laser_model_type (likelihood_field_prob) and the deskew_scan addition
-(README, "Differences from nav2_amcl"); the bounds are for the backend as shipped.
+laser2d's defaults: nav2_amcl's except where README "Differences from nav2_amcl" says (likelihood_field_prob, the
+alphas, sigma_hit, max_beams, and the deskew_scan and field_from_surfaces additions); the bounds are for the
+backend as shipped.
 """
 
 from __future__ import annotations
