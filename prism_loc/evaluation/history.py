@@ -198,25 +198,25 @@ class Record:
     """A bounded table an estimator appends rows to in its own state: named float64 columns, oldest row first.
 
     Made for `Estimator.snapshot()`, a deep copy taken every few seconds of log: rows fill chunks of `chunk` rows, a
-    full chunk is sealed read-only and shared by every copy, only the open one is copied. A copy so costs O(chunk)
-    rather than O(rows), keeps the snapshots' memory O(rows) in all, and behaves exactly as a full copy would (what
-    is shared is never written again). Beyond `capacity` rows the oldest chunk is dropped (`dropped` counts them).
-    A state hands a copy to whoever draws it (`copy.deepcopy`), who reads it with `arrays()` on their own thread.
+    full chunk is sealed into a read-only array shared by every copy, and the open chunk is a list of row tuples that
+    a copy copies by reference (tuples are immutable). A copy so costs O(chunk) pointers rather than O(rows) values,
+    the snapshots' memory stays O(rows) in all, and it behaves exactly as a full copy would (nothing shared is ever
+    written). Beyond `capacity` rows the oldest chunk is dropped (`dropped` counts them). A state hands a copy to
+    whoever draws it (`copy.deepcopy`), who reads it with `arrays()` on their own thread.
     """
 
-    def __init__(self, columns: tuple[str, ...], capacity: int = 65536, chunk: int = 512) -> None:
+    def __init__(self, columns: tuple[str, ...], capacity: int = 65536, chunk: int = 256) -> None:
         if not 0 < chunk <= capacity:
             raise ValueError(f"chunk {chunk}, capacity {capacity}: expected 0 < chunk <= capacity")
         self.columns = tuple(columns)
         self.capacity, self.chunk = int(capacity), int(chunk)
         self.dropped = 0  # rows dropped from the front
         self._sealed: list[np.ndarray] = []  # (chunk, C) each, read-only, shared with copies
-        self._open = np.full((self.chunk, len(self.columns)), np.nan)
-        self._filled = 0  # rows used in `_open`
+        self._open: list[tuple[float, ...]] = []  # the rows after them
         self._cache: tuple[int, np.ndarray] | None = None  # (appended, table)
 
     def __len__(self) -> int:
-        return len(self._sealed) * self.chunk + self._filled
+        return len(self._sealed) * self.chunk + len(self._open)
 
     @property
     def appended(self) -> int:
@@ -227,13 +227,12 @@ class Record:
         """One row, a value per column in `columns` order."""
         if len(values) != len(self.columns):
             raise ValueError(f"{len(values)} values for the {len(self.columns)} columns {self.columns}")
-        self._open[self._filled] = values
-        self._filled += 1
-        if self._filled == self.chunk:
-            self._open.flags.writeable = False
-            self._sealed.append(self._open)
-            self._open = np.full_like(self._sealed[-1], np.nan)
-            self._filled = 0
+        self._open.append(tuple(float(v) for v in values))
+        if len(self._open) == self.chunk:
+            sealed = np.array(self._open, dtype=np.float64)
+            sealed.flags.writeable = False
+            self._sealed.append(sealed)
+            self._open = []
             while len(self) > self.capacity:
                 del self._sealed[0]
                 self.dropped += self.chunk
@@ -241,7 +240,8 @@ class Record:
     def table(self) -> np.ndarray:
         """(K, C) rows, oldest first, read-only; rebuilt only after an append."""
         if self._cache is None or self._cache[0] != self.appended:
-            table = np.concatenate([*self._sealed, self._open[: self._filled]])
+            open_rows = np.array(self._open, dtype=np.float64).reshape(-1, len(self.columns))
+            table = np.concatenate([*self._sealed, open_rows])
             table.flags.writeable = False
             self._cache = (self.appended, table)
         return self._cache[1]
@@ -252,8 +252,8 @@ class Record:
         return {name: table[:, k] for k, name in enumerate(self.columns)}
 
     def __deepcopy__(self, memo: dict) -> Record:
-        other = copy.copy(self)  # the sealed chunks and the cached table are read-only: shared
+        other = copy.copy(self)  # the sealed chunks, the row tuples and the cached table are immutable: shared
         other._sealed = list(self._sealed)
-        other._open = self._open.copy()
+        other._open = list(self._open)
         memo[id(self)] = other
         return other
