@@ -2,7 +2,9 @@
 
 1. KITTI IMU (100 Hz, biased) + GPS (1 Hz, local metres), converted by tests/real_data/kitti_to_mcap.py into
    tmp_path with 10 s of fixes withheld mid-drive: the drift over the gap against the withheld fixes, and the error
-   against the fixes where they are fused. The fixes are the only reference (not an independent truth).
+   against the fixes where they are fused. The fixes are the only reference (not an independent truth). Two checks
+   of the data outside the filter say where the drift came from: the gyro's heading against the GPS course across
+   each turn, and an IMU-only strapdown fitted to the fixes before the gap.
 2. robot_localization's husky_test1 (ROS 2 MCAP): /imu/data 30 Hz mounted rotated with no TF, /fix 2.5 Hz SBAS: the
    estimate stays near the fixes for the whole bag and comes out level once the mount is given.
 
@@ -23,13 +25,15 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from real_data.kitti_to_mcap import convert, read_kitti
+from real_data.kitti_to_mcap import convert, middle_window, read_kitti
+from scipy.optimize import least_squares
 
 from prism_loc import params as P
+from prism_loc.fusion3d.eskf import STANDARD_GRAVITY, NominalState, nominal_step
 from prism_loc.fusion3d.gnss import Datum
 from prism_loc.fusion3d.localizer import Fusion3dLocalizer
 from prism_loc.fusion3d.params import Fusion3dParams
-from prism_loc.fusion3d.so3 import rpy_from_quaternion
+from prism_loc.fusion3d.so3 import quaternion_from_rpy, rpy_from_quaternion
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.replay import Replay
 from prism_loc.open_session import open_session
@@ -228,6 +232,63 @@ def test_kitti_gyro_misses_the_course_in_three_turns(shared_data):
     assert np.abs(big[np.abs(big[:, 2]) <= 0.1, 2]).max() < 0.03
     # gyro_turn_std in KITTI_OVERRIDES: the rms of jump / sqrt(angle turned) over the 22 turns.
     assert np.sqrt(np.mean(big[:, 2] ** 2 / big[:, 1])) == pytest.approx(0.040, abs=0.002)
+
+
+def strapdown_fit(data, start: float, end: float, gap_end: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """Outside the filter: the IMU alone (no biases) from the first fix at or after `start`, with its position,
+    velocity and roll / pitch / yaw fitted by least squares to the fixes up to `end`, then carried to `gap_end`.
+    Returns (fit RMS m, stamps of the fixes in (end, gap_end], their errors (K,) m). Integration as the filter's:
+    the mean of consecutive samples over each interval (nominal_step)."""
+    t, accel, gyro = data.imu_stamps, data.accel, data.gyro
+    g, fixes = data.gps_stamps, data.gps_positions
+    first = int(np.searchsorted(g, start))
+    fitted = (g >= g[first]) & (g <= end)
+    after = (g > end) & (g <= gap_end)
+    gravity = np.array([0.0, 0.0, -STANDARD_GRAVITY])
+    i0, i1 = int(np.searchsorted(t, g[first])), int(np.searchsorted(t, gap_end)) + 1
+
+    def positions(x: np.ndarray, until: int) -> tuple[np.ndarray, np.ndarray]:
+        state = NominalState(p=x[0:3].copy(), v=x[3:6].copy(), q=quaternion_from_rpy(*x[6:9]))
+        out = [state.p]
+        for i in range(i0 + 1, until):
+            mean_accel, mean_gyro = 0.5 * (accel[i - 1] + accel[i]), 0.5 * (gyro[i - 1] + gyro[i])
+            state = nominal_step(state, mean_accel, mean_gyro, t[i] - t[i - 1], gravity)
+            out.append(state.p)
+        return t[i0:until], np.array(out)
+
+    def at(stamps: np.ndarray, x: np.ndarray, until: int) -> np.ndarray:
+        ts, ps = positions(x, until)
+        return np.column_stack([np.interp(stamps, ts, ps[:, k]) for k in range(3)])
+
+    until_fit = int(np.searchsorted(t, end)) + 2
+    chord = (fixes[first + 1] - fixes[first]) / (g[first + 1] - g[first])  # the start guess: the track's chord
+    x0 = np.r_[fixes[first], chord, 0.0, 0.0, np.arctan2(chord[1], chord[0])]
+    fit = least_squares(lambda x: (at(g[fitted], x, until_fit) - fixes[fitted]).ravel(), x0)
+    rms = float(np.sqrt(np.mean(fit.fun**2)))
+    errors = np.linalg.norm(at(g[after], fit.x, i1) - fixes[after], axis=1)
+    return rms, g[after], errors
+
+
+def test_kitti_an_imu_only_strapdown_bridges_the_gap_from_a_right_start(shared_data):
+    """The independent check of the gap: started right, the IMU alone dead-reckons the 10 s to a few metres; started
+    from a fit across the turn at ~218-222 s that the gyro misses by 0.13 rad, it cannot match the fixes before the
+    gap, and drifts as the filter without the turn terms did."""
+    folder = shared_data / "kitti-imu-gps"
+    if not folder.is_dir():
+        pytest.skip(f"{folder} not found")
+    data = read_kitti(folder)
+    window = middle_window(data.gps_stamps)  # as convert() withholds
+    last = float(data.gps_stamps[data.gps_stamps < window[0]][-1])  # the last fix before the gap (~229.9 s in)
+    gap_end = float(data.gps_stamps[data.gps_stamps < window[1]][-1])
+    # Measured: fitted to the 8 s before the gap: 0.09 m RMS, gap max 4.5 m (at its end); fitted over 30 s: 1.4 m RMS
+    # (the fixes are 0.3 m) and 90 m over the gap, its gap-start yaw 0.36 rad and velocity 3.9 m/s off the track.
+    short_rms, stamps, short = strapdown_fit(data, last - 8.0, last, gap_end)
+    assert len(stamps) == 10
+    assert short_rms < 0.15
+    assert short.max() < 6.8
+    long_rms, _, long = strapdown_fit(data, last - 30.0, last, gap_end)
+    assert long_rms > 1.0
+    assert long.max() > 50.0
 
 
 @pytest.fixture(scope="module")
