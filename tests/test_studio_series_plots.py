@@ -52,6 +52,18 @@ def test_innovations_are_normalised_per_dof_with_each_sources_gate_held_and_the_
     assert innovation_data({}, 0.0) is None
 
 
+def test_seconds_since_a_source_that_never_corrected_are_not_drawn():
+    # IMU + GNSS without a map: no NDT row, so its seconds since count from the start and would dwarf the GNSS line
+    gnss = _record(GNSS_COLUMNS, [(1.0, 1.0, 16.0, 3, 1, 0, 0, 0, 0)])
+    samples = _record(SAMPLE_COLUMNS, [(1.0, *[0.0] * 6, 0.2, 30.0), (1.1, *[0.0] * 6, 0.2, 30.1)])
+    t, since_gnss, since_ndt = since_data(
+        {"gnss": gnss, "ndt": _record(CORRECTION_COLUMNS, []), "filter": samples}, 1.0
+    )
+    np.testing.assert_allclose(t, [0.0, 0.1])
+    np.testing.assert_array_equal(since_gnss, [0.2, 0.2])
+    assert np.all(np.isnan(since_ndt))
+
+
 def test_decimation_keeps_every_rejected_correction():
     n = 5000
     rejected = np.full(n, np.nan)

@@ -85,11 +85,19 @@ def bias_data(series: dict[str, Any], start: float) -> tuple[tuple[np.ndarray, .
 
 
 def since_data(series: dict[str, Any], start: float) -> tuple[np.ndarray, ...] | None:
-    """(t, s since the last GNSS correction, s since the last NDT one) of the "filter" series; None below two rows."""
+    """(t, s since the last GNSS correction, s since the last NDT one) of the "filter" series; None below two rows.
+
+    A source that never corrected (NDT without a map) is left out (NaN): its seconds since the filter's start would
+    climb through the whole log and flatten the other's line."""
     c = _columns(series, "filter")
     if c is None or "seconds_since_gnss_correction" not in c or len(np.unique(c["stamp"])) < 2:
         return None
-    return c["stamp"] - start, *(c[f"seconds_since_{key}_correction"] for key in SOURCES)
+    columns = []
+    for key in SOURCES:
+        corrections = _columns(series, key)
+        ever = corrections is not None and np.any(corrections["accepted"] == 1.0)
+        columns.append(c[f"seconds_since_{key}_correction"] if ever else np.full(len(c["stamp"]), np.nan))
+    return c["stamp"] - start, *columns
 
 
 def _points(label: str, color: str, size: float) -> Any:
@@ -115,9 +123,10 @@ class SeriesPlots:
             innovations += [_points(f"{label} d²/dof", color, 5.0),
                             up.Series(label=f"{label} gate", stroke=color, width=1.5, dash=(6.0, 4.0))]  # fmt: skip
         innovations.append(_points("rejected", REJECTED_HEX, 9.0))
+        log = {"x": up.Scale(time=False), "y": up.Scale(distr=3, log=10)}  # NaN (the other sources' times) draws
         self.innovation_plot = gui.add_uplot(
             (empty,) * len(innovations), tuple(innovations), title="innovations: d²/dof, log (gate dashed)",
-            height=170, visible=False, scales={"x": up.Scale(time=False), "y": up.Scale(distr=3, log=10)},
+            height=170, visible=False, scales=log,
         )  # fmt: skip
         xyz = [up.Series(label=axis, stroke=color, width=2) for axis, color in zip("xyz", AXIS_HEX, strict=True)]
         self.accel_plot = gui.add_uplot(
@@ -127,9 +136,11 @@ class SeriesPlots:
             (empty,) * 4, (x_axis, *xyz), title="gyro bias (mrad/s)", height=130, visible=False, scales=seconds
         )
         since = [up.Series(label=f"since {label} (s)", stroke=color, width=2) for label, color in SOURCES.values()]
+        # log: a 0.1 s and a 0.2 s period stay apart beside an 8 s outage; and viser 1.1.1's uPlot draws nothing at
+        # all on a linear axis with a NaN in any series (seen in chromium), as a source that never corrected sends
         self.since_plot = gui.add_uplot(
-            (empty,) * 3, (x_axis, *since), title="time since each correction", height=130, visible=False,
-            scales=seconds,
+            (empty,) * 3, (x_axis, *since), title="time since each correction (s, log)", height=130, visible=False,
+            scales=log,
         )  # fmt: skip
 
     @property

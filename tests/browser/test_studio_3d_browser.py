@@ -208,7 +208,7 @@ def test_fusion3d_plots_over_time_and_the_gnss_track(page3d, served3d, tmp_path)
         ("innovations", "innovations: d²/dof, log (gate dashed)", sources),
         ("accel", "accelerometer bias (m/s²)", list(AXIS_HEX)),
         ("gyro", "gyro bias (mrad/s)", list(AXIS_HEX)),
-        ("since", "time since each correction", sources),
+        ("since", "time since each correction (s, log)", sources),
     )
     for name, text, colors in titles:
         title = page.get_by_text(text, exact=True)
