@@ -9,8 +9,9 @@ already folded in by `Session.state()`), at a log time `now` (never wall time). 
   (no particles and no global relocalization running) after `startup_timeout_s`; scans stopped: none for
   max(`input_timeout_s`, `input_timeout_periods` x the observed period).
 - WARN: odometry or sensor TF lookups failing (the last scan was skipped for TF); relocalization pending,
-  ambiguous or without candidate; effective particle count below `min_neff_fraction` x particles; zero-stamped
-  scans dropped by the replay; whatever the estimator itself reports as WARN (e.g. skipped messages).
+  ambiguous or without candidate; effective particle count below `min_neff_fraction` x particles for
+  `min_neff_updates` updates in a row; zero-stamped scans dropped by the replay; whatever the estimator itself
+  reports as WARN (e.g. skipped messages).
 
 Values (KeyValue strings): `VALUE_KEYS`. The studio's diagnostics panel, its timeline strip and evaluate's
 /diagnostics in localization.mcap all read `Session.diagnostics(now)` / `Session.diagnostic_timeline()`.
@@ -65,6 +66,7 @@ VALUE_KEYS = (
 )
 PERIOD_S = 1.0  # s of log time between two statuses (the seed publishes at 1 Hz)
 RATE_WINDOW_S = 2.0  # s of log time over which input_rate_hz counts messages
+MAX_NEFF_UPDATES = 100  # most recent updates' n_eff fractions a SessionView carries
 PERIOD_SAMPLES = 20  # most recent inter-message intervals whose median is "the observed period"
 PENDING = ("searching", "pending", "verifying")  # relocalization states that have not committed yet
 
@@ -85,16 +87,23 @@ class DiagnosticsParams:
         5.0, doc="ERROR when no scan / cloud came for this many observed periods (or input_timeout_s, the longer)",
         group="diagnostics", unit="periods", low=1.0, high=1000.0, step=0.5,
     )  # fmt: skip
-    # 0.005: right after a sharp measurement (laser2d's product of 240 tempered beam likelihoods) a well-localised
-    # filter's n_eff is often 1-5 % of its particles while it tracks to 1-2 cm, and a warning on good updates teaches
-    # the user to ignore it; 0.5 % is ~10 of 2000: a handful of particles carry the estimate, the depletion this is for.
     correction_timeout_s: float = param(
         5.0, doc="fusion3d: WARN when no NDT (with a map) or GNSS correction was accepted for this long",
         group="diagnostics", unit="s", low=0.1, high=3600.0, step=0.1,
     )  # fmt: skip
+    # 0.005: right after a sharp measurement (laser2d's product of 240 tempered beam likelihoods) a well-localised
+    # filter's n_eff is often 1-5 % of its particles while it tracks to 1-2 cm, and a warning on good updates teaches
+    # the user to ignore it; 0.5 % is ~10 of 2000: a handful of particles carry the estimate, the depletion this is for.
     min_neff_fraction: float = param(
-        0.005, doc="WARN when the effective particle count falls below this fraction of the particles",
+        0.005, doc="WARN when the effective particle count stays below this fraction of the particles (see next)",
         group="diagnostics", unit="", low=0.0, high=1.0, step=0.01,
+    )  # fmt: skip
+    # 3: one update can be that sharp on a healthy filter (the bundled sample: n_eff 5 of 2000 once at 27.8 s, 98 and
+    # 25 at the updates around it; the first scan after a 4 s gap: 1 of 501, then 61 two updates on); depletion is
+    # the filter staying there, which a WARN on a single update would bury under false alarms.
+    min_neff_updates: int = param(
+        3, doc="WARN only when n_eff stays under min_neff_fraction this many updates in a row (one sharp one is not)",
+        group="diagnostics", unit="updates", low=1, high=MAX_NEFF_UPDATES, step=1,
     )  # fmt: skip
 
 
@@ -132,6 +141,8 @@ class SessionView:
     last_update_stamp: float | None = None  # the last filter update's stamp
     zero_stamps_dropped: int = 0  # input messages with stamp 0 the replay dropped (since its last restart / seek)
     map_given: bool = False  # a map was given (fusion3d: NDT corrections expected)
+    # (K,) n_eff / particles of the last K <= MAX_NEFF_UPDATES filter updates, oldest first; empty: only the state's
+    recent_neff_fractions: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def status_name(backend: str) -> str:
@@ -234,8 +245,13 @@ def diagnose(
             problems.append(("WARN", "relocalization without candidate"))  # a search ran and found none
     n_eff, particles = _n_eff(state), _particles(state)
     if state.initialized and view.last_update_stamp is not None and particles and math.isfinite(n_eff):
-        if n_eff < params.min_neff_fraction * particles:
-            problems.append(("WARN", f"n_eff {n_eff:.0f} below {params.min_neff_fraction:g} x {particles} particles"))
+        fractions = np.asarray(view.recent_neff_fractions, dtype=float)
+        if len(fractions) == 0:
+            fractions = np.array([n_eff / particles] * params.min_neff_updates)
+        run = params.min_neff_updates
+        if len(fractions) >= run and np.all(fractions[-run:] < params.min_neff_fraction):
+            problems.append(("WARN", f"n_eff {n_eff:.0f} below {params.min_neff_fraction:g} x {particles} particles"
+                                     f" for {run} update{'s' if run != 1 else ''}"))  # fmt: skip
     if view.zero_stamps_dropped:
         count = view.zero_stamps_dropped
         problems.append(("WARN", f"{count} zero-stamped {kind}{'s' if count != 1 else ''} dropped"))

@@ -25,6 +25,7 @@ import numpy as np
 from prism_loc.backend import EstimatorState, UpdateResult, full_pose
 from prism_loc.backends import backend_spec
 from prism_loc.diagnostics import (
+    MAX_NEFF_UPDATES,
     DiagnosticsParams,
     DiagnosticStatus,
     DiagnosticTimeline,
@@ -372,7 +373,9 @@ class Session:
         # the sensor this run reads: the first declared one whose topic was found (else the first declared)
         role = next((r for r in declared if self.topics.get(r) is not None), declared[0] if declared else None)
         topic = None if role is None else self.topics.get(role)
-        last_update = self._updates.items()[-1].stamp if len(self._updates) else None
+        recent = self._updates.last(MAX_NEFF_UPDATES)
+        last_update = recent[-1].stamp if recent else None
+        fractions = np.array([u.ess / u.particle_count if u.particle_count else np.nan for u in recent], dtype=float)
         view = SessionView(
             start=self.start,
             has_map=self.grid is not None or not self._backend.map_required,  # fusion3d also runs without one
@@ -381,6 +384,7 @@ class Session:
             input_kind="cloud" if role == "points" else "scan",
             input_stamps=self._scans.arrays(),
             last_update_stamp=last_update,
+            recent_neff_fractions=fractions,
             zero_stamps_dropped=int(self._replay.dropped_zero_stamps.get(topic, 0)) if topic else 0,
         )
         now = self.time if now is None else float(now)

@@ -148,6 +148,24 @@ def test_effective_particles_below_the_fraction_is_a_warning(base):
     assert session.diagnostics().level == "OK"
 
 
+def test_one_sharp_update_is_not_depletion_but_a_run_of_them_is():
+    """The rule on the last updates' n_eff fractions: WARN only when min_neff_updates in a row are below."""
+    state = EstimatorState(initialized=True, particles=np.zeros((2000, 3)), diagnostics={"n_eff": 5.0})
+
+    def status(fractions, **params):
+        view = SessionView(start=0.0, has_map=True, input_topic="/scan", input_stamps=np.array([9.9]),
+                           last_update_stamp=9.9, recent_neff_fractions=np.array(fractions))  # fmt: skip
+        return diagnose(view, state, now=10.0, params=DiagnosticsParams(**params))
+
+    # the bundled sample at 27.8 s: 98 / 2000, then 5 / 2000 once, then 49 / 2000 (0.049, 0.0025, 0.025)
+    assert status([0.049, 0.0025]).level == "OK"
+    assert status([0.003, 0.004, 0.006]).level == "OK"  # the newest one recovered
+    warned = status([0.049, 0.004, 0.003, 0.0025])
+    assert warned.level == "WARN" and warned.message == "n_eff 5 below 0.005 x 2000 particles for 3 updates", warned
+    assert status([0.049, 0.0025], min_neff_updates=1).level == "WARN"  # the old single-update rule, on request
+    assert status([0.003, 0.0025], min_neff_updates=3).level == "OK"  # fewer updates than the run: not yet
+
+
 def test_global_localization_on_a_standing_robot_is_pending(tmp_path_factory):
     world = make_sim_world(tmp_path_factory, duration=6.0, stand_still=4.0)
     params = dataclasses.replace(Laser2dParams(), global_localization_at_start=True)
@@ -180,7 +198,8 @@ def test_a_log_with_only_odometry_has_no_map_and_no_scans(base, tmp_path):
 def test_the_thresholds_are_declared_params_and_load_from_a_diagnostics_section(tmp_path):
     names = [info.name for info in spec(DiagnosticsParams)]
     assert names == [
-        "startup_timeout_s", "input_timeout_s", "input_timeout_periods", "correction_timeout_s", "min_neff_fraction"
+        "startup_timeout_s", "input_timeout_s", "input_timeout_periods", "correction_timeout_s", "min_neff_fraction",
+        "min_neff_updates",
     ]  # fmt: skip
     assert all(info.doc and info.low is not None and info.high is not None for info in spec(DiagnosticsParams))
     path = tmp_path / "p.yaml"

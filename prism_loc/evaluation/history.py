@@ -61,6 +61,10 @@ class History:
     def items(self) -> list[Any]:
         return self._items[: self._length]
 
+    def last(self, count: int) -> list[Any]:
+        """The newest `count` items (fewer when there are fewer), oldest first, without copying the rest."""
+        return self._items[max(self._length - count, 0) : self._length]
+
     def _cached(self, build: Any) -> Any:
         if self._cache is None or self._cache[0] != self._version:
             self._cache = (self._version, build(self.items()))
