@@ -1,11 +1,12 @@
 """`compare`: two parameter sets over K seeds on a generated 20 s drive, the paired interval, and bad input.
 
-Measured on this world (seeds 0-3, laser2d defaults against sigma_hit = 5 m, 50 times the default 0.1 m: a
-likelihood field so wide that a beam far off any wall still scores as a hit, so the scans hardly correct the
-odometry): position error mean 0.011 / 0.014 / 0.011 / 0.012 m against 0.133 / 0.109 / 0.112 / 0.119 m, time to
-converge 0 s against 9-11.6 s. The per-seed differences are ~0.10 m with a spread of ~0.01 m, so the 95 % interval
-lies far from zero; the test asks only that it excludes zero on B's worse side and that the mean difference is
-between 0.05 and 0.2 m.
+Measured on this world (seeds 0-3, laser2d defaults against max_beams = 3, 80 times fewer than the default 240:
+three beams 120 deg apart hardly pin a pose between the walls, so the scans correct the odometry little):
+position error mean 0.014 / 0.009 / 0.007 / 0.008 m against 0.073 / 0.088 / 0.080 / 0.101 m, time to converge 0 s
+against 2.0 s on every seed. The per-seed differences are ~0.075 m with a spread of ~0.015 m, so the 95 % interval
+lies clear of zero; the test asks only that it excludes zero on B's worse side and that the mean difference is
+between 0.05 and 0.2 m. (sigma_hit = 5 m, used before the likelihood field was measured to wall faces, now
+converges on some seeds in 0.5 s and on others in 10 s: its error sits at the 0.15 m tolerance.)
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ def files(tmp_path_factory):
     folder = tmp_path_factory.mktemp("compare")
     a, b = folder / "a.yaml", folder / "b.yaml"
     P.dump_yaml(Laser2dParams(), a, backend="laser2d")
-    P.dump_yaml(P.replace(Laser2dParams(), source="test", sigma_hit=5.0), b, backend="laser2d")
+    P.dump_yaml(P.replace(Laser2dParams(), source="test", max_beams=3), b, backend="laser2d")
     return a, b
 
 
@@ -45,7 +46,7 @@ def test_a_clearly_worse_b_is_reported_worse_with_an_interval_excluding_zero(wor
     result = run_json(capsys, "--map", world.map_yaml, "--log", world.log_path, "--params", a, "--params", b,
                       "--seeds", 4)  # fmt: skip
     assert result["seeds"] == [0, 1, 2, 3] and not result["identical"]
-    assert result["b_differs_in"] == {"sigma_hit": [Laser2dParams().sigma_hit, 5.0]}
+    assert result["b_differs_in"] == {"max_beams": [Laser2dParams().max_beams, 3]}
     for key in ("position_mean_m", "position_rmse_m", "time_to_converge_s"):
         row = result["metrics"][key]
         assert row["better"] == "A", (key, row)
@@ -57,7 +58,7 @@ def test_a_clearly_worse_b_is_reported_worse_with_an_interval_excluding_zero(wor
     text = table_text(result)
     line = next(line for line in text.splitlines() if line.startswith("position error mean (m)"))
     assert line.rstrip().endswith(" A") and "[+" in line
-    assert f"B differs in: sigma_hit {Laser2dParams().sigma_hit!r} -> 5.0" in text
+    assert f"B differs in: max_beams {Laser2dParams().max_beams!r} -> 3" in text
 
 
 def test_a_against_itself_gives_zero_differences_and_no_difference(world, files, capsys):
