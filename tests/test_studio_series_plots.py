@@ -18,7 +18,7 @@ from scipy.stats import chi2
 from sim_fixtures import sim_world  # noqa: F401
 
 from app.studio.capture import FixedReplay, capture_frame
-from app.studio.diagnostics_panel import DiagnosticsPanel, decimate
+from app.studio.diagnostics_panel import DiagnosticsPanel, decimate, from_first_complete_row
 from app.studio.robot_layers import Z_PATHS, TrajectoryLayer
 from app.studio.series_plots import GYRO_SCALE, bias_data, innovation_data, since_data
 from prism_loc.evaluation.history import Record
@@ -74,6 +74,15 @@ def test_decimation_keeps_every_rejected_correction():
     assert len(decimate(arrays, limit=1500)[0]) == 1500  # unchanged without `keep`
 
 
+def test_a_linear_plot_starts_at_its_first_complete_row():
+    # viser 1.1.1's uPlot draws nothing on a linear axis whose series starts with NaN: errors before the reference
+    nan = np.nan
+    t, position, yaw = from_first_complete_row((np.arange(5.0), np.array([nan, nan, 1, nan, 2]), np.arange(5.0)))
+    np.testing.assert_array_equal(t, [2, 3, 4])
+    np.testing.assert_array_equal(position, [1, nan, 2])  # a NaN after the start is a gap, drawn as one
+    assert from_first_complete_row((np.arange(2.0), np.full(2, nan))) is None
+
+
 @pytest.fixture(scope="module")
 def server():
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
@@ -86,7 +95,7 @@ def _panel(server) -> DiagnosticsPanel:
 
 
 def _show(panel: DiagnosticsPanel, frame) -> None:
-    panel._last_plot = -np.inf  # the 2 Hz refresh, due now
+    panel._last_plot, panel._plotted_len = -np.inf, ()  # the 2 Hz refresh, due now, as if something was new
     panel.update(frame)
 
 
@@ -140,12 +149,18 @@ def test_a_laser2d_session_keeps_its_plots_and_gets_none_of_the_fusion_ones(serv
     assert not any(plot.visible for plot in panel.series_plots.plots)
     assert panel.ess_plot.visible and panel.time_plot.visible and panel.error_plot.visible
     h = frame.history
+    assert np.all(np.isfinite(panel.error_plot.data[1])) and len(panel.error_plot.data[0]) == len(h["t"])
     t = h["t"] - frame.start
     expected = ((panel.ess_plot, (t, h["ess"], h["particle_count"])), (panel.time_plot, (t, h["update_ms"])))
     for plot, arrays in expected:
         assert len(plot.data) == len(arrays)
         for sent, wanted in zip(plot.data, arrays, strict=True):
             np.testing.assert_array_equal(sent, wanted)
+    # a reference that starts 2 s in: the error plot starts at the first update inside it (not at NaN, blank)
+    late = frame.reference_path[frame.reference_path[:, 0] >= frame.start + 2.0]
+    _show(panel, dataclasses.replace(frame, reference_path=late))
+    sent = panel.error_plot.data
+    assert panel.error_plot.visible and sent[0][0] >= 2.0 and np.isfinite(sent[1][0]) and len(sent[0]) < len(t)
 
 
 def test_a_restart_hides_the_fusion_plots_until_two_rows_again(server, fusion_frame):

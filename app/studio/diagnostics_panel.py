@@ -39,6 +39,19 @@ def decimate(
     return tuple(a[rows] for a in arrays)
 
 
+def from_first_complete_row(arrays: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...] | None:
+    """(t, *series) from the first row where every series is finite; None when no row is.
+
+    viser 1.1.1's uPlot draws nothing at all on a linear axis when a series starts with NaN (seen in chromium; NaN
+    later on is a gap), as the errors do before the reference starts, or B's before B's first update.
+    """
+    complete = np.logical_and.reduce([np.isfinite(a) for a in arrays[1:]])
+    if not np.any(complete):
+        return None
+    first = int(np.argmax(complete))
+    return tuple(a[first:] for a in arrays)
+
+
 def on_common_times(t_a: np.ndarray, series_a: tuple, t_b: np.ndarray, series_b: tuple) -> tuple[np.ndarray, ...]:
     """(t, *series_a, *series_b) on the union of both sets' update times: each series interpolated linearly
     between its own finite points, NaN outside their span (A and B update at their own stamps)."""
@@ -176,10 +189,11 @@ class DiagnosticsPanel(Panel):
         self.time_plot.visible = True
         has_reference = len(frame.reference_path) >= 2
         both = has_reference and b_count >= 2
+        error_data = ab_data = None
         if both:
             a_errors = errors_against_reference(history, frame.reference_path)
             b_errors = errors_against_reference(b.history, frame.reference_path)  # B runs on A's log: A's reference
-            self.ab_error_plot.data = decimate(
+            ab_data = from_first_complete_row(
                 on_common_times(
                     t, (a_errors["position_error"], a_errors["yaw_error"]),
                     b.history["t"] - frame.start, (b_errors["position_error"], b_errors["yaw_error"]),
@@ -187,7 +201,12 @@ class DiagnosticsPanel(Panel):
             )  # fmt: skip
         elif has_reference:
             errors = errors_against_reference(history, frame.reference_path)
-            self.error_plot.data = decimate((t, errors["position_error"], errors["yaw_error"]))
-        if self.ab_error_plot.visible != both:
-            self.ab_error_plot.visible = both
-        self.error_plot.visible = has_reference and not both
+            error_data = from_first_complete_row((t, errors["position_error"], errors["yaw_error"]))
+        show_ab, show_error = (data is not None and len(np.unique(data[0])) >= 2 for data in (ab_data, error_data))
+        if show_ab:
+            self.ab_error_plot.data = decimate(ab_data)
+        if show_error:
+            self.error_plot.data = decimate(error_data)
+        if self.ab_error_plot.visible != show_ab:
+            self.ab_error_plot.visible = show_ab
+        self.error_plot.visible = show_error
