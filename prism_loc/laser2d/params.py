@@ -5,18 +5,18 @@ so a pasted nav2 params file (`amcl: ros__parameters: ...`) loads. Where nav2's 
 descriptive one and keep nav2's as the alias, as beluga does (beluga/motion/differential_drive_model.hpp:
 "rotation noise from rotation ... also known as alpha1").
 
-The alphas are variance factors, not standard deviations: nav2's DifferentialMotionModel draws the rotation
-noise with std sqrt(alpha1 * rot^2 + alpha2 * trans^2) (Thrun et al. table 5.6, with the squares as nav2 writes).
+The MCL fields every planar MCL backend shares (motion noise, particles, update gates, recovery, frames, initial
+pose) are declared in `prism_loc.mcl.params`; this file places them and declares the laser, map and ROS ones.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from prism_loc import params as P
 from prism_loc.errors import UserError
+from prism_loc.mcl import params as mcl_params
 from prism_loc.relocalization.params import RelocalizationParams
 
 # ROS plumbing that a nav2 params file carries for the node, not for the filter: accepted and dropped.
@@ -33,13 +33,6 @@ NAV2_IGNORED_KEYS = frozenset(
 )
 
 LASER_MODELS = ("likelihood_field", "beam", "likelihood_field_prob")
-ROBOT_MODELS = ("differential", "omnidirectional")
-# nav2 names its motion models by plugin class (nav2_amcl/plugins.xml); both spellings load.
-ROBOT_MODEL_ALIASES = {
-    "nav2_amcl::DifferentialMotionModel": "differential",
-    "nav2_amcl::OmniMotionModel": "omnidirectional",
-    "omni": "omnidirectional",
-}
 
 # Parameters the sensor model is built from: changing one rebuilds it (see Laser2dLocalizer.set_params).
 SENSOR_FIELDS = (
@@ -60,25 +53,12 @@ SENSOR_FIELDS = (
 )
 
 
-# Not nav2's 0.2: a translation std of sqrt(0.2) = 45 % of the distance driven spreads the cloud far beyond any
-# wheel odometry's error (1-5 %), and where the scan says little (a long corridor) the estimate random-walks with
-# it. 0.05 (22 %, still 5x the simulated drift, 3x noise and slip bursts included) improves every world of the
-# accuracy matrix (tests/test_laser2d_matrix.py, README "How well it localizes"), the corridor most: 0.086 / 0.265 m
-# -> 0.056 / 0.105 m mean / max after 10 s together with sigma_hit 0.1 and max_beams 240.
-NAV2_ALPHA = 0.2
-
-
-def _alpha(nav2: str, doc: str, default: float = 0.05) -> float:
-    return P.param(
-        default,
-        doc=f"{doc}; also known as {nav2} (nav2: {NAV2_ALPHA})",
-        group="motion",
-        low=0.0,
-        high=10.0,
-        step=0.01,
-        nav2=nav2,
-        nav2_default=NAV2_ALPHA if default != NAV2_ALPHA else None,
-    )
+# alpha1 .. alpha4, not nav2's 0.2: a translation std of sqrt(0.2) = 45 % of the distance driven spreads the cloud
+# far beyond any wheel odometry's error (1-5 %), and where the scan says little (a long corridor) the estimate
+# random-walks with it. 0.05 (22 %, still 5x the simulated drift, 3x noise and slip bursts included) improves every
+# world of the accuracy matrix (tests/test_laser2d_matrix.py, README "How well it localizes"), the corridor most:
+# 0.086 / 0.265 m -> 0.056 / 0.105 m mean / max after 10 s together with sigma_hit 0.1 and max_beams 240.
+_ALPHA = 0.05
 
 
 @dataclass(frozen=True)
@@ -89,33 +69,13 @@ class Laser2dParams(RelocalizationParams):
     """
 
     # --- motion (nav2_amcl/src/motion_model/*.cpp)
-    rot_noise_from_rot: float = _alpha(
-        "alpha1",
-        "Variance factor of the rotation noise from rotation: rotation std = sqrt(alpha1 rot^2 + alpha2 trans^2)",
-    )
-    rot_noise_from_trans: float = _alpha(
-        "alpha2", "Variance factor of the rotation noise from translation (m^2 to rad^2 in the rotation std)"
-    )
-    trans_noise_from_trans: float = _alpha(
-        "alpha3",
-        "Variance factor of the translation noise from translation: trans std = sqrt(alpha3 trans^2 + alpha4 rot^2)",
-    )
-    trans_noise_from_rot: float = _alpha(
-        "alpha4", "Variance factor of the translation noise from rotation (rad^2 to m^2 in the translation std)"
-    )
-    strafe_noise_from_trans: float = _alpha(
-        "alpha5",
-        "Omnidirectional model only: variance factor of the sideways (strafe) noise from translation",
-        NAV2_ALPHA,  # nav2's: the matrix has no omnidirectional robot to choose another on
-    )
-    robot_model_type: str = P.param(
-        "differential",
-        doc="Odometry motion model: differential drive or omnidirectional (nav2 plugin names accepted)",
-        group="motion",
-        nav2="robot_model_type",
-        choices=ROBOT_MODELS,
-        choice_aliases=ROBOT_MODEL_ALIASES,
-    )
+    rot_noise_from_rot: float = mcl_params.alpha("alpha1", _ALPHA, against_nav2=True)
+    rot_noise_from_trans: float = mcl_params.alpha("alpha2", _ALPHA, against_nav2=True)
+    trans_noise_from_trans: float = mcl_params.alpha("alpha3", _ALPHA, against_nav2=True)
+    trans_noise_from_rot: float = mcl_params.alpha("alpha4", _ALPHA, against_nav2=True)
+    # nav2's: the matrix has no omnidirectional robot to choose another on
+    strafe_noise_from_trans: float = mcl_params.alpha("alpha5", mcl_params.NAV2_ALPHA, against_nav2=True)
+    robot_model_type: str = mcl_params.robot_model_type()
     # --- sensor (nav2_amcl/src/sensors/laser/*.cpp)
     # Our one default that is not nav2's (nav2: likelihood_field). nav2's sum of cubes, p = 1 + sum pz^3, spans at
     # most 1 .. 1 + max_beams * 0.16: with nav2's alphas (0.2) the cloud spreads faster than it sharpens, and on the
@@ -293,85 +253,17 @@ class Laser2dParams(RelocalizationParams):
         nav2="beam_skip_error_threshold",
     )
     # --- particles (nav2_amcl/src/pf/pf.c)
-    min_particles: int = P.param(
-        500,
-        doc="Fewest particles KLD sampling keeps",
-        group="particles",
-        low=1,
-        high=1_000_000,
-        step=1,
-        nav2="min_particles",
-    )
-    max_particles: int = P.param(
-        2000,
-        doc="Most particles; also the count drawn at an initial pose",
-        group="particles",
-        low=1,
-        high=1_000_000,
-        step=1,
-        nav2="max_particles",
-    )
-    pf_err: float = P.param(
-        0.05,
-        doc="KLD sampling: bound on the KL divergence between sample and true posterior (Fox 2003, epsilon)",
-        group="particles",
-        low=0.001,
-        high=1.0,
-        step=0.001,
-        nav2="pf_err",
-    )
-    pf_z: float = P.param(
-        0.99,
-        doc="KLD sampling: the standard normal quantile z_(1-delta) of Fox 2003; nav2 passes this value as z itself",
-        group="particles",
-        low=0.01,
-        high=10.0,
-        step=0.01,
-        nav2="pf_z",
-    )
+    min_particles: int = mcl_params.min_particles(500)
+    max_particles: int = mcl_params.max_particles(2000)
+    pf_err: float = mcl_params.pf_err()
+    pf_z: float = mcl_params.pf_z()
     # --- update
-    update_min_d: float = P.param(
-        0.25,
-        doc="Odometry translation (along odom x or y) needed before a filter update",
-        group="update",
-        unit="m",
-        low=0.0,
-        high=10.0,
-        step=0.01,
-        nav2="update_min_d",
-    )
-    update_min_a: float = P.param(
-        0.2,
-        doc="Odometry rotation needed before a filter update",
-        group="update",
-        unit="rad",
-        low=0.0,
-        high=math.pi,
-        step=0.01,
-        nav2="update_min_a",
-    )
-    resample_interval: int = P.param(
-        1, doc="Filter updates between resamplings", group="update", low=1, high=100, step=1, nav2="resample_interval"
-    )
+    update_min_d: float = mcl_params.update_min_d()
+    update_min_a: float = mcl_params.update_min_a()
+    resample_interval: int = mcl_params.resample_interval()
     # --- recovery (augmented MCL, Thrun et al. table 8.3)
-    recovery_alpha_slow: float = P.param(
-        0.0,
-        doc="Decay rate of the slow average likelihood (0 disables recovery; nav2 suggests 0.001)",
-        group="recovery",
-        low=0.0,
-        high=1.0,
-        step=0.001,
-        nav2="recovery_alpha_slow",
-    )
-    recovery_alpha_fast: float = P.param(
-        0.0,
-        doc="Decay rate of the fast average likelihood (0 disables recovery; nav2 suggests 0.1)",
-        group="recovery",
-        low=0.0,
-        high=1.0,
-        step=0.001,
-        nav2="recovery_alpha_fast",
-    )
+    recovery_alpha_slow: float = mcl_params.recovery_alpha_slow()
+    recovery_alpha_fast: float = mcl_params.recovery_alpha_fast()
     freespace_downsampling: bool = P.param(
         False,
         doc="Draw random particles from every other free cell in x and y only (nav2: saves memory on large maps)",
@@ -379,104 +271,27 @@ class Laser2dParams(RelocalizationParams):
         nav2="freespace_downsampling",
     )
     # --- frames
-    base_frame_id: str = P.param("base_footprint", doc="Robot base frame", group="frames", nav2="base_frame_id")
-    odom_frame_id: str = P.param("odom", doc="Odometry frame", group="frames", nav2="odom_frame_id")
-    global_frame_id: str = P.param(
-        "map", doc="Map frame the estimate is given in", group="frames", nav2="global_frame_id"
-    )
+    base_frame_id: str = mcl_params.base_frame_id("base_footprint")
+    odom_frame_id: str = mcl_params.odom_frame_id()
+    global_frame_id: str = mcl_params.global_frame_id()
     tf_broadcast: bool = P.param(True, doc="Publish map -> odom (for exporters)", group="frames", nav2="tf_broadcast")
-    transform_tolerance: float = P.param(
-        1.0,
-        doc="How far past the newest TF sample a lookup may clamp (odometry lagging a scan)",
-        group="frames",
-        unit="s",
-        low=0.0,
-        high=10.0,
-        step=0.05,
-        nav2="transform_tolerance",
-    )
+    transform_tolerance: float = mcl_params.transform_tolerance("a scan")
     # --- initial pose
-    set_initial_pose: bool = P.param(
-        False,
-        doc="Start from initial_pose_* instead of waiting for an initial pose",
-        group="initial_pose",
-        nav2="set_initial_pose",
-    )
+    set_initial_pose: bool = mcl_params.set_initial_pose()
     always_reset_initial_pose: bool = P.param(
         False,
         doc="On reset require a new initial pose instead of the last estimate",
         group="initial_pose",
         nav2="always_reset_initial_pose",
     )
-    initial_pose_x: float = P.param(
-        0.0,
-        doc="Initial x in the map",
-        group="initial_pose",
-        unit="m",
-        low=-1e6,
-        high=1e6,
-        step=0.01,
-        nav2="initial_pose.x",
-    )
-    initial_pose_y: float = P.param(
-        0.0,
-        doc="Initial y in the map",
-        group="initial_pose",
-        unit="m",
-        low=-1e6,
-        high=1e6,
-        step=0.01,
-        nav2="initial_pose.y",
-    )
-    initial_pose_z: float = P.param(
-        0.0,
-        doc="Initial z (unused in 2D)",
-        group="initial_pose",
-        unit="m",
-        low=-1e6,
-        high=1e6,
-        step=0.01,
-        nav2="initial_pose.z",
-    )
-    initial_pose_yaw: float = P.param(
-        0.0,
-        doc="Initial yaw in the map",
-        group="initial_pose",
-        unit="rad",
-        low=-2 * math.pi,
-        high=2 * math.pi,
-        step=0.01,
-        nav2="initial_pose.yaw",
-    )
-    # The spread nav2 starts from without a known pose (amcl_node.cpp, initOdometry: init_cov_ = 0.5^2, 0.5^2,
-    # (pi/12)^2), the same as RViz's "2D Pose Estimate"; nav2 has no parameter for it.
-    initial_std_x: float = P.param(
-        0.5,
-        doc="Std of x of the initial particle cloud",
-        group="initial_pose",
-        unit="m",
-        low=0.0,
-        high=100.0,
-        step=0.01,
-    )
-    initial_std_y: float = P.param(
-        0.5,
-        doc="Std of y of the initial particle cloud",
-        group="initial_pose",
-        unit="m",
-        low=0.0,
-        high=100.0,
-        step=0.01,
-    )
-    initial_std_yaw: float = P.param(
-        math.pi / 12,
-        doc="Std of yaw of the initial particle cloud",
-        group="initial_pose",
-        unit="rad",
-        low=0.0,
-        high=2 * math.pi,
-        step=0.01,
-    )
+    initial_pose_x: float = mcl_params.initial_pose_x()
+    initial_pose_y: float = mcl_params.initial_pose_y()
+    initial_pose_z: float = mcl_params.initial_pose_z("Initial z (unused in 2D)")
+    initial_pose_yaw: float = mcl_params.initial_pose_yaw()
+    # nav2's RViz spread (see prism_loc.mcl.params); nav2 has no parameter for it.
+    initial_std_x: float = mcl_params.initial_std_x()
+    initial_std_y: float = mcl_params.initial_std_y()
+    initial_std_yaw: float = mcl_params.initial_std_yaw()
     # --- ros (used by the session and the exporters, not by the filter)
     scan_topic: str = P.param("scan", doc="Laser scan topic", group="ros", nav2="scan_topic")
     map_topic: str = P.param("map", doc="Map topic", group="ros", nav2="map_topic")
@@ -501,10 +316,7 @@ class Laser2dParams(RelocalizationParams):
 
 def check_laser2d_params(params: Laser2dParams) -> None:
     """Cross-field rules the per-field ranges cannot express; a subclass calls this from its __post_init__."""
-    if params.min_particles > params.max_particles:
-        raise UserError(
-            f"min_particles ({params.min_particles}) must not exceed max_particles ({params.max_particles})"
-        )
+    mcl_params.check_particle_counts(params)
     if params.z_hit + params.z_rand <= 0.0:
         raise UserError("z_hit + z_rand must be positive: with both zero every beam has likelihood 0")
     if params.laser_model_type == "beam" and params.z_hit + params.z_short + params.z_max + params.z_rand <= 0.0:

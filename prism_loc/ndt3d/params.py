@@ -2,26 +2,20 @@
 
 NDT-MCL (Saarinen et al., "Normal distributions transform Monte-Carlo localization (NDT-MCL)", IROS 2013) is
 planar MCL whose sensor model is the NDT score of the 3D scan against an NDT map of the point cloud. The particle
-filter's parameters (particles, KLD, alphas, update gates, recovery, initial pose, frames) are spelled as in
-`Laser2dParams` (and nav2_amcl), so a user who tunes one backend finds the same knobs in the other; only the
-defaults where 3D costs more (particles) differ, with the reason beside them.
+filter's parameters (particles, KLD, alphas, update gates, recovery, initial pose, frames) are laser2d's, declared
+once in `prism_loc.mcl.params` (nav2_amcl's names), so a user who tunes one backend finds the same knobs in the
+other; only the defaults where 3D differs (particles, alphas, the base frame) differ, with the reason beside them.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from prism_loc import params as P
 from prism_loc.errors import UserError
+from prism_loc.mcl import params as mcl_params
 
-ROBOT_MODELS = ("differential", "omnidirectional")
-ROBOT_MODEL_ALIASES = {
-    "nav2_amcl::DifferentialMotionModel": "differential",
-    "nav2_amcl::OmniMotionModel": "omnidirectional",
-    "omni": "omnidirectional",
-}
 # Changing one of these rebuilds the NDT map; GROUND_FIELDS the ground grid (Ndt3dLocalizer.set_params).
 MAP_FIELDS = ("ndt_resolution", "ndt_min_points_per_voxel", "ndt_eigen_ratio")
 GROUND_FIELDS = ("ground_cell_size",)
@@ -34,12 +28,6 @@ GROUND_FIELDS = ("ground_cell_size",)
 ALPHA_DEFAULT = 0.05
 
 
-def _alpha(nav2: str, doc: str) -> float:
-    return P.param(
-        ALPHA_DEFAULT, doc=f"{doc}; also known as {nav2}", group="motion", low=0.0, high=10.0, step=0.01, nav2=nav2
-    )
-
-
 def _length(default: float, doc: str, group: str, low: float, high: float, step: float) -> float:
     return P.param(default, doc=doc, group=group, unit="m", low=low, high=high, step=step)
 
@@ -49,31 +37,12 @@ class Ndt3dParams:
     """NDT-MCL over a .pcd map: planar particles (x, y, yaw), z / roll / pitch from the map's ground."""
 
     # --- motion (the shared odometry models of prism_loc.mcl.motion; Thrun et al. table 5.6)
-    rot_noise_from_rot: float = _alpha(
-        "alpha1",
-        "Variance factor of the rotation noise from rotation: rotation std = sqrt(alpha1 rot^2 + alpha2 trans^2)",
-    )
-    rot_noise_from_trans: float = _alpha(
-        "alpha2", "Variance factor of the rotation noise from translation (m^2 to rad^2 in the rotation std)"
-    )
-    trans_noise_from_trans: float = _alpha(
-        "alpha3",
-        "Variance factor of the translation noise from translation: trans std = sqrt(alpha3 trans^2 + alpha4 rot^2)",
-    )
-    trans_noise_from_rot: float = _alpha(
-        "alpha4", "Variance factor of the translation noise from rotation (rad^2 to m^2 in the translation std)"
-    )
-    strafe_noise_from_trans: float = _alpha(
-        "alpha5", "Omnidirectional model only: variance factor of the sideways (strafe) noise from translation"
-    )
-    robot_model_type: str = P.param(
-        "differential",
-        doc="Odometry motion model: differential drive or omnidirectional (nav2 plugin names accepted)",
-        group="motion",
-        nav2="robot_model_type",
-        choices=ROBOT_MODELS,
-        choice_aliases=ROBOT_MODEL_ALIASES,
-    )
+    rot_noise_from_rot: float = mcl_params.alpha("alpha1", ALPHA_DEFAULT, against_nav2=False)
+    rot_noise_from_trans: float = mcl_params.alpha("alpha2", ALPHA_DEFAULT, against_nav2=False)
+    trans_noise_from_trans: float = mcl_params.alpha("alpha3", ALPHA_DEFAULT, against_nav2=False)
+    trans_noise_from_rot: float = mcl_params.alpha("alpha4", ALPHA_DEFAULT, against_nav2=False)
+    strafe_noise_from_trans: float = mcl_params.alpha("alpha5", ALPHA_DEFAULT, against_nav2=False)
+    robot_model_type: str = mcl_params.robot_model_type()
     # --- NDT map (Magnusson 2009 ch. 6; prism_loc.ndt)
     ndt_resolution: float = _length(1.0, "Edge of the NDT map's voxels", "ndt", 0.1, 20.0, 0.05)
     ndt_min_points_per_voxel: int = P.param(
@@ -153,136 +122,38 @@ class Ndt3dParams:
         "ground", -5.0, 5.0, 0.01,
     )  # fmt: skip
     # --- particles (nav2_amcl/src/pf/pf.c); fewer than laser2d's 2000 / 500: a particle scores 3D points
-    min_particles: int = P.param(
-        200, doc="Fewest particles KLD sampling keeps", group="particles", low=1, high=1_000_000, step=1,
-        nav2="min_particles",
-    )  # fmt: skip
-    max_particles: int = P.param(
-        1000, doc="Most particles; also the count drawn at an initial pose", group="particles", low=1,
-        high=1_000_000, step=1, nav2="max_particles",
-    )  # fmt: skip
-    pf_err: float = P.param(
-        0.05,
-        doc="KLD sampling: bound on the KL divergence between sample and true posterior (Fox 2003, epsilon)",
-        group="particles",
-        low=0.001,
-        high=1.0,
-        step=0.001,
-        nav2="pf_err",
-    )
-    pf_z: float = P.param(
-        0.99,
-        doc="KLD sampling: the standard normal quantile z_(1-delta) of Fox 2003; nav2 passes this value as z itself",
-        group="particles",
-        low=0.01,
-        high=10.0,
-        step=0.01,
-        nav2="pf_z",
-    )
+    min_particles: int = mcl_params.min_particles(200)
+    max_particles: int = mcl_params.max_particles(1000)
+    pf_err: float = mcl_params.pf_err()
+    pf_z: float = mcl_params.pf_z()
     # --- update
-    update_min_d: float = P.param(
-        0.25,
-        doc="Odometry translation (along odom x or y) needed before a filter update",
-        group="update",
-        unit="m",
-        low=0.0,
-        high=10.0,
-        step=0.01,
-        nav2="update_min_d",
-    )
-    update_min_a: float = P.param(
-        0.2,
-        doc="Odometry rotation needed before a filter update",
-        group="update",
-        unit="rad",
-        low=0.0,
-        high=math.pi,
-        step=0.01,
-        nav2="update_min_a",
-    )
-    resample_interval: int = P.param(
-        1, doc="Filter updates between resamplings", group="update", low=1, high=100, step=1, nav2="resample_interval"
-    )
+    update_min_d: float = mcl_params.update_min_d()
+    update_min_a: float = mcl_params.update_min_a()
+    resample_interval: int = mcl_params.resample_interval()
     # --- recovery (augmented MCL, Thrun et al. table 8.3)
-    recovery_alpha_slow: float = P.param(
-        0.0,
-        doc="Decay rate of the slow average likelihood (0 disables recovery; nav2 suggests 0.001)",
-        group="recovery",
-        low=0.0,
-        high=1.0,
-        step=0.001,
-        nav2="recovery_alpha_slow",
-    )
-    recovery_alpha_fast: float = P.param(
-        0.0,
-        doc="Decay rate of the fast average likelihood (0 disables recovery; nav2 suggests 0.1)",
-        group="recovery",
-        low=0.0,
-        high=1.0,
-        step=0.001,
-        nav2="recovery_alpha_fast",
-    )
+    recovery_alpha_slow: float = mcl_params.recovery_alpha_slow()
+    recovery_alpha_fast: float = mcl_params.recovery_alpha_fast()
     # --- frames
     # base_link, not nav2_amcl's base_footprint: the estimate is a full pose (z, roll, pitch from the ground), the
     # pose of the body frame REP-105 names base_link; REP-120's base_footprint is its projection on the floor and
     # carries no roll or pitch. 3D localizers (fusion3d, Autoware's ndt_scan_matcher, lidar_localization_ros2) use base_link.
-    base_frame_id: str = P.param("base_link", doc="Robot base frame", group="frames", nav2="base_frame_id")
-    odom_frame_id: str = P.param("odom", doc="Odometry frame", group="frames", nav2="odom_frame_id")
-    global_frame_id: str = P.param(
-        "map", doc="Map frame the estimate is given in", group="frames", nav2="global_frame_id"
-    )
-    transform_tolerance: float = P.param(
-        1.0,
-        doc="How far past the newest TF sample a lookup may clamp (odometry lagging a cloud)",
-        group="frames",
-        unit="s",
-        low=0.0,
-        high=10.0,
-        step=0.05,
-        nav2="transform_tolerance",
-    )
+    base_frame_id: str = mcl_params.base_frame_id("base_link")
+    odom_frame_id: str = mcl_params.odom_frame_id()
+    global_frame_id: str = mcl_params.global_frame_id()
+    transform_tolerance: float = mcl_params.transform_tolerance("a cloud")
     # --- initial pose
-    set_initial_pose: bool = P.param(
-        False,
-        doc="Start from initial_pose_* instead of waiting for an initial pose",
-        group="initial_pose",
-        nav2="set_initial_pose",
-    )
-    initial_pose_x: float = P.param(
-        0.0, doc="Initial x in the map", group="initial_pose", unit="m", low=-1e6, high=1e6, step=0.01,
-        nav2="initial_pose.x",
-    )  # fmt: skip
-    initial_pose_y: float = P.param(
-        0.0, doc="Initial y in the map", group="initial_pose", unit="m", low=-1e6, high=1e6, step=0.01,
-        nav2="initial_pose.y",
-    )  # fmt: skip
-    initial_pose_z: float = P.param(
-        0.0, doc="Initial z in the map (unused: z comes from the ground grid)", group="initial_pose", unit="m",
-        low=-1e6, high=1e6, step=0.01, nav2="initial_pose.z",
-    )  # fmt: skip
-    initial_pose_yaw: float = P.param(
-        0.0, doc="Initial yaw in the map", group="initial_pose", unit="rad", low=-2 * math.pi, high=2 * math.pi,
-        step=0.01, nav2="initial_pose.yaw",
-    )  # fmt: skip
-    initial_std_x: float = P.param(
-        0.5, doc="Std of x of the initial particle cloud", group="initial_pose", unit="m", low=0.0, high=100.0,
-        step=0.01,
-    )  # fmt: skip
-    initial_std_y: float = P.param(
-        0.5, doc="Std of y of the initial particle cloud", group="initial_pose", unit="m", low=0.0, high=100.0,
-        step=0.01,
-    )  # fmt: skip
-    initial_std_yaw: float = P.param(
-        math.pi / 12, doc="Std of yaw of the initial particle cloud", group="initial_pose", unit="rad", low=0.0,
-        high=2 * math.pi, step=0.01,
-    )  # fmt: skip
+    set_initial_pose: bool = mcl_params.set_initial_pose()
+    initial_pose_x: float = mcl_params.initial_pose_x()
+    initial_pose_y: float = mcl_params.initial_pose_y()
+    initial_pose_z: float = mcl_params.initial_pose_z("Initial z in the map (unused: z comes from the ground grid)")
+    initial_pose_yaw: float = mcl_params.initial_pose_yaw()
+    initial_std_x: float = mcl_params.initial_std_x()
+    initial_std_y: float = mcl_params.initial_std_y()
+    initial_std_yaw: float = mcl_params.initial_std_yaw()
 
     def __post_init__(self) -> None:
         P.validate(self)  # per-field ranges, also for direct construction
-        if self.min_particles > self.max_particles:
-            raise UserError(
-                f"min_particles ({self.min_particles}) must not exceed max_particles ({self.max_particles})"
-            )
+        mcl_params.check_particle_counts(self)
         if self.scan_max_range <= self.scan_min_range:
             raise UserError(
                 f"scan_max_range ({self.scan_max_range}) must exceed scan_min_range ({self.scan_min_range})"
