@@ -6,10 +6,10 @@ import numpy as np
 
 from prism_loc.laser2d.beam_model import BeamModel
 from prism_loc.laser2d.likelihood_field import LikelihoodFieldModel, LikelihoodFieldProbModel
-from prism_loc.laser2d.models import make_motion_model, make_sensor_model
+from prism_loc.laser2d.models import make_sensor_model
 from prism_loc.laser2d.params import Laser2dParams
 from prism_loc.maps.occupancy import OccupancyGrid
-from prism_loc.mcl.motion import DifferentialMotionModel, OmniMotionModel
+from prism_loc.mcl.motion import DifferentialMotionModel, OmniMotionModel, make_motion_model
 
 
 def test_robot_model_type_picks_the_motion_model_with_nav2_s_alphas():

@@ -8,9 +8,9 @@ import pytest
 from ndt3d_world import drive, lidar_sweep, mount_transform, sample_map, trajectory
 
 from prism_loc.geometry import wrap_angle
+from prism_loc.mcl.filter import WAITING_MESSAGE
 from prism_loc.messages import Odometry
 from prism_loc.ndt3d import Ndt3dLocalizer, Ndt3dParams
-from prism_loc.ndt3d.localizer import WAITING_MESSAGE
 
 SEED_COV = np.diag([0.1**2, 0.1**2, 0.05**2])  # m^2, m^2, rad^2: "seeded at the start", a user's click
 

@@ -43,8 +43,8 @@ from prism_loc.evaluation.results_mcap import ResultsRecorder, write_results_mca
 from prism_loc.evaluation.topics import ROLES
 from prism_loc.evaluation.tum import write_tum
 from prism_loc.io.output_folder import output_folder
-from prism_loc.laser2d.localizer import WAITING_MESSAGE
 from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS
+from prism_loc.mcl.filter import WAITING_MESSAGE
 from prism_loc.open_session import open_session
 from prism_loc.session import PROGRESS_EVERY
 

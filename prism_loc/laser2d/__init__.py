@@ -1,10 +1,11 @@
 """Likelihood-field KLD-MCL with nav2_amcl parity: `Laser2dParams`, `Laser2dLocalizer(params, grid, seed)`.
 
 Modules, one stage each (beluga's layout): params (the tuning surface), scan (beam selection, endpoint indexing),
-deskew, likelihood_field and beam_model (sensor models), models (the sensor and motion model a parameter set
-names), map_checks, relocalize (laser2d's side of global relocalization), localizer (the filter loop). The
+deskew, likelihood_field and beam_model (sensor models), models (the sensor model a parameter set names),
+map_checks, relocalize (laser2d's side of global relocalization), localizer (the filter loop). The
 sensor-independent stages (motion models, update / resample policies, recovery, KLD resampling, clustering,
-seeding) are `prism_loc.mcl`'s, shared with the other MCL backends.
+seeding, the filter state and its steps, odometry TF) and the declarations of the shared MCL parameters are
+`prism_loc.mcl`'s, shared with the other MCL backends.
 
 Where we differ from nav2_amcl, on purpose (each is explained where it is coded):
 - max_beams are taken from the valid returns (nav2 steps over all of them, then skips the invalid ones);

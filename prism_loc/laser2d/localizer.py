@@ -14,55 +14,54 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.errors import UserError
-from prism_loc.geometry import compose, inverse, quaternion_to_matrix, transform_points
+from prism_loc.geometry import compose, quaternion_to_matrix, transform_points
 from prism_loc.laser2d.deskew import base_velocity, deskew_beams, usable_time_increment
 from prism_loc.laser2d.map_checks import coverage_problem, outside_fraction, pose_problem
-from prism_loc.laser2d.models import make_motion_model, make_sensor_model
+from prism_loc.laser2d.models import make_sensor_model
 from prism_loc.laser2d.params import NAV2_IGNORED_KEYS, SENSOR_FIELDS, Laser2dParams
 from prism_loc.laser2d.relocalize import LaserRelocalization
 from prism_loc.laser2d.scan import ScanBeams, select_beams
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.mcl.clustering import cluster_particles
-from prism_loc.mcl.policies import EveryN, moved_enough
-from prism_loc.mcl.recovery import AugmentedRecovery, FreeSpaceSampler
-from prism_loc.mcl.resample import effective_sample_size, kld_resample
-from prism_loc.mcl.seeding import gaussian_particles, planar_covariance
+from prism_loc.mcl.filter import (
+    WAITING_MESSAGE,
+    FilterState,
+    converged,
+    map_to_odom,
+    resample,
+    restart,
+    update_due,
+)
+from prism_loc.mcl.frames import OdometryTf
+from prism_loc.mcl.motion import make_motion_model
+from prism_loc.mcl.recovery import FreeSpaceSampler
+from prism_loc.mcl.resample import effective_sample_size
+from prism_loc.mcl.seeding import (
+    finite_pose,
+    gaussian_particles,
+    initial_covariance,
+    initial_pose,
+    planar_covariance,
+)
 from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
-CONVERGED_DISTANCE = (
-    0.5  # m; nav2 pf->dist_threshold: converged when every particle is this close to the mean in x and y
-)
-WAITING_MESSAGE = "waiting for initial pose"
 LEVELS = ("OK", "WARN", "ERROR")  # in rising severity
 
 
 @dataclass
-class _Filter:
-    """Everything that changes while the filter runs: what snapshot() copies."""
+class _Filter(FilterState):
+    """The shared filter state plus laser2d's own: what snapshot() copies."""
 
-    particles: np.ndarray | None = None  # (N, 3) map frame
-    weights: np.ndarray | None = None  # (N,) sum 1
-    pf_odom_pose: np.ndarray | None = None  # (3,) odom -> base at the last update (or at the initial pose)
-    force_update: bool = False  # set by a (re-)initialisation: the next scan updates whatever the motion
-    resample_every: EveryN = field(default_factory=EveryN)
-    recovery: AugmentedRecovery = field(default_factory=AugmentedRecovery)
-    converged: bool = False
-    pose: np.ndarray | None = None
-    covariance: np.ndarray | None = None
-    map_to_odom: np.ndarray | None = None
-    scan_points: np.ndarray | None = None
-    stamp: float | None = None
-    level: str = "OK"
-    message: str = WAITING_MESSAGE
-    counters: dict[str, float] = field(default_factory=dict)
+    converged: bool = False  # nav2's pf->converged, after each resampling: beam skipping waits for it
+    scan_points: np.ndarray | None = None  # (M, 2) the last update's beam endpoints in the map frame
 
 
 class Laser2dLocalizer:
@@ -71,7 +70,6 @@ class Laser2dLocalizer:
     name: ClassVar[str] = "laser2d"
     Params: ClassVar[type] = Laser2dParams
     map_kind: ClassVar[str] = "occupancy_grid"  # the session loads a Nav2 map.yaml / image for it
-    map_kind: ClassVar[str] = "occupancy_grid"
     inputs: ClassVar[tuple[str, ...]] = ("scan",)
     capabilities: ClassVar[frozenset[str]] = frozenset({"particles", "global_localization", "nav2_params"})
     nav2_node: ClassVar[str] = "amcl"  # the node whose `ros__parameters` a nav2 params file holds for us
@@ -83,9 +81,7 @@ class Laser2dLocalizer:
         self.grid = grid
         self.params = params
         self.rng = np.random.default_rng(seed)
-        self.tf = TfBuffer()
-        self._tf_edges: set[tuple[str, str]] = set()  # dynamic edges seen on /tf (odometry does not duplicate them)
-        self._odom_child: str | None = None
+        self._frames = OdometryTf()
         self._free_space = FreeSpaceSampler(grid, params.freespace_downsampling)
         self._motion = make_motion_model(params)
         self._sensor = make_sensor_model(params, grid)
@@ -93,8 +89,8 @@ class Laser2dLocalizer:
         self._f = _Filter()
         self._reset_counters()
         if params.set_initial_pose:
-            pose = np.array([params.initial_pose_x, params.initial_pose_y, params.initial_pose_yaw])
-            self._seed(None, pose, self._initial_covariance(), "initial pose (parameters initial_pose.x/y/yaw)")
+            why = "initial pose (parameters initial_pose.x/y/yaw)"
+            self._seed(None, initial_pose(params), initial_covariance(params), why)
 
     # -- inputs -------------------------------------------------------------------------------------------
 
@@ -146,18 +142,16 @@ class Laser2dLocalizer:
         self._reloc.start(float("nan") if stamp is None else float(stamp))
         self._f = _Filter(counters=self._f.counters, stamp=stamp, message="relocalization searching")
 
+    @property
+    def tf(self) -> TfBuffer:
+        return self._frames.buffer
+
     def add_transform(self, transform: Transform, static: bool) -> None:
-        self.tf.add(transform, static)
-        if not static:
-            self._tf_edges.add((transform.frame_id.lstrip("/"), transform.child_frame_id.lstrip("/")))
+        self._frames.add_transform(transform, static)
 
     def add_odometry(self, odometry: Odometry) -> None:
         """Odometry becomes the odom -> child transform, unless /tf already carries that edge."""
-        parent, child = odometry.frame_id.lstrip("/"), odometry.child_frame_id.lstrip("/")
-        self._odom_child = child
-        if (parent, child) in self._tf_edges:
-            return
-        self.tf.add(Transform(odometry.stamp, parent, child, odometry.position, odometry.orientation), False)
+        self._frames.add_odometry(odometry)
 
     def add_point_cloud(self, cloud: PointCloud) -> UpdateResult | None:
         return None  # a 2D backend: clouds are for the 3D ones
@@ -186,9 +180,7 @@ class Laser2dLocalizer:
                 return None
             f = self._f  # committed: seeded at the committed pose, and this scan is its first update
         first = f.pf_odom_pose is None
-        if not (first or f.force_update) and not moved_enough(
-            f.pf_odom_pose, odom_pose, p.update_min_d, p.update_min_a
-        ):
+        if not update_due(f, odom_pose, p.update_min_d, p.update_min_a):
             c["gated_scans"] += 1
             return None
         beams = self._beams(scan, p.max_beams, p.laser_model_type == "beam", base, laser_pose, mirrored)
@@ -218,7 +210,7 @@ class Laser2dLocalizer:
 
         clusters = cluster_particles(f.particles, f.weights, bins)
         f.pose, f.covariance = clusters.means[0], clusters.covariances[0]
-        f.map_to_odom = compose(f.pose, inverse(odom_pose))
+        f.map_to_odom = map_to_odom(f.pose, odom_pose)
         f.scan_points = transform_points(compose(f.pose, laser_pose), beams.points())
         f.stamp = float(scan.stamp)
         f.level, f.message = self._update_diagnosis(scan, warning)
@@ -240,9 +232,7 @@ class Laser2dLocalizer:
             {
                 "filter": self._f,
                 "rng": self.rng.bit_generator.state,
-                "tf": self.tf,
-                "tf_edges": self._tf_edges,
-                "odom_child": self._odom_child,
+                "frames": self._frames,
                 "params": self.params,
                 "relocalization": self._reloc.snapshot(),
             }
@@ -253,7 +243,7 @@ class Laser2dLocalizer:
         self.set_params(s["params"])
         self._f = s["filter"]
         self.rng.bit_generator.state = s["rng"]
-        self.tf, self._tf_edges, self._odom_child = s["tf"], s["tf_edges"], s["odom_child"]
+        self._frames = s["frames"]
         self._reloc.restore(s["relocalization"])
 
     def measurement_field(self) -> np.ndarray | None:
@@ -289,14 +279,8 @@ class Laser2dLocalizer:
 
     # -- internals ----------------------------------------------------------------------------------------
 
-    def _initial_covariance(self) -> np.ndarray:
-        p = self.params
-        return np.diag([p.initial_std_x**2, p.initial_std_y**2, p.initial_std_yaw**2])
-
     def _seed(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray, why: str) -> None:
-        pose = np.asarray(pose, dtype=float).reshape(3)
-        if not np.all(np.isfinite(pose)):
-            raise UserError(f"laser2d {why}: pose {pose.tolist()}; expected finite x, y (m) and yaw (rad)")
+        pose = finite_pose(pose, f"laser2d {why}")
         cov = np.asarray(covariance, dtype=float)
         if not np.all(np.isfinite(cov)):
             raise UserError(f"laser2d {why}: covariance {cov.tolist()}; expected finite numbers")
@@ -355,7 +339,7 @@ class Laser2dLocalizer:
             return False
         # Seeded as an initial pose at the scan's stamp (initial_std_*: nav2's RViz spread), so the forced first
         # update below integrates no motion and weighs this very scan.
-        self._seed(float(scan.stamp), self._reloc.committed_pose, self._initial_covariance(), "relocalized")
+        self._seed(float(scan.stamp), self._reloc.committed_pose, initial_covariance(self.params), "relocalized")
         return True
 
     def _reset_counters(self) -> None:
@@ -379,63 +363,30 @@ class Laser2dLocalizer:
         )
 
     def _reinitialise(self, particles: np.ndarray, stamp: float | None, why: str) -> None:
-        f = self._f
-        f.particles = particles
-        f.weights = np.full(len(particles), 1.0 / len(particles))
-        f.recovery.reset()  # nav2 pf_init: w_slow = w_fast = 0
+        f, p = self._f, self.params
+        restart(f, particles, stamp)
         f.converged = False
-        f.resample_every = EveryN()
-        f.force_update = True
         clusters = cluster_particles(f.particles, f.weights)
         f.pose, f.covariance = clusters.means[0], clusters.covariances[0]
-        f.stamp = stamp
         # With the odometry at the pose's stamp, the forced first update integrates the motion since then (nav2
         # handleInitialPose moves the pose by the odom change to "now"); without it the next scan starts afresh.
         f.pf_odom_pose = None
         if stamp is not None:
-            try:
-                base, _ = self._base_frame()
-                f.pf_odom_pose = self.tf.lookup_pose2d(
-                    self.params.odom_frame_id, base, stamp, self.params.transform_tolerance
-                )
-            except TransformError:
-                f.pf_odom_pose = None
-        f.map_to_odom = None if f.pf_odom_pose is None else compose(f.pose, inverse(f.pf_odom_pose))
+            f.pf_odom_pose = self._frames.odom_pose_or_none(
+                p.odom_frame_id, self._base_frame()[0], stamp, p.transform_tolerance
+            )
+        f.map_to_odom = map_to_odom(f.pose, f.pf_odom_pose)
         f.level, f.message = "OK", f"{why}: {len(particles)} particles, waiting for a scan"
 
     def _resample(self) -> np.ndarray:
         """Resample in place; returns the new particles' KLD bins."""
-        f, p = self._f, self.params
-        fraction = f.recovery.random_fraction()
-        f.particles, injected, bins = kld_resample(
-            f.particles,
-            f.weights,
-            self.rng,
-            min_particles=p.min_particles,
-            max_particles=p.max_particles,
-            pf_err=p.pf_err,
-            pf_z=p.pf_z,
-            random_fraction=fraction,
-            random_poses=self._free_space,
-        )
-        if fraction > 0.0:
-            f.recovery.reset()
-        f.counters["random_injected"] += injected
-        f.weights = np.full(len(f.particles), 1.0 / len(f.particles))
-        # nav2 pf_update_converged: every particle within dist_threshold of the mean, in x and in y.
-        spread = np.abs(f.particles[:, :2] - f.particles[:, :2].mean(axis=0))
-        f.converged = bool(np.all(spread <= CONVERGED_DISTANCE))
+        bins = resample(self._f, self.params, self.rng, self._free_space)
+        self._f.converged = converged(self._f.particles)
         return bins
 
     def _base_frame(self) -> tuple[str, str]:
         """The base frame to use, and a warning when it is not the configured one."""
-        wanted = self.params.base_frame_id
-        frames = set(self.tf.frames)
-        if wanted in frames or self._odom_child is None or self._odom_child not in frames:
-            return wanted, ""
-        return self._odom_child, (
-            f"base_frame_id {wanted!r} is not in TF; using the odometry's child frame {self._odom_child!r}"
-        )
+        return self._frames.base_frame(self.params.base_frame_id)
 
     def _laser_pose(self, base: str, laser_frame: str, stamp: float) -> tuple[np.ndarray, bool]:
         """(x, y, yaw) of the laser in the base frame, and whether it is mounted upside down."""

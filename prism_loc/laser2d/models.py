@@ -1,4 +1,4 @@
-"""The sensor and motion models a parameter set names (the motion models themselves are `prism_loc.mcl.motion`)."""
+"""The sensor model a parameter set names (the motion model it names: `prism_loc.mcl.motion.make_motion_model`)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ from prism_loc.laser2d.beam_model import BeamModel
 from prism_loc.laser2d.likelihood_field import LikelihoodFieldModel, LikelihoodFieldProbModel, SensorModel
 from prism_loc.laser2d.params import Laser2dParams
 from prism_loc.maps.occupancy import OccupancyGrid
-from prism_loc.mcl.motion import DifferentialMotionModel, MotionModel, OmniMotionModel
 
 
 def make_sensor_model(params: Laser2dParams, grid: OccupancyGrid) -> SensorModel:
@@ -37,16 +36,3 @@ def make_sensor_model(params: Laser2dParams, grid: OccupancyGrid) -> SensorModel
         params.laser_likelihood_max_dist,
         params.field_from_surfaces,
     )
-
-
-def make_motion_model(params: Laser2dParams) -> MotionModel:
-    """The model named by `params.robot_model_type`, with nav2's alpha1 .. alpha5."""
-    a1, a2, a3, a4 = (
-        params.rot_noise_from_rot,
-        params.rot_noise_from_trans,
-        params.trans_noise_from_trans,
-        params.trans_noise_from_rot,
-    )
-    if params.robot_model_type == "omnidirectional":
-        return OmniMotionModel(a1, a2, a3, a4, params.strafe_noise_from_trans)
-    return DifferentialMotionModel(a1, a2, a3, a4)

@@ -6,7 +6,8 @@ of alpha times a squared motion), so with every alpha at zero the models move pa
 
 Contract (a `MotionModel`): `sample(poses (N, 3), old_odom (3,), new_odom (3,), rng) -> (N, 3)`, where the
 odometry poses are odom -> base at the previous and the current filter update. The models take their alphas as
-plain numbers; which model a parameter set names is the backend's business (laser2d: `models.make_motion_model`).
+plain numbers; `make_motion_model` builds the one a backend's parameters name (their fields are declared by
+`prism_loc.mcl.params`).
 """
 
 from __future__ import annotations
@@ -27,6 +28,30 @@ class MotionModel(Protocol):
     def sample(
         self, poses: np.ndarray, old_odom: np.ndarray, new_odom: np.ndarray, rng: np.random.Generator
     ) -> np.ndarray: ...
+
+
+class MotionParams(Protocol):
+    """The motion fields of a backend's parameter set (declared by `prism_loc.mcl.params`): nav2's alpha1 .. 5."""
+
+    robot_model_type: str  # "differential" or "omnidirectional"
+    rot_noise_from_rot: float
+    rot_noise_from_trans: float
+    trans_noise_from_trans: float
+    trans_noise_from_rot: float
+    strafe_noise_from_trans: float
+
+
+def make_motion_model(params: MotionParams) -> MotionModel:
+    """The model named by `params.robot_model_type`, with nav2's alpha1 .. alpha5."""
+    a1, a2, a3, a4 = (
+        params.rot_noise_from_rot,
+        params.rot_noise_from_trans,
+        params.trans_noise_from_trans,
+        params.trans_noise_from_rot,
+    )
+    if params.robot_model_type == "omnidirectional":
+        return OmniMotionModel(a1, a2, a3, a4, params.strafe_noise_from_trans)
+    return DifferentialMotionModel(a1, a2, a3, a4)
 
 
 def odometry_delta(old_odom: np.ndarray, new_odom: np.ndarray) -> np.ndarray:

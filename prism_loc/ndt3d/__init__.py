@@ -4,7 +4,8 @@ Modules, one idea each: params (the tuning surface, laser2d's MCL names plus the
 ground grid: z, roll, pitch under a particle; random poses on it), scan (a cloud into the base frame, cropped,
 downsampled, drawn, deskewed), sensor (the NDT score of the scan at each particle), estimate (full pose, 6 x 6
 covariance, drawables), localizer (the filter loop, a `prism_loc.backend.Estimator`). The particle-filter stages
-come from `prism_loc.mcl`, the NDT map and score from `prism_loc.ndt`; nothing here imports laser2d.
+and the MCL parameter declarations come from `prism_loc.mcl`, the NDT map and score from `prism_loc.ndt`; nothing
+here imports laser2d.
 """
 
 from prism_loc.ndt3d.ground import GroundGrid, GroundSampler

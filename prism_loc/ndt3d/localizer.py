@@ -20,14 +20,19 @@ import numpy as np
 
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.errors import UserError
-from prism_loc.geometry import compose, inverse
 from prism_loc.maps.pcd import PcdCloud
 from prism_loc.mcl.clustering import cluster_particles
-from prism_loc.mcl.motion import DifferentialMotionModel, MotionModel, OmniMotionModel
-from prism_loc.mcl.policies import EveryN, moved_enough
-from prism_loc.mcl.recovery import AugmentedRecovery
-from prism_loc.mcl.resample import effective_sample_size, kld_resample
-from prism_loc.mcl.seeding import gaussian_particles, planar_covariance
+from prism_loc.mcl.filter import WAITING_MESSAGE, FilterState, map_to_odom, resample, restart, update_due
+from prism_loc.mcl.frames import OdometryTf
+from prism_loc.mcl.motion import make_motion_model
+from prism_loc.mcl.resample import effective_sample_size
+from prism_loc.mcl.seeding import (
+    finite_pose,
+    gaussian_particles,
+    initial_covariance,
+    initial_pose,
+    planar_covariance,
+)
 from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
 from prism_loc.ndt import NdtVoxelMap
 from prism_loc.ndt3d.estimate import cloud_in_map, ellipsoids_near, full_covariance, quaternion_from_rpy
@@ -37,43 +42,21 @@ from prism_loc.ndt3d.scan import prepare_cloud, sweep_motion
 from prism_loc.ndt3d.sensor import NdtSensorModel
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
-WAITING_MESSAGE = "waiting for initial pose"
 MIN_SCAN_POINTS = 10  # fewer points after preprocessing: no update (the score would say nothing)
 RATE_WINDOW = 10  # clouds over which input_rate_hz is measured
 
 
 @dataclass
-class _Filter:
-    """Everything that changes while the filter runs: what snapshot() copies."""
+class _Filter(FilterState):
+    """The shared filter state plus ndt3d's own: what snapshot() copies."""
 
-    particles: np.ndarray | None = None  # (N, 3) map frame
-    weights: np.ndarray | None = None  # (N,) sum 1
-    pf_odom_pose: np.ndarray | None = None  # (3,) odom -> base at the last update (or at the initial pose)
-    force_update: bool = False
-    resample_every: EveryN = field(default_factory=EveryN)
-    recovery: AugmentedRecovery = field(default_factory=AugmentedRecovery)
-    pose: np.ndarray | None = None  # (3,)
-    covariance: np.ndarray | None = None  # (3, 3)
     position: np.ndarray | None = None  # (3,)
     orientation: np.ndarray | None = None  # (4,)
     roll_pitch: tuple[float, float] = (0.0, 0.0)  # rad, of the estimate on the ground
     pose_covariance: np.ndarray | None = None  # (6, 6)
-    map_to_odom: np.ndarray | None = None
     cloud: dict[str, np.ndarray] | None = None  # drawables["cloud"] of the last update
-    stamp: float | None = None
-    level: str = "OK"
-    message: str = WAITING_MESSAGE
     clock: float = float("nan")  # s, newest stamp of any input
     cloud_stamps: deque = field(default_factory=lambda: deque(maxlen=RATE_WINDOW))
-    counters: dict[str, float] = field(default_factory=dict)
-
-
-def make_motion_model(params: Ndt3dParams) -> MotionModel:
-    alphas = (params.rot_noise_from_rot, params.rot_noise_from_trans)
-    alphas += (params.trans_noise_from_trans, params.trans_noise_from_rot)
-    if params.robot_model_type == "omnidirectional":
-        return OmniMotionModel(*alphas, params.strafe_noise_from_trans)
-    return DifferentialMotionModel(*alphas)
 
 
 class Ndt3dLocalizer:
@@ -94,9 +77,7 @@ class Ndt3dLocalizer:
             raise UserError("ndt3d: the point-cloud map is empty")
         self.params = params
         self.rng = np.random.default_rng(seed)
-        self.tf = TfBuffer()
-        self._tf_edges: set[tuple[str, str]] = set()
-        self._odom_child: str | None = None
+        self._frames = OdometryTf()
         self._last_odometry: Odometry | None = None
         self._maps: dict[tuple, NdtVoxelMap] = {}
         self.ndt_map = self._ndt_map(params)
@@ -107,8 +88,8 @@ class Ndt3dLocalizer:
         self._f = _Filter()
         self._reset_counters()
         if params.set_initial_pose:
-            pose = np.array([params.initial_pose_x, params.initial_pose_y, params.initial_pose_yaw])
-            self._seed(None, pose, self._initial_covariance(), "initial pose (parameters initial_pose.x/y/yaw)")
+            why = "initial pose (parameters initial_pose.x/y/yaw)"
+            self._seed(None, initial_pose(params), initial_covariance(params), why)
 
     # -- inputs -------------------------------------------------------------------------------------------
 
@@ -128,21 +109,20 @@ class Ndt3dLocalizer:
         """Re-seed max_particles from N(pose, covariance (3, 3) or (6, 6)); the next cloud updates."""
         self._seed(stamp, pose, covariance, "initial pose")
 
+    @property
+    def tf(self) -> TfBuffer:
+        return self._frames.buffer
+
     def add_transform(self, transform: Transform, static: bool) -> None:
-        self.tf.add(transform, static)
+        self._frames.add_transform(transform, static)
         if not static:
-            self._tf_edges.add((transform.frame_id.lstrip("/"), transform.child_frame_id.lstrip("/")))
             self._tick(transform.stamp)
 
     def add_odometry(self, odometry: Odometry) -> None:
         """Odometry becomes the odom -> child transform, unless /tf already carries that edge."""
-        parent, child = odometry.frame_id.lstrip("/"), odometry.child_frame_id.lstrip("/")
-        self._odom_child = child
         self._last_odometry = odometry
         self._tick(odometry.stamp)
-        if (parent, child) in self._tf_edges:
-            return
-        self.tf.add(Transform(odometry.stamp, parent, child, odometry.position, odometry.orientation), False)
+        self._frames.add_odometry(odometry)
 
     def add_scan(self, scan: LaserScan) -> UpdateResult | None:
         return None  # a 3D backend: laser scans are for laser2d
@@ -167,9 +147,7 @@ class Ndt3dLocalizer:
             f.message = f"cloud at {stamp:.3f} s skipped: no TF {p.odom_frame_id} -> {base} -> {cloud.frame_id}: {exc}"
             return None
         first = f.pf_odom_pose is None
-        if not (first or f.force_update) and not moved_enough(
-            f.pf_odom_pose, odom_pose, p.update_min_d, p.update_min_a
-        ):
+        if not update_due(f, odom_pose, p.update_min_d, p.update_min_a):
             c["gated_clouds"] += 1
             return None
         start = time.perf_counter()
@@ -214,7 +192,7 @@ class Ndt3dLocalizer:
         ess = effective_sample_size(f.weights)
         bins = None
         if f.resample_every(p.resample_interval):
-            bins = self._resample()
+            bins = resample(f, p, self.rng, self._sampler)
             zrp = self._sensor.z_roll_pitch(f.particles)
         f.pf_odom_pose = odom_pose
         f.force_update = False
@@ -258,9 +236,7 @@ class Ndt3dLocalizer:
             {
                 "filter": self._f,
                 "rng": self.rng.bit_generator.state,
-                "tf": self.tf,
-                "tf_edges": self._tf_edges,
-                "odom_child": self._odom_child,
+                "frames": self._frames,
                 "last_odometry": self._last_odometry,
                 "params": self.params,
             }
@@ -271,7 +247,7 @@ class Ndt3dLocalizer:
         self.set_params(s["params"])
         self._f = s["filter"]
         self.rng.bit_generator.state = s["rng"]
-        self.tf, self._tf_edges, self._odom_child = s["tf"], s["tf_edges"], s["odom_child"]
+        self._frames = s["frames"]
         self._last_odometry = s["last_odometry"]
 
     def measurement_field(self) -> np.ndarray | None:
@@ -349,30 +325,16 @@ class Ndt3dLocalizer:
         f = self._f
         f.clock = float(stamp) if not np.isfinite(f.clock) else max(f.clock, float(stamp))
 
-    def _initial_covariance(self) -> np.ndarray:
-        p = self.params
-        return np.diag([p.initial_std_x**2, p.initial_std_y**2, p.initial_std_yaw**2])
-
     def _seed(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray, why: str) -> None:
-        pose = np.asarray(pose, dtype=float).reshape(3)
-        if not np.all(np.isfinite(pose)):
-            raise UserError(f"ndt3d {why}: pose {pose.tolist()}; expected finite x, y (m) and yaw (rad)")
-        particles = gaussian_particles(pose, planar_covariance(covariance), self.params.max_particles, self.rng)
-        f = self._f
-        f.particles = particles
-        f.weights = np.full(len(particles), 1.0 / len(particles))
-        f.recovery.reset()
-        f.resample_every = EveryN()
-        f.force_update = True
-        f.stamp = stamp
+        pose = finite_pose(pose, f"ndt3d {why}")
+        p, f = self.params, self._f
+        particles = gaussian_particles(pose, planar_covariance(covariance), p.max_particles, self.rng)
+        restart(f, particles, stamp)
         f.pf_odom_pose = None
         if stamp is not None:  # the forced first update then integrates the motion since the pose's stamp
-            try:
-                f.pf_odom_pose = self.tf.lookup_pose2d(
-                    self.params.odom_frame_id, self._base_frame()[0], stamp, self.params.transform_tolerance
-                )
-            except TransformError:
-                f.pf_odom_pose = None
+            f.pf_odom_pose = self._frames.odom_pose_or_none(
+                p.odom_frame_id, self._base_frame()[0], stamp, p.transform_tolerance
+            )
         self._estimate(None, self._sensor.z_roll_pitch(particles), f.pf_odom_pose)
         f.level, f.message = "OK", f"{why}: {len(particles)} particles, waiting for a cloud"
 
@@ -388,27 +350,7 @@ class Ndt3dLocalizer:
         mean6 = np.array([f.pose[0], f.pose[1], z, roll, pitch, f.pose[2]])
         best = clusters.labels == 0
         f.pose_covariance = full_covariance(f.particles[best], f.weights[best], zrp[best], mean6, f.covariance)
-        f.map_to_odom = None if odom_pose is None else compose(f.pose, inverse(odom_pose))
-
-    def _resample(self) -> np.ndarray:
-        f, p = self._f, self.params
-        fraction = f.recovery.random_fraction()
-        f.particles, injected, bins = kld_resample(
-            f.particles,
-            f.weights,
-            self.rng,
-            min_particles=p.min_particles,
-            max_particles=p.max_particles,
-            pf_err=p.pf_err,
-            pf_z=p.pf_z,
-            random_fraction=fraction,
-            random_poses=self._sampler,
-        )
-        if fraction > 0.0:
-            f.recovery.reset()
-        f.counters["random_injected"] += injected
-        f.weights = np.full(len(f.particles), 1.0 / len(f.particles))
-        return bins
+        f.map_to_odom = map_to_odom(f.pose, odom_pose)
 
     def _reset_counters(self) -> None:
         nan = float("nan")
@@ -431,10 +373,4 @@ class Ndt3dLocalizer:
 
     def _base_frame(self) -> tuple[str, str]:
         """The base frame to use, and a warning when it is not the configured one."""
-        wanted = self.params.base_frame_id
-        frames = set(self.tf.frames)
-        if wanted in frames or self._odom_child is None or self._odom_child not in frames:
-            return wanted, ""
-        return self._odom_child, (
-            f"base_frame_id {wanted!r} is not in TF; using the odometry's child frame {self._odom_child!r}"
-        )
+        return self._frames.base_frame(self.params.base_frame_id)
