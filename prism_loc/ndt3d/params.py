@@ -4,7 +4,7 @@ NDT-MCL (Saarinen et al., "Normal distributions transform Monte-Carlo localizati
 planar MCL whose sensor model is the NDT score of the 3D scan against an NDT map of the point cloud. The particle
 filter's parameters (particles, KLD, alphas, update gates, recovery, initial pose, frames) are laser2d's, declared
 once in `prism_loc.mcl.params` (nav2_amcl's names), so a user who tunes one backend finds the same knobs in the
-other; only the defaults where 3D differs (particles, alphas, the base frame) differ, with the reason beside them.
+other; where a default differs from laser2d's (the particle counts, alpha5, the base frame) the reason is beside it.
 """
 
 from __future__ import annotations
