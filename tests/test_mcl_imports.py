@@ -9,12 +9,14 @@ import sys
 
 import prism_loc.mcl
 
-BACKEND_PACKAGES = ("prism_loc.laser2d",)
+BACKEND_PACKAGES = ("prism_loc.laser2d", "prism_loc.ndt3d", "prism_loc.fusion3d")
 
 
 def test_mcl_and_each_of_its_modules_import_no_backend():
     modules = ["prism_loc.mcl"] + [f"prism_loc.mcl.{m.name}" for m in pkgutil.iter_modules(prism_loc.mcl.__path__)]
-    assert {"prism_loc.mcl.motion", "prism_loc.mcl.resample", "prism_loc.mcl.recovery"} <= set(modules)
+    assert {"prism_loc.mcl.motion", "prism_loc.mcl.resample", "prism_loc.mcl.recovery", "prism_loc.mcl.filter"} <= set(
+        modules
+    )
     code = (
         "import importlib, json, sys\n"
         f"for name in {modules!r}:\n"
