@@ -33,6 +33,8 @@ NEIGHBOUR_OFFSETS = {
     7: np.array([[0, 0, 0], [-1, 0, 0], [1, 0, 0], [0, -1, 0], [0, 1, 0], [0, 0, -1], [0, 0, 1]], dtype=np.int64),
 }
 
+ELLIPSOID_RADIUS = 20.0  # m; NDT voxels drawn around the estimate (ellipsoids_near)
+
 
 def pack_indices(indices: np.ndarray) -> np.ndarray:
     """(...,) int64 keys of (..., 3) int64 voxel indices with |index| <= MAX_INDEX; key order is (ix, iy, iz)."""
@@ -233,3 +235,15 @@ class NdtVoxelMap:
     def normals(self) -> np.ndarray:
         """(V, 3) unit eigenvector of the smallest eigenvalue: a planar voxel's surface normal (sign arbitrary)."""
         return self.eigenvectors[:, :, 0]
+
+
+def ellipsoids_near(ndt_map: NdtVoxelMap, centre: np.ndarray, radius: float = ELLIPSOID_RADIUS) -> dict:
+    """The `drawables["ellipsoids"]` of a 3D backend (prism_loc.backend): {"means" (V, 3), "covariances" (V, 3, 3),
+    "values" (V,) planarity in [0, 1]} of the voxels whose mean lies within `radius` m (horizontally) of `centre`
+    (3,), the NDT voxels around the robot that ndt3d scores and fusion3d registers against."""
+    near = np.hypot(ndt_map.means[:, 0] - centre[0], ndt_map.means[:, 1] - centre[1]) <= radius
+    return {
+        "means": ndt_map.means[near].copy(),
+        "covariances": ndt_map.covariances[near].copy(),
+        "values": np.clip(ndt_map.planarity[near], 0.0, 1.0),
+    }

@@ -1,14 +1,12 @@
 """The full pose of the estimate and what ndt3d draws: a planar estimate lifted onto the ground, its 6 x 6
-covariance, the scored cloud and the NDT voxels around the robot."""
+covariance and the scored cloud (the NDT voxels around the robot: prism_loc.ndt.voxel_map.ellipsoids_near)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from prism_loc.geometry import wrap_angle
-from prism_loc.ndt import NdtVoxelMap, pose_matrix
-
-ELLIPSOID_RADIUS = 20.0  # m; NDT voxels drawn around the estimate
+from prism_loc.ndt import pose_matrix
 
 
 def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -47,14 +45,3 @@ def cloud_in_map(pose6: np.ndarray, points: np.ndarray) -> np.ndarray:
     """(M, 3) float32: base-frame points (M, 3) at the 6-DoF pose, in the map frame."""
     m = pose_matrix(pose6)
     return (points @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
-
-
-def ellipsoids_near(ndt_map: NdtVoxelMap, centre: np.ndarray, radius: float = ELLIPSOID_RADIUS) -> dict:
-    """{"means" (V, 3), "covariances" (V, 3, 3), "values" (V,) planarity in [0, 1]} of the voxels whose mean lies
-    within `radius` m (horizontally) of `centre` (3,)."""
-    near = np.hypot(ndt_map.means[:, 0] - centre[0], ndt_map.means[:, 1] - centre[1]) <= radius
-    return {
-        "means": ndt_map.means[near].copy(),
-        "covariances": ndt_map.covariances[near].copy(),
-        "values": np.clip(ndt_map.planarity[near], 0.0, 1.0),
-    }

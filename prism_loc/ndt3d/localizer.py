@@ -35,7 +35,8 @@ from prism_loc.mcl.seeding import (
 )
 from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
 from prism_loc.ndt import NdtVoxelMap
-from prism_loc.ndt3d.estimate import cloud_in_map, ellipsoids_near, full_covariance, quaternion_from_rpy
+from prism_loc.ndt.voxel_map import ellipsoids_near
+from prism_loc.ndt3d.estimate import cloud_in_map, full_covariance, quaternion_from_rpy
 from prism_loc.ndt3d.ground import GroundGrid, GroundSampler
 from prism_loc.ndt3d.params import GROUND_FIELDS, MAP_FIELDS, Ndt3dParams
 from prism_loc.ndt3d.scan import prepare_cloud, sweep_motion
