@@ -113,6 +113,12 @@ def test_the_jump_is_rejected_and_counted(world_run):
     assert values["ndt_rejected_total"] <= 3  # of ~240 registrations
     cloud = state.drawables["cloud"]
     assert cloud["points"].shape[1] == 3 and len(cloud["values"]) == len(cloud["points"]) > 200
+    # the NDT voxels around the robot (20 m), as ndt3d draws them: means near the estimate, 3 x 3 covariances, planarity
+    voxels = state.drawables["ellipsoids"]
+    offsets = np.hypot(*(voxels["means"][:, :2] - state.position[:2]).T)
+    # (centred on the IMU, which sits within 1 m of base_link)
+    assert len(voxels["means"]) > 50 and offsets.max() <= 21.0 and voxels["covariances"].shape[1:] == (3, 3)
+    assert np.all((voxels["values"] >= 0.0) & (voxels["values"] <= 1.0))
     assert state.twist is not None and abs(state.twist[0] - 1.0) < 0.05  # 1 m/s forward, in base_link
     assert abs(state.twist[1]) < 0.05 and state.twist_covariance.shape == (6, 6)
 

@@ -47,6 +47,7 @@ from prism_loc.geometry import (
 )
 from prism_loc.maps.pcd import PcdCloud
 from prism_loc.messages import Imu, LaserScan, NavSatFix, Odometry, PointCloud, Transform
+from prism_loc.ndt.voxel_map import ellipsoids_near
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
 IMU_RATE_WINDOW = 200  # IMU samples over which imu_rate_hz is measured
@@ -487,6 +488,8 @@ class Fusion3dLocalizer:
         out: dict[str, Any] = {}
         if r.cloud is not None:
             out["cloud"] = r.cloud
+        if self.ndt is not None and r.filter is not None:  # the voxels the scans register against, as ndt3d draws
+            out["ellipsoids"] = ellipsoids_near(self.ndt.ndt_map, r.filter.x.p)
         if len(r.gnss):
             table = r.gnss.table()  # read-only, rebuilt once per fix: views of it cost nothing per state()
             points = table[:, len(CORRECTION_COLUMNS) :]
