@@ -67,6 +67,9 @@ def test_the_legend_names_every_layer_colour():
     for name in ("estimate path", "odometry", "reference", "2-sigma position", "scan at the estimate", "particles"):
         assert name in text
     assert "rgb(0,175,230)" in text  # the scan's own colour constant, not a copy
+    assert "GNSS track" in text and "rgb(0,165,200)" in text  # TrajectoryLayer.COLORS["track"]
+    assert "rgb(26,170,65)'>■</span> fused" in text and "rgb(215,25,28)'>■</span> rejected" in text
+    assert "rgb(240,249,33)'>■</span> plane" in text  # the voxels' plasma, drawing.PLANARITY_STOPS
 
 
 def test_a_click_lands_on_the_ground_field_of_a_3d_map():

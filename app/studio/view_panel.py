@@ -32,6 +32,8 @@ def _rgb(color) -> tuple[int, int, int]:
 def legend() -> str:
     """Every colour on screen and what it means (the layers' own constants, so the legend cannot drift)."""
     paths = TrajectoryLayer.COLORS
+    height, score, planarity = ([_rgb(c) for c in stops] for stops in (drawing.HEIGHT_STOPS, drawing.SCORE_STOPS,
+                                                                     drawing.PLANARITY_STOPS))  # fmt: skip
     rows = [
         _swatch(paths["estimate"], "estimate path") + " · " + _swatch(paths["odometry"], "odometry")
         + " · " + _swatch(paths["reference"], "reference"),
@@ -42,8 +44,11 @@ def legend() -> str:
         + _swatch((235, 130, 20), "") + " " + _swatch((200, 20, 20), "heavy"),
         "2D map: " + _swatch(_rgb(drawing.FREE_RGB), "free") + " " + _swatch(_rgb(drawing.OCCUPIED_RGB), "occupied")
         + " " + _swatch(_rgb(drawing.UNKNOWN_RGB), "unknown"),
-        "3D: map by height " + _swatch((68, 1, 84), "low") + " " + _swatch((253, 231, 37), "high")
-        + " · scan by score " + _swatch((215, 25, 28), "poor") + " " + _swatch((26, 170, 65), "good"),
+        "3D: map by height " + _swatch(height[0], "low") + " " + _swatch(height[-1], "high")
+        + " · scan by score " + _swatch(score[0], "poor") + " " + _swatch(score[-1], "good")
+        + " · NDT voxels by planarity " + _swatch(planarity[0], "blob") + " " + _swatch(planarity[-1], "plane"),
+        "GNSS fixes " + _swatch(score[-1], "fused") + " " + _swatch(score[0], "rejected")
+        + " · " + _swatch(paths["track"], "GNSS track"),
     ]  # fmt: skip
     return "<br>".join(rows)
 
