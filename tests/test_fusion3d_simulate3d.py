@@ -59,16 +59,21 @@ def _replay(log: Path, map_path: Path, overrides=()):
     return session, trajectory, metrics, reference.interpolate_full(trajectory.stamp)[0]
 
 
+# (base temp, seed) -> (world, session, ...): at module level, because test_fusion3d_record imports `worlds`, and
+# pytest caches a session fixture per module that defines it, which built and replayed each world twice (~13 s)
+_BUILT: dict[tuple[str, int], tuple] = {}
+
+
 @pytest.fixture(scope="session")
 def worlds(tmp_path_factory):
     """seed -> (world, session, trajectory, metrics, truth), built and replayed once, when first asked for."""
-    built: dict[int, tuple] = {}
 
     def get(seed: int) -> tuple:
-        if seed not in built:
+        key = (str(tmp_path_factory.getbasetemp()), seed)
+        if key not in _BUILT:
             world = simulate3d(tmp_path_factory.mktemp(f"fusion3d_seed{seed}"), seed=seed, **WORLD)
-            built[seed] = (world, *_replay(world.log_path, world.map_path, MODES[seed]))
-        return built[seed]
+            _BUILT[key] = (world, *_replay(world.log_path, world.map_path, MODES[seed]))
+        return _BUILT[key]
 
     return get
 
