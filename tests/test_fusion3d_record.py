@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from prism_loc.fusion3d.localizer import CORRECTION_COLUMNS, GNSS_MARKERS, SAMPLE_PERIOD_S
+from prism_loc.fusion3d.corrections import CORRECTION_COLUMNS, GNSS_MARKERS, SAMPLE_PERIOD_S
 
 pytest.importorskip("open3d")
 pytest.importorskip("trimesh")

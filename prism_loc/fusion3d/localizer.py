@@ -1,23 +1,23 @@
 """Fusion3dLocalizer: the ESKF over IMU, GNSS and NDT registration as a `prism_loc.backend.Estimator`.
 
-One IMU sample: mount (TF base_link <- imu frame, else the imu_mount_* parameters) -> before the first state, the
-initializer (still window, yaw source) -> after it, one ESKF propagation over [previous stamp, stamp] with the mean of
-the two samples (trapezoid in the measurements, mid-point in the rotation: eskf.py).
+One IMU sample: mount (TF base_link <- imu frame, else the imu_mount_* parameters: frames.py) -> before the first
+state, the initializer (still window, yaw source) and then the filter seeded from its result (seeding.py) -> after
+it, one ESKF propagation over [previous stamp, stamp] with the mean of the two samples (trapezoid in the
+measurements, mid-point in the rotation: eskf.py).
 One NavSatFix: ENU around the datum (gnss.py) -> antenna lever arm in the IMU body -> chi-square-gated point update
 (measurements.point_measurement). The filter's body is the IMU; base_link's pose is composed from it for the output.
 One PointCloud (with a map): deskewed with the IMU-propagated twist, registered from the predicted pose
 (ndt_correction.py) -> a gated 6-DoF pose update of base_link (measurements.pose_measurement). Before the first state,
 without an initial pose, a cloud at the first fix's position gives the yaw by an NDT yaw sweep.
-Both corrections pass the chi-square gate with a lock-out guard (gate.LockoutGuard). The status and the values of
-`prism_loc_fusion: fusion` are in `state()` (`fusion_values`); every correction's gate numbers and, every
-SAMPLE_PERIOD_S of filter time, the biases and the seconds since each correction are kept in bounded `Record`s that
-the snapshot copies (`state().series`, for plots over time).
+Both corrections pass the chi-square gate with a lock-out guard (gated_update.py). The status and the values of
+`prism_loc_fusion: fusion` are in `state()` (status.py); every correction's gate numbers and, every SAMPLE_PERIOD_S
+of filter time, the biases and the seconds since each correction are kept in bounded `Record`s that the snapshot
+copies (corrections.py; `state().series`, for plots over time).
 """
 
 from __future__ import annotations
 
 import copy
-import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -27,40 +27,27 @@ import numpy as np
 
 from prism_loc.backend import PLANAR_ROWS, EstimatorState, UpdateResult
 from prism_loc.errors import UserError
-from prism_loc.evaluation.history import Record
-from prism_loc.fusion3d.eskf import DAB, DP, DTH, DV, DWB, ERROR_DIM, Eskf, ImuNoise, NominalState
-from prism_loc.fusion3d.gate import GateResult, LockoutGuard, gate
+from prism_loc.fusion3d.corrections import CorrectionRecord
+from prism_loc.fusion3d.eskf import Eskf
+from prism_loc.fusion3d.frames import antenna_in_base, base_in_imu, base_pose, imu_mount, lever_arm_in_imu, map_to_odom
+from prism_loc.fusion3d.gate import LockoutGuard
+from prism_loc.fusion3d.gated_update import gated_update, refusal_message
 from prism_loc.fusion3d.gnss import Datum, convert_fix
-from prism_loc.fusion3d.initialization import Initializer, InitialState, StillSettings
-from prism_loc.fusion3d.measurements import Measurement, body_pose_of, point_measurement, pose_measurement
+from prism_loc.fusion3d.initialization import Initializer, StillSettings
+from prism_loc.fusion3d.measurements import Measurement, point_measurement, pose_measurement
 from prism_loc.fusion3d.ndt_correction import MIN_SCAN_POINTS, NdtCorrector, ScanSettings, prepare_scan
 from prism_loc.fusion3d.output import base_twist
 from prism_loc.fusion3d.params import Fusion3dParams
-from prism_loc.fusion3d.so3 import quaternion_from_rpy, rotation_matrix, rpy_from_quaternion, skew
-from prism_loc.geometry import (
-    compose,
-    inverse,
-    quaternion_conjugate,
-    quaternion_multiply,
-    quaternion_rotate,
-    quaternion_to_matrix,
-)
+from prism_loc.fusion3d.seeding import imu_noise, initial_filter, reseed
+from prism_loc.fusion3d.so3 import quaternion_from_rpy, rpy_from_quaternion
+from prism_loc.fusion3d.status import COUNTERS, filter_diagnostics, fusion_values, tracking_status
+from prism_loc.geometry import quaternion_to_matrix
 from prism_loc.maps.pcd import PcdCloud
 from prism_loc.messages import Imu, LaserScan, NavSatFix, Odometry, PointCloud, Transform
 from prism_loc.ndt.voxel_map import ellipsoids_near
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
 IMU_RATE_WINDOW = 200  # IMU samples over which imu_rate_hz is measured
-GNSS_MARKERS = 300  # recent fixes drawn as markers (the track is drawn through every recorded one)
-# One row per gated correction: the squared Mahalanobis distance of its innovation, the gate's chi-square threshold
-# at gate_probability and its degrees of freedom (NaN when refused before the gate: an NDT registration that did not
-# converge or scored low), whether it was fused (1) and whether ungated by the lock-out guard (1).
-CORRECTION_COLUMNS = ("stamp", "mahalanobis_squared", "threshold", "dof", "accepted", "forced")
-GNSS_COLUMNS = (*CORRECTION_COLUMNS, "x", "y", "z")  # m, the fix (antenna) in the map frame (ENU)
-SAMPLE_COLUMNS = ("stamp", "accel_bias_x", "accel_bias_y", "accel_bias_z", "gyro_bias_x", "gyro_bias_y",
-                  "gyro_bias_z", "seconds_since_gnss_correction", "seconds_since_ndt_correction")  # fmt: skip
-SAMPLE_PERIOD_S = 0.1  # s of filter time between rows of the "filter" series
-RECORD_ROWS = 36_000  # rows kept per series: an hour of 10 Hz NDT corrections or of samples
 YAW_SWEEP_ATTEMPTS = 3  # clouds tried for the NDT yaw sweep before leaving yaw to the GNSS track
 
 
@@ -81,15 +68,8 @@ class _Run:
     counters: dict[str, float] = field(default_factory=dict)
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
     guard: LockoutGuard = field(default_factory=LockoutGuard)
-    started_at: float | None = None  # s, the filter's first stamp
-    last_ndt: float | None = None  # s, filter time of the last fused registration
-    last_gnss: float | None = None  # s, filter time of the last fused fix
     imu_stamps: deque = field(default_factory=lambda: deque(maxlen=IMU_RATE_WINDOW))
-    gnss: Record = field(default_factory=lambda: Record(GNSS_COLUMNS, RECORD_ROWS))  # every gated fix
-    ndt: Record = field(default_factory=lambda: Record(CORRECTION_COLUMNS, RECORD_ROWS))  # every registration
-    samples: Record = field(default_factory=lambda: Record(SAMPLE_COLUMNS, RECORD_ROWS))  # biases, seconds since
-    next_sample: float = -math.inf  # s, filter time of the next row of `samples`
-    closed_gap: dict[str, float] = field(default_factory=dict)  # s, source -> the gap its last correction closed
+    record: CorrectionRecord = field(default_factory=CorrectionRecord)  # the series, the seconds since corrections
     cloud: dict[str, np.ndarray] | None = None  # drawables["cloud"] of the last registration
     sweeps: int = 0  # NDT yaw sweeps tried
 
@@ -117,8 +97,9 @@ class Fusion3dLocalizer:
         self.ndt: NdtCorrector | None = None
         self._build_ndt(params)
         self.tf = TfBuffer()
-        self._r = _Run(counters=dict.fromkeys(_COUNTERS, 0.0), rng=np.random.default_rng(seed))
-        self._r.datum = None if params.datum_from_first_fix else self._param_datum(params)
+        self._r = _Run(counters=dict.fromkeys(COUNTERS, 0.0), rng=np.random.default_rng(seed))
+        if not params.datum_from_first_fix:
+            self._r.datum = Datum(params.datum_latitude, params.datum_longitude, params.datum_altitude)
         self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- the Estimator protocol ----------------------------------------------------------------------------
@@ -130,7 +111,7 @@ class Fusion3dLocalizer:
         self._build_ndt(params)
         self.params = params
         if self._r.filter is not None:
-            self._r.filter.noise = _noise(params)
+            self._r.filter.noise = imu_noise(params)
 
     def set_initial_pose(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray) -> None:
         """A planar x y yaw. Before the start: the yaw source (roll and pitch from gravity, position from the fix
@@ -189,7 +170,7 @@ class Fusion3dLocalizer:
                 f"cloud at {cloud.stamp:.3f} s: {len(points)} points left (ndt_min_range, ndt_max_range)",
             )
             return None
-        position, orientation, _ = self._base_pose()
+        position, orientation, _ = base_pose(r.filter, r.mount)
         predicted = np.eye(4)
         predicted[:3, :3], predicted[:3, 3] = quaternion_to_matrix(orientation), position
         found = self.ndt.register(points, predicted)
@@ -200,14 +181,14 @@ class Fusion3dLocalizer:
         c["ndt_score_per_point"] = found.score_per_point
         if found.refusal:
             c["ndt_not_converged" if not found.registration.converged else "ndt_low_score"] += 1
-            self._record("ndt", float(cloud.stamp), None, accepted=False, forced=False)
+            r.record.gated("ndt", float(cloud.stamp), None, accepted=False, forced=False)
             r.level, r.message = "WARN", f"registration at {cloud.stamp:.3f} s not fused: {found.refusal}"
             return None
-        t_ib, q_ib = self._base_in_imu()
+        t_ib, q_ib = base_in_imu(r.mount)
         m = pose_measurement(r.filter.x, found.position, found.orientation, found.covariance, t_ib, q_ib)
         if not self._fuse("ndt", m, float(cloud.stamp)):
             return None
-        self._corrected("ndt")
+        r.record.corrected("ndt", r.stamp)
         c["ndt_fused"] += 1
         c["update_ms"] = (time.perf_counter() - start) * 1e3
         return self._result(r.stamp, c["update_ms"])
@@ -236,8 +217,7 @@ class Fusion3dLocalizer:
             prev_accel, prev_gyro = r.imu_sample
             r.filter.propagate(0.5 * (prev_accel + accel), 0.5 * (prev_gyro + gyro), dt)
         r.imu_stamp, r.imu_sample, r.stamp = stamp, (accel, gyro), stamp
-        if stamp >= r.next_sample:
-            self._sample()
+        r.record.sample_if_due(stamp, r.filter.x)
 
     def add_gnss(self, msg: NavSatFix) -> UpdateResult | None:
         r, p = self._r, self.params
@@ -257,11 +237,11 @@ class Fusion3dLocalizer:
             if r.initializer is None:  # no IMU sample yet: the mount is not known, the next fix will do
                 r.counters["gnss_before_imu"] += 1
                 return None
-            r.initializer.add_fix(out.fix, self._antenna_in_base(p.gnss_frame_id or msg.frame_id))
+            r.initializer.add_fix(out.fix, antenna_in_base(self.tf, p, p.gnss_frame_id or msg.frame_id))
             self._try_start(r.initializer)
             return None
         start = time.perf_counter()
-        lever = self._antenna_in_imu(p.gnss_frame_id or msg.frame_id)
+        lever = lever_arm_in_imu(antenna_in_base(self.tf, p, p.gnss_frame_id or msg.frame_id), r.mount)
         # The fix is of its stamp, the state of the last IMU sample (at most one IMU period apart): the antenna moved
         # by v dt in between (its rotation-induced part is second order over a few ms).
         measured = out.fix.position - r.filter.x.v * (float(msg.stamp) - r.stamp)
@@ -270,7 +250,7 @@ class Fusion3dLocalizer:
         if not accepted:
             return None
         r.counters["gnss_fused"] += 1
-        self._corrected("gnss")
+        r.record.corrected("gnss", r.stamp)
         return self._result(r.stamp, (time.perf_counter() - start) * 1e3)
 
     def snapshot(self) -> Any:
@@ -280,7 +260,7 @@ class Fusion3dLocalizer:
         self._r, self._pending_pose, self.params = copy.deepcopy(snapshot)
 
     def state(self) -> EstimatorState:
-        r = self._r
+        r, p = self._r, self.params
         diagnostics: dict[str, Any] = dict(r.counters)
         drawables = self._drawables()
         if r.filter is None:
@@ -292,32 +272,17 @@ class Fusion3dLocalizer:
                 message=waiting,
                 diagnostics=diagnostics,
                 drawables=drawables,
-                series=self._series(),
+                series=r.record.series(),
             )
-        position, orientation, cov6 = self._base_pose()
+        position, orientation, cov6 = base_pose(r.filter, r.mount)
         yaw = float(rpy_from_quaternion(orientation)[2])
-        map_to_odom = self._map_to_odom(position, yaw)
-        level, message = r.level, r.message or f"tracking (yaw from {r.yaw_source})"
-        if map_to_odom is None and not self.params.map_to_base_fallback:
-            level = "WARN"
-            message = f"no {self.params.odom_frame_id} -> {self.params.base_frame_id} TF and map_to_base_fallback off"
+        to_odom = self._map_to_odom(position, yaw)
         values = self.fusion_values()
-        quiet = min(values["seconds_since_ndt_correction"], values["seconds_since_gnss_correction"])
-        if quiet > self.params.correction_timeout:
-            level = "ERROR" if level == "ERROR" else "WARN"
-            message = (
-                f"no GNSS or NDT correction for {quiet:.1f} s (> correction_timeout): dead reckoning on the IMU, "
-                f"the covariance grows (position trace {values['covariance_trace_position']:.3f} m^2)"
-            )
+        last = r.message or f"tracking (yaw from {r.yaw_source})"
+        level, message = tracking_status(r.level, last, to_odom is not None, values, p)
         diagnostics.update(values)
-        diagnostics.update(
-            gate_rejected=float(r.filter.rejected),
-            cov_trace_xy=float(cov6[0, 0] + cov6[1, 1]),
-            yaw_var=float(cov6[5, 5]),
-            accel_bias_norm=float(np.linalg.norm(r.filter.x.accel_bias)),
-            gyro_bias_norm=float(np.linalg.norm(r.filter.x.gyro_bias)),
-        )
-        gyro_var = self.params.gyro_noise_density**2 * max(values["imu_rate_hz"], 1.0)
+        diagnostics.update(filter_diagnostics(r.filter, cov6))
+        gyro_var = p.gyro_noise_density**2 * max(values["imu_rate_hz"], 1.0)
         twist, twist_cov = base_twist(r.filter, r.imu_sample[1], r.mount, gyro_var)
         return EstimatorState(
             stamp=r.stamp,
@@ -329,40 +294,25 @@ class Fusion3dLocalizer:
             pose_covariance=cov6,
             twist=twist,
             twist_covariance=twist_cov,
-            map_to_odom=map_to_odom,
+            map_to_odom=to_odom,
             level=level,
             message=message,
             diagnostics=diagnostics,
             drawables=drawables,
-            series=self._series(),
+            series=r.record.series(),
         )
 
     def fusion_values(self) -> dict[str, Any]:
-        """The values of the `prism_loc_fusion: fusion` status (`FUSION_VALUE_KEYS`). Seconds since a correction
+        """The values of the `prism_loc_fusion: fusion` status (status.fusion_values). Seconds since a correction
         count from the filter's start when none came yet; the frames say what the published TF is."""
-        r, p = self._r, self.params
-        stamps = r.imu_stamps
-        rate = (len(stamps) - 1) / (stamps[-1] - stamps[0]) if len(stamps) > 1 and stamps[-1] > stamps[0] else 0.0
-        since = self._seconds_since()
-        trace = 0.0
-        odom = False
+        r = self._r
+        trace, odom = 0.0, False
         if r.filter is not None:
-            position, orientation, cov6 = self._base_pose()
+            position, orientation, cov6 = base_pose(r.filter, r.mount)
             trace = float(np.trace(cov6[:3, :3]))
             odom = self._map_to_odom(position, float(rpy_from_quaternion(orientation)[2])) is not None
-        fallback = not odom and p.map_to_base_fallback
-        return {
-            "imu_rate_hz": float(rate),
-            "imu_gaps_total": float(r.counters["imu_gaps"]),
-            "seconds_since_ndt_correction": since["ndt"],
-            "seconds_since_gnss_correction": since["gnss"],
-            "ndt_rejected_total": float(r.counters["ndt_rejected"]),
-            "gnss_rejected_total": float(r.counters["gnss_rejected"]),
-            "covariance_trace_position": trace,
-            "tf_child_frame": p.odom_frame_id if odom else p.base_frame_id,
-            "map_to_base_fallback_active": float(fallback),
-            "yaw_source": r.yaw_source,
-        }
+        since = r.record.seconds_since(r.stamp)
+        return fusion_values(r.counters, r.imu_stamps, since, trace, odom, r.yaw_source, self.params)
 
     def measurement_field(self) -> np.ndarray | None:
         return None
@@ -370,7 +320,7 @@ class Fusion3dLocalizer:
     # -- pieces ---------------------------------------------------------------------------------------------
 
     def _result(self, stamp: float, update_ms: float) -> UpdateResult:
-        position, orientation, cov6 = self._base_pose()
+        position, orientation, cov6 = base_pose(self._r.filter, self._r.mount)
         yaw = float(rpy_from_quaternion(orientation)[2])
         return UpdateResult(
             stamp,
@@ -385,103 +335,20 @@ class Fusion3dLocalizer:
         )
 
     def _fuse(self, source: str, m: Measurement, stamp: float, position: np.ndarray | None = None) -> bool:
-        """One gated update of `source` ("gnss" or "ndt"), counted and recorded (`position`: a fix's, for the track);
-        after gate_lockout_rejections rejections in a row the measurement is fused ungated, the uncertainty first
-        widened by its residual squared (position, and attitude for a pose), so that it is a one-sigma innovation
-        (the lock-out guard, gate.LockoutGuard)."""
+        """One gated update of `source` ("gnss" or "ndt") with the lock-out guard (gated_update.py), counted and
+        recorded (`position`: a fix's, for the track); True when fused."""
         r, p = self._r, self.params
-        forced = r.guard.due(source, p.gate_lockout_rejections)
-        if forced:
-            f = r.filter
-            # what the gate would have said, for the record: the update below is not gated
-            checked = gate(m.residual, f.innovation_covariance(m.jacobian, m.noise), p.gate_probability)
-            f.P[DP, DP] += np.diag(m.residual[:3] ** 2)
-            if len(m.residual) == 6:
-                f.P[DTH, DTH] += np.eye(3) * float(m.residual[3:] @ m.residual[3:])
-            outcome = f.update(m.residual, m.jacobian, m.noise, gate_probability=None)
-        else:
-            outcome = r.filter.update(m.residual, m.jacobian, m.noise, gate_probability=p.gate_probability)
-            checked = outcome.gate
-        r.guard.record(source, outcome.accepted, forced)
-        self._record(source, stamp, checked, outcome.accepted, forced, position)
-        name = "GNSS fix" if source == "gnss" else "NDT registration"
-        if forced:
+        update = gated_update(r.filter, m, r.guard, source, p.gate_lockout_rejections, p.gate_probability)
+        r.record.gated(source, stamp, update.checked, update.accepted, update.forced, position)
+        if update.forced:
             r.counters[f"{source}_lockout_resets"] += 1
-            r.level = "WARN"
-            r.message = (
-                f"{name} at {stamp:.3f} s fused ungated after {p.gate_lockout_rejections} consecutive gate rejections "
-                f"(gate_lockout_rejections): uncertainty widened to its residual {np.linalg.norm(m.residual[:3]):.2f} m"
-            )
-            return True
-        if not outcome.accepted:
+        elif not update.accepted:
             r.counters[f"{source}_rejected"] += 1
-            r.level = "WARN"
-            r.message = (
-                f"{name} at {stamp:.3f} s rejected by the gate: Mahalanobis^2 "
-                f"{outcome.gate.mahalanobis_squared:.1f} > {outcome.gate.threshold:.1f} (gate_probability)"
-            )
-            return False
-        r.level, r.message = "OK", f"tracking (yaw from {r.yaw_source})"
-        return True
-
-    def _record(
-        self,
-        source: str,
-        stamp: float,
-        checked: GateResult | None,
-        accepted: bool,
-        forced: bool,
-        position: np.ndarray | None = None,
-    ) -> None:
-        """A row of the `source` series (CORRECTION_COLUMNS; a fix's position after them); NaN gate numbers for a
-        registration refused before the gate."""
-        gate_numbers = (
-            (math.nan,) * 3 if checked is None else (checked.mahalanobis_squared, checked.threshold, checked.dof)
-        )
-        row = (stamp, *gate_numbers, float(accepted), float(forced))
-        if source == "gnss":
-            self._r.gnss.append(*row, *np.asarray(position, dtype=float))
         else:
-            self._r.ndt.append(*row)
-
-    def _corrected(self, source: str) -> None:
-        """A fused correction of `source` ("gnss", "ndt") at the filter's time: the gap it closes is kept (for the
-        samples), then the clock of seconds since it restarts."""
-        r = self._r
-        r.closed_gap[source] = self._seconds_since()[source]
-        if source == "gnss":
-            r.last_gnss = r.stamp
-        else:
-            r.last_ndt = r.stamp
-
-    def _sample(self) -> None:
-        """A row of the "filter" series (SAMPLE_COLUMNS) at the filter's time, the next one SAMPLE_PERIOD_S later.
-
-        Its seconds since each correction are the sawtooth's envelope: the time since the last correction or, when
-        longer, the gap that correction closed. Steady, that is the corrections' period (0.2 s for 5 Hz fixes); in an
-        outage it climbs with the time since, until a correction comes and the next closes a short gap. The sawtooth
-        itself, sampled at 10 Hz, would alias into zigzags between 0.1 and 0.2 s."""
-        r = self._r
-        since = self._seconds_since()
-        held = {key: max(value, r.closed_gap.get(key, 0.0)) for key, value in since.items()}
-        r.samples.append(r.stamp, *r.filter.x.accel_bias, *r.filter.x.gyro_bias, held["gnss"], held["ndt"])
-        r.next_sample = r.stamp + SAMPLE_PERIOD_S
-
-    def _seconds_since(self) -> dict[str, float]:
-        """Filter seconds since the last fused correction of each source ("gnss", "ndt"), from the filter's start
-        when none came yet (0 before it)."""
-        r = self._r
-        now = r.stamp if r.stamp is not None else 0.0
-        since = {}
-        for key, last in (("ndt", r.last_ndt), ("gnss", r.last_gnss)):
-            ref = last if last is not None else r.started_at
-            since[key] = float(now - ref) if ref is not None else 0.0
-        return since
-
-    def _series(self) -> dict[str, Record]:
-        """Copies of the records for `state().series`: O(chunk) each (Record shares its sealed rows)."""
-        r = self._r
-        return {"gnss": copy.deepcopy(r.gnss), "ndt": copy.deepcopy(r.ndt), "filter": copy.deepcopy(r.samples)}
+            r.level, r.message = "OK", f"tracking (yaw from {r.yaw_source})"
+            return True
+        r.level, r.message = "WARN", refusal_message(source, stamp, update, m, p.gate_lockout_rejections)
+        return update.forced
 
     def _drawables(self) -> dict[str, Any]:
         r = self._r
@@ -490,12 +357,7 @@ class Fusion3dLocalizer:
             out["cloud"] = r.cloud
         if self.ndt is not None and r.filter is not None:  # the voxels the scans register against, as ndt3d draws
             out["ellipsoids"] = ellipsoids_near(self.ndt.ndt_map, r.filter.x.p)
-        if len(r.gnss):
-            table = r.gnss.table()  # read-only, rebuilt once per fix: views of it cost nothing per state()
-            points = table[:, len(CORRECTION_COLUMNS) :]
-            accepted = table[-GNSS_MARKERS:, CORRECTION_COLUMNS.index("accepted")]
-            out["markers"] = {"points": points[-GNSS_MARKERS:], "values": accepted}
-            out["track"] = {"points": points}
+        out.update(r.record.gnss_drawables())  # the recent fixes as markers, the track through all of them
         return out
 
     def _build_ndt(self, params: Fusion3dParams) -> None:
@@ -533,68 +395,17 @@ class Fusion3dLocalizer:
         self._try_start(init)
 
     def _reseed(self, x: float, y: float, yaw: float) -> None:
-        """Move a running filter's base_link to (x, y, yaw): the state turned about the world's z (velocity with it)
-        and shifted; the position and yaw covariance reset to initial_position_std / initial_yaw_std, uncorrelated."""
-        r, p = self._r, self.params
-        f = r.filter
-        position, orientation, _ = self._base_pose()
-        turn = quaternion_from_rpy(0.0, 0.0, yaw - float(rpy_from_quaternion(orientation)[2]))
-        rz = rotation_matrix(turn)
-        f.x.q = quaternion_multiply(turn, f.x.q)
-        f.x.q /= np.linalg.norm(f.x.q)
-        f.x.v = rz @ f.x.v
-        # the IMU body moves with base_link about base_link's (new) position
-        f.x.p = np.array([x, y, position[2]]) + rz @ (f.x.p - position)
-        pos_yaw = [0, 1, 2, 8]  # dp and the local dtheta_z (~ yaw for a near-level IMU)
-        f.P[pos_yaw, :] = 0.0
-        f.P[:, pos_yaw] = 0.0
-        f.P[DP, DP] = np.eye(3) * p.initial_position_std**2
-        f.P[8, 8] = p.initial_yaw_std**2
+        """Move a running filter's base_link to (x, y, yaw) (seeding.reseed)."""
+        r = self._r
+        reseed(r.filter, r.mount, x, y, yaw, self.params)
         r.yaw_source = "initial_pose"
         r.counters["reseeds"] += 1
         r.level, r.message = "OK", f"re-seeded at x {x:.2f} y {y:.2f} yaw {yaw:.3f} (initial pose)"
 
-    def _base_in_imu(self) -> tuple[np.ndarray, np.ndarray]:
-        """(t_ib, q_ib): base_link in the IMU frame, the inverse of the mount."""
-        t_bi, q_bi = self._r.mount
-        q_ib = quaternion_conjugate(q_bi)
-        return -quaternion_rotate(q_ib, t_bi), q_ib
-
-    @staticmethod
-    def _param_datum(p: Fusion3dParams) -> Datum:
-        return Datum(p.datum_latitude, p.datum_longitude, p.datum_altitude)
-
-    def _mount(self, frame: str | None) -> tuple[np.ndarray, np.ndarray]:
-        """(t, q) base_link <- imu: from TF when the log has it, else the imu_mount_* parameters."""
-        p = self.params
-        frame = p.imu_frame_id or frame
-        if frame:
-            try:
-                return self.tf.lookup(p.base_frame_id, frame, None)
-            except TransformError:
-                pass
-        rotation = quaternion_from_rpy(p.imu_mount_roll, p.imu_mount_pitch, p.imu_mount_yaw)
-        return np.array([p.imu_mount_x, p.imu_mount_y, p.imu_mount_z]), rotation
-
-    def _antenna_in_base(self, frame: str) -> np.ndarray:
-        """The antenna in base_link: TF base_link <- antenna frame, else the gnss_antenna_* parameters."""
-        p = self.params
-        if frame:
-            try:
-                return self.tf.lookup(p.base_frame_id, frame, None)[0]
-            except TransformError:
-                pass
-        return np.array([p.gnss_antenna_x, p.gnss_antenna_y, p.gnss_antenna_z])
-
-    def _antenna_in_imu(self, frame: str) -> np.ndarray:
-        """The antenna's lever arm in the IMU body: R_bi^T (l_base - t_bi)."""
-        t_bi, q_bi = self._r.mount
-        return quaternion_rotate(quaternion_conjugate(q_bi), self._antenna_in_base(frame) - t_bi)
-
     def _initializer(self, imu_frame: str | None) -> Initializer:
         r, p = self._r, self.params
         if r.initializer is None:
-            r.mount = self._mount(imu_frame)
+            r.mount = imu_mount(self.tf, p, imu_frame)
             lever_base = np.array([p.gnss_antenna_x, p.gnss_antenna_y, p.gnss_antenna_z])
             still = StillSettings(p.still_window, p.still_accel_std_max, p.still_gyro_std_max)
             r.initializer = Initializer(r.mount[1], still, lever_base, p.yaw_track_min_distance, p.yaw_track_max_turn)
@@ -603,104 +414,17 @@ class Fusion3dLocalizer:
         return r.initializer
 
     def _try_start(self, init: Initializer) -> None:
+        """Start the filter (seeding.initial_filter) once the initializer has its state; until then say why not."""
         start = init.result()
         if start is None:
             self._r.message = init.waiting_for()
             return
-        self._start(start)
-
-    def _start(self, start: InitialState) -> None:
-        r, p = self._r, self.params
-        t_bi, q_bi = self._r.mount
-        # The IMU body's pose from base_link's: p_i = p_b + R_wb t_bi, q_wi = q_wb q_bi.
-        p_i, q_i = body_pose_of(NominalState(p=start.position, q=start.orientation), t_bi, q_bi)
-        state = NominalState(p=p_i, v=start.velocity, q=q_i, gyro_bias=start.gyro_bias)
-        sd = np.zeros(ERROR_DIM)
-        sd[DP] = p.initial_position_std
-        # A velocity from the GNSS track comes with its own std (a zero guess takes initial_velocity_std).
-        sd[DV] = p.initial_velocity_std if start.velocity_std is None else start.velocity_std
-        # Local dtheta of the IMU ~ base_link's roll, pitch, yaw errors for a near-level mount (first order).
-        yaw_std = p.initial_yaw_std if start.yaw_std is None else max(start.yaw_std, 1e-3)
-        sd[DTH] = [p.initial_roll_pitch_std, p.initial_roll_pitch_std, yaw_std]
-        sd[DAB] = p.initial_accel_bias_std
-        sd[DWB] = p.initial_gyro_bias_std
-        covariance = np.diag(sd**2)
-        if start.position_covariance is not None:  # the fix the position came from
-            covariance[DP, DP] = start.position_covariance
-        r.filter = Eskf(state, covariance, _noise(p), p.gravity)
-        r.stamp, r.yaw_source, r.started_at = start.stamp, start.yaw_source, start.stamp
+        r = self._r
+        r.filter = initial_filter(start, r.mount, self.params)
+        r.stamp, r.yaw_source, r.record.started_at = start.stamp, start.yaw_source, start.stamp
         r.level, r.message = "OK", f"started: yaw from {start.yaw_source}, position from {start.position_source}"
 
-    def _base_pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """base_link's (position, orientation, (6, 6) ROS-order covariance) from the IMU state and the mount.
-
-        p_b = p + R t_ib, q_b = q q_ib with (t_ib, q_ib) the base in the IMU; dp_b = dp - R [t_ib]x dtheta and the
-        world-axes rotation error R dtheta (q Exp(dtheta) = Exp(R dtheta) q, Solà eq. 186).
-        """
-        f = self._r.filter
-        t_ib, q_ib = self._base_in_imu()
-        position, orientation = body_pose_of(f.x, t_ib, q_ib)
-        rot = rotation_matrix(f.x.q)
-        j = np.zeros((6, ERROR_DIM))
-        j[0:3, DP] = np.eye(3)
-        j[0:3, DTH] = -rot @ skew(t_ib)
-        j[3:6, DTH] = rot
-        cov = j @ f.P @ j.T
-        return position, orientation, 0.5 * (cov + cov.T)
-
     def _map_to_odom(self, position: np.ndarray, yaw: float) -> np.ndarray | None:
-        """map -> odom (x y yaw) so that map -> odom -> base is the estimate; None with map_to_base_fallback and no
-        odom -> base_link TF: map -> base_link is then the reported pose (or a warning without the fallback)."""
-        p, r = self.params, self._r
-        try:
-            odom_base = self.tf.lookup_pose2d(p.odom_frame_id, p.base_frame_id, r.stamp)
-        except TransformError:
-            return None
-        return compose(np.array([position[0], position[1], yaw]), inverse(odom_base))
-
-
-_COUNTERS = (
-    "imu_samples",
-    "imu_out_of_order",
-    "imu_gaps",
-    "gnss_fixes",
-    "gnss_refused",
-    "gnss_rejected",
-    "gnss_fused",
-    "gnss_before_imu",
-    "gnss_lockout_resets",
-    "clouds",
-    "clouds_without_map",
-    "cloud_tf_failures",
-    "ndt_empty",
-    "ndt_registrations",
-    "ndt_not_converged",
-    "ndt_low_score",
-    "ndt_rejected",
-    "ndt_fused",
-    "ndt_lockout_resets",
-    "ndt_score_per_point",
-    "yaw_sweeps_failed",
-    "initial_poses_ignored",
-    "reseeds",
-    "update_ms",
-)
-FUSION_VALUE_KEYS = (
-    "imu_rate_hz",
-    "imu_gaps_total",
-    "seconds_since_ndt_correction",
-    "seconds_since_gnss_correction",
-    "ndt_rejected_total",
-    "gnss_rejected_total",
-    "covariance_trace_position",
-    "tf_child_frame",
-    "map_to_base_fallback_active",
-    "yaw_source",
-)
-
-
-def _noise(p: Fusion3dParams) -> ImuNoise:
-    return ImuNoise(
-        p.accel_noise_density, p.gyro_noise_density, p.accel_bias_random_walk, p.gyro_bias_random_walk, p.gyro_turn_std,
-        p.accel_turn_std,
-    )  # fmt: skip
+        """map -> odom (frames.map_to_odom) at the filter's time; None without the odom -> base_link TF."""
+        p = self.params
+        return map_to_odom(self.tf, p.odom_frame_id, p.base_frame_id, self._r.stamp, position, yaw)
