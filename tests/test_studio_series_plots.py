@@ -161,6 +161,10 @@ def test_a_laser2d_session_keeps_its_plots_and_gets_none_of_the_fusion_ones(serv
     _show(panel, dataclasses.replace(frame, reference_path=late))
     sent = panel.error_plot.data
     assert panel.error_plot.visible and sent[0][0] >= 2.0 and np.isfinite(sent[1][0]) and len(sent[0]) < len(t)
+    # paused (no new update), another reference chosen in the page: the next refresh redraws the error plot
+    panel._last_plot = -np.inf
+    panel.update(frame)
+    assert len(panel.error_plot.data[0]) == len(t) and panel.error_plot.data[0][0] < 2.0
 
 
 def test_a_restart_hides_the_fusion_plots_until_two_rows_again(server, fusion_frame):

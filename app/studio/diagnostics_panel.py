@@ -167,7 +167,10 @@ class DiagnosticsPanel(Panel):
         b = getattr(frame, "b", None)
         b_count = len(b.history["t"]) if b is not None and b.history else -1  # -1: no B
         series = frame.state.series or {}
-        plotted = (count, b_count, lengths(series))
+        reference = frame.reference_path
+        # the reference's length and ends: a reference chosen in the page redraws the error plot while paused
+        reference_key = (len(reference), *reference[[0, -1]].ravel().tolist()) if len(reference) else (0,)
+        plotted = (count, b_count, lengths(series), reference_key)
         if now - self._last_plot < PLOT_PERIOD_S or plotted == self._plotted_len:
             return
         self._last_plot, self._plotted_len = now, plotted
