@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from prism_loc.errors import UserError
-from prism_loc.maps.pcd import lzf_compress, lzf_decompress, read_pcd, write_pcd
+from prism_loc.maps.lzf import lzf_compress, lzf_decompress
+from prism_loc.maps.pcd import read_pcd, write_pcd
 
 
 def sample_cloud(m: int = 200):
