@@ -21,8 +21,8 @@ from prism_loc.fusion3d.eskf import (
     transition_jacobian,
 )
 from prism_loc.fusion3d.measurements import point_measurement, pose_measurement
-from prism_loc.fusion3d.so3 import exp_quaternion, log_quaternion, quaternion_from_rpy, rotation_matrix
-from prism_loc.geometry import quaternion_conjugate, quaternion_multiply
+from prism_loc.fusion3d.so3 import exp_quaternion, log_quaternion, rotation_matrix
+from prism_loc.geometry import quaternion_conjugate, quaternion_from_rpy, quaternion_multiply
 
 G = np.array([0.0, 0.0, -STANDARD_GRAVITY])
 

@@ -11,7 +11,8 @@ from prism_loc.fusion3d.eskf import STANDARD_GRAVITY
 from prism_loc.fusion3d.gnss import GnssPosition
 from prism_loc.fusion3d.initialization import Initializer, StillSettings, roll_pitch_from_gravity
 from prism_loc.fusion3d.params import Fusion3dParams
-from prism_loc.fusion3d.so3 import quaternion_from_rpy, rotation_matrix, rpy_from_quaternion
+from prism_loc.fusion3d.so3 import rotation_matrix
+from prism_loc.geometry import quaternion_from_rpy, rpy_from_quaternion
 
 UP = np.array([0.0, 0.0, STANDARD_GRAVITY])
 

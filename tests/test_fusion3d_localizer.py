@@ -10,8 +10,8 @@ from prism_loc.backend import EstimatorState
 from prism_loc.fusion3d.eskf import STANDARD_GRAVITY
 from prism_loc.fusion3d.localizer import Fusion3dLocalizer
 from prism_loc.fusion3d.params import Fusion3dParams
-from prism_loc.fusion3d.so3 import quaternion_from_rpy, rotation_matrix, rpy_from_quaternion
-from prism_loc.geometry import wrap_angle
+from prism_loc.fusion3d.so3 import rotation_matrix
+from prism_loc.geometry import quaternion_from_rpy, rpy_from_quaternion, wrap_angle
 from prism_loc.messages import Imu, NavSatFix, PointCloud, Transform
 
 DATUM = (35.681236, 139.767125, 40.0)  # Tokyo station

@@ -33,7 +33,7 @@ from prism_loc.fusion3d.eskf import STANDARD_GRAVITY, NominalState, nominal_step
 from prism_loc.fusion3d.gnss import Datum
 from prism_loc.fusion3d.localizer import Fusion3dLocalizer
 from prism_loc.fusion3d.params import Fusion3dParams
-from prism_loc.fusion3d.so3 import quaternion_from_rpy, rpy_from_quaternion
+from prism_loc.geometry import quaternion_from_rpy, rpy_from_quaternion
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.replay import Replay
 from prism_loc.open_session import open_session

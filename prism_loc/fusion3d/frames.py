@@ -11,8 +11,8 @@ import numpy as np
 from prism_loc.fusion3d.eskf import DP, DTH, ERROR_DIM, Eskf
 from prism_loc.fusion3d.measurements import body_pose_of
 from prism_loc.fusion3d.params import Fusion3dParams
-from prism_loc.fusion3d.so3 import quaternion_from_rpy, rotation_matrix, skew
-from prism_loc.geometry import compose, inverse, quaternion_conjugate, quaternion_rotate
+from prism_loc.fusion3d.so3 import rotation_matrix, skew
+from prism_loc.geometry import compose, inverse, quaternion_conjugate, quaternion_from_rpy, quaternion_rotate
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
 Mount = tuple[np.ndarray, np.ndarray]

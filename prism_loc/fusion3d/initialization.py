@@ -26,8 +26,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from prism_loc.fusion3d.gnss import GnssPosition
-from prism_loc.fusion3d.so3 import exp_quaternion, quaternion_from_rpy, rpy_from_quaternion
-from prism_loc.geometry import quaternion_conjugate, quaternion_multiply, quaternion_rotate, wrap_angle
+from prism_loc.fusion3d.so3 import exp_quaternion
+from prism_loc.geometry import (
+    quaternion_conjugate,
+    quaternion_from_rpy,
+    quaternion_multiply,
+    quaternion_rotate,
+    rpy_from_quaternion,
+    wrap_angle,
+)
 
 # m/s^2, the acceleration a road vehicle or robot may hold along a chord (a car's gentle braking / accelerating): it
 # bounds how far the velocity at the chord's end is from the chord's mean velocity (_track_velocity).

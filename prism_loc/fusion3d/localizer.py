@@ -39,9 +39,8 @@ from prism_loc.fusion3d.ndt_correction import MIN_SCAN_POINTS, NdtCorrector, Sca
 from prism_loc.fusion3d.output import base_twist
 from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.fusion3d.seeding import imu_noise, initial_filter, reseed
-from prism_loc.fusion3d.so3 import quaternion_from_rpy, rpy_from_quaternion
 from prism_loc.fusion3d.status import COUNTERS, filter_diagnostics, fusion_values, tracking_status
-from prism_loc.geometry import quaternion_to_matrix
+from prism_loc.geometry import quaternion_from_rpy, quaternion_to_matrix, rpy_from_quaternion
 from prism_loc.maps.pcd import PcdCloud
 from prism_loc.messages import Imu, LaserScan, NavSatFix, Odometry, PointCloud, Transform
 from prism_loc.ndt.voxel_map import ellipsoids_near

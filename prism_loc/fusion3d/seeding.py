@@ -11,8 +11,8 @@ from prism_loc.fusion3d.frames import Mount, base_pose
 from prism_loc.fusion3d.initialization import InitialState
 from prism_loc.fusion3d.measurements import body_pose_of
 from prism_loc.fusion3d.params import Fusion3dParams
-from prism_loc.fusion3d.so3 import quaternion_from_rpy, rotation_matrix, rpy_from_quaternion
-from prism_loc.geometry import quaternion_multiply
+from prism_loc.fusion3d.so3 import rotation_matrix
+from prism_loc.geometry import quaternion_from_rpy, quaternion_multiply, rpy_from_quaternion
 
 
 def imu_noise(p: Fusion3dParams) -> ImuNoise:

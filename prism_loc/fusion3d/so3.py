@@ -74,27 +74,3 @@ def box_plus(q: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
     """q (+) dtheta = q * Exp(dtheta), the local (right) perturbation of Solà sec. 5 / eq. 283, renormalised."""
     out = quaternion_multiply(q, exp_quaternion(dtheta))
     return out / np.linalg.norm(out)
-
-
-def rpy_from_quaternion(q: np.ndarray) -> np.ndarray:
-    """(3,) roll pitch yaw (rad) of R = Rz(yaw) Ry(pitch) Rx(roll) (ROS fixed-axis rpy) for q x y z w."""
-    x, y, z, w = np.asarray(q, dtype=float)
-    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
-
-
-def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """(4,) x y z w of R = Rz(yaw) Ry(pitch) Rx(roll) (tf2 setRPY)."""
-    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
-    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
-    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
-    return np.array(
-        [
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy,
-        ]
-    )

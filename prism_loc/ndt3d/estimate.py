@@ -9,21 +9,6 @@ from prism_loc.geometry import wrap_angle
 from prism_loc.ndt import pose_matrix
 
 
-def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """(4,) x y z w of R = Rz(yaw) Ry(pitch) Rx(roll) (ROS fixed-axis rpy, tf2 setRPY)."""
-    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
-    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
-    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
-    return np.array(
-        [
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy,
-        ]
-    )
-
-
 def full_covariance(
     particles: np.ndarray, weights: np.ndarray, zrp: np.ndarray, mean: np.ndarray, planar: np.ndarray
 ) -> np.ndarray:

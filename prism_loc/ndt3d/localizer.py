@@ -20,6 +20,7 @@ import numpy as np
 
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.errors import UserError
+from prism_loc.geometry import quaternion_from_rpy
 from prism_loc.maps.pcd import PcdCloud
 from prism_loc.mcl.clustering import cluster_particles
 from prism_loc.mcl.filter import WAITING_MESSAGE, FilterState, map_to_odom, resample, restart, update_due
@@ -36,7 +37,7 @@ from prism_loc.mcl.seeding import (
 from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
 from prism_loc.ndt import NdtVoxelMap
 from prism_loc.ndt.voxel_map import ellipsoids_near
-from prism_loc.ndt3d.estimate import cloud_in_map, full_covariance, quaternion_from_rpy
+from prism_loc.ndt3d.estimate import cloud_in_map, full_covariance
 from prism_loc.ndt3d.ground import GroundGrid, GroundSampler
 from prism_loc.ndt3d.params import GROUND_FIELDS, MAP_FIELDS, Ndt3dParams
 from prism_loc.ndt3d.scan import prepare_cloud, sweep_motion
