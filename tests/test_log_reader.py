@@ -16,7 +16,7 @@ from prism_loc.errors import UserError
 from prism_loc.geometry import yaw_from_quaternion
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.mcap_writer import Ros2McapWriter, qos_profile_yaml
-from prism_loc.io.ros_convert import stamp_to_ros, to_ros_dict
+from prism_loc.io.ros_dicts import stamp_to_ros, to_ros_dict
 
 OLIN_COUNTS = {"/odom": 920, "/tf": 953, "/scan": 357, "/cmd_vel": 192, "/tf_static": 2, "/robot_description": 1}
 CHUNK_RECORDS_OFFSET = 53  # bytes from a Chunk record's opcode to its records: 1+8 opcode/length, 3x8 times/size, 4 crc, 4+4 "zstd", 8 length

@@ -18,7 +18,8 @@ from prism_loc.errors import UserError
 from prism_loc.io.log_base import seconds
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.mcap_writer import Ros2McapWriter
-from prism_loc.io.ros_convert import from_ros, stamp_to_ros, to_ros_dict
+from prism_loc.io.ros_convert import from_ros
+from prism_loc.io.ros_dicts import stamp_to_ros, to_ros_dict
 
 T0 = 1_700_000_000.0  # s, a realistic epoch stamp (float64 resolution there is 0.24 us)
 

@@ -18,7 +18,8 @@ from hypothesis import strategies as st
 
 from prism_loc import messages as m
 from prism_loc.errors import BadMessage, UserError
-from prism_loc.io.ros_convert import from_ros, to_ros_dict
+from prism_loc.io.ros_convert import from_ros
+from prism_loc.io.ros_dicts import to_ros_dict
 from prism_loc.maps.grid_message import grid_from_message
 from prism_loc.tf_buffer import TfBuffer
 

@@ -21,7 +21,7 @@ from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.evaluation.results_mcap import DIAGNOSTIC_NAME, ResultsRecorder, write_results_mcap
 from prism_loc.io.log_base import seconds
 from prism_loc.io.mcap_writer import Ros2McapWriter
-from prism_loc.io.ros_convert import stamp_to_ros
+from prism_loc.io.ros_dicts import stamp_to_ros
 from prism_loc.open_session import open_session
 from prism_loc.timeline import StepResult
 

@@ -30,7 +30,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import Nodetype
 
 from prism_loc.io.replay import stamp_of
-from prism_loc.io.ros_convert import ROS_TYPE_OF, stamp_to_ros, to_ros_dict
+from prism_loc.io.ros_dicts import ROS_TYPE_OF, stamp_to_ros, to_ros_dict
 
 LATCHED_TOPICS = ("/tf_static", "/map")  # published transient_local by tf2 static broadcasters and map_server
 
