@@ -17,12 +17,8 @@ from prism_loc import params as P
 from prism_loc.errors import UserError
 from prism_loc.laser2d.params import Laser2dParams, load_laser2d_params
 from prism_loc.maps.load import load_map, load_occupancy_grid
-from prism_loc.maps.nav2_yaml import (
-    DEFAULT_MAX_MAP_CELLS,
-    load_map_yaml,
-    occupancy_from_pixels,
-    read_map_image,
-)
+from prism_loc.maps.map_image import DEFAULT_MAX_MAP_CELLS, read_map_image
+from prism_loc.maps.nav2_yaml import load_map_yaml, occupancy_from_pixels
 from prism_loc.maps.pcd import MAX_CLOUD_POINTS, read_pcd, write_pcd
 from prism_loc.yaml_safe import MAX_YAML_BYTES, MAX_YAML_DEPTH, load_yaml_bytes
 
