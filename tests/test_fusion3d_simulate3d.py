@@ -18,8 +18,7 @@ import pytest
 pytest.importorskip("open3d")
 pytest.importorskip("trimesh")
 
-from prism_loc.evaluation.metrics import compute_metrics  # noqa: E402
-from prism_loc.evaluation.reference import ReferencePath  # noqa: E402
+from prism_loc.evaluation.session_metrics import session_metrics, session_reference  # noqa: E402
 from prism_loc.evaluation.tum import write_tum  # noqa: E402
 from prism_loc.open_session import open_session  # noqa: E402
 from prism_loc.sim3d.lidar import SpinningLidar  # noqa: E402
@@ -47,15 +46,8 @@ def _replay(log: Path, map_path: Path, overrides=()):
     """(session, trajectory, metrics, truth positions at the scans)."""
     session = open_session(log, map_path=map_path, backend="fusion3d", overrides=[*DATUM, *overrides])
     session.run_to_end()
-    updates, trajectory = session.update_arrays(), session.scan_trajectory()
-    rows, full = session.reference_path(), session.reference_poses()
-    reference = ReferencePath(rows[:, 0], rows[:, 1:], full[:, 1:4], full[:, 4:])
-    metrics = compute_metrics(
-        updates.stamp, updates.pose, updates.particle_count, updates.update_ms, reference=reference,
-        start=session.start, settle_time=0.0,
-        trajectory=(trajectory.stamp, trajectory.pose, trajectory.position, trajectory.orientation),
-        positions=updates.position, orientations=updates.orientation,
-    )  # fmt: skip
+    trajectory, reference = session.scan_trajectory(), session_reference(session)
+    metrics = session_metrics(session, settle_time=0.0)
     return session, trajectory, metrics, reference.interpolate_full(trajectory.stamp)[0]
 
 

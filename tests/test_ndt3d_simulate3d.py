@@ -19,8 +19,8 @@ import yaml
 pytest.importorskip("open3d")
 pytest.importorskip("trimesh")
 
-from prism_loc.evaluation.metrics import compute_metrics  # noqa: E402
 from prism_loc.evaluation.reference import ReferencePath  # noqa: E402
+from prism_loc.evaluation.session_metrics import session_metrics  # noqa: E402
 from prism_loc.evaluation.tum import write_tum  # noqa: E402
 from prism_loc.open_session import open_session  # noqa: E402
 from prism_loc.sim3d.lidar import SpinningLidar  # noqa: E402
@@ -42,25 +42,11 @@ MAX_YAW_ERROR = 0.03  # rad
 
 
 def _replay(world, seed: int = 0):
-    """(session, trajectory, metrics): open_session + run_to_end + compute_metrics, as `evaluate` runs them."""
+    """(session, trajectory, metrics): open_session + run_to_end + session_metrics, as `evaluate` runs them."""
     session = open_session(world.log_path, map_path=world.map_path, backend="ndt3d", seed=seed)
     session.run_to_end()
-    updates = session.update_arrays()
+    metrics = session_metrics(session, settle_time=SETTLE)
     trajectory = session.scan_trajectory()
-    rows, full = session.reference_path(), session.reference_poses()
-    reference = ReferencePath(rows[:, 0], rows[:, 1:], full[:, 1:4], full[:, 4:])
-    metrics = compute_metrics(
-        updates.stamp,
-        updates.pose,
-        updates.particle_count,
-        updates.update_ms,
-        reference=reference,
-        start=session.start,
-        settle_time=SETTLE,
-        trajectory=(trajectory.stamp, trajectory.pose, trajectory.position, trajectory.orientation),
-        positions=updates.position,
-        orientations=updates.orientation,
-    )
     return session, trajectory, metrics
 
 

@@ -33,8 +33,7 @@ from app import arg_types
 from app.topic_option import named_topics
 from prism_loc import params as P
 from prism_loc.errors import UserError
-from prism_loc.evaluation.metrics import compute_metrics
-from prism_loc.evaluation.reference import ReferencePath
+from prism_loc.evaluation.session_metrics import session_metrics
 from prism_loc.evaluation.topics import ROLES
 from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS
 from prism_loc.open_session import open_session
@@ -106,19 +105,10 @@ def run_metrics(session: Any) -> dict[str, Any]:
     if session.topics["reference"] is None:
         raise UserError(f"{session.log_path}: no reference topic to compare the sets against (--reference TOPIC)")
     session.run_to_end()
-    updates, trajectory = session.update_arrays(), session.scan_trajectory()
-    rows, full = session.reference_path(), session.reference_poses()
-    reference = ReferencePath(rows[:, 0], rows[:, 1:], full[:, 1:4], full[:, 4:]) if len(rows) else None
-    metrics = compute_metrics(
-        updates.stamp, updates.pose, updates.particle_count, updates.update_ms,
-        reference=reference, start=session.start,
-        trajectory=(trajectory.stamp, trajectory.pose, trajectory.position, trajectory.orientation),
-        positions=updates.position, orientations=updates.orientation,
-    )  # fmt: skip
+    metrics = session_metrics(session)
     position = (metrics.get("position_error_m") or {}).get("all") or {}
     yaw = (metrics.get("yaw_error_rad") or {}).get("all") or {}
-    seeds = session.seed_stamps()
-    converge_from = float(seeds[0]) if len(seeds) else session.start  # evaluate's: from the seed
+    converge_from = metrics["converge_from"]["stamp"]  # evaluate's: from the seed (the log's start without one)
     converged = metrics.get("converged_at")
     # never converged: the rest of the log, a lower bound of the time it would have taken
     converge = (session.end if converged is None else converged) - converge_from

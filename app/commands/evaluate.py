@@ -36,10 +36,8 @@ from app.topic_option import named_topics
 from prism_loc import params as P
 from prism_loc.backends import backend_spec
 from prism_loc.errors import UserError
-from prism_loc.evaluation.metrics import compute_metrics
-from prism_loc.evaluation.reference import ReferencePath
-from prism_loc.evaluation.relocalization import relocalization_metrics
 from prism_loc.evaluation.results_mcap import ResultsRecorder, write_results_mcap
+from prism_loc.evaluation.session_metrics import session_metrics
 from prism_loc.evaluation.topics import ROLES
 from prism_loc.evaluation.tum import write_tum
 from prism_loc.io.output_folder import output_folder
@@ -142,53 +140,20 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                 advance(session.progress)
         session.run_to_end(progress_callback=advance)
         recorder.finish()
-    updates = session.update_arrays()
     trajectory = session.scan_trajectory()
     write_tum(
         out / "trajectory.tum", trajectory.stamp, positions=trajectory.position, orientations=trajectory.orientation
     )
     P.dump_yaml(session.params, out / "params.yaml", backend=args.backend)
-    reference_rows, reference_full = session.reference_path(), session.reference_poses()  # (K, 4) planar, (K, 8) full
     if session.topics["reference"] is not None:
+        reference_full = session.reference_poses()  # (K, 8) full
         write_tum(
             out / "reference.tum",
             reference_full[:, 0],
             positions=reference_full[:, 1:4],
             orientations=reference_full[:, 4:],
         )
-    reference = None
-    if len(reference_rows):
-        reference = ReferencePath(
-            reference_rows[:, 0], reference_rows[:, 1:], reference_full[:, 1:4], reference_full[:, 4:]
-        )
-    relocalization = relocalization_metrics(session.estimator.state(), session.start, reference, at_end_of_log=True)
-    commit = None if relocalization is None else relocalization["commit_stamp"]
-    metrics = compute_metrics(
-        updates.stamp,
-        updates.pose,
-        updates.particle_count,
-        updates.update_ms,
-        reference=reference,
-        start=session.start if commit is None else commit,
-        trajectory=(trajectory.stamp, trajectory.pose, trajectory.position, trajectory.orientation),
-        positions=updates.position,
-        orientations=updates.orientation,
-    )
-    metrics["settle_from"] = "start" if commit is None else "relocalization commit"
-    # Time to converge counts from when the filter got its pose: the seed (the log's /initialpose or the
-    # --initial-pose), or the relocalization commit; from the log's start it would include the wait for a seed.
-    seeds = session.seed_stamps()
-    converge_from = commit if commit is not None else (float(seeds[0]) if len(seeds) else None)
-    if metrics.get("converged_at") is not None and converge_from is not None:
-        metrics["time_to_converge_s"] = max(0.0, metrics["converged_at"] - converge_from)
-    metrics["converge_from"] = (
-        {"what": "relocalization commit", "stamp": commit}
-        if commit is not None
-        else {"what": "initial pose", "stamp": converge_from}
-        if converge_from is not None
-        else {"what": "start of the log (no pose was given)", "stamp": session.start}
-    )
-    metrics["relocalization"] = relocalization
+    metrics = session_metrics(session)
     metrics["reference_topic"] = session.topics["reference"]
     state = session.state()  # the estimator's, WARN when the reader skipped unusable messages
     metrics["final_state"] = {

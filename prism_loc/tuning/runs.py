@@ -17,9 +17,7 @@ import numpy as np
 
 from prism_loc import params as P
 from prism_loc.errors import UserError
-from prism_loc.evaluation.metrics import compute_metrics
-from prism_loc.evaluation.reference import ReferencePath
-from prism_loc.evaluation.relocalization import relocalization_metrics
+from prism_loc.evaluation.session_metrics import session_metrics
 from prism_loc.open_session import open_session
 from prism_loc.session import Session
 from prism_loc.tuning.objective import RunScore, failed, run_score
@@ -76,31 +74,7 @@ class Runs:
             x, y, yaw = self.initial_pose
             session.post_initial_pose(np.array([x, y, yaw]), seed_covariance(params), session.start)
         session.run_to_end()
-        updates = session.update_arrays()
-        trajectory = session.scan_trajectory()
-        planar, full = session.reference_path(), session.reference_poses()
-        reference = None
-        if len(planar):
-            reference = ReferencePath(planar[:, 0], planar[:, 1:], full[:, 1:4], full[:, 4:])
-        reloc = relocalization_metrics(session.estimator.state(), session.start, reference, at_end_of_log=True)
-        commit = None if reloc is None else reloc["commit_stamp"]
-        metrics = compute_metrics(
-            updates.stamp,
-            updates.pose,
-            updates.particle_count,
-            updates.update_ms,
-            reference=reference,
-            start=session.start if commit is None else commit,
-            trajectory=(trajectory.stamp, trajectory.pose, trajectory.position, trajectory.orientation),
-            positions=updates.position,
-            orientations=updates.orientation,
-        )
-        # time to converge from the seed (or the commit), as evaluate counts it
-        seeds = session.seed_stamps()
-        converge_from = commit if commit is not None else (float(seeds[0]) if len(seeds) else None)
-        if metrics.get("converged_at") is not None and converge_from is not None:
-            metrics["time_to_converge_s"] = max(0.0, metrics["converged_at"] - converge_from)
-        metrics["relocalization"] = reloc
+        metrics = session_metrics(session)  # evaluate's, relocalization and time to converge included
         state = session.state()
         metrics["final_state"] = {"level": state.level, "message": state.message}
         return metrics
