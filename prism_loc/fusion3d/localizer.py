@@ -35,7 +35,7 @@ from prism_loc.fusion3d.gated_update import gated_update, refusal_message
 from prism_loc.fusion3d.gnss import Datum, convert_fix
 from prism_loc.fusion3d.initialization import Initializer, StillSettings
 from prism_loc.fusion3d.measurements import Measurement, point_measurement, pose_measurement
-from prism_loc.fusion3d.ndt_correction import MIN_SCAN_POINTS, NdtCorrector, ScanSettings, prepare_scan
+from prism_loc.fusion3d.ndt_correction import MIN_SCAN_POINTS, NdtCorrector, ScanSettings, corrector_for, prepare_scan
 from prism_loc.fusion3d.output import base_twist
 from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.fusion3d.seeding import imu_noise, initial_filter, reseed
@@ -93,8 +93,7 @@ class Fusion3dLocalizer:
             self._map_points = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
             if len(self._map_points) == 0:
                 raise UserError("fusion3d: the point-cloud map is empty")
-        self.ndt: NdtCorrector | None = None
-        self._build_ndt(params)
+        self.ndt: NdtCorrector | None = corrector_for(None, self._map_points, params)
         self.tf = TfBuffer()
         self._r = _Run(counters=dict.fromkeys(COUNTERS, 0.0), rng=np.random.default_rng(seed))
         if not params.datum_from_first_fix:
@@ -107,7 +106,7 @@ class Fusion3dLocalizer:
         """Noise and gate changes apply at the next sample; mount, datum and still settings at the next start."""
         if not isinstance(params, Fusion3dParams):
             raise UserError(f"fusion3d: expected Fusion3dParams, got {type(params).__name__}")
-        self._build_ndt(params)
+        self.ndt = corrector_for(self.ndt, self._map_points, params)
         self.params = params
         if self._r.filter is not None:
             self._r.filter.noise = imu_noise(params)
@@ -161,7 +160,7 @@ class Fusion3dLocalizer:
         start = time.perf_counter()
         lead = float(cloud.stamp) - r.stamp  # the points are deskewed to the filter's time
         twist = base_twist(r.filter, r.imu_sample[1], r.mount, 0.0)[0]
-        points = prepare_scan(cloud, mount, self._scan_settings(), r.rng, (twist[:3], twist[3:]), lead)
+        points = prepare_scan(cloud, mount, ScanSettings.of(self.params), r.rng, (twist[:3], twist[3:]), lead)
         if len(points) < MIN_SCAN_POINTS:
             c["ndt_empty"] += 1
             r.level, r.message = (
@@ -359,21 +358,6 @@ class Fusion3dLocalizer:
         out.update(r.record.gnss_drawables())  # the recent fixes as markers, the track through all of them
         return out
 
-    def _build_ndt(self, params: Fusion3dParams) -> None:
-        """The NDT voxel map, built once (again only when ndt_resolution changes); None without a map."""
-        if self._map_points is None:
-            self.ndt = None
-            return
-        if self.ndt is None or self.ndt.resolution != params.ndt_resolution:
-            self.ndt = NdtCorrector(self._map_points, params.ndt_resolution, params.ndt_max_iterations,
-                                    params.ndt_min_score, params.ndt_independent_points, params.ndt_neighbours)  # fmt: skip
-        self.ndt.configure(params.ndt_max_iterations, params.ndt_min_score, params.ndt_independent_points,
-                           params.ndt_neighbours, params.ndt_transformation_epsilon)  # fmt: skip
-
-    def _scan_settings(self) -> ScanSettings:
-        p = self.params
-        return ScanSettings(p.ndt_min_range, p.ndt_max_range, p.ndt_scan_leaf_size, p.ndt_scan_points, p.ndt_deskew)
-
     def _yaw_sweep(self, cloud: PointCloud, mount: tuple[np.ndarray, np.ndarray]) -> None:
         """Before the start, without an initial pose: the yaw of the best NDT registration over yaw_sweep_count yaws
         at the fix's position (roll and pitch from gravity); tried on YAW_SWEEP_ATTEMPTS clouds at most."""
@@ -385,7 +369,7 @@ class Fusion3dLocalizer:
         if origin is None:
             return
         r.sweeps += 1
-        points = prepare_scan(cloud, mount, self._scan_settings(), r.rng, None)
+        points = prepare_scan(cloud, mount, ScanSettings.of(self.params), r.rng, None)
         found = self.ndt.yaw_sweep(points, *origin, p.yaw_sweep_count) if len(points) >= MIN_SCAN_POINTS else None
         if found is None:
             r.counters["yaw_sweeps_failed"] += 1

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from prism_loc.cloud import ConstantTwist, deskew, preprocess, range_mask
+from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.geometry import quaternion_to_matrix
 from prism_loc.messages import PointCloud
 from prism_loc.ndt import NdtVoxelMap, gauss_constants, pose_matrix
@@ -40,6 +41,10 @@ class ScanSettings:
     leaf_size: float  # m
     max_points: int
     deskew: bool
+
+    @classmethod
+    def of(cls, p: Fusion3dParams) -> ScanSettings:
+        return cls(p.ndt_min_range, p.ndt_max_range, p.ndt_scan_leaf_size, p.ndt_scan_points, p.ndt_deskew)
 
 
 @dataclass
@@ -193,3 +198,18 @@ def _quaternion(rotation: np.ndarray) -> np.ndarray:
         q[3] = (m[k, j] - m[j, k]) / s
     q = q / np.linalg.norm(q)
     return q if q[3] >= 0.0 else -q
+
+
+def corrector_for(
+    current: NdtCorrector | None, map_points: np.ndarray | None, params: Fusion3dParams
+) -> NdtCorrector | None:
+    """fusion3d's NDT corrector under `params`: `current` reconfigured, or the voxel map built anew when there is none
+    yet or ndt_resolution changed (it is built once otherwise); None without a map."""
+    if map_points is None:
+        return None
+    if current is None or current.resolution != params.ndt_resolution:
+        current = NdtCorrector(map_points, params.ndt_resolution, params.ndt_max_iterations, params.ndt_min_score,
+                               params.ndt_independent_points, params.ndt_neighbours)  # fmt: skip
+    current.configure(params.ndt_max_iterations, params.ndt_min_score, params.ndt_independent_points,
+                      params.ndt_neighbours, params.ndt_transformation_epsilon)  # fmt: skip
+    return current
