@@ -30,6 +30,7 @@ from prism_loc.geometry import quaternion_to_matrix
 from prism_loc.messages import PointCloud
 from prism_loc.ndt import NdtVoxelMap, gauss_constants, pose_matrix
 from prism_loc.ndt.registration import NdtRegistrationParams, Registration, register
+from prism_loc.ndt.score import point_values
 
 MIN_SCAN_POINTS = 30  # fewer points after preprocessing: no registration (six unknowns, a meaningless Hessian)
 
@@ -155,14 +156,7 @@ class NdtCorrector:
     def point_values(self, transform: np.ndarray, points: np.ndarray) -> np.ndarray:
         """(K,) in [0, 1]: each point's term of the score (eq. 6.9) in its own voxel over the best (-d1), so 1 at a
         voxel's mean and 0 outside every voxel; for drawing."""
-        world = points @ transform[:3, :3].T + transform[:3, 3]
-        voxel = self.ndt_map.lookup(world)[:, 0]
-        out = np.zeros(len(points))
-        hit = voxel >= 0
-        d = world[hit] - self.ndt_map.means[voxel[hit]]
-        q = np.einsum("mi,mij,mj->m", d, self.ndt_map.inverse_covariances[voxel[hit]], d)
-        out[hit] = np.exp(-0.5 * self.d2 * q)
-        return out
+        return point_values(self.ndt_map, points @ transform[:3, :3].T + transform[:3, 3], self.d2)
 
     def yaw_sweep(
         self, points: np.ndarray, position: np.ndarray, roll: float, pitch: float, count: int

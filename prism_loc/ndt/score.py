@@ -61,6 +61,18 @@ def match_pairs(ndt_map: NdtVoxelMap, transformed: np.ndarray, neighbours: int =
     return point, voxels[point, slot]
 
 
+def point_values(ndt_map: NdtVoxelMap, world: np.ndarray, d2: float) -> np.ndarray:
+    """(M,) in [0, 1]: each map-frame point's term of the score (eq. 6.9) in its own voxel over the best (-d1), so 1
+    at a voxel's mean and 0 outside every voxel; what the 3D backends colour their scans by."""
+    voxel = ndt_map.lookup(world)[:, 0]
+    out = np.zeros(len(world))
+    hit = voxel >= 0
+    d = world[hit] - ndt_map.means[voxel[hit]]
+    q = np.einsum("mi,mij,mj->m", d, ndt_map.inverse_covariances[voxel[hit]], d)
+    out[hit] = np.exp(-0.5 * d2 * q)
+    return out
+
+
 def _quadratic(icov: np.ndarray, diff: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sigma^-1 x' (L, 3) and x'^T Sigma^-1 x' (L,)."""
     b = np.einsum("lij,lj->li", icov, diff)

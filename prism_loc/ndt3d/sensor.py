@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from prism_loc.ndt import NdtVoxelMap, gauss_constants, pose_matrix, score_planar
+from prism_loc.ndt.score import point_values
 from prism_loc.ndt3d.ground import GroundGrid
 
 
@@ -42,11 +43,4 @@ class NdtSensorModel:
         """(M,) how well each base-frame point scores at the 6-DoF pose (x y z roll pitch yaw): its term of eq. 6.10
         divided by the best possible (-d1), so 1 at a voxel's mean and 0 outside every voxel."""
         m = pose_matrix(np.asarray(pose, dtype=float))
-        world = points @ m[:3, :3].T + m[:3, 3]
-        voxel = self.ndt_map.lookup(world)[:, 0]
-        out = np.zeros(len(points))
-        hit = voxel >= 0
-        d = world[hit] - self.ndt_map.means[voxel[hit]]
-        q = np.einsum("mi,mij,mj->m", d, self.ndt_map.inverse_covariances[voxel[hit]], d)
-        out[hit] = np.exp(-0.5 * self.d2 * q)
-        return out
+        return point_values(self.ndt_map, points @ m[:3, :3].T + m[:3, 3], self.d2)
