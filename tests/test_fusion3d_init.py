@@ -110,26 +110,8 @@ def test_defaults_are_valid_and_documented():
     assert p.gate_probability == 0.999 and p.map_to_base_fallback is True and p.gravity == STANDARD_GRAVITY
 
 
-def _out_of_range_values(info):
-    if info.kind in ("int", "float"):
-        step = info.step if info.kind == "float" else 1
-        return [info.low - step, info.high + step]
-    if info.kind == "choice":
-        return ["no_such_choice"]
-    if info.kind == "bool":
-        return ["maybe"]
-    return [12]
-
-
-def test_every_out_of_range_value_is_refused_naming_the_field():
-    defaults = Fusion3dParams()
-    checked = 0
-    for info in P.spec(Fusion3dParams):
-        for value in _out_of_range_values(info):
-            with pytest.raises(UserError, match=rf"\b{info.name}\b"):
-                P.replace(defaults, **{info.name: value})
-            checked += 1
-    assert checked >= len(P.spec(Fusion3dParams))
+def test_the_constructor_and_the_cross_field_checks_name_the_fields():
+    defaults = Fusion3dParams()  # each field alone out of range: tests/test_params.py, for every backend
     with pytest.raises(UserError, match=r"gate_probability"):
         Fusion3dParams(gate_probability=1.5)  # the constructor checks too
     # in range alone but not together, or not one of the kernel's neighbourhoods: named too

@@ -113,28 +113,6 @@ def test_defaults_are_nav2_defaults():
     assert p.initial_std_yaw == pytest.approx(math.pi / 12)
 
 
-def _out_of_range_values(info):
-    if info.kind in ("int", "float"):
-        step = info.step if info.kind == "float" else 1
-        return [info.low - step, info.high + step]
-    if info.kind == "choice":
-        return ["no_such_choice"]
-    if info.kind == "bool":
-        return ["maybe"]
-    return [12]  # str fields reject non-strings
-
-
-def test_every_out_of_range_value_of_the_spec_is_rejected_naming_the_field():
-    defaults = Laser2dParams()
-    checked = 0
-    for info in P.spec(Laser2dParams):
-        for value in _out_of_range_values(info):
-            with pytest.raises(UserError, match=rf"\b{info.name}\b"):
-                P.replace(defaults, **{info.name: value})
-            checked += 1
-    assert checked >= len(P.spec(Laser2dParams))
-
-
 def test_every_nav2_alias_is_accepted_by_replace():
     defaults = Laser2dParams()
     for info in P.spec(Laser2dParams):

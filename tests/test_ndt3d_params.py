@@ -17,17 +17,6 @@ NDT_ONLY = {
 }  # fmt: skip
 
 
-def _out_of_range_values(info):
-    if info.kind in ("int", "float"):
-        step = info.step if info.kind == "float" else 1
-        return [info.low - step, info.high + step]
-    if info.kind == "choice":
-        return ["no_such_choice"]
-    if info.kind == "bool":
-        return ["maybe"]
-    return [12]
-
-
 def test_defaults_are_valid_and_documented():
     p = Ndt3dParams()
     P.validate(p)
@@ -42,17 +31,6 @@ def test_defaults_are_valid_and_documented():
         assert info.doc and info.group, info.name
         if info.kind in ("int", "float"):
             assert info.low <= info.default <= info.high and info.step > 0, info.name
-
-
-def test_every_out_of_range_value_is_rejected_naming_the_field():
-    defaults = Ndt3dParams()
-    checked = 0
-    for info in P.spec(Ndt3dParams):
-        for value in _out_of_range_values(info):
-            with pytest.raises(UserError, match=rf"\b{info.name}\b"):
-                P.replace(defaults, **{info.name: value})
-            checked += 1
-    assert checked >= len(P.spec(Ndt3dParams))
 
 
 def test_direct_construction_is_checked_too():

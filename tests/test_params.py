@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import pytest
 
 from prism_loc import params as P
+from prism_loc.backends import BACKENDS, backend_spec
 from prism_loc.errors import UserError
 from prism_loc.laser2d.params import load_laser2d_params
 
@@ -269,3 +270,28 @@ def test_a_file_with_several_problems_names_every_one(tmp_path):
         f"{path}: 3 problems: max_particles: -5 is outside [1, 1000000]; z_hit: 7 is outside [0.0, 1.0]; "
         "unknown parameter(s) alpha9 (did you mean alpha5?), sigma_hitt (did you mean sigma_hit?) for Laser2dParams"
     )
+
+
+def _out_of_range_values(info):
+    """Values just outside a field's declaration: one step beyond each end, an unknown choice, a non-bool, a non-str."""
+    if info.kind in ("int", "float"):
+        step = info.step if info.kind == "float" else 1
+        return [info.low - step, info.high + step]
+    if info.kind == "choice":
+        return ["no_such_choice"]
+    if info.kind == "bool":
+        return ["maybe"]
+    return [12]  # str fields reject non-strings
+
+
+@pytest.mark.parametrize("backend", sorted(BACKENDS))
+def test_every_out_of_range_value_of_every_backend_spec_is_rejected_naming_the_field(backend):
+    params_type = backend_spec(backend).Params
+    defaults = params_type()
+    checked = 0
+    for info in P.spec(params_type):
+        for value in _out_of_range_values(info):
+            with pytest.raises(UserError, match=rf"\b{info.name}\b"):
+                P.replace(defaults, **{info.name: value})
+            checked += 1
+    assert checked >= len(P.spec(params_type))
