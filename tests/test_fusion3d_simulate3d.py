@@ -113,8 +113,8 @@ def test_the_jump_is_rejected_and_counted(world_run):
     # the NDT voxels around the robot (20 m), as ndt3d draws them: means near the estimate, 3 x 3 covariances, planarity
     voxels = state.drawables["ellipsoids"]
     offsets = np.hypot(*(voxels["means"][:, :2] - state.position[:2]).T)
-    # (centred on the IMU, which sits within 1 m of base_link)
-    assert len(voxels["means"]) > 50 and offsets.max() <= 21.0 and voxels["covariances"].shape[1:] == (3, 3)
+    # measured on seed 1: 2433 voxels, the farthest 19.96 m from base_link (centred on the IMU, within 1 m of it)
+    assert len(voxels["means"]) > 1000 and offsets.max() <= 21.0 and voxels["covariances"].shape[1:] == (3, 3)
     assert np.all((voxels["values"] >= 0.0) & (voxels["values"] <= 1.0))
     assert state.twist is not None and abs(state.twist[0] - 1.0) < 0.05  # 1 m/s forward, in base_link
     assert abs(state.twist[1]) < 0.05 and state.twist_covariance.shape == (6, 6)
