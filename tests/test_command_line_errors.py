@@ -51,3 +51,58 @@ def test_a_reader_that_stops_early_is_not_an_error():
         p.stdout.close()  # as `| head -1` does
         err = p.stderr.read().decode()
         assert p.wait(timeout=60) == 0 and "Traceback" not in err, err
+
+
+# --- the studio fails fast: the command line's own mistakes end it before any server starts -------------------------
+
+MAP_3D = ROOT / "maps" / "sample3d" / "map.pcd"
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["--map", "maps/sample/nope.yaml"], "maps/sample/nope.yaml: map YAML file not found"),
+        (["--log", "nope.mcap"], "nope.mcap: no such log file or folder"),
+        (
+            ["--backend", "ndt3d", "--map", "maps/sample/map.yaml"],
+            "maps/sample/map.yaml: backend ndt3d needs a 3D point-cloud map (a .pcd), got .yaml",
+        ),
+        (["--params", "typo.yaml"], "typo.yaml: parameter file not found"),
+        (["--backend", "ndt3d2"], "backend 'ndt3d2' is unknown; known backends: "),
+    ],
+)
+def test_the_studio_refuses_a_bad_command_line_before_it_serves(argv, expected, monkeypatch, capsys):
+    import app.studio.server as studio_server
+
+    def no_server(*_args, **_kwargs):
+        raise AssertionError("a server started for a command line that cannot open")
+
+    monkeypatch.chdir(ROOT)
+    monkeypatch.setattr(studio_server, "start_studio", no_server)
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith(f"prism-loc: error: {expected}") and captured.err.count("\n") == 1
+    assert captured.out == ""  # no link printed: there is no page to open
+
+
+def test_launch_py_with_a_missing_log_prints_no_link_and_exits_2():
+    run = subprocess.run(
+        [sys.executable, "launch.py", "--log", "nope.mcap", "--port", "0"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert (run.returncode, run.stdout, run.stderr) == (2, "", "prism-loc: error: nope.mcap: no such log file or folder\n")
+
+
+def test_the_studio_prints_its_own_link_only(monkeypatch, capsys):
+    import app.studio.server as studio_server
+
+    monkeypatch.setattr(studio_server, "wait_until_interrupted", lambda: None)
+    assert main(["--port", "0"]) == 0  # the bundled 2D sample
+    out = capsys.readouterr().out
+    links = [line for line in out.splitlines() if "http://" in line or "ws://" in line]
+    # viser's banner (its link without the token, which the guard refuses) is not shown above ours
+    assert len(links) == 1 and "/?token=" in links[0] and "╭" not in out, out
+    assert "backend laser2d" in out

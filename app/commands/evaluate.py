@@ -32,6 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from app import arg_types
+from app.backend_choice import BACKEND_HELP, backend_for
 from app.topic_option import named_topics
 from prism_loc import params as P
 from prism_loc.backends import backend_spec
@@ -52,9 +53,9 @@ BAR_FORMAT = "{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s of log [{e
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--map", help="map.yaml (Nav2); default: the log's /map")
+    parser.add_argument("--map", help="map.yaml (Nav2) or .pcd; default: the log's /map")
     parser.add_argument("--log", required=True, help="ROS 2 .mcap / rosbag2 folder / .db3 / ROS 1 .bag")
-    parser.add_argument("--backend", default="laser2d", help="estimator backend (default laser2d)")
+    parser.add_argument("--backend", default=None, help=BACKEND_HELP)
     parser.add_argument("--params", help="parameter YAML (ours, e.g. a previous OUT/params.yaml, or nav2's)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a parameter")
     parser.add_argument("--reference", help="reference pose topic (default /ground_truth when the log has it)")
@@ -93,6 +94,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     topics = named_topics(getattr(args, "topic", []))
     if args.reference:
         topics["reference"] = args.reference
+    if args.backend is None:  # the one the map and the log fit (app/backend_choice.py), written in metrics.json
+        args = argparse.Namespace(**{**vars(args), "backend": backend_for(None, args.map, args.log, topics)})
     spec = backend_spec(args.backend)
     has_z = "initial_pose_z" in {info.name for info in P.spec(spec.Params)}
     # --initial-pose is the user's pose, as a click in the studio is: an event at the log's start, so it wins

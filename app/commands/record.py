@@ -28,6 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 from app import arg_types
+from app.backend_choice import BACKEND_HELP, backend_for
 from prism_loc.io.output_folder import output_folder
 from prism_loc.open_session import open_session
 
@@ -39,7 +40,7 @@ DEFAULT_MAX_PARTICLES = 500  # drawn per frame; the cloud's shape survives (the 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", help="map.yaml (Nav2) or .pcd; default: the log's /map")
     parser.add_argument("--log", required=True, help="ROS 2 .mcap / rosbag2 folder / .db3 / ROS 1 .bag")
-    parser.add_argument("--backend", default="laser2d", help="estimator backend (default laser2d)")
+    parser.add_argument("--backend", default=None, help=BACKEND_HELP)
     parser.add_argument("--params", help="parameter YAML (ours or nav2's)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a parameter")
     parser.add_argument("--seed", type=arg_types.seed, default=0, help="random seed (default 0)")
@@ -88,6 +89,8 @@ def record(args: argparse.Namespace, progress: bool = True) -> tuple[Path, Path]
     from app.studio.status_labels import StatusLabels
 
     template_text()  # before the replay: a missing template fails now, not after minutes of recording
+    if args.backend is None:  # the one the map and the log fit (app/backend_choice.py), named on the page
+        args = argparse.Namespace(**{**vars(args), "backend": backend_for(None, args.map, args.log)})
     session = open_session(
         args.log,
         map_path=args.map,

@@ -5,14 +5,13 @@ from __future__ import annotations
 import argparse
 
 from app import arg_types
+from app.backend_choice import BACKEND_HELP
 
 
 def add_studio_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", help="map.yaml (Nav2) or .pcd; default: the bundled sample")
     parser.add_argument("--log", help="ROS 2 .mcap / rosbag2 folder / .db3 / ROS 1 .bag; default: the bundled sample")
-    parser.add_argument(
-        "--backend", default=None, help="estimator backend (default laser2d; the sample's own with --sample)"
-    )
+    parser.add_argument("--backend", default=None, help=f"{BACKEND_HELP[:-1]}; with --sample, the sample's own)")
     parser.add_argument(
         "--sample",
         choices=("2d", "3d"),

@@ -10,13 +10,17 @@ interfaces. The printed link carries the run's token: only a page opened from it
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import secrets
 import threading
 from pathlib import Path
+from typing import Any
 
+from app.backend_choice import backend_for
 from app.studio.data_roots import DataRoots
 from app.studio.guard import LOOPBACK_HOSTS, ConnectionGuard, guarded_startup
-from app.studio.studio import Source, Studio
+from app.studio.studio import Source, Studio, open_source
 from app.topic_option import named_topics
 from prism_loc.errors import UserError
 
@@ -48,13 +52,14 @@ def source_from_args(args: argparse.Namespace) -> Source:
         sample_params = sample_log.parent / f"{backend}.yaml"
         if getattr(args, "params", None) is None and sample_params.exists():
             args = argparse.Namespace(**{**vars(args), "params": str(sample_params)})
+    topics = named_topics(getattr(args, "studio_topics", None) or [])
     return Source(
         log_path=str(log),
         map_path=map_path,
-        backend=backend or "laser2d",
+        backend=backend_for(backend, map_path, str(log), topics),
         params_path=getattr(args, "params", None),
         seed=int(getattr(args, "studio_seed", 0) or 0),
-        topics=named_topics(getattr(args, "studio_topics", None) or []),
+        topics=topics,
         max_map_cells=getattr(args, "max_map_cells", None) or Source.max_map_cells,
     )
 
@@ -66,14 +71,16 @@ def start_studio(
     verbose: bool = False,
     share: bool = False,
     data_roots: DataRoots | None = None,
+    opened: Any = None,
 ):
     """Start a guarded server and a studio on it; returns (server, studio). `studio.url` is the link to open
-    (with the token). The studio opens `source` in the background."""
+    (with the token). The studio opens `source` in the background (`opened`: its Session, already open)."""
     import viser
 
     token = secrets.token_urlsafe(24)
     loopback_only = host in LOOPBACK_HOSTS
-    with guarded_startup(lambda p: ConnectionGuard(p, loopback_only, token)) as guards:
+    # viser prints a banner with the link without the token (a page opened from it is refused): ours only
+    with guarded_startup(lambda p: ConnectionGuard(p, loopback_only, token)) as guards, quiet_stdout():
         server = viser.ViserServer(host=host, port=port, label="prism_loc studio", verbose=verbose)
     guard = guards[-1]  # the bound server's: viser tries ports upwards until one binds
     guard.port = server.get_port()  # port 0 asks the OS for one; the cookie is named after the real one
@@ -85,8 +92,13 @@ def start_studio(
     studio.guard = guard
     studio.url = guard.url("localhost" if host in ALL_INTERFACES else host)
     if source is not None and source.log_path:
-        studio.open(source)
+        studio.open(source, opened=opened)
     return server, studio
+
+
+def quiet_stdout() -> contextlib.AbstractContextManager:
+    """What viser prints on stdout while it starts (rich.print writes to sys.stdout as it is at the call)."""
+    return contextlib.redirect_stdout(io.StringIO())
 
 
 def wait_until_interrupted() -> None:
@@ -95,9 +107,13 @@ def wait_until_interrupted() -> None:
 
 def serve(args: argparse.Namespace) -> int:
     source = source_from_args(args)
+    # The command line's own mistakes (a missing map or log, a map of the wrong kind, a bad --params) end the
+    # command here, as one line and exit 2 (app/entry.py), before any server starts: the page's error banner is
+    # for what the page chose. The session opened here is the one the studio then replays.
+    opened = open_source(source)
     roots = DataRoots.from_args(getattr(args, "data_root", None) or [], source)
     server, studio = start_studio(
-        args.host, args.port, source, share=bool(getattr(args, "share", False)), data_roots=roots
+        args.host, args.port, source, share=bool(getattr(args, "share", False)), data_roots=roots, opened=opened
     )
     print(f"prism_loc studio: {studio.url}  (Ctrl+C to stop)", flush=True)
     if args.host in ALL_INTERFACES:
@@ -107,7 +123,8 @@ def serve(args: argparse.Namespace) -> int:
         )
     elif args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"listening on {args.host}, as asked with --host", flush=True)
-    print(f"opening log {source.log_path}" + (f" with map {source.map_path}" if source.map_path else ""), flush=True)
+    with_map = f" with map {source.map_path}" if source.map_path else ""
+    print(f"opening log {source.log_path}{with_map}, backend {source.backend}", flush=True)
     print(f"the page may open maps and logs under: {', '.join(str(f) for f in roots.folders)}", flush=True)
     try:
         wait_until_interrupted()

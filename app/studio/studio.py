@@ -47,6 +47,23 @@ class Source:
         return dataclasses.replace(self, **changes)
 
 
+def open_source(source: Source, params: Any = None) -> Any:
+    """The Session of `source` (a UserError naming the file or field when it cannot open); `params`: these
+    parameters instead of the source's file or the defaults."""
+    from prism_loc.open_session import open_session
+
+    return open_session(
+        source.log_path,
+        map_path=source.map_path,
+        backend=source.backend,
+        params=params,
+        params_path=source.params_path,
+        seed=source.seed,
+        topics=dict(source.topics) or None,
+        max_map_cells=source.max_map_cells,
+    )
+
+
 class Studio:
     def __init__(
         self,
@@ -87,27 +104,17 @@ class Studio:
         self.controller.stop()
         self.renderer.stop()
 
-    def open(self, source: Source, keep_params: bool = False):
+    def open(self, source: Source, keep_params: bool = False, opened: Any = None):
         """Open a map + log on the replay thread; on a UserError the page shows it and the old session stays.
 
         `keep_params`: carry the parameters in effect over (same backend), instead of the source's file or defaults.
+        `opened`: the Session of `source`, already opened (the command line's, checked before the server started).
         """
         with self.lock:
             kept = self.params if keep_params and source.backend == self.source.backend else None
 
         def action(_old: Any) -> Any:
-            from prism_loc.open_session import open_session
-
-            session = open_session(
-                source.log_path,
-                map_path=source.map_path,
-                backend=source.backend,
-                params=None if source.params_path else kept,
-                params_path=source.params_path,
-                seed=source.seed,
-                topics=dict(source.topics) or None,
-                max_map_cells=source.max_map_cells,
-            )
+            session = opened if opened is not None else open_source(source, None if source.params_path else kept)
             self.controller.playing = False
             self.controller.session, self.controller.companion = session, None  # B was on the old data set
             with self.lock:
