@@ -1,7 +1,8 @@
 """Command line: the studio (no command) and the headless commands.
 
 Each command is a module in `app/commands/` exposing `HELP`, `add_arguments(parser)` and `run(args) -> int`.
-User errors (`UserError`) print as one line and exit 2, without a traceback.
+User errors (`UserError`), and a missing optional extra (`app/extras.py`), print as one line and exit 2, without a
+traceback.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import os
 import sys
 
 from app.arg_types import OneLineParser
+from app.extras import missing_extra
 from prism_loc.errors import UserError
 
 COMMANDS = ("info", "simulate2d", "simulate3d", "evaluate", "register", "record", "compare", "tune")
@@ -46,6 +48,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.run(args) or 0)
     except UserError as exc:
         print(f"prism-loc: error: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:  # an optional extra's module (app/extras.py) is one line; any other is a bug
+        error = missing_extra(exc, args.command)
+        if error is None:
+            raise
+        print(f"prism-loc: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

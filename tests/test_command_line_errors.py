@@ -93,7 +93,11 @@ def test_launch_py_with_a_missing_log_prints_no_link_and_exits_2():
         text=True,
         timeout=120,
     )
-    assert (run.returncode, run.stdout, run.stderr) == (2, "", "prism-loc: error: nope.mcap: no such log file or folder\n")
+    assert (run.returncode, run.stdout, run.stderr) == (
+        2,
+        "",
+        "prism-loc: error: nope.mcap: no such log file or folder\n",
+    )
 
 
 def test_the_studio_prints_its_own_link_only(monkeypatch, capsys):
@@ -106,3 +110,48 @@ def test_the_studio_prints_its_own_link_only(monkeypatch, capsys):
     # viser's banner (its link without the token, which the guard refuses) is not shown above ours
     assert len(links) == 1 and "/?token=" in links[0] and "╭" not in out, out
     assert "backend laser2d" in out
+
+
+# --- a missing optional extra is one line naming the extra, exit 2 ---------------------------------------------------
+
+
+def test_simulate3d_without_open3d_names_the_extra(tmp_path):
+    out = tmp_path / "world"
+    code = (
+        "import sys; sys.modules['open3d'] = None\n"  # as if open3d were not installed
+        f"from app.entry import main; raise SystemExit(main(['simulate3d', '--out', {str(out)!r}]))"
+    )
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert (run.returncode, run.stderr) == (
+        2,
+        "prism-loc: error: simulate3d needs open3d, which is not installed; "
+        "the sim3d extra installs it: pip install -e '.[sim3d]'\n",
+    )
+    assert not out.exists()  # refused before the world was started
+
+
+def test_tune_without_optuna_names_the_extra(monkeypatch, tmp_path, capsys):
+    monkeypatch.setitem(sys.modules, "optuna", None)
+    log = str(ROOT / "maps/sample/drive.mcap")
+    argv = ["tune", "--log", log, "--reference", "/ground_truth", "--space", "sigma_hit", "--out", str(tmp_path)]
+    assert main(argv) == 2
+    assert capsys.readouterr().err == (
+        "prism-loc: error: tune needs optuna, which is not installed; the tune extra installs it: pip install -e '.[tune]'\n"
+    )
+
+
+def test_any_command_reaching_a_missing_extra_is_one_line_and_other_import_errors_stay_bugs(monkeypatch, capsys):
+    import importlib
+
+    import app.commands.info as info
+
+    monkeypatch.setitem(sys.modules, "trimesh", None)
+    monkeypatch.setattr(info, "run", lambda _args: importlib.import_module("trimesh"))
+    assert main(["info", "x.mcap"]) == 2
+    assert capsys.readouterr().err == (
+        "prism-loc: error: info needs trimesh, which is not installed; "
+        "the sim3d extra installs it: pip install -e '.[sim3d]'\n"
+    )
+    monkeypatch.setattr(info, "run", lambda _args: importlib.import_module("prism_loc_no_such_module"))
+    with pytest.raises(ModuleNotFoundError):  # not an extra: a bug, with its traceback
+        main(["info", "x.mcap"])

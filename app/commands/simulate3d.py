@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from app import arg_types
+from app.extras import require
 from app.progress import stage_progress
 from prism_loc.errors import UserError
 
@@ -30,6 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    require("simulate3d", "open3d", "trimesh")  # the sim3d extra: one line now, not a traceback mid-world
     from prism_loc.sim3d.lidar import SpinningLidar  # lazy: open3d and trimesh load only for this command
     from prism_loc.sim3d.simulate import simulate3d
 

@@ -29,6 +29,7 @@ from typing import Any
 from tqdm import tqdm
 
 from app import arg_types
+from app.extras import require
 from app.topic_option import named_topics
 from prism_loc import params as P
 from prism_loc.backends import backend_spec
@@ -79,10 +80,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _optuna() -> Any:
-    try:
-        import optuna
-    except ImportError:
-        raise UserError("tune needs Optuna: pip install -e '.[tune]'") from None
+    require("tune", "optuna")
+    import optuna
+
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     return optuna
 
