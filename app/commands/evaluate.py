@@ -233,14 +233,9 @@ def summary(metrics: dict[str, Any], out: str) -> str:
     if "scans_received" in counters:
         reasons = ", ".join(f"{label} {int(counters[k])}" for k, label in SCAN_COUNTERS.items() if k in counters)
         lines.append(f"scans: {int(counters['scans_received'])} received; without update: {reasons}")
-    if metrics["updates"] == 0 and final.get("message"):
-        # An empty trajectory.tum must say why (Olin bag: no /initialpose, so the filter waited all along).
+    waiting = metrics["updates"] == 0 and final.get("message") == WAITING_MESSAGE
+    if metrics["updates"] == 0 and final.get("message") and not waiting:
         lines.append(f"no filter update: {final['level']}: {final['message']}")
-        if final["message"] == WAITING_MESSAGE:
-            lines.append(
-                "  give one: --set set_initial_pose=true --set initial_pose.x=X --set initial_pose.y=Y "
-                "--set initial_pose.yaw=YAW, or --global"
-            )
     skipped = metrics.get("skipped_messages") or {}
     if skipped.get("count"):
         lines.append(f"skipped as unusable: {skipped['count']} messages")
@@ -278,7 +273,19 @@ def summary(metrics: dict[str, Any], out: str) -> str:
         lines.append(f"localization.mcap: /particle_cloud at every {stride}th update (the particles' memory budget)")
     written = "trajectory.tum, reference.tum" if metrics.get("reference_topic") else "trajectory.tum"
     lines.append(f"wrote {out}/{written}, metrics.json, params.yaml, localization.mcap")
+    if waiting:  # an empty trajectory.tum must say why, last (Olin bag: no /initialpose, the filter waited all along)
+        lines.append(waiting_warning(metrics["run"]))
     return "\n".join(lines)
+
+
+def waiting_warning(run: dict[str, Any]) -> str:
+    """WARN: no pose reached the filter, and the one option that gives it (X Y Z YAW on a point-cloud map)."""
+    spec = backend_spec(run["backend"])
+    why = "the log has no /initialpose" if run["topics"].get("initialpose") is None else "no initial pose came"
+    hint = f"--initial-pose X Y {'Z ' if spec.map_kind == 'point_cloud' else ''}YAW (m, rad)"
+    if "global_localization" in spec.capabilities:
+        hint += ", or --global to search the map"
+    return f"WARN: no filter update: {WAITING_MESSAGE}: {why} and none was given; give one with {hint}"
 
 
 def run(args: argparse.Namespace) -> int:

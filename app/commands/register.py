@@ -12,6 +12,7 @@ import argparse
 import json
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -61,9 +62,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON line instead of text")
 
 
+def _cloud(path: str, option: str) -> np.ndarray:
+    """The (M, 3) points of a .pcd; any other file is refused by its suffix, before its bytes are read as a PCD."""
+    suffix = Path(path).suffix.lower()
+    if suffix != ".pcd":
+        grid = " (a Nav2 map is a 2D grid; register aligns 3D clouds)" if suffix in (".yaml", ".yml", ".pgm") else ""
+        raise UserError(f"{path}: {option} expects a .pcd point cloud, got {suffix or 'no suffix'}{grid}")
+    return read_pcd(path).xyz.astype(np.float64)
+
+
 def run(args: argparse.Namespace) -> int:
-    target = read_pcd(args.target).xyz.astype(np.float64)
-    source = read_pcd(args.source).xyz.astype(np.float64)
+    target = _cloud(args.target, "--target")
+    source = _cloud(args.source, "--source")
     if len(source) == 0:
         raise UserError(f"{args.source}: source cloud: no finite points to align")
     source = source[voxel_downsample(source, args.leaf)]

@@ -48,7 +48,7 @@ CONFIG_ATTR = "prism_loc_tune"  # the study's user attribute recording what it t
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", help="map (Nav2 map.yaml or .pcd); default: the log's /map")
     parser.add_argument("--log", action="append", required=True, help="a log to score on (repeatable)")
-    parser.add_argument("--reference", required=True, help="reference pose topic (e.g. /ground_truth)")
+    parser.add_argument("--reference", help="reference pose topic (default /ground_truth when the log has it)")
     parser.add_argument("--backend", default="laser2d", help="estimator backend (default laser2d)")
     parser.add_argument("--params", help="base parameter YAML (ours or nav2's); default the backend's defaults")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a base parameter")
@@ -197,7 +197,8 @@ def run(args: argparse.Namespace) -> int:
     optuna = _optuna()
     out = output_folder(args.out)
     topics = named_topics(args.topic)
-    topics["reference"] = args.reference
+    if args.reference:  # else found as evaluate and compare find it (/ground_truth); Runs refuses a log without
+        topics["reference"] = args.reference
     runs = Runs(args.log, args.map, args.backend, base, topics, args.global_localization, pose)
     runs.open_all()
     seeds = [min(args.seed + k, arg_types.MAX_SEED) for k in range(args.seeds)]
@@ -326,7 +327,11 @@ def write_outputs(optuna: Any, study: Any, out: Path, args, dims, base, objectiv
             reason=str(t.user_attrs.get("reason", "")),
             pareto=t.number in pareto or (best is not None and t.number == best.number and not pareto),
             worker=str(t.user_attrs.get("worker", "")),
-            extra={"failed_runs": t.user_attrs.get("failed_runs", ""), "duration_s": _duration(t)},
+            extra={
+                "failed_runs": t.user_attrs.get("failed_runs", ""),
+                "runs": t.user_attrs.get("runs", ""),
+                "duration_s": _duration(t),
+            },
         )
         for t in trials
     ]

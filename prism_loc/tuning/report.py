@@ -38,6 +38,15 @@ def _ok(row: TrialRow) -> bool:
     return row.state == "COMPLETE" and row.values is not None and row.values[0] < FAILURE_PENALTY
 
 
+def state_label(row: TrialRow) -> str:
+    """Optuna's state, but "failed" for a trial Optuna calls COMPLETE because it was scored, whose runs failed
+    (scored the penalty), with how many of its runs did when tune recorded it."""
+    if row.state != "COMPLETE" or _ok(row):
+        return row.state
+    failed, runs = row.extra.get("failed_runs"), row.extra.get("runs")
+    return f"failed: {failed} of {runs} runs" if isinstance(failed, int) and isinstance(runs, int) else "failed"
+
+
 def _axes(xs: Sequence[float], ys: Sequence[float]) -> tuple[Any, Any, float, float, float, float]:
     x0, x1 = (min(xs), max(xs)) if xs else (0.0, 1.0)
     y0, y1 = (min(ys), max(ys)) if ys else (0.0, 1.0)
@@ -168,7 +177,7 @@ def render(
     if len(objective_labels) > 1:
         parts += ["<h2>Pareto front</h2>", pareto_svg(rows, objective_labels)]
     if failures:
-        items = "".join(f"<li>trial {r.number} ({r.state}): {_esc(r.reason)}</li>" for r in failures[:50])
+        items = "".join(f"<li>trial {r.number} ({state_label(r)}): {_esc(r.reason)}</li>" for r in failures[:50])
         parts.append(f"<h2>Failures</h2><ul>{items}</ul>")
     parts.append("</body></html>")
     return "\n".join(parts)
