@@ -59,7 +59,7 @@ def map_kind_of(map_path: str | None) -> str:
 def choose_backend(map_path: str | None, log_path: str, topics: dict[str, str] | None = None) -> Choice:
     """The backend for `map_path` and the log at `log_path` (`topics`: role -> topic the user named)."""
     kind = map_kind_of(map_path)
-    family = [backend_spec(name) for name in BACKENDS if backend_spec(name).map_kind == kind]
+    family = [spec for spec in map(backend_spec, BACKENDS) if spec.map_kind == kind]  # in the registry's order
     if len(family) == 1:
         return Choice(family[0].name, f"backend {family[0].name}: the only one for {KIND_WORDS[kind]}", False)
     with open_log(log_path) as reader:

@@ -133,9 +133,12 @@ def test_a_point_cloud_map_is_refused_by_the_2d_backend(world, tmp_path):
     cloud = write_pcd(tmp_path / "map.pcd", np.zeros((4, 3), dtype=np.float32))
     parser = argparse.ArgumentParser()
     evaluate.add_arguments(parser)
-    args = parser.parse_args(["--map", str(cloud), "--log", str(world.log_path), "--out", str(tmp_path / "o")])
+    argv = ["--map", str(cloud), "--log", str(world.log_path), "--out", str(tmp_path / "o")]
     with pytest.raises(UserError, match=r"map\.pcd: backend laser2d needs a 2D occupancy map \(a Nav2 map\.yaml\)"):
-        evaluate.run(args)
+        evaluate.run(parser.parse_args([*argv, "--backend", "laser2d"]))
+    # without --backend a .pcd picks a point-cloud backend from the log's topics: a 2D log fits none of them
+    with pytest.raises(UserError, match=r"no backend for a point-cloud map \(\.pcd\) fits this log \(it has /scan "):
+        evaluate.run(parser.parse_args(argv))
 
 
 def test_a_nav2_params_file_is_accepted(world, tmp_path):
@@ -236,7 +239,10 @@ def test_a_run_without_initial_pose_says_it_waited(world, tmp_path, capsys):
     assert final["diagnostics"]["gated_scans"] == final["diagnostics"]["tf_failures"] == 0
     assert final["diagnostics"]["cov_trace_xy"] is None  # NaN before any estimate is written as JSON null
     text = capsys.readouterr().out
-    assert "no filter update: OK: waiting for initial pose" in text and "--global" in text
+    assert text.rstrip("\n").splitlines()[-1] == (
+        "WARN: no filter update: waiting for initial pose: the log has no /initialpose and none was given; "
+        "give one with --initial-pose X Y YAW (m, rad), or --global to search the map"
+    )
 
 
 def test_summary_counts_the_scans_without_update(world, first, capsys):

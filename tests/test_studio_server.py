@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import socket
 import subprocess
 import sys
@@ -67,7 +68,7 @@ def test_serve_prints_the_port_it_got_and_says_when_it_listens_on_all_interfaces
     finally:
         blocker.close()
     out = capsys.readouterr().out
-    printed_port = int(out.split("http://")[1].split(":")[1].split()[0])
+    printed_port = int(re.search(r"http://[^/\s]+:(\d+)/\?token=", out).group(1))  # our link, the only one printed
     assert printed_port != port and seen["clients_can_connect"]
     assert ("listening on all interfaces" in out) == (host == "0.0.0.0")
     assert f"opening log {sim_world.log_path}" in out
