@@ -105,13 +105,13 @@ def test_backend_overrides_and_the_choice_is_printed_with_why(logs, capsys):
 
 
 @pytest.mark.parametrize("command", ["evaluate", "record"])
-def test_evaluate_and_record_choose_too(command, logs, tmp_path, capsys):
-    # points alone fit no registered backend but a LiDAR-only one: the choice's error, before any replay
-    log = str(logs["points_only"])
-    code = main([command, "--map", str(MAP_3D), "--log", log, "--out", str(tmp_path / "out")])
+def test_evaluate_and_record_choose_too(command, tmp_path, capsys):
+    # a 2D log (LaserScan, no PointCloud2) fits no point-cloud backend, registered now or later: the choice's
+    # one-line error, before any replay or output folder
+    log = str(ROOT / "maps" / "sample" / "drive.mcap")
+    assert main([command, "--map", str(MAP_3D), "--log", log, "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
-    if code == 0:  # a LiDAR-only backend is registered: it ran, and said why it was chosen
-        assert "prism-loc: backend " in err and SUFFIX in err
-    else:
-        assert code == 2 and err.startswith(f"prism-loc: error: {log}: no backend for a point-cloud map (.pcd) fits")
-        assert not (tmp_path / "out").exists()
+    assert err.startswith(
+        f"prism-loc: error: {log}: no backend for a point-cloud map (.pcd) fits this log (it has /scan"
+    )
+    assert err.count("\n") == 1 and not (tmp_path / "out").exists()
