@@ -100,10 +100,22 @@ def test_launch_py_with_a_missing_log_prints_no_link_and_exits_2():
     )
 
 
-def test_the_studio_prints_its_own_link_only(monkeypatch, capsys):
+def test_the_studio_prints_its_own_link_only_and_replays_the_session_it_checked(monkeypatch, capsys):
+    from polling import wait_until
+
     import app.studio.server as studio_server
 
-    monkeypatch.setattr(studio_server, "wait_until_interrupted", lambda: None)
+    opened, started = [], []
+    check, start = studio_server.open_source, studio_server.start_studio
+    monkeypatch.setattr(studio_server, "open_source", lambda source: opened.append(check(source)) or opened[-1])
+    monkeypatch.setattr(studio_server, "start_studio", lambda *a, **k: started.append(start(*a, **k)) or started[-1])
+
+    def while_serving():  # the log was opened once, before the server started, and that session is the one replayed
+        studio = started[0][1]
+        wait_until(lambda: studio.controller.session is not None, what="the studio's session")
+        assert studio.controller.session is opened[0] and len(opened) == 1
+
+    monkeypatch.setattr(studio_server, "wait_until_interrupted", while_serving)
     assert main(["--port", "0"]) == 0  # the bundled 2D sample
     out = capsys.readouterr().out
     links = [line for line in out.splitlines() if "http://" in line or "ws://" in line]
