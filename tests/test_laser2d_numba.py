@@ -17,7 +17,7 @@ from prism_loc.maps.occupancy import OccupancyGrid
 
 @pytest.fixture
 def numba_kernels():
-    pytest.importorskip("numba", reason="numba is optional (the `fast` extra); without it only numpy runs")
+    pytest.importorskip("numba", reason="numba (a default dependency) does not import here: only numpy runs")
     if likelihood_field._complex64_multiply_is_fused() is None:
         pytest.skip("this numpy rounds complex64 products in neither known way; the numpy path runs")
     previous = use_numba(True)
@@ -138,7 +138,7 @@ def test_numba_is_imported_on_the_first_update_not_with_the_session():
 
 
 def test_kld_hash_counts_the_same_bins_as_the_sort():
-    pytest.importorskip("numba", reason="numba is optional (the `fast` extra); without it only numpy runs")
+    pytest.importorskip("numba", reason="numba (a default dependency) does not import here: only numpy runs")
     from prism_loc.mcl.kld import (
         BIN_SIZE_XY,
         BIN_SIZE_YAW,
@@ -165,7 +165,7 @@ def test_kld_hash_counts_the_same_bins_as_the_sort():
 
 
 def test_the_kernels_wrap_angles_as_geometry_does_bit_for_bit():
-    numba = pytest.importorskip("numba", reason="numba is optional (the `fast` extra); without it only numpy runs")
+    numba = pytest.importorskip("numba", reason="numba (a default dependency) does not import here: only numpy runs")
     from prism_loc.geometry import wrap_angle
     from prism_loc.mcl import kld_numba
 

@@ -21,7 +21,7 @@ Both return log(p) per particle; the filter multiplies weights by p in the log d
 Everything per cell is precomputed into a padded table (pz^3 or log pz for the scan's range_max), so an update is
 one integer gather of N x B float32 values and a row sum.
 
-With numba installed (the optional `fast` extra) the transform, gather and sum run fused in
+With numba (a default dependency; absent where it does not import) the transform, gather and sum run fused in
 `likelihood_field_numba`, imported on the first update; `use_numba(False)` forces the numpy path, which stays the
 reference. The endpoints fall into the same cells either way, but the float64 sums over beams are taken in another
 order, so numba and numpy runs may differ in the last bits (~1e-12 relative) and a filter run with one is not
