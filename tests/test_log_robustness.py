@@ -3,6 +3,7 @@ counted (LogReader.skipped / skip_reasons / skipped_summary) and the messages af
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from prism_loc.io.mcap_source import MCAP_MAGIC
 from prism_loc.io.mcap_writer import Ros2McapWriter, _MessageBuilder
 from prism_loc.io.replay import Replay
 from prism_loc.io.ros_dicts import to_ros_dict
+from prism_loc.session import MAX_GAP_TICKS, Session
 
 HUMBLE = get_typestore(Stores.ROS2_HUMBLE)
 LASER_SCAN, ODOMETRY = "sensor_msgs/msg/LaserScan", "nav_msgs/msg/Odometry"
@@ -308,3 +310,86 @@ def test_sqlite_folder_reads_and_its_broken_copies_name_the_file(tmp_path: Path)
         UserError, match=r"metadata\.yaml: not rosbag2 metadata \(expected rosbag2_bagfile_information\)"
     ):
         open_log(tmp_path / "bag")
+
+
+# -- stamps that do not fit the log: skipped and counted, and the replay's periodic work stays bounded ---------
+
+
+@pytest.fixture(scope="module")
+def short_world(tmp_path_factory: pytest.TempPathFactory):
+    from sim_fixtures import make_sim_world
+
+    return make_sim_world(tmp_path_factory, duration=6.0)
+
+
+def _copy_changed(world, path: Path, change) -> Path:
+    """The world's log with `change(topic, k-th message on it, LogMessage) -> (log time, msg)` applied."""
+    seen: dict[str, int] = {}
+    with open_log(world.log_path) as reader, Ros2McapWriter(path) as writer:
+        for item in reader.messages():
+            k = seen[item.topic] = seen.get(item.topic, -1) + 1
+            log_time, msg = change(item.topic, k, item)
+            writer.write(item.topic, msg, log_time=log_time)
+    return path
+
+
+def _stamps_moved(by: dict[tuple[str, int], float]):
+    """Change the stamp of the k-th message on a topic by `by[topic, k]` s, keeping its log time."""
+
+    def change(topic: str, k: int, item):
+        moved = (topic, k) in by
+        return item.log_time, dataclasses.replace(item.msg, stamp=item.msg.stamp + by[topic, k]) if moved else item.msg
+
+    return change
+
+
+def test_a_stamp_far_ahead_or_out_of_order_is_skipped_and_counted_and_the_replay_ends(short_world, tmp_path) -> None:
+    # /odom 20 stamped 1e5 s ahead of its log time: it was replayed last, and the session then emitted one
+    # diagnostic per second of the gap (92 s and 348 MB for +1e5 s, hours for +1e7 s; issue 20).
+    # /scan 30 stamped 3 s back: older than what was already replayed, beyond the 0.5 s reorder window, so it
+    # cannot be replayed in order; it was dropped silently (Replay.late only) and the status said OK.
+    moved = _stamps_moved({("/odom", 20): 1e5, ("/scan", 30): -3.0})
+    path = _copy_changed(short_world, tmp_path / "stamps.mcap", moved)
+    session = Session(path, grid=short_world.grid)
+    session.run_to_end()
+    skipped = session.skipped_messages()
+    assert skipped["per_topic"] == {"/odom": 1, "/scan": 1}
+    assert skipped["reasons"]["/odom"].endswith(
+        "header.stamp is 100000 s ahead of its log time 1700000000.667 s; expected at most 60 s ahead "
+        "(a message is logged after it is stamped))"
+    )
+    # 2.6 s: the scan is logged at 3.1 s (with its last beam), when what was released is stamped up to 3.1 - 0.5 s
+    assert skipped["reasons"]["/scan"] == (
+        "/scan at log time 1700000003.099999905 s: stamp 1700000000.000 s is 2.6 s before one already replayed "
+        "(out of order by more than the 0.5 s reorder window)"
+    )
+    assert session.replay_stats["late"] == {"/scan": 1}
+    counts = {topic: info.count for topic, info in open_log(short_world.log_path).index.topics.items()}
+    assert (session.counts["/odom"], session.counts["/scan"]) == (counts["/odom"] - 1, counts["/scan"] - 1)
+    # one tick per second of the 6 s log and its end (0..6), not 100,000
+    assert [t - session.start for t, _ in session.diagnostic_timeline()] == [float(k) for k in range(7)]
+    assert session.state().level == "WARN"
+    session.seek(session.start + 0.5)  # both replayed again after a seek: still counted once
+    session.run_to_end()
+    assert session.skipped_messages()["count"] == 2
+
+
+def test_a_long_silent_gap_costs_a_bounded_number_of_diagnostic_ticks(short_world, tmp_path: Path) -> None:
+    # Everything after 3 s logged (and stamped) 10,000 s later: a real pause, read as such. The ticks of the gap
+    # are its first MAX_GAP_TICKS - 1 and its last, so the work is bounded by the messages, not the span.
+    def change(topic: str, k: int, item):
+        if item.log_time < short_world.start_stamp + 3.0 or isinstance(item.msg, m.TFMessage) and item.msg.static:
+            return item.log_time, item.msg
+        msg = item.msg
+        if isinstance(msg, m.TFMessage):
+            moved = [dataclasses.replace(t, stamp=t.stamp + 1e4) for t in msg.transforms]
+            return item.log_time + 1e4, dataclasses.replace(msg, transforms=moved)
+        return item.log_time + 1e4, dataclasses.replace(msg, stamp=msg.stamp + 1e4)
+
+    path = _copy_changed(short_world, tmp_path / "gap.mcap", change)
+    session = Session(path, grid=short_world.grid)
+    session.run_to_end()
+    assert session.skipped_messages()["count"] == 0
+    ticks = [round(t - session.start) for t, _ in session.diagnostic_timeline()]
+    gap_first = [3 + k for k in range(MAX_GAP_TICKS - 1)]  # the gap opens after the tick at 2 s
+    assert ticks == [0, 1, 2, *gap_first, 10002, 10003, 10004, 10005, 10006]

@@ -113,6 +113,7 @@ class LogReader:
         # (topic, log ns, k-th message at that log ns) of each skipped message: reading a stretch of the log
         # twice (a seek, static_transforms) counts a bad message once.
         self._skipped_ids: set[tuple[str, int, int]] = set()
+        self._dropped_ids: set[tuple[str, float, float]] = set()  # (topic, log time, stamp) of `drop`ped messages
 
     # -- to implement -------------------------------------------------------------------------
     def _decoded(
@@ -190,6 +191,18 @@ class LogReader:
             self.skip_reasons[topic] = one_line(
                 f"{topic} at log time {seconds(log_ns):.9f} s: not a usable {ros_type} ({what})"
             )
+
+    def drop(self, message: LogMessage, stamp: float, why: str) -> None:
+        """Count `message` (stamp `stamp` s) as skipped because of its place in the log, not its bytes: a replay in
+        stamp order drops what comes too late (`why` says how late); counted once however often it is replayed."""
+        key = (message.topic, message.log_time, stamp)
+        if key in self._dropped_ids:
+            return
+        self._dropped_ids.add(key)
+        self.skipped[message.topic] = self.skipped.get(message.topic, 0) + 1
+        self.skip_reasons.setdefault(
+            message.topic, one_line(f"{message.topic} at log time {message.log_time:.9f} s: stamp {stamp:.3f} s {why}")
+        )
 
     def skipped_summary(self) -> list[str]:
         """One line per topic with skipped messages: "/scan: 3 messages skipped (first: ...)"."""

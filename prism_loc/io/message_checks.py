@@ -5,7 +5,8 @@ what was expected, e.g. "/scan at 12.300 s: angle_increment is 0; expected a non
 skips and counts that message (`LogReader.skipped`), so one bad message does not end a replay.
 
 Bounds, each far beyond any real robot and far below where float arithmetic in the filters breaks down:
-- stamps: finite, in [0, 2^32] s (ROS 1 time is uint32 seconds, ROS 2 int32: both fit);
+- stamps: finite, in [0, 2^32] s (ROS 1 time is uint32 seconds, ROS 2 int32: both fit), and at most
+  STAMP_LEAD_MAX ahead of the message's log time (`check_stamp_lead`);
 - positions and translations: |x| <= 1e7 m (UTM northings reach 1e7 m);
 - quaternions: finite and |q|^2 within 0.01 of 1, then normalised: tf2's QUATERNION_NORMALIZATION_TOLERANCE
   (tf2/src/buffer_core.cpp, setTransform rejects a transform outside it as TF_DENORMALIZED_QUATERNION);
@@ -21,9 +22,17 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from prism_loc import messages as m
 from prism_loc.errors import BadMessage
 
 STAMP_MAX = 2.0**32  # s
+# s a header stamp may lead the time the recorder logged its message. A message cannot be received before it was
+# stamped, so a lead is only a clock offset between the robot and the recorder: the real logs in
+# /work/shared/data lead by at most 1 ms. A minute covers an unsynchronised clock; far beyond it the stamp is
+# corrupt (one flipped bit in a stamp's seconds puts it 1e4..1e9 s ahead), and a replay in stamp order would wait
+# for it until the end and then treat the whole gap as passed log time. Stamps that lag (sensor clocks such as the
+# Ouster's, about 991 s against Unix log times) are left alone: a replay releases them at once.
+STAMP_LEAD_MAX = 60.0
 POSITION_BOUND = 1e7  # m
 VELOCITY_BOUND = 1e3  # m/s and rad/s
 ACCELERATION_BOUND = 1e4  # m/s^2
@@ -116,6 +125,25 @@ class Checker:
             bad = int(np.flatnonzero(~(np.isfinite(c) & (np.abs(c) <= COVARIANCE_BOUND)))[0])
             self.fail(f"{field}[{bad}]", c[bad], f"finite covariance entries with |c| <= {COVARIANCE_BOUND:g}")
         return c.reshape(n, n).copy()
+
+
+def check_stamp_lead(msg: Any, topic: str | None, log_time: float) -> None:
+    """BadMessage when a stamp of `msg` (a `prism_loc.messages` dataclass logged at `log_time` s) leads that log time
+    by more than STAMP_LEAD_MAX. /tf_static is timeless (tf2 applies it at every time): not checked."""
+    if isinstance(msg, m.TFMessage):
+        if msg.static:
+            return
+        stamps = [t.stamp for t in msg.transforms]
+    else:
+        stamps = [msg.stamp]
+    for i, stamp in enumerate(stamps):
+        if stamp - log_time > STAMP_LEAD_MAX:
+            field = f"transforms[{i}].header.stamp" if isinstance(msg, m.TFMessage) else "header.stamp"
+            Checker(topic or "?", stamp).fail(
+                field,
+                f"{stamp - log_time:.6g} s ahead of its log time {log_time:.3f} s",
+                f"at most {STAMP_LEAD_MAX:g} s ahead (a message is logged after it is stamped)",
+            )
 
 
 def check_scan_geometry(check: Checker, obj: Any, beams: int) -> dict[str, float]:

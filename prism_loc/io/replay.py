@@ -9,8 +9,9 @@ output is sorted. Ties keep log order.
 Decisions (tests in tests/test_replay.py):
 - Zero stamps (an unset header) are dropped and counted in `dropped_zero_stamps[topic]`.
 - A message that arrives after a message with a later stamp was already released ("late": it lagged by
-  more than the window) is DROPPED and counted in `late[topic]`: the output stays sorted, which the
-  estimators require, and seeking stays exact (below).
+  more than the window) is DROPPED and counted in `late[topic]` and as skipped by the reader (`LogReader.drop`,
+  so `skipped_messages` and the status report it): the output stays sorted, which the estimators require, and
+  seeking stays exact (below).
 - /tf_static messages (TFMessage.static) are timeless: tf2 applies a static transform at every time, and
   their stamps are often hours old or zero. They are passed on as they arrive, never dropped as late or
   zero-stamped. After a seek those with stamp <= t are skipped like the rest: a consumer starting cold
@@ -86,6 +87,7 @@ class Replay:
         heap: list[tuple[float, int, LogMessage]] = []
         released = float("-inf")  # largest stamp yielded from the heap so far
         window = self.reorder_window
+        why_late = f"out of order by more than the {window:g} s reorder window"
         for arrival, item in enumerate(self.reader.messages(self.topics, start=self.read_from)):
             self._log_time = item.log_time
             # Release what no message within the window can precede any more.
@@ -110,6 +112,7 @@ class Replay:
                 continue  # before the seek point: not ours, and cannot affect what follows (see module doc)
             if stamp < released:
                 self.late[item.topic] = self.late.get(item.topic, 0) + 1
+                self.reader.drop(item, stamp, f"is {released - stamp:.3g} s before one already replayed ({why_late})")
                 continue
             if stamp <= horizon:
                 released = stamp  # older than all that waits: out in order at once

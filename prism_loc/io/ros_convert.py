@@ -26,6 +26,7 @@ from prism_loc.io.message_checks import (
     as_float,
     as_floats,
     check_scan_geometry,
+    check_stamp_lead,
 )
 from prism_loc.io.pointcloud2 import cloud_from_ros
 
@@ -271,9 +272,12 @@ def from_ros(ros_type: str, obj: Any, topic: str | None = None, log_time: float 
     """A decoded ROS message -> its `prism_loc.messages` dataclass.
 
     `topic` decides TFMessage.static (/tf_static) and names the topic in errors; `log_time` (s) is the
-    stamp of a Twist, which has no header.
+    stamp of a Twist, which has no header, and what a stamp may not lead by more than a minute (`check_stamp_lead`).
     """
     convert = FROM_ROS.get(normalize_ros_type(ros_type))
     if convert is None:
         raise UserError(f"topic {topic or '?'}: type {ros_type} is not supported (supported: {', '.join(FROM_ROS)})")
-    return convert(obj, topic=topic, log_time=log_time)
+    msg = convert(obj, topic=topic, log_time=log_time)
+    if log_time is not None:
+        check_stamp_lead(msg, topic, log_time)
+    return msg
