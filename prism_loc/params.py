@@ -23,7 +23,7 @@ from typing import Any
 import yaml
 
 from prism_loc.errors import UserError
-from prism_loc.yaml_safe import load_yaml_file, shown
+from prism_loc.yaml_safe import load_yaml_file, load_yaml_value, shown
 
 _META_KEY = "prism_param"
 MAX_NAMED_KEYS = 10  # unknown keys named in one error message; the rest are counted
@@ -263,7 +263,7 @@ def replace(params: Any, source: str = "", **changes: Any) -> Any:
 
 
 def with_overrides(params: Any, assignments: list[str], source: str = "--set") -> Any:
-    """Apply `key=value` strings (the CLI's `--set`); values are parsed as YAML scalars."""
+    """Apply `key=value` strings (the CLI's `--set`); values are parsed as YAML scalars (`load_yaml_value`)."""
     table = _alias_table(type(params))
     changes = {}
     for text in assignments:
@@ -275,10 +275,9 @@ def with_overrides(params: Any, assignments: list[str], source: str = "--set") -
         if info is not None and info.kind in ("str", "choice"):
             changes[key] = raw  # `--set frame=123` means the text "123", not a number
             continue
-        try:
-            changes[key] = yaml.safe_load(raw) if raw else raw
-        except yaml.YAMLError:
-            changes[key] = raw  # not a YAML scalar: coerce_value names the key and what it expected
+        # The checked loader of map and parameter files: no aliases, 64 levels, numbers Python can convert. Text
+        # that is not YAML comes back as it is, and coerce_value names the key and what it expected.
+        changes[key] = load_yaml_value(raw, f"{source} {key}") if raw else raw
     return replace(params, source=source, **changes)
 
 

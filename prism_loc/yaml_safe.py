@@ -135,12 +135,30 @@ def load_yaml_bytes(blob: bytes, source: str, max_bytes: int = MAX_YAML_BYTES) -
         text = blob.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise UserError(f"{source}: not UTF-8 text: byte {exc.start} is 0x{blob[exc.start]:02x}") from None
+    try:
+        return _load(text, source)
+    except yaml.YAMLError as exc:
+        raise UserError(f"{source}: not valid YAML ({_yaml_problem(exc)})") from None
+
+
+def load_yaml_value(text: str, source: str) -> Any:
+    """One value as a command line gives it (`--set key=VALUE`), read by the same checked loader: aliases, deep
+    nesting and unconvertible numbers are a UserError naming `source`; text that is not YAML at all is returned
+    as it is (the parameter's own check then says what it expected)."""
+    if len(text) > MAX_YAML_BYTES:
+        raise UserError(f"{source}: {len(text)} characters, more than {MAX_YAML_BYTES} for one value")
+    try:
+        return _load(text, source)
+    except yaml.YAMLError:
+        return text
+
+
+def _load(text: str, source: str) -> Any:
+    """The document in `text` through `_CheckedLoader`; YAMLError for text that is not YAML."""
     loader = None
     try:
         loader = _CheckedLoader(text, source)  # the reader refuses control characters here
         return loader.get_single_data()
-    except yaml.YAMLError as exc:
-        raise UserError(f"{source}: not valid YAML ({_yaml_problem(exc)})") from None
     except (ValueError, OverflowError) as exc:  # a bad !!timestamp / !!int / !!float, a 5000-digit integer
         raise UserError(f"{source}: not valid YAML (a value cannot be converted: {_one_line(str(exc))})") from None
     finally:

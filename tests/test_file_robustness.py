@@ -20,6 +20,7 @@ from prism_loc.maps.load import load_map, load_occupancy_grid
 from prism_loc.maps.map_image import DEFAULT_MAX_MAP_CELLS, read_map_image
 from prism_loc.maps.nav2_yaml import load_map_yaml, occupancy_from_pixels
 from prism_loc.maps.pcd import MAX_CLOUD_POINTS, read_pcd, write_pcd
+from prism_loc.params_files import backend_params
 from prism_loc.yaml_safe import MAX_YAML_BYTES, MAX_YAML_DEPTH, load_yaml_bytes
 
 CORPUS = Path(__file__).parent / "corpus" / "files"
@@ -255,6 +256,23 @@ def test_huge_integers_and_many_unknown_keys_are_named_briefly(tmp_path):
     yaml_path = tmp_path / "m.yaml"
     yaml_path.write_text("image: m.pgm\nresolution: 1" + "0" * 400 + "\n")
     assert f"resolution: expected a number, got 1{'0' * 17}...{'0' * 19}" in refused(load_map_yaml, yaml_path)
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        ("9" * 5000, "not valid YAML (a value cannot be converted: Exceeds the limit (4300 digits) for integer"),
+        ("[" * 10_000 + "]" * 10_000, f"line 1: nested deeper than {MAX_YAML_DEPTH} levels"),
+        ("&a [1, *a]", "line 1: YAML aliases (*name) are not accepted in map and parameter files"),
+    ],
+    ids=["5000-digits", "10000-deep", "alias"],
+)
+def test_set_reads_values_with_the_checked_loader(value, message):
+    # --set used plain yaml.safe_load: ValueError and RecursionError tracebacks, and aliases accepted (issue 20)
+    for key in ("max_particles", "alpha1"):
+        got = refused(backend_params, "laser2d", None, [f"{key}={value}"])
+        assert got.startswith(f"--set {key}: {message}") and "\n" not in got, got
+    assert refused(backend_params, "laser2d", None, ["alpha1=[1,"]).endswith("expected a number, got '[1,'")
 
 
 def test_load_yaml_bytes_names_the_source():
