@@ -3,6 +3,7 @@ large allocation. Cases found by fuzzing (tests/test_file_fuzz.py); the minimise
 
 from __future__ import annotations
 
+import os
 import struct
 import time
 import tracemalloc
@@ -13,8 +14,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from app.commands.info import describe
 from prism_loc import params as P
 from prism_loc.errors import UserError
+from prism_loc.io.log_reader import open_log
 from prism_loc.laser2d.params import Laser2dParams, load_laser2d_params
 from prism_loc.maps.load import load_map, load_occupancy_grid
 from prism_loc.maps.map_image import DEFAULT_MAX_MAP_CELLS, read_map_image
@@ -391,6 +394,14 @@ def test_directories_and_devices_are_named(tmp_path, make, expected):
     assert refused(load_map_yaml, target) == f"{target}: map YAML file: {expected}"
     assert refused(load_map_yaml, map_yaml(tmp_path, str(target))) == f"{target}: image: {expected}"
     assert refused(load_map_yaml, tmp_path / "absent.yaml") == f"{tmp_path / 'absent.yaml'}: map YAML file not found"
+
+
+def test_a_fifo_named_as_a_log_is_refused_not_read(tmp_path):
+    # `mkfifo x.mcap; launch.py info x.mcap` blocked forever in open() (issue 20): logs get the check maps get
+    fifo = tmp_path / "x.mcap"
+    os.mkfifo(fifo)
+    assert refused(open_log, fifo) == f"{fifo}: log: is not a regular file (a device, pipe or socket)"
+    assert refused(describe, fifo) == f"{fifo}: log: is not a regular file (a device, pipe or socket)"
 
 
 def test_image_name_with_a_nul_byte(tmp_path):

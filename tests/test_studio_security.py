@@ -271,6 +271,58 @@ def test_a_symlink_out_of_a_root_is_not_offered(tmp_path):
     assert roots.log_path("drive.mcap") == (inside / "drive.mcap").resolve()
 
 
+def test_a_fifo_in_a_root_is_not_offered(tmp_path):
+    os.mkfifo(tmp_path / "x.mcap")  # opening it would block the reader forever
+    os.mkfifo(tmp_path / "m.pcd")
+    (tmp_path / "drive.mcap").write_bytes(b"x")
+    roots = DataRoots.of([tmp_path])
+    assert roots.log_labels == ("drive.mcap",) and roots.map_labels == ()
+
+
+def _pgm(path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(b"P5\n2 2\n255\n" + bytes([254, 0, 254, 254]))
+    return path
+
+
+@pytest.mark.parametrize("image", ["ABSOLUTE", "../outside/secret.pgm", "link.pgm"])
+def test_what_a_listed_map_yaml_names_is_confined_to_the_roots_too(tmp_path, image):
+    # The map.yaml is under the root, its image is not: it opened and drew the outside image (issue 20)
+    root, secret = tmp_path / "data", _pgm(tmp_path / "outside" / "secret.pgm")
+    _pgm(root / "inside.pgm")
+    (root / "link.pgm").symlink_to(secret)
+    image = str(secret) if image == "ABSOLUTE" else image
+    body = "resolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n"
+    (root / "leak.yaml").write_text(f"image: {image}\n{body}")
+    (root / "good.yaml").write_text(f"image: inside.pgm\n{body}")
+    roots = DataRoots.of([root])
+    assert roots.map_labels == ("good.yaml", "leak.yaml")  # listed (a YAML is what it is); refused at opening
+    assert roots.map_path("good.yaml") == (root / "good.yaml").resolve()
+    with pytest.raises(UserError) as caught:
+        roots.map_path("leak.yaml")
+    # the page is told the file name as the YAML writes it, never the server's absolute path
+    assert str(caught.value) == f"Map: leak.yaml names {Path(image).name}, which is not under the data roots"
+
+
+def test_what_a_rosbag2_metadata_lists_is_confined_to_the_roots_too(tmp_path, sim_world):  # noqa: F811
+    root, outside = tmp_path / "data", tmp_path / "outside"
+    outside.mkdir()
+    (outside / "x.mcap").write_bytes(Path(sim_world.log_path).read_bytes())
+    for name, listed in (("leak", "../../outside/x.mcap"), ("good", "x.mcap")):
+        bag = root / name
+        bag.mkdir(parents=True)
+        (bag / "x.mcap").write_bytes(b"")
+        (bag / "metadata.yaml").write_text(
+            f"rosbag2_bagfile_information:\n  storage_identifier: mcap\n  relative_file_paths: [{listed}]\n"
+        )
+    roots = DataRoots.of([root])
+    assert {"good", "leak"} <= set(roots.log_labels)
+    assert roots.log_path("good") == (root / "good").resolve()
+    with pytest.raises(UserError) as caught:  # data/leak/../../outside/x.mcap
+        roots.log_path("leak")
+    assert str(caught.value) == "Log: leak names x.mcap, which is not under the data roots"
+
+
 def test_data_roots_default_to_the_folders_of_the_map_and_log(sim_world):  # noqa: F811
     roots = DataRoots.around(Source(log_path=str(sim_world.log_path), map_path=str(sim_world.map_yaml)))
     assert roots.folders == (Path(sim_world.log_path).resolve().parent,)

@@ -4,7 +4,10 @@ The page never sends a server path. It picks from a list the server made by look
 (`--data-root`, repeated; default: the folders of the map and log given on the command line), and the
 server maps the picked label back to the path it listed. A label it did not list is refused, and every
 listed path is resolved (symlinks followed) and must stay under its root, so a link inside a root that
-points elsewhere is not offered either.
+points elsewhere is not offered either. What a picked file points to is confined the same way when it is
+opened: a map.yaml's `image` and the files a rosbag2 `metadata.yaml` lists (`map_files`, `log_files`) must
+resolve under a root too (`image: /etc/x.pgm` or `../outside/x.mcap` is refused). Only regular files are
+offered: a FIFO named x.mcap would block the reader forever.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from prism_loc.errors import UserError
+from prism_loc.io.log_reader import log_files
+from prism_loc.maps.load import map_files
 
 MAP_SUFFIXES = (".yaml", ".yml", ".pcd")
 LOG_SUFFIXES = (".mcap", ".db3", ".bag")
@@ -80,6 +85,8 @@ class DataRoots:
                 if path.is_dir():
                     if _is_rosbag2_folder(path) and len(logs) < MAX_CHOICES:
                         logs[label] = path
+                elif not path.is_file():
+                    continue  # a FIFO, socket or device
                 elif path.suffix.lower() in LOG_SUFFIXES and len(logs) < MAX_CHOICES:
                     logs[label] = path
                 elif path.suffix.lower() in MAP_SUFFIXES and len(maps) < MAX_CHOICES:
@@ -99,10 +106,14 @@ class DataRoots:
         return tuple(self._logs)
 
     def map_path(self, label: str) -> Path:
-        return self._pick(self._maps, label, "Map")
+        path = self._pick(self._maps, label, "Map")
+        self._confine(map_files(path), label, "Map")
+        return path
 
     def log_path(self, label: str) -> Path:
-        return self._pick(self._logs, label, "Log")
+        path = self._pick(self._logs, label, "Log")
+        self._confine(log_files(path), label, "Log")
+        return path
 
     def label_of(self, path: str | None) -> str | None:
         """The label of a path given on the command line, if it is one of the listed choices."""
@@ -123,6 +134,24 @@ class DataRoots:
         if not self._inside(path):
             raise UserError(f"{what}: {label} is no longer under the data roots")
         return path
+
+    def _confine(self, files: list[Path], label: str, what: str) -> None:
+        """Every file that opening `label` reads must be under the roots too (what it names, symlinks followed)."""
+        for path in files[1:]:
+            if not self._inside(path):
+                raise UserError(f"{what}: {label} names {self.shown(path)}, which is not under the data roots")
+
+    def shown(self, path: str | Path) -> str:
+        """`path` as the page may show it: relative to its data root (as labelled), else only its file name;
+        the server's absolute paths stay on the server."""
+        try:
+            resolved = Path(path).expanduser().resolve()
+        except (OSError, RuntimeError, ValueError):
+            return Path(path).name
+        for root in self.folders:
+            if resolved == root or resolved.is_relative_to(root):
+                return self._label(root, resolved)
+        return Path(path).name
 
     def _inside(self, path: Path) -> bool:
         resolved = path.resolve()
