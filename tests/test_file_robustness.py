@@ -7,6 +7,7 @@ import os
 import struct
 import time
 import tracemalloc
+import warnings
 import zlib
 from pathlib import Path
 
@@ -18,10 +19,13 @@ from app.commands.info import describe
 from prism_loc import params as P
 from prism_loc.errors import UserError
 from prism_loc.io.log_reader import open_log
+from prism_loc.laser2d.localizer import Laser2dLocalizer
 from prism_loc.laser2d.params import Laser2dParams, load_laser2d_params
+from prism_loc.maps.grid_message import grid_from_message, message_from_grid
 from prism_loc.maps.load import load_map, load_occupancy_grid
 from prism_loc.maps.map_image import DEFAULT_MAX_MAP_CELLS, read_map_image
 from prism_loc.maps.nav2_yaml import load_map_yaml, occupancy_from_pixels
+from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.maps.pcd import MAX_CLOUD_POINTS, read_pcd, write_pcd
 from prism_loc.params_files import backend_params
 from prism_loc.yaml_safe import MAX_YAML_BYTES, MAX_YAML_DEPTH, load_yaml_bytes
@@ -411,6 +415,59 @@ def test_image_name_with_a_nul_byte(tmp_path):
         "occupied_thresh: 0.65\nfree_thresh: 0.25\n"
     )
     assert refused(load_map_yaml, path).endswith("image: the path holds a NUL byte")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Map geometry no robot map has
+
+
+def _geometry_yaml(folder: Path, resolution: str, origin: str) -> Path:
+    Image.fromarray(np.full((20, 30), 254, np.uint8)).save(folder / "m.pgm")
+    path = folder / "geometry.yaml"
+    path.write_text(
+        f"image: m.pgm\nresolution: {resolution}\norigin: {origin}\nnegate: 0\noccupied_thresh: 0.65\n"
+        "free_thresh: 0.25\n"
+    )
+    return path
+
+
+@pytest.mark.parametrize(
+    ("resolution", "origin", "message"),
+    [
+        ("1e-300", "[0, 0, 0]", "resolution: expected a cell size in [0.001, 100] m, got 1e-300"),
+        ("0.0009", "[0, 0, 0]", "resolution: expected a cell size in [0.001, 100] m, got 0.0009"),
+        ("1000", "[0, 0, 0]", "resolution: expected a cell size in [0.001, 100] m, got 1000"),
+        ("0.05", "[1e300, 0, 0]", "origin: x is 1e+300 m, expected |x| <= 1e+07 m"),
+        ("0.05", "[0, -2e7, 0]", "origin: y is -2e+07 m, expected |y| <= 1e+07 m"),
+        ("0.05", "[0, 0, 1e10]", "origin: yaw is 1e+10 rad, expected |yaw| <= 12.5664 rad"),
+        # 30 x 20 cells of 100 m: 3606 m of diagonal past the origin's 9.9999e6 m
+        ("100", "[9999900, 0, 0]", "origin: 30 x 20 cells of 100 m from [9.9999e+06, 0] reach 1e+07 m from 0"),
+    ],
+)
+def test_map_geometry_no_robot_map_has_is_refused(tmp_path, resolution, origin, message):
+    # 1e-300 m cells or an origin at 1e300 m were accepted: ERROR state and numpy RuntimeWarnings (issue 20)
+    path = _geometry_yaml(tmp_path, resolution, origin)
+    assert refused(load_map_yaml, path).startswith(f"{path}: {message}")
+
+
+def test_the_edges_of_the_map_bounds_load_and_localize_without_runtime_warnings(tmp_path):
+    for resolution, origin in (("0.001", "[-9999990, 9999990, -12.5]"), ("100", "[0, 0, 0]")):
+        grid = load_map_yaml(_geometry_yaml(tmp_path, resolution, origin))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a RuntimeWarning here would reach the user's terminal
+            localizer = Laser2dLocalizer(Laser2dParams(), grid, seed=0)
+            pose = np.append(grid.cell_to_world(np.array([10, 15])), 0.0)  # the middle of the map
+            localizer.set_initial_pose(0.0, pose, np.diag([0.1, 0.1, 0.05]))
+            assert np.all(np.isfinite(localizer.state().pose))
+
+
+def test_a_map_message_of_impossible_geometry_is_refused_naming_the_topic():
+    msg = message_from_grid(OccupancyGrid(np.zeros((2, 2), np.int8), 0.05, np.zeros(3)), stamp=1.0)
+    assert grid_from_message(msg, "/map").resolution == 0.05
+    msg.resolution = 1e-300
+    assert refused(grid_from_message, msg, "/map") == (
+        "/map: OccupancyGrid resolution: expected a cell size in [0.001, 100] m, got 1e-300"
+    )
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ import numpy as np
 
 from prism_loc.errors import UserError
 from prism_loc.geometry import quaternion_from_yaw, yaw_from_quaternion
-from prism_loc.maps.occupancy import OccupancyGrid
+from prism_loc.maps.occupancy import OccupancyGrid, geometry_problem
 from prism_loc.messages import OccupancyGridMsg
 
 
@@ -35,6 +35,9 @@ def grid_from_message(msg: OccupancyGridMsg, topic: str = "") -> OccupancyGrid:
             "expected finite numbers and a non-zero quaternion"
         )
     origin = np.array([position[0], position[1], float(yaw_from_quaternion(orientation))])
+    problem = geometry_problem(float(msg.resolution), origin, msg.width, msg.height)
+    if problem:
+        raise UserError(f"{where}OccupancyGrid {problem}")
     return OccupancyGrid(
         data=data.astype(np.int8).reshape(msg.height, msg.width),
         resolution=float(msg.resolution),

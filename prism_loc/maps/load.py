@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from prism_loc.errors import UserError
-from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS, load_map_yaml
+from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS, load_map_yaml, map_image_path
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.maps.pcd import MAX_CLOUD_POINTS, PcdCloud, read_pcd
 
@@ -24,6 +24,12 @@ def load_map(
     if suffix == ".pcd":
         return read_pcd(path, max_points=max_points)
     return load_map_yaml(path, max_cells=max_cells)
+
+
+def map_files(path: str | Path) -> list[Path]:
+    """The files that `load_map` opens for `path`: a .pcd itself, a map.yaml and the image it names."""
+    path = Path(path)
+    return [path] if path.suffix.lower() == ".pcd" else [path, map_image_path(path)]
 
 
 def load_occupancy_grid(path: str | Path, needed_by: str, max_cells: int = DEFAULT_MAX_MAP_CELLS) -> OccupancyGrid:

@@ -5,7 +5,8 @@ since its Eigen rewrite (2025); older releases compared strictly (p > occupied_t
 averaged R, G, B and, in trinary mode, averaged alpha in as a fourth channel. The rules:
 - `image` is relative to the YAML file's folder unless it starts with "/"; `resolution`, `origin` (3 numbers:
   x, y, yaw of the lower-left pixel), `negate` (int or bool), `occupied_thresh` and `free_thresh` are
-  required; `mode` is trinary (default), scale or raw.
+  required; `mode` is trinary (default), scale or raw. Unlike nav2, geometry no robot map can have is refused
+  (`occupancy.geometry_problem`).
 - The image is made grey by GraphicsMagick (Rec. 601 luma on colour images) and read as 8-bit values v
   (`map_image`).
   Then, in float32 as nav2's Eigen code: p = 1 - v/255 (or v/255 when negated);
@@ -30,7 +31,7 @@ import numpy as np
 
 from prism_loc.errors import UserError
 from prism_loc.maps.map_image import BLOCK_CELLS, DEFAULT_MAX_MAP_CELLS, image_blocks
-from prism_loc.maps.occupancy import OccupancyGrid
+from prism_loc.maps.occupancy import OccupancyGrid, geometry_problem
 from prism_loc.yaml_safe import load_yaml_file, shown
 
 # DEFAULT_MAX_MAP_CELLS is load_map_yaml's default; the app and the session import it from here.
@@ -43,6 +44,7 @@ __all__ = [
     "SAVED_OCCUPIED_THRESH",
     "SAVED_UNKNOWN_PIXEL",
     "load_map_yaml",
+    "map_image_path",
     "occupancy_from_pixels",
     "save_map_yaml",
     "saved_pixels",
@@ -133,6 +135,20 @@ def _read_yaml(path: Path) -> dict[str, Any]:
     return doc
 
 
+def _image_path(path: Path, doc: dict[str, Any]) -> Path:
+    image = doc.get("image")
+    if not isinstance(image, str) or not image:
+        raise UserError(f"{path}: image: expected the image file name, got {shown(image)}")
+    return Path(image) if image.startswith("/") else path.parent / image
+
+
+def map_image_path(path: str | Path) -> Path:
+    """The image file a map.yaml names, as `load_map_yaml` would open it (absolute, or relative to the YAML's
+    folder, `..` included): a caller confining reads to some folders resolves and checks it."""
+    path = Path(path).expanduser()
+    return _image_path(path, _read_yaml(path))
+
+
 def load_map_yaml(path: str | Path, max_cells: int = DEFAULT_MAX_MAP_CELLS) -> OccupancyGrid:
     """The grid nav2_map_server would publish for this map.yaml (row 0 at the origin).
 
@@ -140,17 +156,15 @@ def load_map_yaml(path: str | Path, max_cells: int = DEFAULT_MAX_MAP_CELLS) -> O
     """
     path = Path(path).expanduser()
     doc = _read_yaml(path)
-    image = doc.get("image")
-    if not isinstance(image, str) or not image:
-        raise UserError(f"{path}: image: expected the image file name, got {shown(image)}")
-    image_path = Path(image) if image.startswith("/") else path.parent / image
+    image_path = _image_path(path, doc)
     resolution = _number(path, doc, "resolution")
-    if resolution <= 0:
-        raise UserError(f"{path}: resolution: expected a positive cell size in m, got {resolution}")
     origin = doc.get("origin")
     if not isinstance(origin, list) or len(origin) != 3:
         raise UserError(f"{path}: origin: expected 3 numbers [x, y, yaw], got {shown(origin)}")
     origin_values = [_number(path, {"origin": v}, "origin") for v in origin]
+    problem = geometry_problem(resolution, origin_values)
+    if problem:
+        raise UserError(f"{path}: {problem}")
     occupied_thresh = _number(path, doc, "occupied_thresh")
     free_thresh = _number(path, doc, "free_thresh")
     for key, value in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
@@ -167,6 +181,9 @@ def load_map_yaml(path: str | Path, max_cells: int = DEFAULT_MAX_MAP_CELLS) -> O
     if not isinstance(negate, int):  # bool is an int too
         raise UserError(f"{path}: negate: expected 0, 1, true or false, got {shown(negate)}")
     width, height, blocks = image_blocks(image_path, max_cells)
+    problem = geometry_problem(resolution, origin_values, width, height)
+    if problem:
+        raise UserError(f"{path}: {problem}")
     # Filled a block at a time, flipped as it goes: grid row 0 (at the origin) is the last image row.
     data = np.empty((height, width), dtype=np.int8)
     for r0, grey, alpha in blocks:

@@ -8,9 +8,39 @@ nav_msgs/OccupancyGrid. Values are -1 unknown, 0 free .. 100 occupied, as in the
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from prism_loc.io.message_checks import ANGLE_BOUND, POSITION_BOUND
+
+# What is physically possible for a robot's map; beyond it the numbers are corrupt, and the filters' arithmetic
+# (cells of 1e-300 m, an origin at 1e300 m) overflows into NaN with numpy RuntimeWarnings instead of an error.
+# m: a millimetre cell (100 M cells then cover 10 m x 10 m) up to 100 m cells (coarser than any lidar map).
+RESOLUTION_RANGE = (1e-3, 100.0)
+# The origin and the far corner within the messages' position bound (UTM northings reach 1e7 m), the origin's yaw
+# within the angles a scan may carry (4 pi rad): `message_checks.POSITION_BOUND`, `ANGLE_BOUND`.
+ORIGIN_BOUNDS = (POSITION_BOUND, POSITION_BOUND, ANGLE_BOUND)
+
+
+def geometry_problem(resolution: float, origin: Sequence[float], width: int = 0, height: int = 0) -> str | None:
+    """What makes a map's geometry impossible for a robot ("resolution: ...", "origin: ..."), None when it is fine;
+    `width` x `height` cells (when known) must keep the far corner within POSITION_BOUND too."""
+    low, high = RESOLUTION_RANGE
+    if not low <= resolution <= high:  # NaN fails too
+        return f"resolution: expected a cell size in [{low:g}, {high:g}] m, got {resolution:g}"
+    for name, value, bound, unit in zip(("x", "y", "yaw"), origin, ORIGIN_BOUNDS, ("m", "m", "rad"), strict=True):
+        if not abs(value) <= bound:
+            return f"origin: {name} is {value:g} {unit}, expected |{name}| <= {bound:g} {unit}"
+    far = max(abs(origin[0]), abs(origin[1])) + math.hypot(width, height) * resolution
+    if far > POSITION_BOUND:
+        return (
+            f"origin: {width} x {height} cells of {resolution:g} m from [{origin[0]:g}, {origin[1]:g}] reach "
+            f"{far:.3g} m from 0, expected a map within {POSITION_BOUND:g} m as the messages' positions"
+        )
+    return None
 
 
 @dataclass
