@@ -196,7 +196,7 @@ def test_save_writes_map_saver_grey_levels(tmp_path):
         ({"resolution": None}, "missing field resolution"),
         ({"origin": None}, "origin: expected 3 numbers [x, y, yaw], got None"),
         ({"origin": "[1.0, 2.0]"}, "origin: expected 3 numbers [x, y, yaw], got [1.0, 2.0]"),
-        ({"resolution": -0.05}, "resolution: expected a positive cell size in m, got -0.05"),
+        ({"resolution": -0.05}, "resolution: expected a cell size in [0.001, 100] m, got -0.05"),
         ({"occupied_thresh": 1.5}, "occupied_thresh: expected a value in [0, 1], got 1.5"),
         ({"free_thresh": -0.1}, "free_thresh: expected a value in [0, 1], got -0.1"),
         ({"free_thresh": 0.7}, "free_thresh 0.7 must be below occupied_thresh 0.65"),
