@@ -118,7 +118,7 @@ class SourcePanel(Panel):
             raise UserError("Log: no log found under the data roots; start the studio with --log or --data-root")
         map_path = None if map_label == NO_MAP else str(roots.map_path(map_label))
         log_path = str(roots.log_path(log_label))
-        params_path = self._cli_params if params == self._cli_label() else None
+        params_path = self._cli_params if self._cli_params and params == self._cli_label() else None
         self.studio.open(
             self.studio.source.with_paths(
                 map_path=map_path, log_path=log_path, backend=self.backend.value, params_path=params_path

@@ -46,6 +46,7 @@ def chromium():
 @pytest.fixture(scope="module")
 def served(tmp_path_factory):
     """(server, studio, url, source) on the bundled sample (else a 20 s simulated drive), paused at the start."""
+    from app.studio.data_roots import DataRoots
     from app.studio.server import SAMPLE_LOG, SAMPLE_MAP, start_studio
     from app.studio.studio import Source
 
@@ -54,7 +55,8 @@ def served(tmp_path_factory):
     else:
         world = make_sim_world(tmp_path_factory, duration=20.0)
         source = Source(log_path=str(world.log_path), map_path=str(world.map_yaml))
-    server, studio = start_studio("127.0.0.1", free_port(), None)
+    # started as `studio --data-root <the sample's folder>`: no --log, no --params; the page's Data menu lists it
+    server, studio = start_studio("127.0.0.1", free_port(), None, data_roots=DataRoots.around(source))
     studio.open(source).result(60)
     yield server, studio, studio.url, source  # the link with the token, as the user gets it
     studio.close()

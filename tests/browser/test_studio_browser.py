@@ -245,3 +245,20 @@ def test_seek_back_then_forward_in_the_page_equals_an_uninterrupted_replay(viewe
     np.testing.assert_array_equal(seeked.particles, straight.estimator.state().particles)
     np.testing.assert_array_equal(seeked.pose, straight.estimator.state().pose)
     assert math.isfinite(seeked.pose[0])
+
+
+def test_the_pages_own_open_button_opens_the_data_set(viewer, served, tmp_path):
+    # Data -> Open always failed ("internal error in _on_open: TypeError ... NoneType", Path(None)) unless the
+    # studio was started with --params, as this one is not; the tests called studio.open() and missed it (issue 20)
+    _, studio, _, _ = served
+    page = viewer.page
+    before = studio.controller.session
+    button = page.locator(f'[id="{panel(studio, "Data").open._impl.uuid}"]')
+    if not button.is_visible():  # the folder is closed: open it by its title bar (the folder's top left)
+        page.get_by_text("Data", exact=True).click(position={"x": 12, "y": 12}, timeout=120000)  # a loaded machine
+    button.wait_for(state="visible")
+    page.screenshot(path=str(tmp_path / "data.png"))
+    button.click(timeout=120000)
+    wait_until(lambda: studio.controller.session is not before or studio.error, what="the page's Open to finish")
+    page.screenshot(path=str(tmp_path / "opened.png"))
+    assert studio.error == "" and studio.controller.session is not before
