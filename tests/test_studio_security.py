@@ -348,3 +348,93 @@ def test_a_client_value_check_leaves_good_values_alone(guarded):
     sigma.value = 0.25
     assert studio.error == "" and np.isclose(studio.params.sigma_hit, 0.25)
     sigma.value = 0.2
+
+
+# -- issue 20: redirects, framing, the share tunnel, message and upload sizes, log lines -----------------------
+
+
+@pytest.mark.parametrize("path", ["/\\evil.example.com", "//evil.example.com", "/\\/evil.example.com/x"])
+def test_the_token_link_redirects_only_to_this_servers_page(guarded, path):
+    # "/\evil.example.com?token=T" answered Location: /\evil.example.com, which browsers read as another host
+    server, studio, _ = guarded
+    entry = _get(_port(server), f"{path}?token={studio.guard.token}")
+    assert entry.status == 303 and entry.getheader("Location") == "/"
+
+
+def test_no_other_site_may_frame_the_studio(guarded):
+    server, studio, _ = guarded
+    port = _port(server)
+    for response in (
+        _get(port, "/", {"Cookie": _cookie(studio)}),
+        _get(port, f"/?token={studio.guard.token}"),
+        _get(port, "/"),  # the refusal too
+    ):
+        assert response.getheader("X-Frame-Options") == "DENY"
+        assert response.getheader("Content-Security-Policy") == "frame-ancestors 'none'"
+
+
+def test_a_share_request_from_the_page_is_refused_without_share(guarded, caplog):
+    # the button was hidden, but viser still opened the public tunnel on the page's ShareUrlRequest (issue 20)
+    from viser import _messages
+
+    server, _, _ = guarded
+    handlers = server._websock_server._incoming_handlers[_messages.ShareUrlRequest]
+    assert len(handlers) == 1
+    with caplog.at_level("WARNING", logger="prism_loc.studio"):
+        handlers[0](7, _messages.ShareUrlRequest())
+    assert server._share_tunnel is None
+    assert "refused a share request from client 7: the studio was started without --share" in caplog.text
+
+
+def test_a_message_larger_than_a_mebibyte_closes_its_connection(guarded):
+    server, studio, _ = guarded
+    port = _port(server)
+    with _connect(port, origin=f"http://127.0.0.1:{port}", cookie=_cookie(studio)) as ws:
+        ws.send(b"\x00" * ((1 << 20) + 1))  # viser accepted 50 MiB a message
+        with pytest.raises(websockets.exceptions.ConnectionClosedError) as closed:
+            while True:
+                ws.recv(timeout=10)
+    assert closed.value.rcvd.code == 1009  # message too big
+
+
+def test_an_upload_declared_larger_than_the_limit_is_dropped_at_its_start(guarded):
+    # viser held every part (a 40 MB upload cost +80 MB) before the studio's 1 MiB limit applied (issue 20)
+    from viser import _messages
+
+    from app.studio.client_limits import MAX_UPLOAD_PARTS
+
+    server, studio, _ = guarded
+    studio.clear_error()
+    button = next(p for p in studio.panels if p.title == "A/B").load
+    states = server.gui._current_file_upload_states
+
+    def start(transfer: str, size: int, parts: int) -> None:
+        message = _messages.FileTransferStartUpload(button._impl.uuid, transfer, "big.yaml", "", parts, size)
+        for handler in server._websock_server._incoming_handlers[_messages.FileTransferStartUpload]:
+            handler(1, message)
+
+    start("small", 2000, 1)
+    assert "small" in states
+    states.pop("small")
+    start("big", 40_000_000, 77)
+    start("many-parts", 2000, MAX_UPLOAD_PARTS + 1)  # a declared size that lies: the parts are counted too
+    assert "big" not in states and "many-parts" not in states
+    assert studio.error.startswith("big.yaml: ") and "a parameter file is at most 1048576 bytes" in studio.error
+
+
+def test_log_records_of_hostile_values_are_cut_to_a_line(guarded):
+    import logging
+
+    from app.studio.client_limits import MAX_LOG_LINE, NOISY_LOGGERS, ShortLogLines
+
+    for name in NOISY_LOGGERS:
+        assert any(isinstance(f, ShortLogLines) for f in logging.getLogger(name).filters)
+    try:
+        float("x" * 1_000_000)  # what viser does with a client's slider value
+    except ValueError:
+        import sys
+
+        record = logging.LogRecord("asyncio", logging.ERROR, __file__, 1, "Task exception: %s", ("t",), sys.exc_info())
+    ShortLogLines().filter(record)
+    text = logging.Formatter().format(record)
+    assert len(text) < MAX_LOG_LINE + 100 and "characters cut" in text and text.startswith("Task exception: t")

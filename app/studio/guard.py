@@ -35,6 +35,10 @@ REFUSED_PAGE = (
     "(http://HOST:PORT/?token=...). Copy that link from the terminal."
 )
 
+# Sent with every page and refusal: no framing by another site (clickjacking); CSP frame-ancestors for today's
+# browsers, X-Frame-Options for older ones.
+FRAME_HEADERS = {"X-Frame-Options": "DENY", "Content-Security-Policy": "frame-ancestors 'none'"}
+
 _startup_lock = threading.Lock()  # guarded_startup patches a module attribute: one server start at a time
 
 
@@ -116,8 +120,10 @@ class ConnectionGuard:
         if given:
             if not secrets.compare_digest(given[0].encode(), self.token.encode()):
                 return "refuse", "wrong studio token"
+            # Always to "/" (with the other query parameters): a path from the request ("/\\evil.example.com",
+            # "//evil.example.com") is read by browsers as another host, an open redirect off this server.
             rest = urllib.parse.urlencode([(k, v) for k, v in query if k != TOKEN_PARAMETER])
-            return "redirect", (parts.path or "/") + (f"?{rest}" if rest else "")
+            return "redirect", "/" + (f"?{rest}" if rest else "")
         if self._cookie_ok(headers.get_all("Cookie")):
             return "serve", None
         return "refuse", "no studio token"
@@ -130,6 +136,14 @@ class ConnectionGuard:
         from websockets.datastructures import Headers
         from websockets.http11 import Response
 
+        def framed(response: Response) -> Response:
+            # No other site may show the studio in a frame and trick the user into clicking its controls.
+            for name, value in FRAME_HEADERS.items():
+                if name in response.headers:
+                    del response.headers[name]
+                response.headers[name] = value
+            return response
+
         def refuse(connection: Any, reason: str) -> Response:
             self.refused += 1
             connection.logger.info("prism_loc: refused %s", reason)
@@ -141,23 +155,27 @@ class ConnectionGuard:
                 return None if reason is None else refuse(connection, reason)
             verdict, detail = self.check_page(request.headers, request.path)
             if verdict == "refuse":
-                return refuse(connection, detail or "")
+                return framed(refuse(connection, detail or ""))
             if verdict == "redirect":
                 headers = Headers(
                     {"Location": detail or "/", "Set-Cookie": self.set_cookie_header(), "Content-Length": "0"}
                 )
-                return Response(http.HTTPStatus.SEE_OTHER, "See Other", headers, b"")
-            return process_request(connection, request) if process_request is not None else None
+                return framed(Response(http.HTTPStatus.SEE_OTHER, "See Other", headers, b""))
+            response = process_request(connection, request) if process_request is not None else None
+            return None if response is None else framed(response)
 
         return guarded
 
 
 @contextlib.contextmanager
-def guarded_startup(guard_for_port: Callable[[int], ConnectionGuard]) -> Iterator[list[ConnectionGuard]]:
+def guarded_startup(
+    guard_for_port: Callable[[int], ConnectionGuard], max_message_bytes: int = 1 << 20
+) -> Iterator[list[ConnectionGuard]]:
     """Within this block, the websocket server viser starts gets its `process_request` wrapped.
 
     viser binds the asked port or the next free one, so the guard is made per port tried
-    (`guard_for_port(port)`); the list yielded holds them, the last is the bound server's.
+    (`guard_for_port(port)`); the list yielded holds them, the last is the bound server's. A websocket message
+    larger than `max_message_bytes` closes its connection.
     viser's constructor returns only once its server is listening, so restoring `serve` on exit is safe.
     """
     import websockets.asyncio.server as ws_server
@@ -168,6 +186,7 @@ def guarded_startup(guard_for_port: Callable[[int], ConnectionGuard]) -> Iterato
     def serve(handler: Any, host: Any, port: int, *args: Any, process_request: Any = None, **kwargs: Any) -> Any:
         guard = guard_for_port(port)
         guards.append(guard)
+        kwargs["max_size"] = max_message_bytes  # viser asks for 50 MiB a message (client_limits.py)
         return original(handler, host, port, *args, process_request=guard.wrap(process_request), **kwargs)
 
     with _startup_lock:

@@ -14,6 +14,12 @@ import secrets
 import threading
 from pathlib import Path
 
+from app.studio.client_limits import (
+    MAX_MESSAGE_BYTES,
+    install_short_log_lines,
+    refuse_large_uploads,
+    refuse_share_requests,
+)
 from app.studio.data_roots import DataRoots
 from app.studio.guard import LOOPBACK_HOSTS, ConnectionGuard, guarded_startup
 from app.studio.studio import Source, Studio
@@ -73,8 +79,11 @@ def start_studio(
 
     token = secrets.token_urlsafe(24)
     loopback_only = host in LOOPBACK_HOSTS
-    with guarded_startup(lambda p: ConnectionGuard(p, loopback_only, token)) as guards:
+    install_short_log_lines()
+    with guarded_startup(lambda p: ConnectionGuard(p, loopback_only, token), MAX_MESSAGE_BYTES) as guards:
         server = viser.ViserServer(host=host, port=port, label="prism_loc studio", verbose=verbose)
+    if not share:
+        refuse_share_requests(server)  # hiding the button is not enough: the page can still send the request
     guard = guards[-1]  # the bound server's: viser tries ports upwards until one binds
     guard.port = server.get_port()  # port 0 asks the OS for one; the cookie is named after the real one
     # the share button opens a public tunnel to this machine: only when the user asked for it
@@ -82,6 +91,7 @@ def start_studio(
     server.scene.set_up_direction("+z")
     roots = data_roots or DataRoots.around(source)
     studio = Studio(server, source or Source(log_path=""), data_roots=roots).start()
+    refuse_large_uploads(server, notify=studio.show_error)
     studio.guard = guard
     studio.url = guard.url("localhost" if host in ALL_INTERFACES else host)
     if source is not None and source.log_path:
