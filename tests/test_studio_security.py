@@ -438,3 +438,17 @@ def test_log_records_of_hostile_values_are_cut_to_a_line(guarded):
     ShortLogLines().filter(record)
     text = logging.Formatter().format(record)
     assert len(text) < MAX_LOG_LINE + 100 and "characters cut" in text and text.startswith("Task exception: t")
+
+
+def test_the_page_shows_paths_relative_to_their_data_root(guarded):
+    # The Data panel, error lines and the .html recording's command showed the server's absolute paths (issue 20)
+    _, studio, _ = guarded
+    (root,) = studio.data_roots.folders
+    studio.show_error(f"{root}/sub/map.yaml: resolution: expected a cell size in [0.001, 100] m, got 0")
+    assert studio.error == "sub/map.yaml: resolution: expected a cell size in [0.001, 100] m, got 0"
+    studio.clear_error()
+    data = next(p for p in studio.panels if p.title == "Data")
+    assert data.roots.content.startswith(f"Files under: `{root.name}`") and str(root) not in data.roots.content
+    record = next(p for p in studio.panels if p.title == "Record")
+    command = record._info(1.0, 1).command
+    assert str(root) not in command and "--log drive.mcap" in command and "--map map.yaml" in command

@@ -153,6 +153,14 @@ class DataRoots:
                 return self._label(root, resolved)
         return Path(path).name
 
+    def redacted(self, text: str) -> str:
+        """`text` (an error line, a command) with each data root's absolute path replaced by its label prefix:
+        the page shows paths relative to their root, never where the server keeps them."""
+        for root in sorted(self.folders, key=lambda f: len(str(f)), reverse=True):
+            prefix = f"{root.name}/" if len(self.folders) > 1 else ""
+            text = text.replace(f"{root}/", prefix).replace(str(root), root.name)
+        return text
+
     def _inside(self, path: Path) -> bool:
         resolved = path.resolve()
         return any(resolved == root or resolved.is_relative_to(root) for root in self.folders)

@@ -129,9 +129,10 @@ class RecordPanel(Panel):
         log, backend = Path(str(source.log_path)).name, source.backend
         map_name = Path(str(source.map_path)).name if source.map_path else "the log’s /map"
         command = ["python", "launch.py"]
+        shown = self.studio.data_roots.shown  # relative to the data root: the recording leaves the server
         if source.map_path:
-            command += ["--map", str(source.map_path)]
-        command += ["--log", str(source.log_path), "--backend", backend]
+            command += ["--map", shown(source.map_path)]
+        command += ["--log", shown(source.log_path), "--backend", backend]
         return DemoInfo(
             title=f"prism_loc · {log} · {backend}",
             summary=(

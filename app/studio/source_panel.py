@@ -85,7 +85,7 @@ class SourcePanel(Panel):
             )
             self.rescan = gui.add_button("Rescan folders", icon="refresh", hint="List the data roots' files again")
             self.roots = gui.add_markdown(
-                "Files under: " + ", ".join(f"`{folder}`" for folder in roots.folders)
+                "Files under: " + ", ".join(f"`{folder.name}`" for folder in roots.folders)
                 + " (`--data-root` names others)"
             )  # fmt: skip
             self.summary = gui.add_markdown("")

@@ -222,6 +222,7 @@ class Studio:
         self._refresh_tuning_status()
 
     def show_error(self, message: str) -> None:
+        message = self.data_roots.redacted(message)  # paths relative to their data root, not the server's
         with self.lock:
             self.error = message
         self.notify("prism_loc", message, color="red")
