@@ -5,6 +5,7 @@ so far are kept in tests/corpus/logs/ (see its README) and checked exactly."""
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -20,6 +21,8 @@ from prism_loc import messages as m
 from prism_loc.errors import UserError
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.mcap_writer import Ros2McapWriter
+from prism_loc.io.message_checks import STAMP_LEAD_MAX
+from prism_loc.io.replay import Replay, stamp_of
 
 CORPUS = Path(__file__).parent / "corpus" / "logs"
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
@@ -153,6 +156,85 @@ def test_mutated_mcap_raises_only_user_errors(
 ) -> None:
     case_path.write_bytes(mutate(seeds[seed], mutations))
     read_everything(case_path)
+
+
+# -- the bundled samples, uncompressed: mutations reach stamps and message contents ----------------------------
+
+SAMPLES = Path(__file__).resolve().parents[1] / "maps"
+# (sample, s of it kept): a few messages of every type the sample carries (2D: 5 scans; 3D: 2 clouds, 8 IMU,
+# 1 fix), without the 2D sample's 0.76 MB /map, where nearly every mutation would land otherwise.
+SAMPLE_SLICES = {"sample": 0.45, "sample3d": 0.15}
+# Per slice. The slices are 50 and 108 kB, so an example costs more than one of the 8 kB seeds above: 2 x 120
+# examples took 62 s of wall time at load average 20; 2 x 40 keep them near 20 s.
+SAMPLE_EXAMPLES = max(1, EXAMPLES // 20)
+
+
+def _sample_slice(name: str, path: Path) -> None:
+    """The first SAMPLE_SLICES[name] s of a bundled sample, uncompressed in 700-byte chunks (as _uncompressed_copy)."""
+    with open_log(SAMPLES / name / "drive.mcap") as reader, open(path, "wb") as out:
+        writer = Writer(out, compression=CompressionType.NONE, chunk_size=700)
+        writer.start(profile="ros2")
+        with open(reader.path, "rb") as f:
+            source = make_reader(f).get_summary()
+        schemas = {i: writer.register_schema(x.name, x.encoding, x.data) for i, x in source.schemas.items()}
+        channels = {
+            c.topic: writer.register_channel(c.topic, c.message_encoding, schemas[c.schema_id], c.metadata)
+            for c in source.channels.values()
+            if c.topic != "/map"
+        }
+        end_ns = round((reader.index.start + SAMPLE_SLICES[name]) * 1e9)
+        with open(reader.path, "rb") as f:
+            for _, channel, message in make_reader(f).iter_messages(ending_before=end_ns):
+                if channel.topic in channels:
+                    writer.add_message(channels[channel.topic], message.log_time, message.data, message.publish_time)
+        writer.finish()
+
+
+@pytest.fixture(scope="session")
+def sample_slices(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes]:
+    folder = tmp_path_factory.mktemp("fuzz_samples")
+    for name in SAMPLE_SLICES:
+        if not (SAMPLES / name / "drive.mcap").exists():
+            pytest.skip(f"maps/{name}/drive.mcap is missing from this checkout")
+        _sample_slice(name, folder / f"{name}.mcap")
+    return {name: (folder / f"{name}.mcap").read_bytes() for name in SAMPLE_SLICES}
+
+
+def test_the_sample_slices_read_back_whole(sample_slices: dict[str, bytes], case_path: Path) -> None:
+    for name, data in sample_slices.items():
+        case_path.write_bytes(data)
+        with open_log(case_path) as reader:
+            types = {x.ros_type.rsplit("/", 1)[-1] for x in reader.messages()}
+            assert reader.skipped == {}
+        expected = {"LaserScan", "Twist"} if name == "sample" else {"PointCloud2", "Imu", "NavSatFix"}
+        assert expected | {"Odometry", "TFMessage", "PoseStamped"} <= types, name
+        assert len(data) < 150_000  # 50 kB and 108 kB
+
+
+def replay_in_order(path: Path) -> None:
+    """What a session relies on: the replay yields stamps in order, none far ahead of its log time."""
+    try:
+        with open_log(path) as reader:
+            last = -math.inf
+            for item in Replay(reader, [t for t in reader.index.topics if t not in reader.unsupported_topics]):
+                if isinstance(item.msg, m.TFMessage) and item.msg.static:
+                    continue
+                stamp = stamp_of(item.msg)
+                assert stamp >= last and stamp - item.log_time <= STAMP_LEAD_MAX, (item.topic, stamp, item.log_time)
+                last = stamp
+    except UserError as exc:
+        assert str(exc).startswith(str(path)) and "\n" not in str(exc), str(exc)
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLE_SLICES))
+@settings(FUZZ, max_examples=SAMPLE_EXAMPLES)
+@given(mutations=st.lists(MUTATION, min_size=1, max_size=3))
+def test_mutated_sample_logs_raise_only_user_errors_and_replay_in_order(
+    sample_slices: dict[str, bytes], case_path: Path, name: str, mutations: list[tuple]
+) -> None:
+    case_path.write_bytes(mutate(sample_slices[name], mutations))
+    read_everything(case_path)
+    replay_in_order(case_path)
 
 
 # -- the regression corpus -------------------------------------------------------------------------------
