@@ -1,6 +1,7 @@
 """Property: whatever numbers an IMU or NavSatFix carries (covariances of any size and value, REP-145's -1
 "not given", statuses and covariance types in and out of range), `from_ros` returns a message whose every
-number an estimator reads is finite and bounded, or raises BadMessage (one line naming the topic)."""
+number an estimator reads is finite and bounded, or raises BadMessage (one line naming the topic). Likewise a
+PointCloud2 whose layout lies (point_step, width x height, a field twice) decodes within its bytes or is refused."""
 
 from __future__ import annotations
 
@@ -116,3 +117,53 @@ def test_any_navsatfix_is_usable_or_one_bad_message_line(msg) -> None:
         if fix.position_covariance_type != 0:
             assert np.all(np.isfinite(fix.position_covariance))
             assert np.all(np.abs(fix.position_covariance) <= COVARIANCE_BOUND)
+
+
+@st.composite
+def cloud_layouts(draw):
+    """PointCloud2 layouts, one in four honest and the rest lying in one way: point_step smaller than its fields,
+    width x height beyond the data (up to 2^62 points), or the same field twice (at another offset or type)."""
+    lie = draw(st.sampled_from(["none", "point_step", "count", "duplicate"]))
+    datatype = draw(st.sampled_from([7, 8]))  # float32, float64
+    size = 4 if datatype == 7 else 8
+    fields = [SimpleNamespace(name=n, offset=i * size, datatype=datatype, count=1) for i, n in enumerate("xyz")]
+    if lie == "duplicate":
+        name = draw(st.sampled_from(["x", "y", "z"]))
+        fields.append(
+            SimpleNamespace(
+                name=name, offset=draw(st.integers(0, 3 * size)), datatype=draw(st.sampled_from([2, 6, 7, 8])), count=1
+            )
+        )
+    end = max(f.offset + {2: 1, 6: 4, 7: 4, 8: 8}[f.datatype] for f in fields)
+    point_step = end + draw(st.sampled_from([0, 4])) if lie != "point_step" else draw(st.integers(0, end - 1))
+    height, width = draw(st.integers(1, 3)), draw(st.integers(1, 5))
+    data_points = height * width
+    if lie == "count":
+        height, width = draw(st.sampled_from([(height + 1, width), (2**31, 2**31), (1, 2**40)]))
+    values = np.random.default_rng(draw(st.integers(0, 2**32 - 1))).uniform(-50, 50, data_points * point_step)
+    data = values.astype(np.float32 if size == 4 else np.float64).tobytes()[: data_points * point_step]
+    return SimpleNamespace(
+        header=_header(),
+        height=height,
+        width=width,
+        fields=fields,
+        is_bigendian=False,
+        point_step=point_step,
+        row_step=width * point_step,
+        data=data,
+        is_dense=False,
+    )
+
+
+@FUZZ
+@given(msg=cloud_layouts())
+def test_any_lying_cloud_layout_decodes_within_its_data_or_is_one_bad_message_line(msg) -> None:
+    try:
+        cloud = from_ros("sensor_msgs/msg/PointCloud2", msg, topic="/points", log_time=1_700_000_000.0)
+    except BadMessage as exc:
+        assert str(exc).startswith("PointCloud2 on /points: ") and "\n" not in str(exc)
+        return
+    # what decoded lies within the bytes given, and is finite
+    assert msg.height * msg.width * msg.point_step <= len(msg.data)
+    assert cloud.xyz.dtype == np.float32 and cloud.xyz.shape[1] == 3 and np.all(np.isfinite(cloud.xyz))
+    assert len(cloud.xyz) <= msg.height * msg.width
