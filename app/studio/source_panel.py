@@ -85,7 +85,7 @@ class SourcePanel(Panel):
             )
             self.rescan = gui.add_button("Rescan folders", icon="refresh", hint="List the data roots' files again")
             self.roots = gui.add_markdown(
-                "Files under: " + ", ".join(f"`{folder}`" for folder in roots.folders)
+                "Files under: " + ", ".join(f"`{folder.name}`" for folder in roots.folders)
                 + " (`--data-root` names others)"
             )  # fmt: skip
             self.summary = gui.add_markdown("")
@@ -118,7 +118,7 @@ class SourcePanel(Panel):
             raise UserError("Log: no log found under the data roots; start the studio with --log or --data-root")
         map_path = None if map_label == NO_MAP else str(roots.map_path(map_label))
         log_path = str(roots.log_path(log_label))
-        params_path = self._cli_params if params == self._cli_label() else None
+        params_path = self._cli_params if self._cli_params and params == self._cli_label() else None
         self.studio.open(
             self.studio.source.with_paths(
                 map_path=map_path, log_path=log_path, backend=self.backend.value, params_path=params_path
