@@ -19,10 +19,16 @@ from dataclasses import dataclass
 from prism_loc.errors import UserError
 from prism_loc.fusion3d.localizer import Fusion3dLocalizer
 from prism_loc.laser2d.localizer import Laser2dLocalizer
+from prism_loc.lidar3d.localizer import Lidar3dLocalizer
 from prism_loc.ndt3d.localizer import Ndt3dLocalizer
 
 # Each class says which map it needs in `map_kind`: "occupancy_grid" (a Nav2 map.yaml) or "point_cloud" (a .pcd).
-BACKENDS: dict[str, type] = {"laser2d": Laser2dLocalizer, "ndt3d": Ndt3dLocalizer, "fusion3d": Fusion3dLocalizer}
+BACKENDS: dict[str, type] = {
+    "laser2d": Laser2dLocalizer,
+    "ndt3d": Ndt3dLocalizer,
+    "fusion3d": Fusion3dLocalizer,
+    "lidar3d": Lidar3dLocalizer,
+}
 
 MAP_KINDS = ("occupancy_grid", "point_cloud")
 SENSOR_ROLES = ("scan", "points", "imu", "gnss")
