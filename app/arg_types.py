@@ -64,22 +64,27 @@ def add_max_map_cells(parser: argparse.ArgumentParser) -> None:
 
 
 def add_initial_pose(parser: argparse.ArgumentParser) -> None:
-    """`--initial-pose X Y YAW` (m, m, rad), or X Y Z YAW for a 3D backend: one option instead of four --set."""
+    """`--initial-pose X Y YAW` (m, m, rad), X Y Z YAW for a 3D backend, or X Y Z ROLL PITCH YAW for a 6-DoF one:
+    one option instead of four --set."""
     parser.add_argument(
         "--initial-pose",
         nargs="+",
         type=float,
         metavar="V",
-        help="seed the filter at X Y YAW (m, m, rad), or X Y Z YAW for a 3D backend (as RViz's 2D Pose Estimate)",
+        help="seed the filter at X Y YAW (m, m, rad), or X Y Z YAW for a 3D backend (as RViz's 2D Pose Estimate), "
+        "or X Y Z ROLL PITCH YAW for a 6-DoF backend (lidar3d)",
     )
 
 
-def initial_pose_values(values: list[float] | None, has_z: bool) -> list[float] | None:
-    """`--initial-pose` checked: [x, y, yaw] or [x, y, z, yaw] (m and rad), None when not given."""
+def initial_pose_values(values: list[float] | None, has_z: bool, full: bool = False) -> list[float] | None:
+    """`--initial-pose` checked: [x, y, yaw], [x, y, z, yaw] (has_z) or [x, y, z, roll, pitch, yaw] (full), m and
+    rad; None when not given."""
     if not values:
         return None
-    if len(values) not in (3, 4) or (len(values) == 4 and not has_z):
-        expected = "X Y YAW or X Y Z YAW" if has_z else "X Y YAW"
+    allowed = (3, *((4,) if has_z else ()), *((6,) if full else ()))
+    if len(values) not in allowed:
+        forms = {3: "X Y YAW", 4: "X Y Z YAW", 6: "X Y Z ROLL PITCH YAW"}
+        expected = " or ".join(forms[n] for n in allowed)
         raise UserError(f"--initial-pose: expected {expected}, got {len(values)} numbers")
     if not all(math.isfinite(v) for v in values):
         raise UserError(f"--initial-pose: expected finite numbers, got {' '.join(str(v) for v in values)}")

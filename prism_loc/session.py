@@ -179,13 +179,18 @@ class Session:
 
     # --- events -----------------------------------------------------------------------------------------
     def post_initial_pose(self, pose: np.ndarray, covariance: np.ndarray, stamp: float | None = None) -> Event:
-        pose = np.asarray(pose, dtype=float).reshape(3)
-        covariance = np.asarray(covariance, dtype=float).reshape(3, 3)
+        """Seed at pose (3,) x y yaw, or (6,) x y z roll pitch yaw for a backend that takes a 6-DoF seed (its
+        parameters have initial_pose_roll: lidar3d), with a 3 x 3 (x y yaw) or 6 x 6 (ROS order) covariance."""
+        pose = np.asarray(pose, dtype=float).reshape(-1)
+        covariance = np.asarray(covariance, dtype=float)
+        pose = pose.reshape(6 if len(pose) == 6 else 3)
+        covariance = covariance.reshape((6, 6) if covariance.size == 36 else (3, 3))
         stamp = self.time if stamp is None else float(stamp)
         if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(covariance)) and math.isfinite(stamp)):
             raise UserError(
                 f"initial pose posted at {stamp:.3f} s (Session.post_initial_pose): pose {pose.tolist()}, "
-                f"covariance {covariance.tolist()}; expected finite x, y (m), yaw (rad) and a finite 3 x 3 covariance"
+                f"covariance {covariance.tolist()}; expected finite x, y (m), yaw (rad) (or x y z roll pitch yaw) "
+                "and a finite 3 x 3 (or 6 x 6) covariance"
             )
         return self._insert(Event(stamp, "initial_pose", (pose, covariance)))
 

@@ -22,7 +22,8 @@ LOG_POSE_OVERRIDDEN = "log /initialpose ignored after a user seed"
 
 @dataclass
 class Event:
-    """A user action on the timeline: kind "initial_pose" (payload (pose (3,), covariance (3, 3))), "params"
+    """A user action on the timeline: kind "initial_pose" (payload (pose (3,) x y yaw or (6,) x y z roll pitch yaw,
+    covariance (3, 3) or (6, 6))), "params"
     (payload the parameters) or "global_localization" (payload None)."""
 
     stamp: float  # s

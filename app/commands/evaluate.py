@@ -94,11 +94,13 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     if args.reference:
         topics["reference"] = args.reference
     spec = backend_spec(args.backend)
-    has_z = "initial_pose_z" in {info.name for info in P.spec(spec.Params)}
+    names = {info.name for info in P.spec(spec.Params)}
     # --initial-pose is the user's pose, as a click in the studio is: an event at the log's start, so it wins
-    # over a /initialpose recorded later; z (3D) goes to the backend's initial_pose.z
-    given = arg_types.initial_pose_values(getattr(args, "initial_pose", None), has_z)
-    pose = [] if given is None or len(given) == 3 else [f"initial_pose.z={given[2]!r}"]
+    # over a /initialpose recorded later; z (3D) goes to the backend's initial_pose.z; six numbers are a 6-DoF seed
+    given = arg_types.initial_pose_values(
+        getattr(args, "initial_pose", None), "initial_pose_z" in names, "initial_pose_roll" in names
+    )
+    pose = [] if given is None or len(given) != 4 else [f"initial_pose.z={given[2]!r}"]
     session = open_session(
         args.log,
         map_path=args.map,
@@ -114,9 +116,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     if given is not None:
         if global_start:
             raise UserError("--initial-pose and --global: give a pose or search for one, not both")
-        session.post_initial_pose(
-            np.array([given[0], given[1], given[-1]]), initial_covariance(session.params), session.start
-        )
+        seed = given if len(given) == 6 else [given[0], given[1], given[-1]]
+        session.post_initial_pose(np.array(seed), initial_covariance(session.params), session.start)
     out = output_folder(args.out)
     # progress in seconds of log replayed, the unit the user thinks in, and the speed as x real time
     span = max(session.duration, 1e-3)

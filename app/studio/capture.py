@@ -67,7 +67,8 @@ def capture_frame(session: Any, replay: ReplaySettings, error: str = "", compani
     frame.estimate_path = np.column_stack([h["t"], h["x"], h["y"], h["yaw"]])
     frame.odometry_path = as_path(session.odometry_path())
     frame.reference_path = as_path(session.reference_path())
-    frame.seeds = [np.asarray(e.payload[0]) for e in session.events if e.kind == "initial_pose"]
+    # x y yaw of each seed (a 6-DoF one, x y z roll pitch yaw, drawn by its planar part)
+    frame.seeds = [np.asarray(e.payload[0])[[0, 1, -1]] for e in session.events if e.kind == "initial_pose"]
     frame.params = getattr(session, "params_in_effect", None)
     if hasattr(session, "diagnostics"):  # the seed's status and its per-second levels (prism_loc.diagnostics)
         frame.diagnostic, frame.diagnostic_timeline = session.diagnostics(), session.diagnostic_timeline()
