@@ -51,6 +51,7 @@ class Lidar3dParams:
         0.5, "Scan points closer to the sensor are dropped (the body, the hand holding it)", "scan", "m", 0.0, 100.0,
         0.1,
     )  # fmt: skip
+    # 100 m: outdoors only the farthest, sparsest returns are cropped, indoors (the handheld scans) nothing
     scan_max_range: float = _f(100.0, "Scan points farther from the sensor are dropped", "scan", "m", 0.1, 1000.0, 0.5)
     deskew_cloud: bool = P.param(
         True, doc="Move each point to the base pose at the cloud's stamp with the constant-velocity twist (needs "
@@ -105,6 +106,8 @@ class Lidar3dParams:
         1.2, "The same for the attitude (the handheld scans: up to 36 deg in 0.5 s)", "prediction", "rad/s", 0.0,
         100.0, 0.01,
     )  # fmt: skip
+    # 3, a judgement rather than a measurement: one or two refused scans (0.2 s at 10 Hz, 1 s at 2 Hz) are bridged by
+    # the prediction; a third in a row says the prediction has most likely left the basin, and the velocity with it.
     max_refused_scans: int = P.param(
         3, doc="After this many refused registrations in a row the tracker says it is lost (ERROR), drops its "
         "velocity and registers each scan from the last accepted pose until one is accepted or a new seed comes",
