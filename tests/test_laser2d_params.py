@@ -150,5 +150,7 @@ def test_params_subclass_carries_the_relocalization_fields():
 def test_backend_registry():
     assert get_backend("laser2d") is Laser2dLocalizer
     assert BACKENDS["laser2d"].Params is Laser2dParams
-    with pytest.raises(UserError, match=r"backend 'nosuch' is unknown; known backends: fusion3d, laser2d, ndt3d"):
+    with pytest.raises(
+        UserError, match=r"backend 'nosuch' is unknown; known backends: fusion3d, laser2d, lidar3d, ndt3d"
+    ):
         get_backend("nosuch")

@@ -183,7 +183,7 @@ def test_log_errors_name_what_is_missing(tmp_path, recording):
         Session(_write_log(tmp_path / "no_map.mcap", with_map=False), backend="recording")
     s = Session(_write_log(tmp_path / "ok.mcap"), backend="recording")  # the map comes from /map
     assert (s.grid.width, s.grid.height, s.grid.resolution) == (2, 2, 0.5)
-    with pytest.raises(UserError, match="backend 'nope' is unknown; known backends: fusion3d, laser2d, ndt3d"):
+    with pytest.raises(UserError, match="backend 'nope' is unknown; known backends: fusion3d, laser2d, lidar3d, ndt3d"):
         Session(tmp_path / "ok.mcap", backend="nope")
 
 
