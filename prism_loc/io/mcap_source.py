@@ -5,7 +5,7 @@ The index comes from the summary section (Statistics + Channel records, MCAP spe
 so opening a file reads a few kB at its end; reading from a time uses the chunk indexes to seek.
 
 Messages are read raw (`iter_messages`) and each one is decoded here with its schema's decoder
-(mcap_ros2's DecoderFactory, one decoder per schema), so one message with corrupt CDR, or a schema whose
+(mcap_ros2's DecoderFactory parses the schema, `cdr_decode` compiles it into a faster decoder; one per schema), so one message with corrupt CDR, or a schema whose
 fields differ from the type it names, is skipped and counted by `LogReader.messages` while the rest of
 the log is read. A file the mcap library cannot read on (a chunk that does not decompress, a record cut
 short) is one UserError naming the file.
@@ -30,6 +30,7 @@ from mcap.summary import Summary
 from mcap_ros2.decoder import DecoderFactory
 
 from prism_loc.errors import BadMessage, UserError
+from prism_loc.io.cdr_decode import Unsupported, compile_decoder
 from prism_loc.io.log_base import Decode, LogIndex, LogReader, TopicInfo, one_line, seconds
 from prism_loc.io.ros_convert import normalize_ros_type
 
@@ -75,6 +76,14 @@ def check_mcap_file(path: str) -> None:
                 f"{path}: corrupt MCAP footer ({name} is byte {offset}, expected 0 or a byte before the footer "
                 f"at {footer_at})"
             )
+
+
+def _fast(schema: Schema, decoder: Callable[[bytes], Any]) -> Callable[[bytes], Any]:
+    """The compiled decoder of `schema` (`cdr_decode`: numpy views, about 10x faster), else mcap_ros2's."""
+    try:
+        return compile_decoder(schema.name, schema.data.decode(), decoder)
+    except Unsupported:
+        return decoder
 
 
 class McapLogReader(LogReader):
@@ -271,6 +280,8 @@ class McapLogReader(LogReader):
                     decoder = self._factory.decoder_for(channel.message_encoding, schema)
                 if decoder is None:
                     decoder = f"no decoder for {channel.message_encoding} messages with a {schema.encoding} schema"
+                else:
+                    decoder = _fast(schema, decoder)
             except Exception as exc:  # the schema text is untrusted: the msg parser raises many types
                 decoder = f"schema {schema.name} (id {schema.id}) cannot be parsed ({_failure(exc)})"
             self._decoders[schema.id] = decoder

@@ -91,16 +91,18 @@ class Checker:
         return int(x)
 
     def vector(self, field: str, value: Any, bound: float, unit: str) -> np.ndarray:
-        v = as_floats([as_float(getattr(value, axis, math.nan)) for axis in "xyz"])
-        if not (np.all(np.isfinite(v)) and np.all(np.abs(v) <= bound)):
-            self.fail(field, v, f"finite x, y, z with |each| <= {bound:g} {unit}")
-        return v
+        # Checked on the Python floats: numpy's reductions over 3 numbers cost more than the numbers (issue 22).
+        xyz = [as_float(getattr(value, axis, math.nan)) for axis in "xyz"]
+        if not all(abs(x) <= bound for x in xyz):  # NaN compares False: refused too; inf > bound
+            self.fail(field, xyz, f"finite x, y, z with |each| <= {bound:g} {unit}")
+        return np.array(xyz)
 
     def quaternion(self, field: str, value: Any) -> np.ndarray:
         """(4,) x y z w normalised; BadMessage when non-finite, zero or further from unit than tf2 accepts."""
-        q = as_floats([as_float(getattr(value, axis, math.nan)) for axis in "xyzw"])
+        xyzw = [as_float(getattr(value, axis, math.nan)) for axis in "xyzw"]
+        q = np.array(xyzw)
         with np.errstate(over="ignore"):  # 1e200 squared: inf, refused below
-            norm2 = float(np.dot(q, q)) if np.all(np.isfinite(q)) else math.nan
+            norm2 = float(np.dot(q, q)) if all(map(math.isfinite, xyzw)) else math.nan
         if not abs(norm2 - 1.0) < QUATERNION_TOLERANCE:  # NaN compares False: rejected too
             self.fail(
                 field, q, f"a unit quaternion x, y, z, w (|q|^2 within {QUATERNION_TOLERANCE} of 1, as tf2 accepts)"
@@ -112,8 +114,9 @@ class Checker:
         c = as_floats(values, n * n)
         if c.size != n * n:
             self.fail(field, f"{c.size} numbers", f"{n * n} ({n} x {n}, row-major)")
-        if not (np.all(np.isfinite(c)) and np.all(np.abs(c) <= COVARIANCE_BOUND)):
-            bad = int(np.flatnonzero(~(np.isfinite(c) & (np.abs(c) <= COVARIANCE_BOUND)))[0])
+        within = np.abs(c) <= COVARIANCE_BOUND  # NaN and inf compare False
+        if not within.all():
+            bad = int(np.flatnonzero(~within)[0])
             self.fail(f"{field}[{bad}]", c[bad], f"finite covariance entries with |c| <= {COVARIANCE_BOUND:g}")
         return c.reshape(n, n).copy()
 
