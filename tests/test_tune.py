@@ -251,3 +251,17 @@ def test_postgres_two_workers_share_one_study(world, tmp_path, postgres_url):
     for name, value in study.best_trial.params.items():
         assert getattr(best, name) == value
     assert len(read_trials(tmp_path / "report" / "trials.csv")) == 6
+
+
+def test_workers_give_the_same_trials_and_best_as_one(world, tmp_path):
+    """--workers 2: two processes share the journal; 4 trials (the base + 3 of TPE's 10 random startup trials, each
+    drawn from --seed and its number) are the same trials one worker runs, so the same best.yaml, byte for byte."""
+    pytest.importorskip("optuna")
+    space = ["--space", "sigma_hit", "z_hit", "--trials", "4", "--seed", "3", "--no-evaluate"]
+    assert main(tune_args(world, tmp_path / "one", *space)) == 0
+    assert main(tune_args(world, tmp_path / "two", *space, "--workers", "2")) == 0
+    one, two = read_trials(tmp_path / "one" / "trials.csv"), read_trials(tmp_path / "two" / "trials.csv")
+    columns = ("number", "sigma_hit", "z_hit", "position_rmse")
+    assert len(one) == 4 and [[r[c] for c in columns] for r in one] == [[r[c] for c in columns] for r in two]
+    assert len({r["worker"] for r in two}) == 2 and os.getpid() not in {int(r["worker"].split(":")[1]) for r in two}
+    assert (tmp_path / "one" / "best.yaml").read_bytes() == (tmp_path / "two" / "best.yaml").read_bytes()

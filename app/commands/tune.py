@@ -68,6 +68,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="error alone, or error,update_time (median update time, ms) for a Pareto front",
     )
     parser.add_argument("--trials", type=int, default=20, help="trials this worker runs (default 20; 0: report only)")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="run the trials in N processes on this machine sharing the study (default 1)",
+    )
     parser.add_argument("--timeout", type=arg_types.positive_seconds, help="start no trial after S seconds")
     parser.add_argument("--seeds", type=int, default=1, metavar="K", help="seeds per log and trial (default 1)")
     parser.add_argument("--storage", help="postgresql://... (shared) or a journal file path; default OUT/study.log")
@@ -184,9 +191,9 @@ def open_study(optuna: Any, storage: Any, name: str, config: dict[str, Any], sam
     return study
 
 
-def run(args: argparse.Namespace) -> int:
-    if args.seeds < 1 or args.trials < 0:
-        raise UserError("--seeds: expected >= 1 and --trials >= 0")
+def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Runs, list[int], list[str], str]:
+    """(optuna, study, dims, runs, seeds, objectives, where the study is) of the command's options, the logs opened
+    and checked."""
     spec = backend_spec(args.backend)
     base = backend_params(args.backend, args.params, args.set)
     dims = search_space(spec.Params, args.space)
@@ -213,17 +220,62 @@ def run(args: argparse.Namespace) -> int:
     study = open_study(
         optuna, storage, args.study, config, trial_seeded_sampler(optuna, args.seed, len(objectives) > 1)
     )
+    return optuna, study, dims, runs, seeds, objectives, where
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.seeds < 1 or args.trials < 0 or args.workers < 1:
+        raise UserError("--seeds: expected >= 1, --trials >= 0 and --workers >= 1")
+    optuna, study, dims, runs, seeds, objectives, where = prepare(args)
+    out, base = Path(args.out), runs.base
     if not study.trials and args.trials > 0:
         # trial 0 is the base set itself: the best is never worse than where the user started
         study.enqueue_trial({d.name: getattr(base, d.name) for d in dims}, user_attrs={"base": True})
     print(f"study {args.study} in {where}: {len(study.trials)} trials so far", file=sys.stderr)
     for d in dims:
         print(f"  {d.describe()}", file=sys.stderr)
-    interrupted = optimise(optuna, study, args, dims, base, runs, seeds, objectives)
+    if args.workers > 1:
+        interrupted = in_processes(args)
+    else:
+        interrupted = optimise(optuna, study, args, dims, base, runs, seeds, objectives)
     best = write_outputs(optuna, study, out, args, dims, base, objectives)
     if best is not None and not args.no_evaluate:
         print(compare(args, out))
     return 130 if interrupted else 0
+
+
+def in_processes(args: argparse.Namespace) -> bool:
+    """`args.trials` split over `args.workers` processes, each a worker of the study as a second `tune` command on
+    the same --out would be (spawned: a fresh interpreter, no state shared but the storage); True when interrupted.
+
+    Trial numbers come from the storage and each trial's proposal from (--seed, its number), so the trials TPE
+    draws before it models (its first n_startup_trials, 10) are the same as one worker's, whoever runs them."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    shares = [args.trials // args.workers + (k < args.trials % args.workers) for k in range(args.workers)]
+    processes = [context.Process(target=_worker, args=(args, share)) for share in shares if share]
+    for process in processes:
+        process.start()
+    try:
+        for process in processes:
+            process.join()
+    except KeyboardInterrupt:  # Ctrl-C reaches the workers too (one process group): they mark their trials failed
+        for process in processes:
+            process.join()
+        return True
+    failed = [p.exitcode for p in processes if p.exitcode not in (0, 130)]
+    if failed:
+        raise UserError(f"--workers {args.workers}: {len(failed)} worker process(es) failed (exit codes {failed})")
+    return any(p.exitcode == 130 for p in processes)
+
+
+def _worker(args: argparse.Namespace, trials: int) -> None:
+    """One worker process of `in_processes`: `trials` trials of the study, then exit (130 when interrupted)."""
+    args = argparse.Namespace(**{**vars(args), "trials": trials})
+    optuna, study, dims, runs, seeds, objectives, _ = prepare(args)
+    if optimise(optuna, study, args, dims, runs.base, runs, seeds, objectives):
+        sys.exit(130)
 
 
 def optimise(optuna: Any, study: Any, args: argparse.Namespace, dims, base, runs, seeds, objectives) -> bool:
