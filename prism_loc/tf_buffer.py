@@ -161,6 +161,10 @@ class TfBuffer:
         self._static: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # child -> (t (1, 3), q (1, 4))
         self._dynamic: dict[str, _DynamicEdge] = {}  # child -> samples
         self._chains: dict[tuple[str, str], tuple[list[str], list[str]]] = {}  # (target, source) -> (up, down)
+        # (target, source) -> T_target_source of a chain of static edges alone: a sensor mount is looked up at every
+        # scan (issue 22) and composes to the same numbers every time. Dropped when a static edge or the tree changes.
+        self._static_poses: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
+        self._frames: list[str] | None = None  # sorted frame names, until the tree changes
         self.ignored = 0  # samples dropped as repeated or too old (tf2 warns about each)
         self.rejected = 0  # transforms refused as non-finite or with a zero rotation
         self.rejection = ""  # why the first one was refused
@@ -181,14 +185,18 @@ class TfBuffer:
             return
         if self._parent.get(child) != parent:
             self._chains.clear()  # the tree changed shape
+            self._static_poses.clear()
+            self._frames = None
             self._parent[child] = parent
             self._static.pop(child, None)
             self._dynamic.pop(child, None)
         if static:
             self._dynamic.pop(child, None)
             self._static[child] = (translation[None], (rotation / np.linalg.norm(rotation))[None])
+            self._static_poses.clear()
             return
-        self._static.pop(child, None)
+        if self._static.pop(child, None) is not None:
+            self._static_poses.clear()  # a static edge became dynamic
         edge = self._dynamic.get(child)
         if edge is None:
             edge = self._dynamic[child] = _DynamicEdge(parent, child)
@@ -201,7 +209,9 @@ class TfBuffer:
 
     @property
     def frames(self) -> list[str]:
-        return sorted(set(self._parent) | set(self._parent.values()))
+        if self._frames is None:
+            self._frames = sorted(set(self._parent) | set(self._parent.values()))
+        return list(self._frames)
 
     def span(self, parent: str, child: str) -> tuple[float, float] | None:
         """(first, last) buffered stamps of a dynamic edge, None for a static or absent one."""
@@ -267,6 +277,19 @@ class TfBuffer:
         if stamp is None:
             stamp = self._latest_common_time(up_source + up_target)
         stamps = np.atleast_1d(np.asarray(stamp, dtype=float))
+        pose = self._static_poses.get((target, source))
+        if pose is None:
+            pose = self._compose_chain(up_source, up_target, stamps, tolerance)
+            if all(child in self._static for child in up_source + up_target):
+                self._static_poses[(target, source)] = pose  # the same at every stamp (one row, broadcast below)
+        k = len(stamps)  # static-only chains come out with one row: give every stamp its own (writable) copy
+        translation, rotation = np.broadcast_to(pose[0], (k, 3)).copy(), np.broadcast_to(pose[1], (k, 4)).copy()
+        if np.ndim(stamp) == 0:
+            return translation[0], rotation[0]
+        return translation, rotation
+
+    def _compose_chain(self, up_source: list[str], up_target: list[str], stamps: np.ndarray, tolerance: float):
+        """T_target_source from the chains up to the common ancestor (one row when every edge is static)."""
         ancestor_source = self._to_ancestor(up_source, stamps, tolerance)
         ancestor_target = self._to_ancestor(up_target, stamps, tolerance)
         if ancestor_target is None:  # target is the common ancestor (e.g. map -> laser): no inverse needed
@@ -276,11 +299,7 @@ class TfBuffer:
             pose = pose if ancestor_source is None else _compose(pose, ancestor_source)
         if pose is None:  # target == source
             pose = (np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
-        k = len(stamps)  # static-only chains come out with one row: give every stamp its own (writable) copy
-        translation, rotation = np.broadcast_to(pose[0], (k, 3)).copy(), np.broadcast_to(pose[1], (k, 4)).copy()
-        if np.ndim(stamp) == 0:
-            return translation[0], rotation[0]
-        return translation, rotation
+        return pose
 
     def lookup_pose2d(
         self, target_frame: str, source_frame: str, stamp: float | np.ndarray | None, tolerance: float = 0.0

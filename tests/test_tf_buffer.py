@@ -206,3 +206,20 @@ def test_real_turtlebot_tf_tree_and_odometry_agree(shared_data):
     stamps = np.array([o.stamp for o in odometry])
     expected = np.array([[o.position[0], o.position[1], yaw_from_quaternion(o.orientation)] for o in odometry])
     np.testing.assert_allclose(buffer.lookup_pose2d("odom", "base_link", stamps), expected, rtol=0, atol=1e-6)
+
+
+def test_a_mount_looked_up_again_follows_a_changed_or_dynamic_edge(robot):
+    """A chain of static edges is composed once and reused: a new static transform, or the edge turning dynamic,
+    must show in the next lookup, and a returned array is the caller's to modify."""
+    t, _ = robot.lookup("base_link", "laser", 1.0)
+    np.testing.assert_allclose(t, [0.3, 0.0, 0.0])
+    t[0] = 99.0  # the caller's copy: the buffer's composed mount is not touched
+    np.testing.assert_allclose(robot.lookup("base_link", "laser", 1.5)[0], [0.3, 0.0, 0.0])
+    robot.add(tf(0.0, "base_link", "laser", [0.5, 0.1, 0.0], math.pi), static=True)  # the mount re-published
+    np.testing.assert_allclose(robot.lookup("base_link", "laser", 1.0)[0], [0.5, 0.1, 0.0])
+    robot.add(tf(0.0, "base_link", "laser", [0.0, 0.0, 0.0]))  # now a dynamic edge, moving 1 m/s along x
+    robot.add(tf(2.0, "base_link", "laser", [2.0, 0.0, 0.0]))
+    np.testing.assert_allclose(robot.lookup("base_link", "laser", 1.0)[0], [1.0, 0.0, 0.0])
+    assert robot.frames == ["base_link", "laser", "map", "odom"]
+    robot.add(tf(0.0, "laser", "lidar_2", [0.0, 0.0, 0.0]), static=True)  # a new frame: the sorted list follows
+    assert robot.frames == ["base_link", "laser", "lidar_2", "map", "odom"]
