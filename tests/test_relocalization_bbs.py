@@ -258,3 +258,27 @@ def test_empty_map_or_scan_is_a_user_error():
 def test_the_core_imports_no_gui():
     code = "import sys, prism_loc.relocalization; assert 'viser' not in sys.modules and 'app' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parents[1])
+
+
+def test_numba_bounds_equal_the_numpy_reference():
+    """bound_numba sums the same integers as the numpy gather: the same candidates, scores and node count, exactly.
+    The 3 m map's whole-map search stays inside the padded frame, so the kernel (the fast path) is the one run."""
+    from prism_loc.relocalization import search_tree
+
+    if search_tree.numba_kernels() is None:
+        pytest.skip("numba is not installed (the `fast` extra)")
+    grid = small_map()
+    points = scan_from(grid, np.array([0.3, 0.4, 0.7]))
+    params = RelocalizationParams(bbs_depth=4, bbs_max_points=120, bbs_min_score=0.1)
+    results = []
+    for numba in (True, False):
+        previous = search_tree.use_numba(numba)
+        try:
+            results.append(BranchAndBoundMatcher(params, grid).match(points, top_k=5))
+        finally:
+            search_tree.use_numba(previous)
+    fast, reference = results
+    assert len(reference.scores) >= 2  # several candidates: the later rounds of the search ran too
+    np.testing.assert_array_equal(fast.poses, reference.poses)
+    np.testing.assert_array_equal(fast.scores, reference.scores)
+    assert fast.nodes_evaluated == reference.nodes_evaluated

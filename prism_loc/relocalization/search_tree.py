@@ -17,11 +17,38 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
+from types import ModuleType
 
 import numpy as np
 
 from prism_loc.relocalization.candidates import LeafTable, pick_candidates
 from prism_loc.relocalization.likelihood_pyramid import SCORE_MAX, LikelihoodPyramid
+
+_numba_enabled = True  # the one switch, set by use_numba()
+
+
+def use_numba(enabled: bool) -> bool:
+    """Sum the nodes' bounds with the numba kernel when numba is installed (True, the default) or force the numpy
+    reference (False). Returns the previous setting, so a caller can restore it."""
+    global _numba_enabled
+    previous, _numba_enabled = _numba_enabled, bool(enabled)
+    return previous
+
+
+def numba_kernels() -> ModuleType | None:
+    """The `bound_numba` module, or None when use_numba(False) is set or numba is not installed."""
+    return _load_kernels() if _numba_enabled else None
+
+
+@lru_cache(maxsize=1)
+def _load_kernels() -> ModuleType | None:
+    try:
+        from prism_loc.relocalization import bound_numba
+    except ImportError:
+        return None
+    return bound_numba
+
 
 _THRESHOLD_STEP = 0.02  # mean per-point score the threshold falls per round: few rounds, few surplus leaves
 _LOOKUP_CHUNK = 1 << 21  # (points x nodes) elements per batch, ~8 MB of int32 indices
@@ -104,7 +131,9 @@ class TreeSearch:
             and cols.max() + poses.nx - 1 < width
         )
         index_type = np.int32 if height * width < 2**31 else np.int64
-        self.flat_t = np.ascontiguousarray((rows * width + cols).T).astype(index_type)  # (M, A + G_depth)
+        flat = (rows * width + cols).astype(index_type)  # (A + G_depth, M): the numba kernel reads a yaw's row
+        self.flat = np.ascontiguousarray(flat)
+        self.flat_t = np.ascontiguousarray(flat.T)  # (M, A + G_depth): numpy's (points, nodes) gather
 
     def run(self, top_k: int, min_score: float, min_ratio: float, separation_distance: float, separation_angle: float):
         """(ia, iy, ix, raw score) of the accepted candidates, best first."""
@@ -178,12 +207,19 @@ class TreeSearch:
         table = pyr.scores(size + 2 * radius)
         middle = ia + poses.group[level] // 2  # the yaw the group's points are rasterised at
         bound = np.empty(len(ia), dtype=np.int64)
-        rows_per_chunk = max(1, _LOOKUP_CHUNK // poses.point_rows.shape[1])
+        kernels = numba_kernels() if self.inside else None
+        # The kernel needs no temporary: one chunk of every node. numpy's (points, nodes) block is cut to ~8 MB.
+        chunked = max(1, _LOOKUP_CHUNK // poses.point_rows.shape[1])
+        rows_per_chunk = max(1, len(ia)) if kernels is not None else chunked
         width = pyr.padded_shape[1]
         for s in range(0, len(ia), rows_per_chunk):
             chunk = slice(s, s + rows_per_chunk)
             # (points, nodes) order: for one point, consecutive nodes (same yaws, neighbouring blocks) read
             # neighbouring cells, so the gather streams through the table rather than jumping about it.
+            if kernels is not None:
+                offset = (iy[chunk] - radius) * width + ix[chunk] - radius
+                bound[chunk] = kernels.node_bounds(table.ravel(), self.flat, middle[chunk], offset)
+                continue
             if self.inside:
                 flat = self.flat_t[:, middle[chunk]]
                 flat += ((iy[chunk] - radius) * width + ix[chunk] - radius).astype(flat.dtype)
