@@ -81,8 +81,7 @@ class Session:
         snapshot_interval: float = 2.0,
         reorder_window: float = REORDER_WINDOW,
     ) -> None:
-        if not snapshot_interval > 0:
-            raise UserError(f"snapshot_interval: expected a positive number of seconds, got {snapshot_interval!r}")
+        self.snapshot_interval = snapshot_interval
         self.log_path = str(log_path)
         self.reader = open_log(log_path)
         self.backend = backend
@@ -97,12 +96,26 @@ class Session:
         self._inputs = inputs  # and how each topic's messages are fed (`SessionInputs.feed`)
         self.seed = int(seed)
         self.use_log_initial_pose = use_log_initial_pose
-        self.snapshot_interval = float(snapshot_interval)
         self.reorder_window = float(reorder_window)
         # /tf_static is latched at the start of a log: fed whole at every restart, so a cold start has the mounts.
         self._static_transforms = self.reader.static_transforms()
         self.events: list[Event] = []
         self.restart()
+
+    @property
+    def snapshot_interval(self) -> float:
+        """s of log time between the snapshots seeks restore; math.inf for a replay that never seeks back (evaluate,
+        tune): an estimator's snapshot is a deep copy of its state (laser2d's TF buffer holds 30 s of /tf), 9 % of
+        a headless replay of the Intel log (issue 22). Takes effect from the next snapshot on."""
+        return self._snapshot_interval
+
+    @snapshot_interval.setter
+    def snapshot_interval(self, seconds: float) -> None:
+        if not seconds > 0:
+            raise UserError(f"snapshot_interval: expected a positive number of seconds, got {seconds!r}")
+        self._snapshot_interval = float(seconds)
+        if hasattr(self, "_snapshots"):
+            self._snapshots.interval = self._snapshot_interval
 
     # --- the clock --------------------------------------------------------------------------------------
     @property

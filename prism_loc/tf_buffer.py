@@ -92,7 +92,9 @@ class _DynamicEdge:
 
     def add(self, stamp: float, translation: np.ndarray, rotation: np.ndarray, cache_time: float) -> bool:
         """Store one sample; False when ignored (a repeated stamp, or older than the kept span)."""
-        if self.end > self.start:
+        if self.end > self.start and stamp > self.stamps[self.end - 1]:
+            index = self.end  # in order, as a log delivers them: no search (issue 22)
+        elif self.end > self.start:
             live = self.stamps[self.start : self.end]
             index = self.start + int(np.searchsorted(live, stamp))
             if index < self.end and self.stamps[index] == stamp:
@@ -112,7 +114,8 @@ class _DynamicEdge:
         self.rotations[index] = rotation / np.linalg.norm(rotation)
         self.end += 1
         keep_from = self.last - cache_time
-        self.start += int(np.searchsorted(self.stamps[self.start : self.end], keep_from, side="left"))
+        if self.stamps[self.start] < keep_from:  # else nothing to drop: skip the search
+            self.start += int(np.searchsorted(self.stamps[self.start : self.end], keep_from, side="left"))
         return True
 
     def sample(self, stamps: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:

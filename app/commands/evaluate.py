@@ -110,6 +110,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         global_localization=bool(getattr(args, "global_localization", False)),
         max_map_cells=getattr(args, "max_map_cells", DEFAULT_MAX_MAP_CELLS),
     )
+    session.snapshot_interval = math.inf  # replayed once, never sought back: no snapshots to copy (issue 22)
     global_start = not session.use_log_initial_pose
     if given is not None:
         if global_start:

@@ -8,6 +8,7 @@ its covariance comes from the run's own initial_std_*, which may be tuned.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,6 +55,7 @@ class Runs:
                 topics=dict(self.topics),
                 global_localization=self.global_localization,
             )
+            session.snapshot_interval = math.inf  # each trial replays from the start, never seeks: no snapshots
             if session.topics.get("reference") is None:
                 raise UserError(f"{log}: no reference topic to score against (give --reference TOPIC)")
             self._sessions[log] = session
