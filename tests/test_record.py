@@ -107,6 +107,11 @@ def test_the_html_embeds_the_scene_and_fetches_nothing_from_a_network(recorded):
     assert network_urls(page) == []
     # the only absolute URLs in it are XML namespace names, which are never fetched
     assert set(re.findall(r"https?://[^\s\"'<>)]+", page)) <= {"http://www.w3.org/2000/svg"}
+    # the legend is what this laser2d recording drew: the occupancy map's and the particles', no 3D rows
+    legend = page[page.index('<ul class="legend">') : page.index("</ul>", page.index('<ul class="legend">'))]
+    for text in ("occupied", "unknown", "particles and candidates by weight", "estimate path", "scan at the estimate"):
+        assert text in legend, text
+    assert "map cloud" not in legend and "NDT voxels" not in legend and "GNSS" not in legend
 
 
 def test_decimation_is_deterministic_weighted_and_keeps_the_heaviest():
@@ -137,9 +142,11 @@ def test_the_record_panel_records_the_scene_as_it_plays_and_offers_both_download
         studio.open(studio.source).result(60)
         panel = next(p for p in studio.panels if isinstance(p, RecordPanel))
         panel.start()
+        assert "press Play" in panel.status.content  # paused, a recording would hold one frame over and over
         studio.controller.speed = 5.0
         studio.controller.playing = True
         wait_until(lambda: panel._frames >= 15, timeout=60, what="15 recorded frames")
+        assert "press Play" not in panel.status.content
         studio.controller.playing = False
         panel.stop()
         assert not panel.recording and panel.button.label == "Record"
@@ -147,6 +154,7 @@ def test_the_record_panel_records_the_scene_as_it_plays_and_offers_both_download
         assert header["durationSeconds"] > 0.5  # wall time between frames, ~1/15 s each
         assert "LabelMessage" in message_types(header) and "BatchedMeshesMessage" in message_types(header)
         assert b"__VISER_EMBED_DATA__" in panel.files[".html"]
+        assert b"occupied</li>" in panel.files[".html"] and b"map cloud" not in panel.files[".html"]
         assert not list(tmp_path.iterdir())  # and nothing anywhere else either: the bytes stay in memory
         sent = []
         client = SimpleNamespace(send_file_download=lambda name, content, **kw: sent.append((name, len(content))))

@@ -83,10 +83,11 @@ def test_a_300k_point_map_is_drawn_as_200k_float32_points_coloured_by_height(ser
     # A subset of the map's own points, bit for bit (float16 would move a point at 100 m by up to 3 cm).
     index = drawing3d.display_subsample(cloud)
     np.testing.assert_array_equal(handle.points, cloud[index])
-    # The lowest drawn point takes viridis' first colour, the highest its last (beyond the 1 / 99 percentiles).
+    # The lowest drawn point takes the map ramp's first colour (viridis halfway to white), the highest its last (beyond
+    # the 1 / 99 percentiles).
     z = handle.points[:, 2]
-    np.testing.assert_array_equal(handle.colors[np.argmin(z)], drawing.HEIGHT_STOPS[0])
-    np.testing.assert_array_equal(handle.colors[np.argmax(z)], drawing.HEIGHT_STOPS[-1])
+    np.testing.assert_array_equal(handle.colors[np.argmin(z)], np.round(drawing.MAP_HEIGHT_STOPS[0]))
+    np.testing.assert_array_equal(handle.colors[np.argmax(z)], np.round(drawing.MAP_HEIGHT_STOPS[-1]))
     assert calls["add_point_cloud"] == 1
 
 

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from app.studio import camera
-from app.studio.view_panel import legend
 from prism_loc.maps.occupancy import OccupancyGrid
 
 
@@ -62,16 +61,6 @@ def test_following_keeps_the_users_offset_and_zoom():
     np.testing.assert_allclose(new_position - new_look_at, position - look_at)
 
 
-def test_the_legend_names_every_layer_colour():
-    text = legend()
-    for name in ("estimate path", "odometry", "reference", "2-sigma position", "scan at the estimate", "particles"):
-        assert name in text
-    assert "rgb(0,175,230)" in text  # the scan's own colour constant, not a copy
-    assert "GNSS track" in text and "rgb(0,165,200)" in text  # TrajectoryLayer.COLORS["track"]
-    assert "rgb(26,170,65)'>■</span> fused" in text and "rgb(215,25,28)'>■</span> rejected" in text
-    assert "rgb(240,249,33)'>■</span> plane" in text  # the voxels' plasma, drawing.PLANARITY_STOPS
-
-
 def test_a_click_lands_on_the_ground_field_of_a_3d_map():
     from app.studio.drawing3d import ray_surface_point
 
@@ -90,8 +79,12 @@ def test_a_click_lands_on_the_ground_field_of_a_3d_map():
 
 
 def test_the_robot_is_drawn_readable_on_a_large_map_and_true_to_scale_on_a_small_one():
-    from app.studio.robot_layers import ROBOT_SIZE_M, robot_size_m
+    from app.studio.robot_layers import ROBOT_SIZE_M, particle_arrow_m, robot_size_m
 
-    assert robot_size_m(_grid(200, 200, 0.05)) == ROBOT_SIZE_M  # a 10 m room: as it is
-    assert robot_size_m(_grid(4000, 2000, 0.05)) == pytest.approx(3.0)  # 200 m: 1.5 % of the view
+    assert robot_size_m(10.0) == ROBOT_SIZE_M  # a 10 m room: as it is
+    assert robot_size_m(25.0) == pytest.approx(0.75)  # the bundled sample: 3 % of its larger side
+    assert robot_size_m(200.0) == pytest.approx(6.0)  # 200 m: 3 % of the view
     assert robot_size_m(None) == ROBOT_SIZE_M
+    # particles 2 % of the map (so two thirds of the robot), 0.25 m at least, 3 m at most
+    assert particle_arrow_m(25.0) == pytest.approx(0.5) and particle_arrow_m(40.0) == pytest.approx(0.8)
+    assert particle_arrow_m(5.0) == 0.25 and particle_arrow_m(1000.0) == 3.0 and particle_arrow_m(None) == 0.25

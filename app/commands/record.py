@@ -83,6 +83,7 @@ def record(args: argparse.Namespace, progress: bool = True) -> tuple[Path, Path]
     from app.studio.camera import extent_of, orbit, top_down
     from app.studio.capture import FixedReplay, capture_frame
     from app.studio.demo_page import DemoInfo, demo_html, params_rows, template_text
+    from app.studio.layer_menu import LayerOffer, legend_rows
     from app.studio.panel import quietly
     from app.studio.registry import LAYERS
     from app.studio.status_labels import StatusLabels
@@ -111,6 +112,7 @@ def record(args: argparse.Namespace, progress: bool = True) -> tuple[Path, Path]
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
         layers = [cls(server) for cls in LAYERS]
+        offer, legend = LayerOffer(layers), {}  # the legend of what this backend drew, row by meaning
         labels = StatusLabels(server)
         serializer = server.get_scene_serializer()
         extent = extent_of(session.grid)
@@ -140,6 +142,8 @@ def record(args: argparse.Namespace, progress: bool = True) -> tuple[Path, Path]
                     for layer in layers:
                         layer.update(frame)
                     labels.update(frame)
+                for row in legend_rows(offer.update(frame), frame):
+                    legend.setdefault(row[1], row)
                 bar.update(round(t - t_first, 3) - bar.n)
         frames = len(stamps)
         scene = serializer.serialize()
@@ -164,6 +168,7 @@ def record(args: argparse.Namespace, progress: bool = True) -> tuple[Path, Path]
             f"Particles: at most {args.max_particles} drawn per frame, a weighted subsample of the filter's "
             "(the heaviest always kept); the filter itself ran with all of them."
         ],
+        legend=list(legend.values()),
     )
     html_path.write_text(demo_html(scene, info), encoding="utf-8")
     return viser_path, html_path

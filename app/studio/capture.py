@@ -21,6 +21,7 @@ class ReplaySettings(Protocol):
     speed: float
     rate: float  # log seconds per wall second, measured
     loop: bool
+    seeking_to: float | None  # log s a seek is replaying to, else None
 
 
 @dataclasses.dataclass
@@ -31,6 +32,7 @@ class FixedReplay:
     speed: float = 1.0
     rate: float = 0.0
     loop: bool = False
+    seeking_to: float | None = None
 
 
 def copy_state(state: Any) -> Any:
@@ -48,12 +50,24 @@ def copy_state(state: Any) -> Any:
     return dataclasses.replace(state, **changes)
 
 
+def backend_capabilities(name: Any) -> frozenset[str]:
+    """What backend `name` declares it can do (e.g. "particles"), so a layer is offered before it has drawn."""
+    from prism_loc.backends import backend_spec
+    from prism_loc.errors import UserError
+
+    try:
+        return backend_spec(name).capabilities if isinstance(name, str) else frozenset()
+    except UserError:
+        return frozenset()
+
+
 def capture_frame(session: Any, replay: ReplaySettings, error: str = "", companion: Any = None) -> Frame:
     """The frame of `session` now (None: an empty frame with the replay settings), with the page's `error`.
 
     `companion`: the A/B `Companion` (its `session` and `name`), whose frame goes to `frame.b`; None: no B.
     """
     frame = Frame(playing=replay.playing, speed=replay.speed, rate=replay.rate, loop=replay.loop, error=error)
+    frame.seeking_to = getattr(replay, "seeking_to", None)
     if session is None:
         return frame
     frame.time, frame.start, frame.end, frame.done = session.time, session.start, session.end, session.done
@@ -69,6 +83,7 @@ def capture_frame(session: Any, replay: ReplaySettings, error: str = "", compani
     frame.reference_path = as_path(session.reference_path())
     frame.seeds = [np.asarray(e.payload[0]) for e in session.events if e.kind == "initial_pose"]
     frame.params = getattr(session, "params_in_effect", None)
+    frame.capabilities = backend_capabilities(getattr(session, "backend", None))
     if hasattr(session, "diagnostics"):  # the seed's status and its per-second levels (prism_loc.diagnostics)
         frame.diagnostic, frame.diagnostic_timeline = session.diagnostics(), session.diagnostic_timeline()
     if companion is not None:

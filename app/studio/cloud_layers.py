@@ -18,11 +18,11 @@ import numpy as np
 
 from app.studio import drawing, drawing3d
 from app.studio.frame import Frame
-from app.studio.layers import Layer
+from app.studio.layers import AXES_RGB, Layer, rgb
 from prism_loc.backend import full_pose
 
 MAP_POINT_SIZE_M = 0.05
-SCAN_POINT_SIZE_M = 0.08  # a little larger than the map's, so the scored scan reads on top of it
+SCAN_POINT_SIZE_M = 0.15  # three times the map's, so the scored scan reads on top of it from a whole-map view
 ICOSPHERE_SUBDIVISIONS = 1  # 42 vertices, 80 faces per ellipsoid: round enough at voxel sizes of 0.5 - 2 m
 ELLIPSOID_SIGMA = 2.0
 MAX_ELLIPSOIDS = 3000  # nearest the robot; the backend already limits them, this keeps the browser's share bounded
@@ -39,6 +39,7 @@ class MapCloudLayer(Layer):
 
     key = "map_cloud"
     label = "Map cloud"
+    legend = ((tuple(rgb(c) for c in drawing.MAP_HEIGHT_STOPS[[0, 2, 4]]), "map cloud by height, low to high"),)
 
     def __init__(self, server: Any) -> None:
         super().__init__(server)
@@ -51,6 +52,9 @@ class MapCloudLayer(Layer):
         Layer.visible.fset(self, value)
         if value:
             self._redraw()
+
+    def offered(self, frame: Frame) -> bool:
+        return frame.map_cloud is not None
 
     def update(self, frame: Frame) -> None:
         self._cloud = frame.map_cloud
@@ -69,7 +73,7 @@ class MapCloudLayer(Layer):
         handle = self.scene.add_point_cloud(
             f"/{self.key}/points",
             xyz,
-            drawing.height_colors(xyz[:, 2]),
+            drawing.height_colors(xyz[:, 2], stops=drawing.MAP_HEIGHT_STOPS),
             point_size=MAP_POINT_SIZE_M,
             point_shape="square",
             point_shading="flat",
@@ -86,10 +90,14 @@ class ScoredCloudLayer(Layer):
     label = "Scan cloud, scored"
     drawable = "cloud"  # the drawables kind this layer shows
     point_size = None  # m; None: SCAN_POINT_SIZE_M
+    legend = ((tuple(rgb(c) for c in drawing.SCORE_STOPS), "scan by score, poor to good"),)
 
     def __init__(self, server: Any) -> None:
         super().__init__(server)
         self._shown: tuple | None = None
+
+    def offered(self, frame: Frame) -> bool:
+        return self.drawable in frame.state.drawables
 
     def update(self, frame: Frame) -> None:
         cloud = frame.state.drawables.get(self.drawable)
@@ -129,6 +137,10 @@ class MarkerLayer(ScoredCloudLayer):
     label = "Fixes (accepted / rejected)"
     drawable = "markers"
     point_size = 0.25
+    legend = (
+        ((rgb(drawing.SCORE_STOPS[-1]),), "GNSS fix fused"),
+        ((rgb(drawing.SCORE_STOPS[0]),), "GNSS fix rejected"),
+    )
 
 
 class EllipsoidLayer(Layer):
@@ -143,6 +155,10 @@ class EllipsoidLayer(Layer):
     key = "ellipsoids"
     label = "NDT voxels (2-sigma)"
     default_visible = False
+    legend = ((tuple(rgb(c) for c in drawing.PLANARITY_STOPS), "NDT voxels by planarity, blob to plane"),)
+
+    def offered(self, frame: Frame) -> bool:
+        return "ellipsoids" in frame.state.drawables
 
     def __init__(self, server: Any) -> None:
         super().__init__(server)
@@ -211,6 +227,10 @@ class PoseAxesLayer(Layer):
 
     key = "pose3d"
     label = "Estimate, 6-DoF"
+    legend = ((AXES_RGB, "robot axes x, y, z"),)
+
+    def offered(self, frame: Frame) -> bool:
+        return frame.state.position is not None
 
     def update(self, frame: Frame) -> None:
         state = frame.state
@@ -236,6 +256,10 @@ class PoseCovarianceLayer(Layer):
 
     key = "pose_covariance"
     label = "Estimate, 2-sigma ellipsoid"
+    legend = ((((255, 0, 200),), "2-sigma position"),)
+
+    def offered(self, frame: Frame) -> bool:
+        return frame.state.pose_covariance is not None
 
     def __init__(self, server: Any) -> None:
         super().__init__(server)
@@ -284,6 +308,10 @@ class EstimatePath3dLayer(Layer):
     label = "Estimate path, 3D"
     COLOR = (30, 90, 255)  # the planar estimate path's blue
     MAX_POINTS = 4000
+    legend = (((COLOR,), "estimate path"),)
+
+    def offered(self, frame: Frame) -> bool:
+        return frame.estimate_z is not None
 
     def update(self, frame: Frame) -> None:
         path, z = frame.estimate_path, frame.estimate_z

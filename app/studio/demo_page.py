@@ -20,6 +20,7 @@ from pathlib import Path
 import viser
 
 import prism_loc
+from app.studio.layer_menu import LegendRow, legend_html
 from prism_loc.errors import UserError
 
 STATIC = Path(__file__).resolve().parents[2] / "static"
@@ -37,6 +38,8 @@ class DemoInfo:
     params: list[tuple[str, str]] = field(default_factory=list)  # (name, value) rows of the table
     command: str = ""
     notes: list[str] = field(default_factory=list)  # extra lines: what was decimated, and how
+    # the legend of the layers the recording drew (`layer_menu.legend_rows`): its backend's, not laser2d's
+    legend: list[LegendRow] = field(default_factory=list)
 
 
 def player_html(scene: bytes, dark_mode: bool = False) -> str:
@@ -78,6 +81,7 @@ def demo_html(scene: bytes, info: DemoInfo) -> str:
         rows=rows or '          <tr><td colspan="2">(none)</td></tr>',
         command=html.escape(info.command),
         notes=notes,
+        legend=legend_html(info.legend) or "<li>(nothing was drawn)</li>",
         version=html.escape(str(getattr(prism_loc, "__version__", ""))),
         viser_version=html.escape(viser.__version__),
     )

@@ -42,6 +42,11 @@ def arrow_mesh(length: float = 1.0, width: float = 0.55) -> tuple[np.ndarray, np
     return vertices, faces
 
 
+# Particle weight, lightest -> heaviest. Darker than they look: the scene's lighting brightens instance colours a lot
+# (seen in the browser).
+WEIGHT_STOPS = np.array([[30, 60, 200], [235, 130, 0], [190, 0, 0]], dtype=np.float64)
+
+
 def weight_colors(weights: np.ndarray) -> np.ndarray:
     """(N, 3) uint8 colours from particle weights: blue (lightest) -> orange -> red (heaviest).
 
@@ -53,8 +58,7 @@ def weight_colors(weights: np.ndarray) -> np.ndarray:
         return np.zeros((0, 3), dtype=np.uint8)
     top = w.max()
     t = w / top if top > 0 else np.ones_like(w)
-    # Darker than they look: the scene's lighting brightens instance colours a lot (seen in the browser).
-    stops = np.array([[30, 60, 200], [235, 130, 0], [190, 0, 0]], dtype=np.float64)
+    stops = WEIGHT_STOPS
     pos = np.clip(t, 0.0, 1.0) * (len(stops) - 1)
     lower = np.minimum(pos.astype(np.int64), len(stops) - 2)
     frac = (pos - lower)[:, None]
@@ -183,6 +187,9 @@ def pose_from_clicks(first_xy: np.ndarray, second_xy: np.ndarray) -> np.ndarray:
 # Height: viridis sampled at 0, 0.25, 0.5, 0.75, 1 (matplotlib's `_viridis_data`), perceptually even, so
 # floors, walls and ceilings read as bands and the red-to-green scan stays distinct on top of it.
 HEIGHT_STOPS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], np.float64)
+# The map cloud's own: viridis halfway to white. Heights still read as hues, and the scored scan's saturated red /
+# amber / green (SCORE_STOPS, drawn larger) stands out on top of it, where full viridis greens hid the good points.
+MAP_HEIGHT_STOPS = 0.5 * HEIGHT_STOPS + 0.5 * 255.0
 # Score of a scan point: red (bad) -> amber -> green (good), darker than pure so lighting does not wash it out.
 SCORE_STOPS = np.array([[215, 25, 28], [240, 170, 20], [26, 170, 65]], np.float64)
 # Planarity of an NDT voxel: deep blue (a blob, no preferred plane) -> magenta -> orange -> yellow (a plane), as
@@ -202,7 +209,7 @@ def colormap(values: np.ndarray, stops: np.ndarray, low: float = 0.0, high: floa
     return np.round(stops[lower] * (1 - frac) + stops[lower + 1] * frac).astype(np.uint8)
 
 
-def height_colors(z: np.ndarray, clip_percent: float = 1.0) -> np.ndarray:
+def height_colors(z: np.ndarray, clip_percent: float = 1.0, stops: np.ndarray = HEIGHT_STOPS) -> np.ndarray:
     """(N, 3) uint8 viridis colours of heights z (m) over their [p, 100 - p] percentile range.
 
     The percentiles keep a few stray points (a bird, a ceiling lamp) from squeezing the whole map into one
@@ -212,4 +219,4 @@ def height_colors(z: np.ndarray, clip_percent: float = 1.0) -> np.ndarray:
     if z.size == 0:
         return np.zeros((0, 3), dtype=np.uint8)
     low, high = np.percentile(z, [clip_percent, 100.0 - clip_percent])
-    return colormap(z, HEIGHT_STOPS, float(low), float(high))
+    return colormap(z, stops, float(low), float(high))

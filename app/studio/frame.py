@@ -42,6 +42,8 @@ class Frame:
     diagnostic: Any = None  # prism_loc.diagnostics.DiagnosticStatus at `time` (Session.diagnostics)
     diagnostic_timeline: list[tuple[float, str]] = field(default_factory=list)  # (tick s, level) so far
     params: Any = None  # the parameters the estimator runs with now (Session.params_in_effect)
+    capabilities: frozenset[str] = frozenset()  # what the backend declares it can do (`BackendSpec.capabilities`)
+    seeking_to: float | None = None  # s, log stamp: a seek is replaying up to it (the state shown is the old one)
     b: Frame | None = None  # A/B: B's frame at the same time (its `label` says what B's parameters came from)
     label: str = ""
 

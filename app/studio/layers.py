@@ -18,12 +18,35 @@ GRID_CELL_M = 1.0  # metric grid: 1 m cells, 5 m sections
 GRID_SECTION_M = 5.0
 
 
+# A legend row: the swatches' colours (RGB; several: a ramp, low to high) and what they mean.
+LegendRow = tuple[tuple[tuple[int, int, int], ...], str]
+AXES_RGB = ((220, 30, 30), (30, 180, 30), (30, 60, 230))  # a viser frame's x, y, z axes, as they look lit
+
+
+def rgb(color: Any) -> tuple[int, int, int]:
+    """A colour constant (tuple or array, float or int) as an (r, g, b) tuple of ints, for the legend."""
+    return tuple(int(round(float(c))) for c in color)
+
+
 class Layer:
-    """Base: a named group of scene nodes under `/<key>` that can be hidden as a whole."""
+    """Base: a named group of scene nodes under `/<key>` that can be hidden as a whole.
+
+    `offered(frame)`: whether the frame gives the layer anything to draw, judged from what the backend returned
+    (and, where it cannot be seen yet, what it declares: `frame.capabilities`), never from which backend it is;
+    the Layers folder and the legend show only the layers offered. `legend`: the rows of the legend for it.
+    """
 
     key: ClassVar[str]
     label: ClassVar[str]
     default_visible: ClassVar[bool] = True
+    legend: ClassVar[tuple[LegendRow, ...]] = ()
+    sticky: ClassVar[bool] = True  # once offered, kept for the session (candidates come and go with a search)
+
+    def offered(self, frame: Frame) -> bool:
+        return True
+
+    def legend_rows(self, frame: Frame) -> tuple[LegendRow, ...]:
+        return self.legend
 
     def __init__(self, server: Any) -> None:
         self.server = server
@@ -69,6 +92,9 @@ class StaticGridLayer(Layer):
     """A layer drawn from the map alone: `draw(grid)` runs only when the grid object changes (or on showing)."""
 
     lazy: ClassVar[bool] = False  # True: skip the work while hidden, draw when first shown
+
+    def offered(self, frame: Frame) -> bool:
+        return frame.grid is not None
 
     def __init__(self, server: Any) -> None:
         super().__init__(server)
@@ -126,6 +152,11 @@ class MapLayer(StaticGridLayer):
 
     key = "map"
     label = "Occupancy map"
+    legend = (
+        ((rgb(drawing.FREE_RGB),), "free"),
+        ((rgb(drawing.OCCUPIED_RGB),), "occupied"),
+        ((rgb(drawing.UNKNOWN_RGB),), "unknown"),
+    )
     texture_shape: tuple[int, int] = (0, 0)
 
     def draw(self, grid: Any) -> None:
@@ -173,6 +204,7 @@ class LikelihoodFieldLayer(StaticGridLayer):
     key = "likelihood"
     label = "Likelihood field"
     default_visible = False
+    legend = ((((255, 120, 0), (255, 0, 0)), "likelihood field, low to high"),)  # likelihood_image's ramp
     lazy = True  # colouring a 4000 x 4000 field costs ~1 s: only when shown
 
     def __init__(self, server: Any) -> None:
@@ -182,6 +214,9 @@ class LikelihoodFieldLayer(StaticGridLayer):
     def update(self, frame: Frame) -> None:
         self._field = frame.measurement_field if frame.grid is not None else None
         super().update(frame)
+
+    def offered(self, frame: Frame) -> bool:
+        return frame.grid is not None and frame.measurement_field is not None
 
     def _drawn_from(self) -> Any:
         return self._field

@@ -17,12 +17,15 @@ from typing import Any
 
 from app.studio.demo_page import DemoInfo, demo_html, params_rows
 from app.studio.frame import Frame
+from app.studio.layer_menu import legend_rows
 from app.studio.panel import Panel
 from app.studio.status_labels import StatusLabels
 from prism_loc.errors import UserError
 
 MAX_RECORDING_S = 600.0  # wall s: a longer recording stops by itself (its bytes are held in memory until Stop)
 IDLE_TEXT = "Records the 3D view as it plays, for download as `.viser` or as a standalone `.html`."
+# A recording holds what the scene does: paused, every frame is the same one (the user pressed Record, not Play).
+PAUSED_TEXT = " · **paused: press Play** (Replay) to record the replay"
 
 
 class RecordPanel(Panel):
@@ -50,6 +53,7 @@ class RecordPanel(Panel):
         self._started = 0.0  # wall s
         self._last = 0.0  # wall s of the last frame recorded
         self._frames = 0
+        self._legend: dict[str, tuple] = {}  # text -> row, of every layer offered while recording
         self.files: dict[str, bytes] = {}  # ".viser" / ".html" -> the last recording
 
     @property
@@ -64,8 +68,9 @@ class RecordPanel(Panel):
             self._serializer = self.studio.server.get_scene_serializer()
             self._started = self._last = time.monotonic()
             self._frames = 0
+            self._legend = {}
         self.button.label, self.button.icon, self.button.color = "Stop", "player-stop", "red"
-        self.status.content = "**recording** 0.0 s"
+        self.status.content = "**recording** 0.0 s" + ("" if self.studio.controller.playing else PAUSED_TEXT)
         self.studio.controller.request_frame()  # the labels appear at once, paused or not
 
     def stop(self) -> None:
@@ -99,7 +104,11 @@ class RecordPanel(Panel):
             self._last, self._frames = now, self._frames + 1
             elapsed = now - self._started
             stop = elapsed >= MAX_RECORDING_S
-        self.status.content = f"**recording** {elapsed:.1f} s · {self._frames} frames"
+            menu = getattr(self.studio, "layer_menu", None)
+            for row in legend_rows(menu.offered if menu is not None else (), frame):
+                self._legend.setdefault(row[1], row)
+        paused = "" if frame.playing else PAUSED_TEXT
+        self.status.content = f"**recording** {elapsed:.1f} s · {self._frames} frames{paused}"
         if stop:
             self.stop()
 
@@ -142,4 +151,5 @@ class RecordPanel(Panel):
             params=params_rows(self.studio.params),
             command=" ".join(command) + "   # the studio, then Record / Stop",
             notes=["The parameters are those in effect when the recording stopped."],
+            legend=list(self._legend.values()),
         )

@@ -18,6 +18,7 @@ from app.studio.cloud_layers import (
     ScoredCloudLayer,
 )
 from app.studio.diagnostics_panel import DiagnosticsPanel
+from app.studio.layer_menu import LegendPanel
 from app.studio.layers import LikelihoodFieldLayer, MapLayer, MetricGridLayer
 from app.studio.record_panel import RecordPanel
 from app.studio.replay_panel import ReplayPanel
@@ -63,6 +64,7 @@ LAYERS = (
 # Folders in the side panel, top to bottom (the Layers folder, built from LAYERS, comes last).
 PANELS = (
     ErrorBanner,
+    LegendPanel,  # open, above everything else: what the colours of the layers on screen mean
     ReplayPanel,
     InitialPosePanel,
     GlobalLocalizationPanel,

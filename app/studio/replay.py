@@ -52,6 +52,7 @@ class ReplayController:
         self.session: Any = None  # only this thread uses it once started
         self.companion: Any = None  # B beside the session (A/B), or None; only this thread uses it
         self.rate = 0.0  # measured log seconds per wall second while playing
+        self.seeking_to: float | None = None  # log s of the seek being replayed now (the page says so), else None
         self.frames_published = 0
         self._dirty = True
         self._anchor: tuple[float, float] | None = None  # (wall, log) where the clock was last set
@@ -154,7 +155,14 @@ class ReplayController:
         with self._lock:
             seek, self._pending_seek = self._pending_seek, None
         if seek is not None and self.session is not None:
-            self._safe(lambda: self.session.seek(seek))
+            # A seek replays from the nearest snapshot, seconds on a 3D backend: a frame first, so the page says
+            # "seeking to t" over the old state instead of showing it as if nothing happened.
+            self.seeking_to = seek
+            self._safe(lambda session=self.session: self._publish(session, self))
+            try:
+                self._safe(lambda: self.session.seek(seek))
+            finally:
+                self.seeking_to = None
             self._follow()
             self._anchor = None
             self._dirty = True

@@ -153,7 +153,8 @@ class ReplayPanel(Panel):
         length = max(frame.duration, TIMELINE_STEP_S)
         if self.timeline.max != length:
             self.timeline.max = float(math.ceil(length / TIMELINE_STEP_S) * TIMELINE_STEP_S)
-        self.timeline.value = float(min(max(frame.time - frame.start, 0.0), self.timeline.max))
+        shown = frame.time if frame.seeking_to is None else frame.seeking_to  # the slider stays where it was dragged
+        self.timeline.value = float(min(max(shown - frame.start, 0.0), self.timeline.max))
         label = label_from_speed(frame.speed)
         if label is not None:
             self.speed.value = label
@@ -162,6 +163,8 @@ class ReplayPanel(Panel):
         self.play.icon = "player-pause" if frame.playing else "player-play"
         rate = f"{frame.rate:.1f}x" if frame.playing else "paused"
         state = " · end of log" if frame.done else ""
+        if frame.seeking_to is not None:  # the state on screen is still the old one until the seek is done
+            state = f" · **seeking to t {format_clock(frame.seeking_to - frame.start)} ...**"
         self.clock.content = (
             f"**t** {format_clock(frame.time - frame.start)} / {format_clock(frame.duration)}"
             f" &nbsp; **rate** {rate}{state}"

@@ -9,23 +9,43 @@ frame (`frame.b`) in B_RGB under `/ab/...`; with no B they hold no scene node.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
-from app.studio import drawing
+from app.studio import camera, drawing
 from app.studio.frame import Frame
-from app.studio.layers import Layer
+from app.studio.layers import AXES_RGB, Layer, rgb
 
-# Arrow length: ~1 % of the map's larger side (0.25 m on the 25 m sample), kept within these bounds (m).
-PARTICLE_ARROW_FRACTION = 0.01
-PARTICLE_ARROW_MIN_M, PARTICLE_ARROW_MAX_M = 0.2, 0.8
+# Arrow length: 2 % of the map's larger side (0.5 m on the 25 m sample, 0.8 m on the 40 m 3D sample), so a
+# whole-map view shows them as arrows (~15 px in a 1280 px page), not as a few pixels; within these bounds (m).
+PARTICLE_ARROW_FRACTION = 0.02
+PARTICLE_ARROW_MIN_M, PARTICLE_ARROW_MAX_M = 0.25, 3.0
 Z_PARTICLES = 0.02  # m above the map, so they never z-fight with the texture
 Z_SCAN = 0.05
 Z_PATHS = 0.03
 # lime: B's ghost, a colour nothing of A's uses (weights blue-orange-red; paths blue, orange, green)
 B_RGB = (140, 210, 0)
 B_HEX = "#8cd200"
+
+
+class MapSize:
+    """The larger side (m) of the map a frame shows, grid or cloud (`camera.extent_of`), computed once per map."""
+
+    def __init__(self) -> None:
+        self._world: Any = None
+        self.size_m: float | None = None
+
+    def of(self, frame: Frame) -> float | None:
+        world = frame.grid if frame.grid is not None else frame.map_cloud
+        if world is not self._world:
+            self._world = world
+            extent = None
+            if world is not None:
+                extent = camera.extent_of(world if frame.grid is not None else SimpleNamespace(xyz=world))
+            self.size_m = None if extent is None else float(max(extent[1]))
+        return self.size_m
 
 
 class ParticleLayer(Layer):
@@ -38,14 +58,19 @@ class ParticleLayer(Layer):
 
     key = "particles"
     label = "Particles"
+    legend = ((tuple(rgb(c) for c in drawing.WEIGHT_STOPS), "particles and candidates by weight, light to heavy"),)
     CAPACITY_BLOCK = 1024  # instances
 
     def __init__(self, server: Any) -> None:
         super().__init__(server)
         self._capacity = 0
-        self._grid = None
+        self._map = MapSize()
+        self._size_m: float | None = None
         self.drawn = 0
         self.arrow_m = PARTICLE_ARROW_MIN_M
+
+    def offered(self, frame: Frame) -> bool:
+        return frame.state.particles is not None or "particles" in frame.capabilities
 
     def update(self, frame: Frame) -> None:
         particles, weights = frame.state.particles, frame.state.weights
@@ -59,11 +84,10 @@ class ParticleLayer(Layer):
         if weights is None or len(weights) != n:
             weights = np.full(n, 1.0 / n)
         handle = self._handles.get("mesh")
-        if frame.grid is not self._grid:
-            self._grid, handle = frame.grid, None  # arrow size follows the map's size
-            if frame.grid is not None:
-                size = PARTICLE_ARROW_FRACTION * max(frame.grid.extent)
-                self.arrow_m = float(np.clip(size, PARTICLE_ARROW_MIN_M, PARTICLE_ARROW_MAX_M))
+        size_m = self._map.of(frame)
+        if size_m != self._size_m:
+            self._size_m, handle = size_m, None  # arrow size follows the map's size
+            self.arrow_m = particle_arrow_m(size_m)
         capacity = (
             self._capacity
             if handle is not None and n <= self._capacity
@@ -106,16 +130,25 @@ class ParticleLayer(Layer):
         return drawing.weight_colors(weights)
 
 
+def particle_arrow_m(map_size_m: float | None) -> float:
+    """A particle arrow's length for a map whose larger side is `map_size_m` (None: no map, the smallest)."""
+    if map_size_m is None:
+        return PARTICLE_ARROW_MIN_M
+    return float(np.clip(PARTICLE_ARROW_FRACTION * map_size_m, PARTICLE_ARROW_MIN_M, PARTICLE_ARROW_MAX_M))
+
+
 ROBOT_SIZE_M = 0.6  # axes length on a room-sized map: a TurtleBot's footprint
-ROBOT_SIZE_FRACTION = 0.015  # of the map's larger side: on a 200 m map the robot is 3 m, still seen from above
+# of the map's larger side: 0.75 m on the 25 m sample, 1.2 m on the 40 m 3D sample, 6 m on a 200 m map, so the
+# robot stands out of its particles (2 %) in a whole-map view
+ROBOT_SIZE_FRACTION = 0.03
+ROBOT_SIZE_MAX_M = 10.0
 
 
-def robot_size_m(grid: Any) -> float:
+def robot_size_m(map_size_m: float | None) -> float:
     """The estimate's drawn size: readable on a whole-map view of a large map, true to scale on a small one."""
-    extent = getattr(grid, "extent", None)
-    if extent is None:
+    if map_size_m is None:
         return ROBOT_SIZE_M
-    return float(np.clip(ROBOT_SIZE_FRACTION * max(extent), ROBOT_SIZE_M, 10.0))
+    return float(np.clip(ROBOT_SIZE_FRACTION * map_size_m, ROBOT_SIZE_M, ROBOT_SIZE_MAX_M))
 
 
 class EstimateLayer(Layer):
@@ -125,6 +158,15 @@ class EstimateLayer(Layer):
     label = "Estimate + 2-sigma"
     ELLIPSE_RGB, WEDGE_RGB = (255, 0, 200), (255, 140, 0)
     ORIGIN_RGB = (236, 236, 0)  # viser's own default
+    legend = (
+        ((ELLIPSE_RGB,), "2-sigma position"),
+        ((WEDGE_RGB,), "2-sigma heading"),
+        (AXES_RGB, "robot axes x, y, z"),
+    )
+
+    def __init__(self, server: Any) -> None:
+        super().__init__(server)
+        self._map = MapSize()
 
     def update(self, frame: Frame) -> None:
         pose, cov = frame.state.pose, frame.state.covariance
@@ -135,7 +177,7 @@ class EstimateLayer(Layer):
         pose = np.asarray(pose, dtype=float)
         position = np.array([pose[0], pose[1], Z_PATHS])
         wxyz = drawing.wxyz_from_yaw(pose[2])
-        size = robot_size_m(frame.grid)
+        size = robot_size_m(self._map.of(frame))
         handle = self._handles.get("frame")
         if handle is None or getattr(self, "_size", None) != size:
             self._drop("frame")
@@ -168,6 +210,10 @@ class ScanLayer(Layer):
 
     key = "scan"
     label = "Scan at estimate"
+    legend = (((SCAN_RGB,), "scan at the estimate"),)
+
+    def offered(self, frame: Frame) -> bool:
+        return frame.state.scan_points is not None
 
     def update(self, frame: Frame) -> None:
         points = frame.state.scan_points
@@ -201,6 +247,12 @@ class TrajectoryLayer(Layer):
         "track": (0.12, Z_PATHS - 0.005),
     }
     MAX_POINTS = 4000  # per path; longer paths are decimated evenly (the browser draws ~12k segments fast)
+    MEANINGS = {"estimate": "estimate path", "odometry": "odometry", "reference": "reference", "track": "GNSS track"}
+
+    def legend_rows(self, frame: Frame) -> tuple:
+        """The paths the frame has (a log without a reference has no green row)."""
+        paths = self._paths(frame)
+        return tuple(((self.COLORS[name],), self.MEANINGS[name]) for name in self.COLORS if len(paths[name]) >= 2)
 
     def update(self, frame: Frame) -> None:
         for name, path in self._paths(frame).items():
@@ -230,7 +282,20 @@ def track_path(track: dict | None) -> np.ndarray:
 
 
 class Ghost:
-    """Mixin: the layer drawn from B's frame (`frame.b`); without a B, from an empty frame, so it drops its nodes."""
+    """Mixin: the layer drawn from B's frame (`frame.b`); without a B, from an empty frame, so it drops its nodes.
+
+    Offered only while there is a B, and what B draws (no "B: particles" for a B without particles).
+    """
+
+    sticky = False
+    legend = (((B_RGB,), "B, the second parameter set (A/B)"),)
+
+    def offered(self, frame: Frame) -> bool:
+        b = getattr(frame, "b", None)
+        return b is not None and super().offered(b)
+
+    def legend_rows(self, frame: Frame) -> tuple:
+        return self.legend
 
     def update(self, frame: Frame) -> None:
         b = getattr(frame, "b", None)
@@ -272,6 +337,7 @@ class SeedLayer(Layer):
 
     key = "seeds"
     label = "Posted initial poses"
+    legend = ((((150, 40, 220),), "initial poses"),)
 
     def __init__(self, server: Any) -> None:
         super().__init__(server)
@@ -292,7 +358,7 @@ class SeedLayer(Layer):
             faces,
             batched_wxyzs=drawing.wxyz_from_yaw(poses[:, 2]),
             batched_positions=np.column_stack([poses[:, :2], np.full(len(poses), 0.04)]),
-            batched_colors=(150, 40, 220),
+            batched_colors=self.legend[0][0][0],
             side="double",
             cast_shadow=False,
             receive_shadow=False,
@@ -316,6 +382,9 @@ class CandidateLayer(Layer):
     key = "candidates"
     label = "Relocalization candidates"
     ARROW_M = 0.9
+
+    def offered(self, frame: Frame) -> bool:
+        return frame.state.candidates is not None or "global_localization" in frame.capabilities
 
     def __init__(self, server: Any) -> None:
         super().__init__(server)

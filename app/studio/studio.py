@@ -21,7 +21,8 @@ from app.studio.ab_session import ABCompare
 from app.studio.capture import capture_frame
 from app.studio.data_roots import DataRoots
 from app.studio.frame import Frame
-from app.studio.panel import quietly, user_callback
+from app.studio.layer_menu import LayerMenu
+from app.studio.panel import quietly
 from app.studio.registry import LAYERS, PANELS
 from app.studio.render import FrameRenderer
 from app.studio.replay import ReplayController, step_one_scan
@@ -75,7 +76,8 @@ class Studio:
         self.renderer = FrameRenderer(self._draw)
         self.layers = [cls(server) for cls in layers]
         self.panels = [cls(self) for cls in panels]
-        self._build_layers_folder()
+        # last in the side panel; offers the layers the open backend draws (and the legend panel lists them)
+        self.layer_menu = LayerMenu(server.gui, self.layers, self._toggle, self.show_error)
 
     # --- lifecycle -------------------------------------------------------------------------------------
     def start(self) -> Studio:
@@ -110,6 +112,7 @@ class Studio:
             )
             self.controller.playing = False
             self.controller.session, self.controller.companion = session, None  # B was on the old data set
+            self.layer_menu.reset()  # the new backend's layers, not the old one's
             with self.lock:
                 self.source, self.seed, self.error = source, int(source.seed), ""
                 self.params, self.params_type = session.params, type(session.params)
@@ -297,14 +300,6 @@ class Studio:
             for panel in self.panels:
                 getattr(panel, "on_map", lambda _w: None)(world)
 
-    def _build_layers_folder(self) -> None:
-        with self.server.gui.add_folder("Layers", expand_by_default=False):
-            for layer in self.layers:
-                box = self.server.gui.add_checkbox(layer.label, layer.default_visible)
-                box.on_update(
-                    user_callback(lambda e, layer=layer: self._toggle(layer, bool(e.target.value)), self.show_error)
-                )
-
     def _toggle(self, layer: Any, visible: bool) -> None:
         layer.visible = visible
         self.controller.request_frame()
@@ -319,5 +314,6 @@ class Studio:
         with self.server.atomic(), quietly():
             for layer in self.layers:
                 layer.update(frame)
+            self.layer_menu.update(frame)
             for panel in self.panels:
                 panel.update(frame)

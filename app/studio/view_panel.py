@@ -1,4 +1,4 @@
-"""The view: top-down (RViz's TopDownOrtho) or orbit, fit the map, follow the robot, and what each colour means.
+"""The view: top-down (RViz's TopDownOrtho) or orbit, fit the map, follow the robot (the legend is its own panel).
 
 Camera placements are computed in `app/studio/camera.py`; this panel applies them to every connected browser
 (viser's cameras are per client) and, when following, moves each camera with the estimate every frame while
@@ -12,45 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from app.studio import camera, drawing
+from app.studio import camera
 from app.studio.frame import Frame
 from app.studio.panel import Panel
-from app.studio.robot_layers import SCAN_RGB, TrajectoryLayer
 
 TOP_DOWN, ORBIT = "top-down", "orbit"
-
-
-def _swatch(rgb: tuple[int, int, int], text: str) -> str:
-    r, g, b = rgb
-    return f"<span style='color:rgb({r},{g},{b})'>■</span> {text}"
-
-
-def _rgb(color) -> tuple[int, int, int]:
-    return tuple(int(round(float(c))) for c in color)
-
-
-def legend() -> str:
-    """Every colour on screen and what it means (the layers' own constants, so the legend cannot drift)."""
-    paths = TrajectoryLayer.COLORS
-    height, score, planarity = ([_rgb(c) for c in stops] for stops in (drawing.HEIGHT_STOPS, drawing.SCORE_STOPS,
-                                                                     drawing.PLANARITY_STOPS))  # fmt: skip
-    rows = [
-        _swatch(paths["estimate"], "estimate path") + " · " + _swatch(paths["odometry"], "odometry")
-        + " · " + _swatch(paths["reference"], "reference"),
-        _swatch((255, 0, 200), "2-sigma position") + " · " + _swatch((255, 140, 0), "2-sigma heading")
-        + " · robot axes: x red, y green, z blue",
-        _swatch(SCAN_RGB, "scan at the estimate") + " · " + _swatch((150, 40, 220), "initial poses"),
-        "particles and candidates by weight: " + _swatch((40, 90, 200), "light") + " "
-        + _swatch((235, 130, 20), "") + " " + _swatch((200, 20, 20), "heavy"),
-        "2D map: " + _swatch(_rgb(drawing.FREE_RGB), "free") + " " + _swatch(_rgb(drawing.OCCUPIED_RGB), "occupied")
-        + " " + _swatch(_rgb(drawing.UNKNOWN_RGB), "unknown"),
-        "3D: map by height " + _swatch(height[0], "low") + " " + _swatch(height[-1], "high")
-        + " · scan by score " + _swatch(score[0], "poor") + " " + _swatch(score[-1], "good")
-        + " · NDT voxels by planarity " + _swatch(planarity[0], "blob") + " " + _swatch(planarity[-1], "plane"),
-        "GNSS fixes " + _swatch(score[-1], "fused") + " " + _swatch(score[0], "rejected")
-        + " · " + _swatch(paths["track"], "GNSS track"),
-    ]  # fmt: skip
-    return "<br>".join(rows)
 
 
 class ViewPanel(Panel):
@@ -65,8 +31,6 @@ class ViewPanel(Panel):
             )
             self.fit = gui.add_button("Fit map", icon="arrows-maximize", hint="Show the whole map")
             self.follow = gui.add_checkbox("Follow robot", False, hint="Keep the estimate at the centre of the view")
-            with gui.add_folder("Legend", expand_by_default=True):
-                self.legend = gui.add_markdown(legend())
         self.mode.on_update(self.callback(lambda _e: self.fit_map()))
         self.fit.on_click(self.callback(lambda _e: self.fit_map()))
         self._world: Any = None
