@@ -122,3 +122,36 @@ def test_the_legend_lists_the_offered_layers_colours_only(laser2d_frame):
         "linear-gradient(90deg,rgb(162,128,170)," in page
     )  # MAP_HEIGHT_STOPS[0]: viridis (68, 1, 84) halfway to white, rounded
     assert 'style="background:rgb(26,170,65)"></span>GNSS fix fused' in page
+
+
+def test_before_any_pose_the_raw_scan_is_drawn_at_the_odometry_pose_and_fits_the_walls_there():
+    from prism_loc.geometry import compose, inverse, transform_points
+    from prism_loc.open_session import open_session
+
+    if not (SAMPLE / "drive.mcap").exists():
+        pytest.skip(f"{SAMPLE} not found")
+    session = open_session(str(SAMPLE / "drive.mcap"), map_path=str(SAMPLE / "map.yaml"), backend="laser2d")
+    session.run_until(session.start + 0.3)  # scans, and the log's /initialpose not yet
+    frame = capture_frame(session, FixedReplay())
+    assert not frame.state.initialized and frame.state.scan_points is None
+    raw = frame.state.drawables["raw_scan"]["points"]
+    assert raw.shape[1] == 2 and len(raw) > 100  # every valid beam, not max_beams
+    offered = offer().update(frame)
+    assert "scan" in keys(offered) and "click where it fits" in legend_markdown(legend_rows(offered, frame))
+    # Placed with the true map -> odom (the reference at the scan (-) odometry), the endpoints land on the walls:
+    # the points are where the robot sees walls relative to its odometry pose, which is what the user matches.
+    t = float(frame.state.diagnostics["last_scan_stamp"])
+    reference = session.reference_path()
+    truth = np.array([np.interp(t, reference[:, 0], reference[:, k]) for k in (1, 2, 3)])
+    map_to_odom = compose(truth, inverse(session.odom_at(t)))
+    on_map = transform_points(map_to_odom, raw)
+    grid = session.grid
+    cells = np.floor((on_map - grid.origin[:2]) / grid.resolution).astype(int)
+    near_wall = [
+        np.any(grid.data[max(r - 2, 0) : r + 3, max(c - 2, 0) : c + 3] > 50)
+        for c, r in cells
+        if 0 <= r < grid.data.shape[0] and 0 <= c < grid.data.shape[1]
+    ]
+    # within 2 cells (10 cm) of an occupied cell: the simulated lidar's returns are on walls, up to its noise and
+    # the reference interpolated between 10 Hz poses; measured 0.976
+    assert np.mean(near_wall) > 0.9, np.mean(near_wall)

@@ -203,30 +203,47 @@ class EstimateLayer(Layer):
 
 
 SCAN_RGB = (0, 175, 230)  # cyan: apart from the green reference path and the red heavy particles
+RAW_SCAN_RGB = (110, 110, 125)  # grey: a scan at the odometry pose, not at an estimate (there is none yet)
 
 
 class ScanLayer(Layer):
-    """The last scan's endpoints at the estimate: misalignment with the walls is visible at a glance."""
+    """The last scan's endpoints at the estimate: misalignment with the walls is visible at a glance.
+
+    Before any pose, the backend's `drawables["raw_scan"]` (endpoints in the odom frame) in grey, drawn with map =
+    odom as RViz does: the walls the robot sees, so the user can tell where to click the initial pose.
+    """
 
     key = "scan"
     label = "Scan at estimate"
-    legend = (((SCAN_RGB,), "scan at the estimate"),)
+
+    def __init__(self, server: Any) -> None:
+        super().__init__(server)
+        self._color: tuple[int, int, int] | None = None  # the points' colour: at the estimate, or raw
 
     def offered(self, frame: Frame) -> bool:
-        return frame.state.scan_points is not None
+        return frame.state.scan_points is not None or "raw_scan" in frame.state.drawables
+
+    def legend_rows(self, frame: Frame) -> tuple:
+        rows = [((SCAN_RGB,), "scan at the estimate")]
+        if "raw_scan" in frame.state.drawables:
+            rows.append(((RAW_SCAN_RGB,), "scan at the odometry pose, no pose yet: click where it fits"))
+        return tuple(rows)
 
     def update(self, frame: Frame) -> None:
-        points = frame.state.scan_points
+        points, color = frame.state.scan_points, SCAN_RGB
+        if points is None and "raw_scan" in frame.state.drawables:
+            points, color = frame.state.drawables["raw_scan"]["points"], RAW_SCAN_RGB
         if points is None or len(points) == 0:
             self._drop("points")
             return
         xyz = np.column_stack([np.asarray(points, dtype=np.float32)[:, :2], np.full(len(points), Z_SCAN, np.float32)])
         handle = self._handles.get("points")
-        if handle is None:
+        if handle is None or self._color != color:
             handle = self.scene.add_point_cloud(
-                f"/{self.key}/points", xyz, SCAN_RGB, point_size=0.06, point_shape="circle", precision="float32"
+                f"/{self.key}/points", xyz, color, point_size=0.06, point_shape="circle", precision="float32"
             )
             self._keep("points", handle)
+            self._color = color
         else:
             handle.points = xyz
 

@@ -62,6 +62,7 @@ class _Filter(FilterState):
 
     converged: bool = False  # nav2's pf->converged, after each resampling: beam skipping waits for it
     scan_points: np.ndarray | None = None  # (M, 2) the last update's beam endpoints in the map frame
+    raw_scan: np.ndarray | None = None  # (M, 2) before any pose: the last scan's endpoints in the odom frame
 
 
 class Laser2dLocalizer:
@@ -165,6 +166,7 @@ class Laser2dLocalizer:
             f = self._f
         if f.particles is None and not self._reloc.active:
             f.level, f.message = "OK", WAITING_MESSAGE
+            f.raw_scan = self._raw_scan(scan)
             return None
         try:
             base, warning = self._base_frame()
@@ -270,6 +272,7 @@ class Laser2dLocalizer:
             particles=None if f.particles is None else f.particles.copy(),
             weights=None if f.weights is None else f.weights.copy(),
             scan_points=None if f.scan_points is None else f.scan_points.copy(),
+            drawables={} if f.raw_scan is None else {"raw_scan": {"points": f.raw_scan.copy()}},
             level=f.level,
             message=f.message,
             diagnostics=diagnostics,
@@ -290,6 +293,19 @@ class Laser2dLocalizer:
         if where:  # the user's pose, not a drift: said at once, while waiting for the first scan
             self._f.level = "WARN"
             self._f.message = f"{why} {where}: {len(particles)} particles, waiting for a scan"
+
+    def _raw_scan(self, scan: LaserScan) -> np.ndarray | None:
+        """The scan's endpoints in the odom frame (None without its TF): drawn with map = odom before any pose, as
+        RViz does with no map -> odom, so the user sees the walls the robot sees and where to click the pose."""
+        p = self.params
+        try:
+            base, _ = self._base_frame()
+            odom_pose = self.tf.lookup_pose2d(p.odom_frame_id, base, scan.stamp, p.transform_tolerance)
+            laser_pose, mirrored = self._laser_pose(base, scan.frame_id, scan.stamp)
+        except TransformError:
+            return None
+        beams = self._beams(scan, len(scan.ranges), False, base, laser_pose, mirrored)
+        return transform_points(compose(odom_pose, laser_pose), beams.points())
 
     def _beams(
         self, scan: LaserScan, count: int, keep_max_range: bool, base: str, laser_pose: np.ndarray, mirrored: bool
