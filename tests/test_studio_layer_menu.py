@@ -137,7 +137,10 @@ def test_before_any_pose_the_raw_scan_is_drawn_at_the_odometry_pose_and_fits_the
     raw = frame.state.drawables["raw_scan"]["points"]
     assert raw.shape[1] == 2 and len(raw) > 100  # every valid beam, not max_beams
     offered = offer().update(frame)
-    assert "scan" in keys(offered) and "click where it fits" in legend_markdown(legend_rows(offered, frame))
+    legend = legend_markdown(legend_rows(offered, frame))
+    assert "scan" in keys(offered) and "click where it fits" in legend
+    # only what is on screen: no estimate, particles or scan-at-the-estimate yet; the likelihood field is off
+    assert not any(text in legend for text in ("2-sigma", "particles", "scan at the estimate", "likelihood")), legend
     # Placed with the true map -> odom (the reference at the scan (-) odometry), the endpoints land on the walls:
     # the points are where the robot sees walls relative to its odometry pose, which is what the user matches.
     t = float(frame.state.diagnostics["last_scan_stamp"])

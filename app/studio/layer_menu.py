@@ -5,8 +5,9 @@ declared in `frame.capabilities`), never because of which backend is open: laser
 ndt3d's no "Occupancy map", and the "B:" layers come and go with a B. Once offered, a layer stays offered for
 the session (its `sticky`), so a checkbox does not flicker while, say, relocalization candidates come and go.
 
-The legend is the offered layers' own rows (`Layer.legend_rows`, built from their colour constants, so it cannot
-drift from what is drawn), shown as the side panel's first folder (open) in the studio and as the list of a
+The legend is the rows of the offered layers that are shown and have something on screen now (`Layer.legend_rows`,
+built from their colour constants, so it cannot drift from what is drawn; no "2-sigma" row before a pose, no
+likelihood-field row while that layer is off), shown as the side panel's first folder (open) in the studio and as the list of a
 recording's page (`legend_html`), so an ndt3d recording explains a map cloud, not an occupancy grid.
 """
 

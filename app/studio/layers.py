@@ -45,8 +45,12 @@ class Layer:
     def offered(self, frame: Frame) -> bool:
         return True
 
+    def shows(self, frame: Frame) -> bool:
+        """Whether the frame has something of this layer on screen now (the legend explains only that)."""
+        return self.offered(frame)
+
     def legend_rows(self, frame: Frame) -> tuple[LegendRow, ...]:
-        return self.legend
+        return self.legend if self.visible and self.shows(frame) else ()
 
     def __init__(self, server: Any) -> None:
         self.server = server

@@ -72,6 +72,9 @@ class ParticleLayer(Layer):
     def offered(self, frame: Frame) -> bool:
         return frame.state.particles is not None or "particles" in frame.capabilities
 
+    def shows(self, frame: Frame) -> bool:
+        return frame.state.particles is not None
+
     def update(self, frame: Frame) -> None:
         particles, weights = frame.state.particles, frame.state.weights
         if particles is None or len(particles) == 0:
@@ -168,6 +171,9 @@ class EstimateLayer(Layer):
         super().__init__(server)
         self._map = MapSize()
 
+    def shows(self, frame: Frame) -> bool:
+        return frame.state.pose is not None
+
     def update(self, frame: Frame) -> None:
         pose, cov = frame.state.pose, frame.state.covariance
         if pose is None:
@@ -224,10 +230,13 @@ class ScanLayer(Layer):
         return frame.state.scan_points is not None or "raw_scan" in frame.state.drawables
 
     def legend_rows(self, frame: Frame) -> tuple:
-        rows = [((SCAN_RGB,), "scan at the estimate")]
+        if not self.visible:
+            return ()
+        if frame.state.scan_points is not None:
+            return (((SCAN_RGB,), "scan at the estimate"),)
         if "raw_scan" in frame.state.drawables:
-            rows.append(((RAW_SCAN_RGB,), "scan at the odometry pose, no pose yet: click where it fits"))
-        return tuple(rows)
+            return (((RAW_SCAN_RGB,), "scan at the odometry pose, no pose yet: click where it fits"),)
+        return ()
 
     def update(self, frame: Frame) -> None:
         points, color = frame.state.scan_points, SCAN_RGB
@@ -268,6 +277,8 @@ class TrajectoryLayer(Layer):
 
     def legend_rows(self, frame: Frame) -> tuple:
         """The paths the frame has (a log without a reference has no green row)."""
+        if not self.visible:
+            return ()
         paths = self._paths(frame)
         return tuple(((self.COLORS[name],), self.MEANINGS[name]) for name in self.COLORS if len(paths[name]) >= 2)
 
@@ -312,7 +323,7 @@ class Ghost:
         return b is not None and super().offered(b)
 
     def legend_rows(self, frame: Frame) -> tuple:
-        return self.legend
+        return self.legend if self.visible and self.offered(frame) else ()
 
     def update(self, frame: Frame) -> None:
         b = getattr(frame, "b", None)
@@ -355,6 +366,9 @@ class SeedLayer(Layer):
     key = "seeds"
     label = "Posted initial poses"
     legend = ((((150, 40, 220),), "initial poses"),)
+
+    def shows(self, frame: Frame) -> bool:
+        return bool(frame.seeds)
 
     def __init__(self, server: Any) -> None:
         super().__init__(server)
@@ -402,6 +416,9 @@ class CandidateLayer(Layer):
 
     def offered(self, frame: Frame) -> bool:
         return frame.state.candidates is not None or "global_localization" in frame.capabilities
+
+    def shows(self, frame: Frame) -> bool:
+        return frame.state.candidates is not None and len(frame.state.candidates) > 0
 
     def __init__(self, server: Any) -> None:
         super().__init__(server)
