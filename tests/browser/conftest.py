@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: sim_fixtures
-from browser_helpers import free_port, wait_for_the_studio, wait_until  # noqa: E402
+from browser_helpers import PAGE_TIMEOUT_S, REPLAY_TIMEOUT_S, free_port, new_page, wait_for_the_studio, wait_until  # noqa: E402
 from sim_fixtures import make_sim_world  # noqa: E402
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -55,7 +55,7 @@ def served(tmp_path_factory):
         world = make_sim_world(tmp_path_factory, duration=20.0)
         source = Source(log_path=str(world.log_path), map_path=str(world.map_yaml))
     server, studio = start_studio("127.0.0.1", free_port(), None)
-    studio.open(source).result(60)
+    studio.open(source).result(REPLAY_TIMEOUT_S)
     yield server, studio, studio.url, source  # the link with the token, as the user gets it
     studio.close()
     server.stop()
@@ -72,9 +72,9 @@ def viewer(chromium, served):
     """One page for the module (a page load costs seconds of software WebGL on 2 cores)."""
     server, studio, url, _ = served
     before = set(server.get_clients())
-    page = chromium.new_page(viewport=VIEWPORT)
+    page = new_page(chromium, viewport=VIEWPORT)
     page.goto(url)
-    new = wait_until(lambda: set(server.get_clients()) - before, what="the page to connect")
+    new = wait_until(lambda: set(server.get_clients()) - before, timeout=PAGE_TIMEOUT_S, what="the page to connect")
     wait_for_the_studio(page, studio)
     yield Viewer(page, server.get_clients()[max(new)])
     page.close()

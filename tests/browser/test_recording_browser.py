@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from browser_helpers import wait_until
+from browser_helpers import PAGE_TIMEOUT_S, new_page, wait_until
 from conftest import VIEWPORT
 
 from app.entry import main
@@ -43,7 +43,7 @@ def player_pixels(page, name: str) -> np.ndarray:
 
 
 def test_the_recorded_html_renders_and_plays_offline(chromium, demo_html):
-    page = chromium.new_page(viewport=VIEWPORT)
+    page = new_page(chromium, viewport=VIEWPORT)
     refused: list[str] = []
 
     def only_local(route) -> None:
@@ -61,19 +61,25 @@ def test_the_recorded_html_renders_and_plays_offline(chromium, demo_html):
         assert page.locator("table tbody tr").count() > 10  # the parameters table
         player = page.frame_locator("#player")
         # the 3D canvas at its real size, and the player's time readout (its hidden slider value, s)
-        player.locator("canvas").first.wait_for(state="visible", timeout=60000)
+        player.locator("canvas").first.wait_for(state="visible", timeout=int(1e3 * PAGE_TIMEOUT_S))
         frame = page.frames[1]
         frame.wait_for_function(
             "() => [...document.querySelectorAll('canvas')].some(c => c.clientWidth > 300 && c.clientHeight > 300)",
-            timeout=60000,
+            timeout=int(1e3 * PAGE_TIMEOUT_S),
         )
         readout = "() => Number((document.querySelector('input[type=hidden]') || {value: 'NaN'}).value)"
-        frame.wait_for_function(f"() => ({readout})() > 0", timeout=60000)  # playback started
+        frame.wait_for_function(f"() => ({readout})() > 0", timeout=int(1e3 * PAGE_TIMEOUT_S))  # playback started
         first_time = frame.evaluate(readout)
         # the scene is drawn: the occupancy map's white free space and dark walls over the grey background
-        wait_until(lambda: _drawn(player_pixels(page, "recording_first.png")), timeout=60, what="the map to be drawn")
+        wait_until(
+            lambda: _drawn(player_pixels(page, "recording_first.png")),
+            timeout=PAGE_TIMEOUT_S,
+            what="the map to be drawn",
+        )
         first = player_pixels(page, "recording_first.png")
-        frame.wait_for_function(f"t => ({readout})() >= t", arg=first_time + 2.0, timeout=60000)  # 2 s of log later
+        frame.wait_for_function(
+            f"t => ({readout})() >= t", arg=first_time + 2.0, timeout=int(1e3 * PAGE_TIMEOUT_S)
+        )  # 2 s of log later
         changed: list[np.ndarray] = []
 
         def view_changed() -> bool:
@@ -82,7 +88,7 @@ def test_the_recorded_html_renders_and_plays_offline(chromium, demo_html):
                 changed.append(pixels)
             return bool(changed)
 
-        wait_until(view_changed, timeout=60, what="the view to change as it plays")
+        wait_until(view_changed, timeout=PAGE_TIMEOUT_S, what="the view to change as it plays")
         later = changed[0]
         assert _drawn(later)
         assert refused == [], f"the page tried the network: {refused[:5]}"

@@ -13,7 +13,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from browser_helpers import free_port, settled_pixels, wait_for_the_studio, wait_until
+from browser_helpers import (
+    PAGE_TIMEOUT_S,
+    REPLAY_TIMEOUT_S,
+    free_port,
+    layers_offered_in_the_page,
+    new_page,
+    on_replay,
+    settled_pixels,
+    wait_for_the_studio,
+    wait_until,
+)
 
 from app.studio import drawing
 from prism_loc.backend import full_pose
@@ -24,16 +34,18 @@ SAMPLE3D = Path(__file__).resolve().parents[2] / "maps" / "sample3d"
 VIEWPORT = {"width": 1280, "height": 800}
 CANVAS_CENTRE = (640, 400)  # the camera's look-at point on screen: the canvas fills the viewport
 ADVANCE_S = 5.0  # s of replay: past the /initialpose (0.5 s) and the first updates (converged at 3.3 s)
+FUSION_ADVANCE_S = 4.0
+SEEK_TO_S = 8.0
 
 
-def on_colormap(image: np.ndarray, stops: np.ndarray, tolerance: float = 25.0) -> np.ndarray:
+def on_colormap(image: np.ndarray, stops: np.ndarray, tolerance: float = 25.0, min_chroma: float = 40) -> np.ndarray:
     """(K,) position t in [0, 1] along the colour map of every pixel within `tolerance` of it (NaN: farther).
 
     Points are a few pixels each and anti-aliased into the background; their cores keep the map's colour.
     """
     curve = drawing.colormap(np.linspace(0.0, 1.0, 64), stops).astype(float)  # (64, 3)
     pixels = image.reshape(-1, 3).astype(float)
-    pixels = pixels[np.ptp(pixels, axis=1) > 40]  # saturated: not the white background or grey text
+    pixels = pixels[np.ptp(pixels, axis=1) > min_chroma]  # coloured: not the white background or grey text
     t = np.full(len(pixels), np.nan)
     for start in range(0, len(pixels), 10_000):  # (10000, 64) distances at a time
         chunk = pixels[start : start + 10_000]
@@ -70,7 +82,7 @@ def served3d():
         pytest.skip(f"{SAMPLE3D} not found")
     server, studio = start_studio("127.0.0.1", free_port(), None)
     source = Source(log_path=str(SAMPLE3D / "drive.mcap"), map_path=str(SAMPLE3D / "map.pcd"), backend="ndt3d")
-    studio.open(source).result(120)
+    studio.open(source).result(REPLAY_TIMEOUT_S)
     yield server, studio
     studio.close()
     server.stop()
@@ -81,9 +93,9 @@ def page3d(chromium, served3d):
     """(page, client) of one page for the module: a page load costs seconds of software WebGL on 2 cores."""
     server, studio = served3d
     before = set(server.get_clients())
-    page = chromium.new_page(viewport=VIEWPORT)
+    page = new_page(chromium, viewport=VIEWPORT)
     page.goto(studio.url)  # the link with the token
-    new = wait_until(lambda: set(server.get_clients()) - before, what="the page to connect")
+    new = wait_until(lambda: set(server.get_clients()) - before, timeout=PAGE_TIMEOUT_S, what="the page to connect")
     wait_for_the_studio(page, studio)
     yield page, server.get_clients()[max(new)]
     page.close()
@@ -92,18 +104,19 @@ def page3d(chromium, served3d):
 def test_map_cloud_scan_cloud_and_voxels_draw(page3d, served3d, tmp_path):
     page, client = page3d
     _, studio = served3d
-    studio.controller.call(lambda s: s.run_until(s.start + ADVANCE_S))
-    state = studio.controller.call(lambda s: s.estimator.state())
+    on_replay(studio, lambda s: s.run_until(s.start + ADVANCE_S))
+    state = on_replay(studio, lambda s: s.estimator.state())
     assert state.initialized and state.level == "OK", state.message
     assert len(state.drawables["cloud"]["points"]) > 100 and len(state.drawables["ellipsoids"]["means"]) > 100
     robot = full_pose(state.pose, state.covariance, state.position, state.orientation)[0]
 
-    # 1. The whole map from the oblique view: viridis by height, purple ground at z = 0 to yellow roofs.
+    # 1. The whole map from the oblique view: by height in viridis halfway to white, lavender ground at z = 0 to pale
+    # yellow roofs.
     look_at(client, (0.0, 0.0, 0.0), height=30.0, south=25.0)
     whole = settled_pixels(page, tmp_path / "map_cloud.png")
-    t = on_colormap(whole, drawing.HEIGHT_STOPS)
+    t = on_colormap(whole, drawing.MAP_HEIGHT_STOPS, min_chroma=25)
     t = t[np.isfinite(t)]
-    # 58,499 points of 0.05 m from ~40 m, anti-aliased: 1.5 % of the view is on the viridis curve (measured), low
+    # 58,499 points of 0.05 m from ~40 m, anti-aliased: 1.5 % of the view is on the colour curve (measured), low
     # (the ground, the wall bases) to high (roofs at 4-7 m)
     assert len(t) > 0.005 * whole.shape[0] * whole.shape[1], f"{len(t)} height-coloured pixels ({tmp_path})"
     low, high = np.mean(t < 0.3), np.mean(t > 0.7)
@@ -148,6 +161,33 @@ def test_map_cloud_scan_cloud_and_voxels_draw(page3d, served3d, tmp_path):
     )
 
 
+def test_ndt3d_offers_its_layers_and_legend_and_says_when_it_is_seeking(page3d, served3d, tmp_path):
+    """After the test above (at 5 s): the Layers folder offers the cloud layers and no occupancy-map, GNSS or B one,
+    the legend (open, first) explains the map cloud, and a seek forward says "seeking to t" until it is done."""
+    import re
+
+    page, _ = page3d
+    _, studio = served3d
+    offered = layers_offered_in_the_page(page, studio)
+    assert {"map_cloud", "ellipsoids", "scored_cloud", "particles", "pose3d"} <= offered, offered
+    assert not offered & {"map", "grid", "likelihood", "markers", "candidates", "ab/particles"}, offered
+    legend = page.get_by_text("map cloud by height, low to high").first
+    legend.wait_for(state="visible", timeout=1e3 * PAGE_TIMEOUT_S)
+    assert "occupied" not in legend.inner_text() and "NDT voxels by planarity" in legend.inner_text()
+
+    # 3 s of ndt3d replay from the snapshot at 5 s: seconds even unloaded, so the page has time to show the state
+    target = on_replay(studio, lambda s: s.start) + SEEK_TO_S
+    studio.controller.seek(target)
+    seeking = page.get_by_text(re.compile(r"seeking to t 0:0" + f"{SEEK_TO_S:.1f}".replace(".", r"\."))).first
+    seeking.wait_for(state="visible", timeout=1e3 * PAGE_TIMEOUT_S)
+    page.screenshot(path=str(tmp_path / "seeking.png"))
+    seeking.wait_for(state="hidden", timeout=1e3 * REPLAY_TIMEOUT_S)  # done: the clock reads the new time
+    assert on_replay(studio, lambda s: s.time) == pytest.approx(target, abs=0.2)
+    page.get_by_text(re.compile(r"0:0" + f"{SEEK_TO_S:.1f}".replace(".", r"\.") + r" / ")).first.wait_for(
+        state="visible", timeout=1e3 * PAGE_TIMEOUT_S
+    )
+
+
 def color_pixels(image: np.ndarray, rgb, tolerance: int = 40) -> int:
     return int(np.count_nonzero(np.abs(image.astype(int) - np.array(rgb)).max(axis=-1) < tolerance))
 
@@ -169,10 +209,12 @@ def test_fusion3d_plots_over_time_and_the_gnss_track(page3d, served3d, tmp_path)
     _, studio = served3d
     source = Source(log_path=str(SAMPLE3D / "drive.mcap"), map_path=str(SAMPLE3D / "map.pcd"), backend="fusion3d",
                     params_path=str(SAMPLE3D / "fusion3d.yaml"))  # fmt: skip
-    studio.open(source).result(120)
-    studio.controller.call(lambda s: s.run_until(s.start + 10.0))
-    state = studio.controller.call(lambda s: s.estimator.state())
-    assert state.initialized and len(state.drawables["track"]["points"]) > 40, state.message
+    studio.open(source).result(REPLAY_TIMEOUT_S)
+    # 4 s of log, no more: the track, the markers and every plot's series are there by then (the sample's fixes come
+    # at 5 Hz: 16 by 4 s, measured), and a loaded machine replays fusion3d at ~7 s per log second
+    on_replay(studio, lambda s: s.run_until(s.start + FUSION_ADVANCE_S))
+    state = on_replay(studio, lambda s: s.estimator.state())
+    assert state.initialized and len(state.drawables["track"]["points"]) >= 12, state.message
     trajectories = layer(studio, "trajectories")
     diagnostics = next(p for p in studio.panels if p.title == "Diagnostics")
     plots = diagnostics.series_plots
@@ -181,10 +223,12 @@ def test_fusion3d_plots_over_time_and_the_gnss_track(page3d, served3d, tmp_path)
             studio.controller.request_frame()
             or (all(p.visible for p in plots.plots) and "track" in trajectories._handles)
         ),
-        timeout=60.0,
+        timeout=PAGE_TIMEOUT_S,
         what="the fusion plots and the GNSS track",
     )
     assert not diagnostics.ess_plot.visible and diagnostics.time_plot.visible
+    offered = layers_offered_in_the_page(page, studio)  # fusion3d's: the fixes, and no particles
+    assert {"map_cloud", "markers", "scored_cloud", "pose3d"} <= offered and not offered & {"particles", "map"}, offered
 
     # the track from 4 m above its start, on the ground with the other paths, with the markers hidden (their 0.25 m
     # spheres over the antenna's fixes hide what is under them): teal pixels, which go with the trajectories' layer
@@ -213,7 +257,7 @@ def test_fusion3d_plots_over_time_and_the_gnss_track(page3d, served3d, tmp_path)
     for name, text, colors in titles:
         title = page.get_by_text(text, exact=True)
         plot = page.locator("div", has=title).filter(has=page.locator("canvas")).last
-        wait_until(lambda plot=plot: plot.is_visible(), timeout=60.0, what=f"the plot {text!r} in the page")
+        wait_until(lambda plot=plot: plot.is_visible(), timeout=PAGE_TIMEOUT_S, what=f"the plot {text!r} in the page")
         plot.evaluate("e => e.scrollIntoView({block: 'center', behavior: 'instant'})")
         shot = tmp_path / f"plot_{name}.png"
 
@@ -222,7 +266,7 @@ def test_fusion3d_plots_over_time_and_the_gnss_track(page3d, served3d, tmp_path)
             pixels = np.asarray(Image.open(shot).convert("RGB"))
             return all(color_pixels(pixels, hex_rgb(c)) > 30 for c in colors)
 
-        wait_until(drawn, timeout=60.0, what=f"the series of {text!r} drawn ({shot})")
+        wait_until(drawn, timeout=PAGE_TIMEOUT_S, what=f"the series of {text!r} drawn ({shot})")
     page.locator("div", has=page.get_by_text("innovations: d²/dof, log (gate dashed)", exact=True)).filter(
         has=page.locator("canvas")
     ).last.evaluate("e => e.scrollIntoView({block: 'start', behavior: 'instant'})")

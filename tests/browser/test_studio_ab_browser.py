@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from browser_helpers import canvas_pixels, settled_pixels, wait_until
+from browser_helpers import PAGE_TIMEOUT_S, REPLAY_TIMEOUT_S, canvas_pixels, on_replay, settled_pixels, wait_until
 from PIL import Image
 
 from app.studio.robot_layers import B_RGB
@@ -53,7 +53,7 @@ def test_b_uploaded_in_the_page_is_drawn_as_a_ghost_and_both_errors_are_plotted(
     _, studio, _, _ = served
     page, client = viewer.page, viewer.client
     controller = studio.controller
-    pose = controller.call(lambda s: s.seek(s.start + 20.0) or s.estimator.state().pose)
+    pose = on_replay(studio, lambda s: s.seek(s.start + 20.0) or s.estimator.state().pose)
     look_down_at(client, pose[:2], height=7.0)
     before = settled_pixels(page, tmp_path / "a_only.png")
     lime_before = lime_pixels(before)
@@ -66,9 +66,13 @@ def test_b_uploaded_in_the_page_is_drawn_as_a_ghost_and_both_errors_are_plotted(
     page.get_by_text("A/B", exact=True).click()
     upload = panel(studio, "A/B").load
     page.locator(f'[id="file_upload_{upload._impl.uuid}"]').set_input_files(str(b_file))
-    wait_until(lambda: controller.call(lambda _s: controller.companion is not None), what="B loaded from the page")
-    a_time, b_time, loaded = controller.call(
-        lambda s: (s.time, controller.companion.session.time, controller.companion.session.params)
+    wait_until(
+        lambda: on_replay(studio, lambda _s: controller.companion is not None),
+        timeout=REPLAY_TIMEOUT_S,
+        what="B loaded from the page",
+    )
+    a_time, b_time, loaded = on_replay(
+        studio, lambda s: (s.time, controller.companion.session.time, controller.companion.session.params)
     )
     assert a_time == b_time and loaded == b_params
 
@@ -80,25 +84,23 @@ def test_b_uploaded_in_the_page_is_drawn_as_a_ghost_and_both_errors_are_plotted(
 
     title = page.get_by_text("error vs reference: A and B", exact=True)
     plot = page.locator("div", has=title).filter(has=page.locator("canvas")).last
-    for _ in range(50):
-        if plot.is_visible():
-            break
-        controller.request_frame()  # paused: the plots refresh on frames, at most at 2 Hz
-        page.wait_for_timeout(200)
+    # paused: the plots refresh on frames, at most at 2 Hz
+    wait_until(lambda: controller.request_frame() or plot.is_visible(), timeout=PAGE_TIMEOUT_S, what="the A/B plot")
     shot = tmp_path / "ab_error_plot.png"
     # below the fold: scrolled there at once (Playwright's own scroll waits for a "stable" box that a panel
     # under a software-rendered canvas never gives it), then shot by its box
     plot.evaluate("e => e.scrollIntoView({block: 'center', behavior: 'instant'})")
-    for _ in range(25):  # uPlot's first draw may lag the mount
+    lines: list[int] = []
+
+    def both_lines_drawn() -> bool:  # uPlot's first draw may lag the mount
         page.screenshot(path=str(shot), clip=plot.bounding_box())
         pixels = np.asarray(Image.open(shot).convert("RGB"))
-        a_line, b_line = near_count(pixels, A_POSITION_STROKE), near_count(pixels, B_RGB)
-        if a_line > 50 and b_line > 50:
-            break
-        page.wait_for_timeout(200)
-    assert a_line > 50 and b_line > 50, f"A's line {a_line} px, B's {b_line} px in {shot}"
+        lines[:] = [near_count(pixels, A_POSITION_STROKE), near_count(pixels, B_RGB)]
+        return lines[0] > 50 and lines[1] > 50
 
-    studio.ab.clear_b().result(10)
+    wait_until(both_lines_drawn, timeout=PAGE_TIMEOUT_S, what=f"A's and B's lines (> 50 px each) in {shot}")
+
+    studio.ab.clear_b().result(REPLAY_TIMEOUT_S)
     controller.request_frame()
     after = settled_pixels(page, tmp_path / "cleared.png", unlike=with_b)
     assert lime_pixels(after) < 300, "B's ghost still drawn after Clear B"
