@@ -162,18 +162,21 @@ def test_map_cloud_scan_cloud_and_voxels_draw(page3d, served3d, tmp_path):
 
 
 def test_ndt3d_offers_its_layers_and_legend_and_says_when_it_is_seeking(page3d, served3d, tmp_path):
-    """After the test above (at 5 s): the Layers folder offers the cloud layers and no occupancy-map, GNSS or B one,
+    """At 5 s, as after the test above: the Layers folder offers the cloud layers and no occupancy-map, GNSS or B one,
     the legend (open, first) explains the map cloud, and a seek forward says "seeking to t" until it is done."""
     import re
 
     page, _ = page3d
     _, studio = served3d
+    on_replay(studio, lambda s: s.run_until(s.start + ADVANCE_S))  # nothing to do after the test above
     offered = layers_offered_in_the_page(page, studio)
     assert {"map_cloud", "ellipsoids", "scored_cloud", "particles", "pose3d"} <= offered, offered
     assert not offered & {"map", "grid", "likelihood", "markers", "candidates", "ab/particles"}, offered
     legend = page.get_by_text("map cloud by height, low to high").first
     legend.wait_for(state="visible", timeout=1e3 * PAGE_TIMEOUT_S)
-    assert "occupied" not in legend.inner_text() and "NDT voxels by planarity" in legend.inner_text()
+    text = legend.inner_text()
+    # the voxels are off by default: offered in Layers, not explained until shown
+    assert "scan by score" in text and "occupied" not in text and "NDT voxels" not in text, text
 
     # 3 s of ndt3d replay from the snapshot at 5 s: seconds even unloaded, so the page has time to show the state
     target = on_replay(studio, lambda s: s.start) + SEEK_TO_S
