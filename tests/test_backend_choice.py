@@ -58,13 +58,14 @@ def test_imu_and_gnss_without_odometry_is_fusion3d(logs):
     assert choose_backend(str(MAP_3D), str(logs["no_odometry"])).backend == "fusion3d"
 
 
-def test_pointcloud2_alone_is_the_lidar_only_backend_or_says_none_fits(logs):
+def test_pointcloud2_alone_is_lidar3d(logs):
+    choice = choose_backend(str(MAP_3D), str(logs["points_only"]))
+    assert choice.why == f"backend lidar3d: a point-cloud map (.pcd) and a log with /points {SUFFIX}"
+
+
+def test_pointcloud2_alone_says_none_fits_without_a_lidar_only_backend(logs, monkeypatch):
+    monkeypatch.delitem(backends.BACKENDS, "lidar3d")
     log = str(logs["points_only"])
-    lidar_only = [n for n in backends.BACKENDS if not backends.backend_spec(n).needs_odometry and
-                  backends.backend_spec(n).inputs == ("points",)]  # fmt: skip
-    if lidar_only:  # lidar3d, once registered
-        assert choose_backend(str(MAP_3D), log).backend == lidar_only[0]
-        return
     with pytest.raises(UserError) as error:
         choose_backend(str(MAP_3D), log)
     assert str(error.value) == (
@@ -83,6 +84,7 @@ class LidarOnly:
 
 
 def test_the_choice_reads_the_registry_so_a_lidar_only_backend_takes_part(logs, monkeypatch):
+    monkeypatch.delitem(backends.BACKENDS, "lidar3d")
     monkeypatch.setitem(backends.BACKENDS, "lidar_only_test", LidarOnly)
     assert choose_backend(str(MAP_3D), str(logs["points_only"])).backend == "lidar_only_test"
     # with odometry in the log, the backend that uses it wins the tie of one input each
