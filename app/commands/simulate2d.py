@@ -46,6 +46,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--wheel-slip", type=float, default=0.0, metavar="PER_MIN", help="bursts of wheel slip per minute (0.3-1 s)"
     )
+    parser.add_argument(
+        "--turn-slip",
+        type=float,
+        default=0.0,
+        metavar="FRACTION",
+        help="each in-place turn over-counted by the odometry by FRACTION/2 to FRACTION of its angle",
+    )
+    parser.add_argument(
+        "--scan-lag", type=float, default=0.0, metavar="S", help="scans stamped S s after their first beam"
+    )
+    parser.add_argument(
+        "--zero-invalid", action="store_true", help="write invalid returns (NaN, +inf) as 0.0, as some drivers do"
+    )
     parser.add_argument("--lidar-rate", type=float, default=10.0, metavar="HZ", help="lidar rotation rate (default 10)")
     parser.add_argument("--lidar-beams", type=int, default=720, metavar="N", help="beams per scan (default 720)")
 
@@ -54,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     gap = arg_types.number_pair(args.scan_gap, "--scan-gap", "START:LEN in seconds", "20:5")
     if not args.lidar_rate > 0.0:
         raise UserError(f"--lidar-rate: expected a rate in Hz above 0, got {args.lidar_rate:g}")
-    lidar = LidarModel(beams=args.lidar_beams, scan_time=1.0 / args.lidar_rate)
+    lidar = LidarModel(beams=args.lidar_beams, scan_time=1.0 / args.lidar_rate, invalid_as_zero=args.zero_invalid)
     if lidar == LidarModel():
         lidar = None
     progress = stage_progress()
@@ -71,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
         clutter=Clutter(boxes=args.boxes, people=args.people, glass_miss=args.glass),
         odometry_noise_scale=args.odom_noise,
         wheel_slip=args.wheel_slip,
+        turn_slip=args.turn_slip,
+        scan_lag=args.scan_lag,
     )
     print(world.summary())
     return 0

@@ -4,7 +4,9 @@ Each beam is cast from the laser pose at the beam's own time (the robot moves du
 rotation: 5 cm at full speed, the skew real scans carry). Range errors follow the beam model of
 Thrun et al. sec. 6.3.1: gaussian noise around the true range (p_hit), a few short readings from
 things not in the map (p_short, here uniform between range_min and the true range), misses beyond
-range_max reported as +inf as REP-117 asks (p_max), plus a few NaN returns (no echo at all).
+range_max reported as +inf as REP-117 asks (p_max), plus a few NaN returns (no echo at all). Some drivers ignore
+REP-117 and write every invalid return as 0.0, below range_min (the Neato's in ../shared/data/olin-ac109-neato, a
+quarter to half of its beams): `invalid_as_zero`.
 The surfaces the beams hit run through the middle of the map's occupied cells (raycast.py says why).
 """
 
@@ -27,6 +29,7 @@ class LidarModel:
     range_noise_std: float = 0.01  # m
     short_rate: float = 0.02  # fraction of beams with a random short reading
     nan_rate: float = 0.002  # fraction of beams with no echo (NaN)
+    invalid_as_zero: bool = False  # write NaN and +inf returns as 0.0, as the Neato's driver does
 
     @property
     def angle_min(self) -> float:
@@ -75,4 +78,6 @@ def noisy_ranges(exact: np.ndarray, model: LidarModel, rng: np.random.Generator)
     ranges = np.where(short_pick, short, ranges)
     ranges = np.where(ranges >= model.range_max, np.inf, ranges)
     ranges = np.where(nan_pick, np.nan, ranges)
+    if model.invalid_as_zero:
+        ranges = np.where(np.isfinite(ranges), ranges, 0.0)
     return ranges.astype(np.float32)

@@ -8,6 +8,11 @@ zero-mean random error whose VARIANCE is proportional to the motion of the step 
 distance travelled and angle turned, the same whatever the step size), so a robot that stands still
 gets no error at all, as its encoders do not tick.
 
+Turning in place slips too (`TurnSlip`): the Olin TurtleBot 4's odometry, taken as the map pose, loses the scan's
+fit exactly where the robot turns on the spot (../shared/data/olin-mac-turtlebot4: 12-13 s, 17-21 s, 24.9 s, 28 s,
+41-46 s), where the wheels scrub sideways and the encoders count more turn than the robot made. Each in-place turn
+draws its own over-count, a fraction of the angle turned, from the turn's own stream.
+
 Wheel slip (`WheelSlip`) comes on top: short bursts in which the wheels spin or skid on a smooth floor, a
 threshold, a cable. During a burst the encoders report a fraction more or less distance than the robot
 moved and a turn it did not make (one wheel slipping more than the other); between bursts nothing.
@@ -75,6 +80,24 @@ class WheelSlip:
         return np.array(out, dtype=float).reshape(-1, 4)
 
 
+IN_PLACE_SPEED = 0.02  # m/s: slower than this while turning is "in place" (the planner's turns are at 0)
+
+
+@dataclass(frozen=True)
+class TurnSlip:
+    """Each in-place turn's reported angle is (1 + f) times the true one, f uniform in `fraction` per turn."""
+
+    fraction: tuple[float, float] = (0.0, 0.0)
+
+    def scale(self, dist: np.ndarray, turn: np.ndarray, step: float, rng: np.random.Generator) -> np.ndarray:
+        """(N,) extra fraction of each step's turn: f of its in-place turn, 0 elsewhere; one draw per turn."""
+        in_place = (turn > 0.0) & (dist < IN_PLACE_SPEED * step)
+        starts = in_place & ~np.concatenate([[False], in_place[:-1]])
+        turn_id = np.cumsum(starts) - 1  # which in-place turn a step belongs to
+        draws = rng.uniform(*self.fraction, size=int(starts.sum()))
+        return np.where(in_place, draws[np.maximum(turn_id, 0)] if len(draws) else 0.0, 0.0)
+
+
 @dataclass
 class DriftingOdometry:
     pose: np.ndarray  # (N, 3) odom -> base_footprint, starting at (0, 0, 0); yaw continuous
@@ -91,11 +114,15 @@ def simulate_odometry(
     rng: np.random.Generator,
     noise: OdometryNoise | None = None,
     slip_bursts: np.ndarray | None = None,
+    turn_slip: TurnSlip | None = None,
+    turn_rng: np.random.Generator | None = None,
 ) -> DriftingOdometry:
     """Integrate the true per-step motion of `truth` (N, 3), every `step` s, with drift; vectorised.
 
     `slip_bursts` (K, 4) from `WheelSlip.bursts`: in each, the reported distance is off by its fraction and a
     phantom turn at its rate is added wherever the robot moves (a slipping wheel turns without the robot).
+    `turn_slip`: the in-place turns' over-count, drawn from `turn_rng` (its own stream: `rng` draws what it always
+    drew, so a world without turn slip is the world it was).
     """
     noise = noise or OdometryNoise()
     n = len(truth)
@@ -119,11 +146,14 @@ def simulate_odometry(
             inside = (t >= start) & (t < end) & (dist > 0.0)
             slip_scale[inside] = fraction
             slip_turn[inside] = rate * step
+    turn_scale = np.zeros(n - 1)
+    if turn_slip is not None and turn_rng is not None:
+        turn_scale = turn_slip.scale(dist, turn, step, turn_rng)
     walk = rng.standard_normal((n - 1, 3))
     dx = delta[:, 0] * (1.0 + scale + slip_scale) + noise.translation_walk_std * np.sqrt(dist) * walk[:, 0]
     dy = delta[:, 1] * (1.0 + scale + slip_scale)
     dyaw = (
-        delta[:, 2] * (1.0 + rot_scale)
+        delta[:, 2] * (1.0 + rot_scale + turn_scale)
         + slip_turn
         + drift * dist
         + np.deg2rad(noise.heading_walk_std_deg) * np.sqrt(dist) * walk[:, 1]
@@ -137,5 +167,5 @@ def simulate_odometry(
     # The reported twist: wheel speeds with the systematic errors, without the random walk (a controller
     # averages encoder ticks; the walk is what accumulates between the poses).
     v = np.append(delta[:, 0] * (1.0 + scale + slip_scale) / step, 0.0)
-    w = np.append((delta[:, 2] * (1.0 + rot_scale) + slip_turn + drift * dist) / step, 0.0)
+    w = np.append((delta[:, 2] * (1.0 + rot_scale + turn_scale) + slip_turn + drift * dist) / step, 0.0)
     return DriftingOdometry(np.stack([x, y, yaw], axis=-1), v, w, scale, drift, rot_scale)

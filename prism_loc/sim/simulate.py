@@ -5,7 +5,8 @@ Output: a Nav2 map (map.yaml + map.pgm) and a ROS 2 MCAP (drive.mcap) with /scan
 one stream per part (layout, drive, odometry, lidar, initial pose), so changing the duration does not
 change the building, and the same arguments give byte-identical files. The options for what real buildings
 have (`Clutter`: unmapped boxes, people, glass; wheel slip; heavier odometry noise; another lidar) draw from
-three more streams spawned after those five, so a world without them is the world it always was.
+three more streams spawned after those five, so a world without them is the world it always was; the slip of
+in-place turns draws from a ninth.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from prism_loc.sim.clutter import Clutter, Scene, build_scene, scene_ranges
 from prism_loc.sim.drive import STEP_S, Drive, simulate_drive
 from prism_loc.sim.layout import LAYOUTS, Building, build_layout
 from prism_loc.sim.lidar import LidarModel, noisy_ranges, true_ranges
-from prism_loc.sim.odometry import DriftingOdometry, OdometryNoise, WheelSlip, simulate_odometry
+from prism_loc.sim.odometry import DriftingOdometry, OdometryNoise, TurnSlip, WheelSlip, simulate_odometry
 from prism_loc.sim.recording import LogPlan, write_log
 
 START_STAMP = 1_700_000_000.0  # s: a realistic epoch, so float32 or float precision slips show
@@ -39,6 +40,8 @@ MAX_ODOMETRY_NOISE_SCALE = 20.0
 MAX_SLIP_PER_MINUTE = 30.0
 LIDAR_RATE_HZ = (1.0, 50.0)
 LIDAR_BEAMS = (16, 10000)
+MAX_TURN_SLIP = 1.0  # fraction of an in-place turn
+MAX_SCAN_LAG = 1.0  # s
 
 # base_footprint -> base_link -> laser. The laser is mounted backwards (yaw = pi) and off centre, so an
 # estimator that ignores /tf_static gets the scan rotated by 180 degrees.
@@ -78,6 +81,8 @@ class SimWorld:
     odometry_noise_scale: float = 1.0
     wheel_slip: float = 0.0  # bursts per minute
     slip_bursts: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))  # (K, 4) start, end s, fraction, rad/s
+    turn_slip: float = 0.0  # largest over-count of an in-place turn, fraction of the angle
+    scan_lag: float = 0.0  # s: scan stamps this much after the first beam's time
 
     @property
     def distance(self) -> float:
@@ -101,6 +106,12 @@ class SimWorld:
             extras.append(f"wheel slip: {len(self.slip_bursts)} bursts")
         if self.odometry_noise_scale != 1.0:
             extras.append(f"odometry noise x{self.odometry_noise_scale:g}")
+        if self.turn_slip > 0.0:
+            extras.append(f"in-place turns over-counted by up to {self.turn_slip:.0%}")
+        if self.scan_lag > 0.0:
+            extras.append(f"scans stamped {self.scan_lag:g} s late")
+        if self.laser_model.invalid_as_zero:
+            extras.append("invalid returns written as 0.0")
         lidar = self.laser_model
         extras.append(f"lidar {1.0 / lidar.scan_time:g} Hz, {lidar.beams} beams")
         return (
@@ -112,6 +123,13 @@ class SimWorld:
             f"odometry drift: scale {self.odometry.translation_scale:+.3f}, "
             f"heading {np.rad2deg(self.odometry.heading_drift_per_m):+.2f} deg/m\n" + "; ".join(extras)
         )
+
+
+def _check_real_robot(turn_slip: float, scan_lag: float) -> None:
+    if not 0.0 <= turn_slip <= MAX_TURN_SLIP:
+        raise UserError(f"turn_slip: expected a fraction 0 to {MAX_TURN_SLIP:g}, got {turn_slip!r}")
+    if not 0.0 <= scan_lag <= MAX_SCAN_LAG:
+        raise UserError(f"scan_lag: expected 0 to {MAX_SCAN_LAG:g} s, got {scan_lag!r}")
 
 
 def _check_options(clutter: Clutter, odometry_noise_scale: float, wheel_slip: float, lidar: LidarModel) -> None:
@@ -166,6 +184,8 @@ def simulate2d(
     clutter: Clutter | None = None,
     odometry_noise_scale: float = 1.0,
     wheel_slip: float = 0.0,
+    turn_slip: float = 0.0,
+    scan_lag: float = 0.0,
 ) -> SimWorld:
     """Generate a world into `out_dir` (map.yaml, map.pgm, drive.mcap) and return what is known about it.
 
@@ -173,23 +193,28 @@ def simulate2d(
     `stand_still` s at the start with no motion at all. `progress(stage, done, total)` is called as the
     ray casting and the writing advance. `clutter`: unmapped boxes, people and glass (sim/clutter.py);
     `odometry_noise_scale` multiplies every odometry error; `wheel_slip` bursts of slip per minute
-    (sim/odometry.py); `lidar` another lidar (rate = 1 / scan_time, beams).
+    (sim/odometry.py); `lidar` another lidar (rate = 1 / scan_time, beams; `invalid_as_zero` for a driver that
+    writes 0.0 for no return). `turn_slip`: each in-place turn over-counted by a fraction drawn in [turn_slip / 2,
+    turn_slip]; `scan_lag` s: every scan stamped that much after its first beam (a driver that stamps on arrival).
     """
     _check_arguments(duration, layout, scan_gap, stand_still)
     lidar = lidar or LidarModel()
     clutter = clutter or Clutter()
     _check_options(clutter, odometry_noise_scale, wheel_slip, lidar)
+    _check_real_robot(turn_slip, scan_lag)
     out_dir = output_folder(out_dir)
     sequence = np.random.SeedSequence(seed)
     layout_rng, drive_rng, odom_rng, lidar_rng, pose_rng = (np.random.default_rng(s) for s in sequence.spawn(5))
     scene_rng, glass_rng, slip_rng = (np.random.default_rng(s) for s in sequence.spawn(3))
+    turn_rng = np.random.default_rng(sequence.spawn(1)[0])
     building = build_layout(layout, layout_rng)
     scene = build_scene(building, clutter, scene_rng) if clutter.any else None
     seen = building if scene is None else replace(building, grid=scene.grid)  # the planner avoids the boxes
     drive = simulate_drive(seen, duration, stand_still, drive_rng, extra=2 * lidar.scan_time)
     noise = OdometryNoise() if odometry_noise_scale == 1.0 else OdometryNoise().scaled(odometry_noise_scale)
     slip_bursts = WheelSlip(bursts_per_minute=wheel_slip).bursts(duration, slip_rng) if wheel_slip > 0 else None
-    odometry = simulate_odometry(drive.pose, STEP_S, odom_rng, noise, slip_bursts)
+    turns = TurnSlip((turn_slip / 2.0, turn_slip)) if turn_slip > 0.0 else None
+    odometry = simulate_odometry(drive.pose, STEP_S, odom_rng, noise, slip_bursts, turns, turn_rng)
 
     # Scans: stamp = first beam, each beam cast from the laser pose at its own time.
     stamps_rel = np.arange(int(np.floor((duration - lidar.scan_time) / lidar.scan_time + 1e-9)) + 1) * lidar.scan_time
@@ -248,7 +273,7 @@ def simulate2d(
         odom_pose=odom_pose,
         odom_velocity=np.stack([odometry.v[index], odometry.w[index]], axis=-1),
         command=np.stack([drive.v[index], drive.w[index]], axis=-1),
-        scan_times=stamps_rel,
+        scan_times=stamps_rel + scan_lag,  # cast at stamps_rel, stamped late
         ranges=ranges,
         lidar=lidar,
         initial_pose_time=INITIAL_POSE_AFTER,
@@ -273,7 +298,7 @@ def simulate2d(
         map_to_odom=np.array([*drive.pose[0, :2], wrap_angle(drive.pose[0, 2])]),
         laser_mount=mount,
         laser_model=lidar,
-        scan_stamps=START_STAMP + stamps_rel,
+        scan_stamps=START_STAMP + stamps_rel + scan_lag,
         initial_pose_stamp=START_STAMP + INITIAL_POSE_AFTER,
         initial_pose=initial_pose,
         initial_covariance=covariance,
@@ -289,4 +314,6 @@ def simulate2d(
         odometry_noise_scale=float(odometry_noise_scale),
         wheel_slip=float(wheel_slip),
         slip_bursts=np.zeros((0, 4)) if slip_bursts is None else slip_bursts,
+        turn_slip=float(turn_slip),
+        scan_lag=float(scan_lag),
     )
