@@ -16,7 +16,7 @@ from prism_loc.errors import UserError
 from prism_loc.maps.load import load_map_of_kind
 from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS
 from prism_loc.params_files import backend_params
-from prism_loc.session import Session
+from prism_loc.session import REORDER_WINDOW, Session
 
 
 def open_session(
@@ -30,11 +30,13 @@ def open_session(
     topics: dict[str, str] | None = None,
     global_localization: bool = False,
     max_map_cells: int = DEFAULT_MAX_MAP_CELLS,
+    reorder_window: float = REORDER_WINDOW,
 ) -> Session:
     """A Session of `backend` over the log, on the map file (or, for an occupancy-grid backend, the log's /map).
 
     Parameters: `params` as given, else the file at `params_path` (ours or nav2's), else the defaults; then
     `overrides` (`key=value`). `global_localization`: start without a pose (the log's /initialpose ignored).
+    `reorder_window` (s): how late a message may be stamped behind its log time and still be replayed (Replay).
     """
     if not str(log_path or "").strip():
         raise UserError("log: expected the path of a ROS 2 .mcap, rosbag2 folder, .db3 or ROS 1 .bag")
@@ -60,4 +62,5 @@ def open_session(
         seed=seed,
         topics=topics,
         use_log_initial_pose=not global_localization,
+        reorder_window=reorder_window,
     )

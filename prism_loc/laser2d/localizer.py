@@ -21,13 +21,13 @@ import numpy as np
 
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.errors import UserError
-from prism_loc.geometry import compose, quaternion_to_matrix, transform_points
+from prism_loc.geometry import compose, transform_points
 from prism_loc.laser2d.deskew import base_velocity, deskew_beams, usable_time_increment
 from prism_loc.laser2d.map_checks import coverage_problem, outside_fraction, pose_problem
 from prism_loc.laser2d.models import make_sensor_model
 from prism_loc.laser2d.params import NAV2_IGNORED_KEYS, SENSOR_FIELDS, Laser2dParams
 from prism_loc.laser2d.relocalize import LaserRelocalization
-from prism_loc.laser2d.scan import ScanBeams, select_beams
+from prism_loc.laser2d.scan import ScanBeams, laser_mount, select_beams
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.mcl.clustering import cluster_particles
 from prism_loc.mcl.filter import (
@@ -384,13 +384,14 @@ class Laser2dLocalizer:
         self._f.converged = converged(self._f.particles)
         return bins
 
+    def base_frame(self) -> str:
+        """The base frame in use: base_frame_id, or the odometry's child frame when TF has no base_frame_id."""
+        return self._base_frame()[0]
+
     def _base_frame(self) -> tuple[str, str]:
         """The base frame to use, and a warning when it is not the configured one."""
         return self._frames.base_frame(self.params.base_frame_id)
 
     def _laser_pose(self, base: str, laser_frame: str, stamp: float) -> tuple[np.ndarray, bool]:
         """(x, y, yaw) of the laser in the base frame, and whether it is mounted upside down."""
-        translation, rotation = self.tf.lookup(base, laser_frame, stamp, self.params.transform_tolerance)
-        r = quaternion_to_matrix(rotation)
-        # The laser's x axis projected on the floor gives its heading; a flipped z axis mirrors the sweep.
-        return np.array([translation[0], translation[1], np.arctan2(r[1, 0], r[0, 0])]), bool(r[2, 2] < 0.0)
+        return laser_mount(self.tf, base, laser_frame, stamp, self.params.transform_tolerance)

@@ -13,9 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prism_loc.geometry import compose, inverse
+from prism_loc.geometry import compose, inverse, quaternion_to_matrix
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.messages import LaserScan
+from prism_loc.tf_buffer import TfBuffer
 
 
 @dataclass
@@ -79,6 +80,14 @@ def select_beams(
         skipped_invalid=len(ranges) - len(valid),
         indices=chosen,
     )
+
+
+def laser_mount(tf: TfBuffer, base: str, laser_frame: str, stamp: float, tolerance: float) -> tuple[np.ndarray, bool]:
+    """(x, y, yaw) of the laser in the base frame at `stamp`, and whether it is mounted upside down."""
+    translation, rotation = tf.lookup(base, laser_frame, stamp, tolerance)
+    r = quaternion_to_matrix(rotation)
+    # The laser's x axis projected on the floor gives its heading; a flipped z axis mirrors the sweep.
+    return np.array([translation[0], translation[1], np.arctan2(r[1, 0], r[0, 0])]), bool(r[2, 2] < 0.0)
 
 
 class GridIndexer:
