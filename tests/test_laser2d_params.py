@@ -101,13 +101,14 @@ def test_nav2_file_with_an_unknown_key_names_it(tmp_path):
 
 def test_defaults_are_nav2_defaults():
     # Values of nav2_amcl/src/amcl_node.cpp add_parameter(...), spot-checked across the groups; where ours depart
-    # (chosen on tests/test_laser2d_matrix.py), nav2_defaults() gives nav2's.
+    # (chosen on tests/test_laser2d_matrix.py and tests/test_laser2d_real_logs.py), nav2_defaults() gives nav2's.
     p = Laser2dParams()
     nav2 = P.nav2_defaults(Laser2dParams)
     assert (p.max_particles, p.min_particles) == (2000, 500)
-    assert (nav2.rot_noise_from_rot, nav2.max_beams, nav2.sigma_hit) == (0.2, 60, 0.2)
-    assert (p.rot_noise_from_rot, p.max_beams, p.sigma_hit) == (0.05, 240, 0.1)
-    assert (p.pf_err, p.pf_z, p.update_min_d, p.update_min_a) == (0.05, 0.99, 0.25, 0.2)
+    assert (nav2.rot_noise_from_trans, nav2.max_beams, nav2.sigma_hit) == (0.2, 60, 0.2)
+    assert (p.rot_noise_from_rot, p.rot_noise_from_trans, p.max_beams, p.sigma_hit) == (0.2, 0.05, 240, 0.1)
+    assert (nav2.update_min_d, nav2.update_min_a) == (0.25, 0.2)  # an update at every scan that moved: ours 0, 0
+    assert (p.pf_err, p.pf_z, p.update_min_d, p.update_min_a) == (0.05, 0.99, 0.0, 0.0)
     assert (p.z_hit, p.z_rand, p.laser_likelihood_max_dist) == (0.5, 0.5, 2.0)
     assert (p.base_frame_id, p.odom_frame_id, p.global_frame_id) == ("base_footprint", "odom", "map")
     assert p.initial_std_yaw == pytest.approx(math.pi / 12)

@@ -53,12 +53,24 @@ SENSOR_FIELDS = (
 )
 
 
-# alpha1 .. alpha4, not nav2's 0.2: a translation std of sqrt(0.2) = 45 % of the distance driven spreads the cloud
+# alpha2 .. alpha4, not nav2's 0.2: a translation std of sqrt(0.2) = 45 % of the distance driven spreads the cloud
 # far beyond any wheel odometry's error (1-5 %), and where the scan says little (a long corridor) the estimate
 # random-walks with it. 0.05 (22 %, still 5x the simulated drift, 3x noise and slip bursts included) improves every
 # world of the accuracy matrix (tests/test_laser2d_matrix.py, README "How well it localizes"), the corridor most:
 # 0.086 / 0.265 m -> 0.056 / 0.105 m mean / max after 10 s together with sigma_hit 0.1 and max_beams 240.
 _ALPHA = 0.05
+# alpha1 (rotation noise from rotation) at nav2's 0.2, not 0.05: real robots slip on in-place turns (the Olin
+# TurtleBot 4 drive loses the scan's fit at each one, 12-13 s, 17-21 s, 24.9 s, 28 s, 41-46 s) by 10-20 % of the
+# angle. With an update at every scan a turn of angle R is split into n ~ 8 updates and the cloud's rotation spread
+# over it is sqrt(alpha1) R / sqrt(n): 8 % of the turn at 0.05, 16 % at 0.2. On that drive p10 0.871 -> 0.884
+# (README "laser2d on real logs"); the accuracy matrix holds.
+_ALPHA_ROTATION = 0.2
+# Updates are cheap now (a few ms at 240 beams with numba), so laser2d updates at every scan that moved (0: any
+# motion; a robot standing still still gets no update). Between gated updates the pose at a scan is the last
+# map -> odom plus the odometry, which is what slips: on the TurtleBot 4 drive the p10 of the wall share at every
+# scan goes 0.782 -> 0.871 with nav2's gate removed (README "laser2d on real logs"). The cost: about 6x the updates
+# (258 instead of 43 on that 46 s drive; 7.8 s of CPU for the replay instead of 3.6 s).
+UPDATE_EVERY_SCAN = 0.0
 
 
 @dataclass(frozen=True)
@@ -69,7 +81,7 @@ class Laser2dParams(RelocalizationParams):
     """
 
     # --- motion (nav2_amcl/src/motion_model/*.cpp)
-    rot_noise_from_rot: float = mcl_params.alpha("alpha1", _ALPHA, against_nav2=True)
+    rot_noise_from_rot: float = mcl_params.alpha("alpha1", _ALPHA_ROTATION, against_nav2=True)
     rot_noise_from_trans: float = mcl_params.alpha("alpha2", _ALPHA, against_nav2=True)
     trans_noise_from_trans: float = mcl_params.alpha("alpha3", _ALPHA, against_nav2=True)
     trans_noise_from_rot: float = mcl_params.alpha("alpha4", _ALPHA, against_nav2=True)
@@ -258,8 +270,9 @@ class Laser2dParams(RelocalizationParams):
     pf_err: float = mcl_params.pf_err()
     pf_z: float = mcl_params.pf_z()
     # --- update
-    update_min_d: float = mcl_params.update_min_d()
-    update_min_a: float = mcl_params.update_min_a()
+    # An update at every scan that moved at all, not nav2's 0.25 m / 0.2 rad gate (UPDATE_EVERY_SCAN says why)
+    update_min_d: float = mcl_params.update_min_d(UPDATE_EVERY_SCAN)
+    update_min_a: float = mcl_params.update_min_a(UPDATE_EVERY_SCAN)
     resample_interval: int = mcl_params.resample_interval()
     # --- recovery (augmented MCL, Thrun et al. table 8.3)
     recovery_alpha_slow: float = mcl_params.recovery_alpha_slow()

@@ -127,29 +127,37 @@ def pf_z() -> float:
 # --- update (prism_loc.mcl.policies)
 
 
-def update_min_d() -> float:
+NAV2_UPDATE_MIN_D = 0.25  # m, nav2_amcl's default
+NAV2_UPDATE_MIN_A = 0.2  # rad, nav2_amcl's default
+
+
+def update_min_d(default: float = NAV2_UPDATE_MIN_D) -> float:
+    """`default`: a backend that departs from nav2's 0.25 m records it as `nav2_default` and says why."""
     return P.param(
-        0.25,
-        doc="Odometry translation (along odom x or y) needed before a filter update",
+        default,
+        doc=f"Odometry translation (along odom x or y) needed before a filter update (nav2: {NAV2_UPDATE_MIN_D})",
         group="update",
         unit="m",
         low=0.0,
         high=10.0,
         step=0.01,
         nav2="update_min_d",
+        nav2_default=NAV2_UPDATE_MIN_D if default != NAV2_UPDATE_MIN_D else None,
     )
 
 
-def update_min_a() -> float:
+def update_min_a(default: float = NAV2_UPDATE_MIN_A) -> float:
+    """`default`: as update_min_d's."""
     return P.param(
-        0.2,
-        doc="Odometry rotation needed before a filter update",
+        default,
+        doc=f"Odometry rotation needed before a filter update (nav2: {NAV2_UPDATE_MIN_A})",
         group="update",
         unit="rad",
         low=0.0,
         high=math.pi,
         step=0.01,
         nav2="update_min_a",
+        nav2_default=NAV2_UPDATE_MIN_A if default != NAV2_UPDATE_MIN_A else None,
     )
 
 
