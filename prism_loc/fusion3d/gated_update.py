@@ -2,7 +2,10 @@
 
 After `lockout_rejections` rejections in a row of one source ("gnss" or "ndt") its next measurement is fused ungated,
 the uncertainty first widened by its residual squared (position, and attitude for a pose), so that it is a one-sigma
-innovation: a filter that drifted would otherwise refuse every later measurement as an outlier.
+innovation: a filter that drifted would otherwise refuse every later measurement as an outlier. Velocity and the IMU
+biases are widened back to at least their first uncertainty (`prior_variance`): a filter locked out was wrong for
+`lockout_rejections` measurements in a row, and what drove it there is in them too (the issue's start in motion kept
+a velocity 1.5 m/s off and a gyro bias of 16 sigma at their small variances through every forced fix).
 """
 
 from __future__ import annotations
@@ -11,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prism_loc.fusion3d.eskf import DP, DTH, Eskf
+from prism_loc.fusion3d.eskf import DAB, DP, DTH, DV, DWB, Eskf
 from prism_loc.fusion3d.gate import GateResult, LockoutGuard, gate
 from prism_loc.fusion3d.measurements import Measurement
 
@@ -27,10 +30,17 @@ class GatedUpdate:
 
 
 def gated_update(
-    filt: Eskf, m: Measurement, guard: LockoutGuard, source: str, lockout_rejections: int, gate_probability: float
+    filt: Eskf,
+    m: Measurement,
+    guard: LockoutGuard,
+    source: str,
+    lockout_rejections: int,
+    gate_probability: float,
+    prior_variance: np.ndarray | None = None,
 ) -> GatedUpdate:
     """Fuse `m` into `filt` through the gate at `gate_probability`, or ungated and widened when the guard says the
-    source's lock-out is due; the guard counts the outcome."""
+    source's lock-out is due; the guard counts the outcome. `prior_variance` (ERROR_DIM,): the first covariance's
+    diagonal (seeding.prior_variance), the least velocity and bias variance after a lock-out; None: not widened."""
     forced = guard.due(source, lockout_rejections)
     if forced:
         # what the gate would have said, for the record: the update below is not gated
@@ -38,6 +48,9 @@ def gated_update(
         filt.P[DP, DP] += np.diag(m.residual[:3] ** 2)
         if len(m.residual) == 6:
             filt.P[DTH, DTH] += np.eye(3) * float(m.residual[3:] @ m.residual[3:])
+        if prior_variance is not None:
+            for block in (DV, DAB, DWB):  # adding a diagonal keeps P positive definite
+                filt.P[block, block] += np.diag(np.maximum(prior_variance[block] - np.diag(filt.P[block, block]), 0.0))
         outcome = filt.update(m.residual, m.jacobian, m.noise, gate_probability=None)
     else:
         outcome = filt.update(m.residual, m.jacobian, m.noise, gate_probability=gate_probability)

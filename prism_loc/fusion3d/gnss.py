@@ -109,3 +109,27 @@ def _covariance_problem(covariance: np.ndarray) -> str:
     if np.linalg.eigvalsh(covariance).min() <= 0.0:
         return "expected a positive definite matrix (a zero variance would make the fix infinitely certain)"
     return ""
+
+
+def datum_unset(latitude: float, longitude: float) -> bool:
+    """The parameters' defaults, latitude and longitude 0: a point in the Gulf of Guinea that is no robot's map origin,
+    so taken as "no datum given"."""
+    return latitude == 0.0 and longitude == 0.0
+
+
+def datum_distance_refusal(fix: GnssPosition, datum: Datum, max_distance: float, unset: bool) -> str:
+    """Why `fix` is refused for its distance (m) from `datum` beyond `max_distance`, naming the parameters; "" when
+    within. `unset`: the datum is the parameters' defaults (datum_unset)."""
+    distance = float(np.linalg.norm(fix.position))
+    if distance <= max_distance:
+        return ""
+    where = f"NavSatFix at {fix.stamp:.3f} s is {distance / 1000.0:,.1f} km from the datum"
+    if unset:
+        return (
+            f"{where} (datum_latitude 0, datum_longitude 0: not set): GNSS refused; set datum_latitude, "
+            "datum_longitude and datum_altitude to the map origin's WGS84 position"
+        )
+    return (
+        f"{where} (datum_latitude {datum.latitude:g}, datum_longitude {datum.longitude:g}), beyond "
+        f"gnss_max_datum_distance {max_distance:g} m: GNSS refused; is the datum the map's origin?"
+    )

@@ -2,12 +2,18 @@
 the best source available.
 
 - Still detection: the last `still_window` s of IMU samples are still when every axis' standard deviation is below
-  `still_accel_std_max` (m/s^2) and `still_gyro_std_max` (rad/s).
+  `still_accel_std_max` (m/s^2) and `still_gyro_std_max` (rad/s), and the fixes of those seconds did not move
+  (fix_motion.moved): a steady drive spreads the IMU's samples as little as rest does. Such a steady window in motion
+  still gives roll and pitch, from the specific force less the centripetal term (fix_motion.gravity_in_motion), but
+  no gyro bias: its mean rate is the turn (the bias starts at 0, initial_gyro_bias_std).
 - Roll and pitch from gravity: at rest the accelerometer reads the specific force f = R^T (a - g) = R^T [0, 0, g]
   (body frame), the world's up seen from the body. Rotated into base_link by the IMU mount (exact at rest: no
   lever-arm terms without motion), f_base = g [-sin(pitch), sin(roll) cos(pitch), cos(roll) cos(pitch)] for
   R = Rz(yaw) Ry(pitch) Rx(roll), so roll = atan2(f_y, f_z), pitch = atan2(-f_x, hypot(f_y, f_z)).
-- Gyro bias: the mean body rate over the same window (the earth's rate, 7.3e-5 rad/s, is left in it).
+- Gyro bias: the mean body rate over a still window (the earth's rate, 7.3e-5 rad/s, is left in it).
+- Velocity: the fixes' least-squares velocity (fix_motion.fix_velocity) with its covariance, whatever the yaw source
+  (the antenna's; its lever-arm term w x R l is 0.02 m/s at 0.085 rad/s and 0.2 m, within the fit's noise); zero
+  with initial_velocity_std without two fixes.
 - Yaw, in order: a given initial pose (`set_initial_pose`); else a yaw the caller supplies (`set_yaw`, e.g. an NDT
   yaw sweep); else the GNSS track once the antenna has moved `yaw_track_min_distance` m: the chord's heading, which
   is base_link's heading for a forward drive (x forward) without side slip. The chord is restarted when the gyro says
@@ -25,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from prism_loc.fusion3d.fix_motion import VELOCITY_WINDOW, fix_velocity, gravity_in_motion, mean_velocity, moved
 from prism_loc.fusion3d.gnss import GnssPosition
 from prism_loc.fusion3d.so3 import exp_quaternion
 from prism_loc.geometry import (
@@ -35,10 +42,6 @@ from prism_loc.geometry import (
     rpy_from_quaternion,
     wrap_angle,
 )
-
-# m/s^2, the acceleration a road vehicle or robot may hold along a chord (a car's gentle braking / accelerating): it
-# bounds how far the velocity at the chord's end is from the chord's mean velocity (_track_velocity).
-TRACK_ACCELERATION = 2.0
 
 
 @dataclass(frozen=True)
@@ -54,13 +57,14 @@ class InitialState:
     stamp: float  # s, the IMU sample the state holds at
     position: np.ndarray  # (3,) m, base_link in the world (ENU)
     orientation: np.ndarray  # (4,) x y z w, world <- base_link
-    velocity: np.ndarray  # (3,) m/s, world (from the GNSS track when yaw came from it, else zero)
+    velocity: np.ndarray  # (3,) m/s, world (from the fixes, fix_motion.fix_velocity; zero without two fixes)
     gyro_bias: np.ndarray  # (3,) rad/s, IMU frame
     yaw_source: str  # "initial_pose", "caller: <name>" or "gnss_track"
     position_source: str  # "initial_pose" or "gnss"
     yaw_std: float | None = None  # rad, from the track's chord and its fixes' noise; None: the source gives none
     position_covariance: np.ndarray | None = None  # (3, 3) m^2 of the fix the position came from; None: given pose
-    velocity_std: float | None = None  # m/s of `velocity` from the track's fixes; None: the source gives none
+    velocity_std: float | None = None  # m/s of `velocity` from the fixes; None: no fixes (zero is a guess)
+    moving: bool = False  # the fixes moved over the attitude's window: no gyro bias was taken from it
 
 
 def still_statistics(
@@ -108,8 +112,8 @@ class Initializer:
         self._track_yaw: float | None = None
         self._track_gyro_yaw = 0.0  # the gyro-carried yaw when _track_yaw was taken
         self._track_yaw_std = 0.0  # rad
-        self._velocity = np.zeros(3)
-        self._velocity_std: float | None = None  # m/s, None: no track velocity (zero is a guess)
+        self._recent: deque = deque()  # (stamp, antenna ENU (3,), horizontal variance m^2) of every recent fix
+        self.moving = False  # the attitude's window was steady motion, not rest
 
     # -- inputs ---------------------------------------------------------------------------------------------
 
@@ -129,11 +133,22 @@ class Initializer:
             return
         acc = np.array([s[1] for s in self._window])
         gyr = np.array([s[2] for s in self._window])
-        still, mean_accel, mean_gyro = still_statistics(acc, gyr, self.still)
-        if still:
+        steady, mean_accel, mean_gyro = still_statistics(acc, gyr, self.still)
+        if not steady:
+            return
+        force = quaternion_rotate(self.q_bi, mean_accel)
+        fixes = [f for f in self._recent if f[0] >= self._window[0][0]]  # those of the window
+        velocity = mean_velocity([f[0] for f in fixes], [f[1] for f in fixes], [f[2] for f in fixes])
+        self.moving = moved(velocity)
+        if self.moving:  # a steady drive: its mean rate is the turn, not a bias
+            self.gyro_bias = np.zeros(3)
+            force = gravity_in_motion(
+                force, quaternion_rotate(self.q_bi, mean_gyro), float(np.linalg.norm(velocity[0]))
+            )
+        else:
             self.gyro_bias = mean_gyro
-            roll, pitch = roll_pitch_from_gravity(quaternion_rotate(self.q_bi, mean_accel))
-            self._q_base = quaternion_from_rpy(roll, pitch, 0.0)
+        roll, pitch = roll_pitch_from_gravity(force)
+        self._q_base = quaternion_from_rpy(roll, pitch, 0.0)
 
     def add_fix(self, fix: GnssPosition, antenna_lever_arm: np.ndarray | None = None) -> None:
         """A fix already converted and accepted (gnss.convert_fix); the lever arm (base_link) when TF gives it."""
@@ -147,7 +162,10 @@ class Initializer:
                 self._fixes, self._fix_covariances = [], []
         self._fixes.append((float(fix.stamp), np.asarray(fix.position, dtype=float), yaw_now))
         self._fix_covariances.append(np.asarray(fix.covariance, dtype=float))
-        self._velocity, self._velocity_std = self._track_velocity()
+        cov = np.asarray(fix.covariance, dtype=float)
+        self._recent.append((float(fix.stamp), np.asarray(fix.position, dtype=float), 0.5 * (cov[0, 0] + cov[1, 1])))
+        while self._recent and self._recent[0][0] < fix.stamp - VELOCITY_WINDOW:
+            self._recent.popleft()
         start_stamp, start, start_yaw = self._fixes[0]
         chord = fix.position - start
         if (
@@ -210,7 +228,8 @@ class Initializer:
             position, position_source = self._fixes[-1][1] - quaternion_rotate(q, self.lever_arm), "gnss"
             position_covariance = self._fix_covariances[-1].copy()
         from_track = yaw_source == "gnss_track"
-        velocity = self._velocity.copy() if from_track else np.zeros(3)
+        fit = self._fix_velocity()
+        velocity, velocity_std = (np.zeros(3), None) if fit is None else (fit[0], float(np.sqrt(fit[1][0, 0])))
         return InitialState(
             stamp=float(self._imu_stamp),
             position=position,
@@ -221,7 +240,8 @@ class Initializer:
             position_source=position_source,
             yaw_std=self._track_yaw_std if from_track else None,
             position_covariance=position_covariance,
-            velocity_std=self._velocity_std if from_track else None,
+            velocity_std=velocity_std,
+            moving=self.moving,
         )
 
     def sweep_origin(self) -> tuple[np.ndarray, float, float] | None:
@@ -234,24 +254,12 @@ class Initializer:
         level = quaternion_from_rpy(float(roll), float(pitch), 0.0)
         return self._fixes[-1][1] - quaternion_rotate(level, self.lever_arm), float(roll), float(pitch)
 
-    def _track_velocity(self) -> tuple[np.ndarray, float | None]:
-        """((3,) m/s at the latest fix, its std m/s or None). With 3 or more fixes in the chord's last 2 s: the slope
-        of a quadratic least-squares fit (exact for constant acceleration; two noisy fixes 0.1 s apart would give
-        ~0.4 m/s of error at 3 cm). With fewer (a 1 Hz receiver): the chord's end fixes, displacement over their time
-        difference, i.e. the mean velocity over the chord; its std is the two fixes' noise over dt plus what an
-        acceleration of TRACK_ACCELERATION m/s^2 moves the end's velocity from the chord's mean in dt / 2 (at 1 Hz
-        and 0.3 m fixes: 0.42 + 1.0 m/s, not the 7 m/s of a zero velocity for a car moving)."""
-        recent = [f for f in self._fixes if f[0] >= self._fixes[-1][0] - 2.0]
-        if len(recent) >= 3:
-            t = np.array([f[0] for f in recent]) - recent[-1][0]
-            coeffs = np.polyfit(t, np.array([f[1] for f in recent]), 2)  # (3, 3): t^2, t, 1 rows per axis
-            return coeffs[1], None
-        (t0, p0, _), (t1, p1, _) = self._fixes[0], self._fixes[-1]
-        dt = t1 - t0
-        if len(self._fixes) < 2 or dt <= 0.0:
-            return np.zeros(3), None
-        noise = np.sqrt(np.trace(self._fix_covariances[0] + self._fix_covariances[-1]) / 3.0) / dt
-        return (p1 - p0) / dt, float(np.hypot(noise, TRACK_ACCELERATION * 0.5 * dt))
+    def _fix_velocity(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """fix_motion.fix_velocity of the recent fixes."""
+        fixes = list(self._recent)
+        if len(fixes) < 2:
+            return None
+        return fix_velocity([f[0] for f in fixes], [f[1] for f in fixes], [f[2] for f in fixes])
 
     def _gyro_yaw(self) -> float | None:
         return None if self._q_base is None else float(rpy_from_quaternion(self._q_base)[2])

@@ -32,13 +32,14 @@ from prism_loc.fusion3d.eskf import Eskf
 from prism_loc.fusion3d.frames import antenna_in_base, base_in_imu, base_pose, imu_mount, lever_arm_in_imu, map_to_odom
 from prism_loc.fusion3d.gate import LockoutGuard
 from prism_loc.fusion3d.gated_update import gated_update, refusal_message
-from prism_loc.fusion3d.gnss import Datum, convert_fix
+from prism_loc.fusion3d.gnss import Datum, convert_fix, datum_distance_refusal, datum_unset
 from prism_loc.fusion3d.initialization import Initializer, StillSettings
 from prism_loc.fusion3d.measurements import Measurement, point_measurement, pose_measurement
 from prism_loc.fusion3d.ndt_correction import MIN_SCAN_POINTS, NdtCorrector, ScanSettings, corrector_for, prepare_scan
 from prism_loc.fusion3d.output import base_twist
 from prism_loc.fusion3d.params import Fusion3dParams
-from prism_loc.fusion3d.seeding import imu_noise, initial_filter, reseed
+from prism_loc.fusion3d.refusals import RefusalWindow
+from prism_loc.fusion3d.seeding import imu_noise, initial_filter, prior_variance, reseed
 from prism_loc.fusion3d.status import COUNTERS, filter_diagnostics, fusion_values, tracking_status
 from prism_loc.geometry import quaternion_from_rpy, quaternion_to_matrix, rpy_from_quaternion
 from prism_loc.maps.pcd import PcdCloud
@@ -48,6 +49,9 @@ from prism_loc.tf_buffer import TfBuffer, TransformError
 
 IMU_RATE_WINDOW = 200  # IMU samples over which imu_rate_hz is measured
 YAW_SWEEP_ATTEMPTS = 3  # clouds tried for the NDT yaw sweep before leaving yaw to the GNSS track
+# robot_localization's navsat_transform takes the first fix as the datum when none is given (its `datum` parameter
+# unset, wait_for_datum false): the world is then ENU at the start, which is right without a map and wrong with one.
+FIRST_FIX_DATUM = "first fix (datum_latitude / datum_longitude not set; as robot_localization's navsat_transform)"
 
 
 @dataclass
@@ -71,6 +75,10 @@ class _Run:
     record: CorrectionRecord = field(default_factory=CorrectionRecord)  # the series, the seconds since corrections
     cloud: dict[str, np.ndarray] | None = None  # drawables["cloud"] of the last registration
     sweeps: int = 0  # NDT yaw sweeps tried
+    refusals: RefusalWindow = field(default_factory=RefusalWindow)  # the recent share of refused corrections
+    datum_source: str = "parameters"  # or FIRST_FIX_DATUM
+    started_moving: bool = False  # the first state came from a steady drive, not rest (no gyro bias from it)
+    datum_error: str = ""  # why the last good fix was refused for its distance from the datum ("" when it was not)
 
 
 class Fusion3dLocalizer:
@@ -96,7 +104,13 @@ class Fusion3dLocalizer:
         self.ndt: NdtCorrector | None = corrector_for(None, self._map_points, params)
         self.tf = TfBuffer()
         self._r = _Run(counters=dict.fromkeys(COUNTERS, 0.0), rng=np.random.default_rng(seed))
-        if not params.datum_from_first_fix:
+        self._r.refusals.window = params.refusal_window
+        unset = datum_unset(params.datum_latitude, params.datum_longitude)
+        if params.datum_from_first_fix or (unset and self.ndt is None):  # without a map any ENU origin will do
+            self._r.datum_source = (
+                "first fix (datum_from_first_fix)" if params.datum_from_first_fix else FIRST_FIX_DATUM
+            )
+        else:  # with a map an unset datum refuses every fix (add_gnss): the map's origin is not the first fix
             self._r.datum = Datum(params.datum_latitude, params.datum_longitude, params.datum_altitude)
         self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -108,6 +122,7 @@ class Fusion3dLocalizer:
             raise UserError(f"fusion3d: expected Fusion3dParams, got {type(params).__name__}")
         self.ndt = corrector_for(self.ndt, self._map_points, params)
         self.params = params
+        self._r.refusals.window = params.refusal_window
         if self._r.filter is not None:
             self._r.filter.noise = imu_noise(params)
 
@@ -173,12 +188,14 @@ class Fusion3dLocalizer:
         predicted[:3, :3], predicted[:3, 3] = quaternion_to_matrix(orientation), position
         found = self.ndt.register(points, predicted)
         transform = found.registration.transform
-        map_points = points @ transform[:3, :3].T + transform[:3, 3]
-        r.cloud = {"points": map_points.astype(np.float32), "values": self.ndt.point_values(transform, points)}
+        if np.all(np.isfinite(transform)):  # drawn where it registered (a non-finite one is refused below)
+            map_points = points @ transform[:3, :3].T + transform[:3, 3]
+            r.cloud = {"points": map_points.astype(np.float32), "values": self.ndt.point_values(transform, points)}
         c["ndt_registrations"] += 1
         c["ndt_score_per_point"] = found.score_per_point
         if found.refusal:
             c["ndt_not_converged" if not found.registration.converged else "ndt_low_score"] += 1
+            r.refusals.add("ndt", float(cloud.stamp), refused=True)
             r.record.gated("ndt", float(cloud.stamp), None, accepted=False, forced=False)
             r.level, r.message = "WARN", f"registration at {cloud.stamp:.3f} s not fused: {found.refusal}"
             return None
@@ -231,6 +248,12 @@ class Fusion3dLocalizer:
             r.counters["gnss_refused"] += 1
             r.level, r.message = "WARN", out.refusal
             return None
+        unset = r.datum_source == "parameters" and datum_unset(p.datum_latitude, p.datum_longitude)
+        r.datum_error = datum_distance_refusal(out.fix, r.datum, p.gnss_max_datum_distance, unset)
+        if r.datum_error:  # an ERROR until a fix within the distance comes (state())
+            r.counters["gnss_refused"] += 1
+            r.counters["gnss_far_from_datum"] += 1
+            return None
         if r.filter is None:
             if r.initializer is None:  # no IMU sample yet: the mount is not known, the next fix will do
                 r.counters["gnss_before_imu"] += 1
@@ -261,13 +284,15 @@ class Fusion3dLocalizer:
         r, p = self._r, self.params
         diagnostics: dict[str, Any] = dict(r.counters)
         drawables = self._drawables()
+        diagnostics["datum_source"] = r.datum_source
         if r.filter is None:
             waiting = r.initializer.waiting_for() if r.initializer is not None else "waiting for IMU samples"
             diagnostics.update(self.fusion_values())
             return EstimatorState(
                 stamp=r.stamp,
                 initialized=False,
-                message=waiting,
+                level="ERROR" if r.datum_error else "OK",
+                message=r.datum_error or waiting,
                 diagnostics=diagnostics,
                 drawables=drawables,
                 series=r.record.series(),
@@ -278,7 +303,15 @@ class Fusion3dLocalizer:
         values = self.fusion_values()
         last = r.message or f"tracking (yaw from {r.yaw_source})"
         level, message = tracking_status(r.level, last, to_odom is not None, values, p)
+        inconsistent = r.refusals.warning(r.stamp)
+        if inconsistent and level != "ERROR":
+            level, message = "WARN", inconsistent
+        if r.datum_error:
+            level, message = "ERROR", r.datum_error
         diagnostics.update(values)
+        diagnostics.update(r.refusals.values(r.stamp))
+        diagnostics["inconsistent"] = float(bool(inconsistent))
+        diagnostics["started_moving"] = float(r.started_moving)
         diagnostics.update(filter_diagnostics(r.filter, cov6))
         gyro_var = p.gyro_noise_density**2 * max(values["imu_rate_hz"], 1.0)
         twist, twist_cov = base_twist(r.filter, r.imu_sample[1], r.mount, gyro_var)
@@ -336,8 +369,11 @@ class Fusion3dLocalizer:
         """One gated update of `source` ("gnss" or "ndt") with the lock-out guard (gated_update.py), counted and
         recorded (`position`: a fix's, for the track); True when fused."""
         r, p = self._r, self.params
-        update = gated_update(r.filter, m, r.guard, source, p.gate_lockout_rejections, p.gate_probability)
+        update = gated_update(
+            r.filter, m, r.guard, source, p.gate_lockout_rejections, p.gate_probability, prior_variance(p)
+        )
         r.record.gated(source, stamp, update.checked, update.accepted, update.forced, position)
+        r.refusals.add(source, stamp, refused=not (update.accepted or update.forced))
         if update.forced:
             r.counters[f"{source}_lockout_resets"] += 1
         elif not update.accepted:
@@ -405,7 +441,12 @@ class Fusion3dLocalizer:
         r = self._r
         r.filter = initial_filter(start, r.mount, self.params)
         r.stamp, r.yaw_source, r.record.started_at = start.stamp, start.yaw_source, start.stamp
-        r.level, r.message = "OK", f"started: yaw from {start.yaw_source}, position from {start.position_source}"
+        r.started_moving = start.moving
+        bias = "gyro bias 0 (moving at the start)" if start.moving else "gyro bias from the still window"
+        r.level, r.message = (
+            "OK",
+            f"started: yaw from {start.yaw_source}, position from {start.position_source}, {bias}",
+        )
 
     def _map_to_odom(self, position: np.ndarray, yaw: float) -> np.ndarray | None:
         """map -> odom (frames.map_to_odom) at the filter's time; None without the odom -> base_link TF."""

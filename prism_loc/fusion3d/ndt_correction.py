@@ -141,13 +141,18 @@ class NdtCorrector:
 
     def register(self, points: np.ndarray, predicted: np.ndarray) -> NdtCorrection:
         """Align base_link points (K, 3) from the predicted map <- base_link (4, 4)."""
-        reg = register(self.ndt_map, points, predicted, self.settings)
-        per_point = float(reg.score) / max(len(points), 1) / (-self.d1)
-        rotation = reg.transform[:3, :3]
-        rpy = rpy_of(rotation)
-        covariance = local_covariance(rpy, reg.covariance) * (len(points) / self.independent_points)
+        # A start far from every voxel (a wrong datum put it 4,800 km off) gives a zero Hessian whose eigen-solve
+        # overflows: refused below as non-finite, without numpy's RuntimeWarnings on the user's terminal.
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            reg = register(self.ndt_map, points, predicted, self.settings)
+            per_point = float(reg.score) / max(len(points), 1) / (-self.d1)
+            rotation = reg.transform[:3, :3]
+            rpy = rpy_of(rotation)
+            covariance = local_covariance(rpy, reg.covariance) * (len(points) / self.independent_points)
         refusal = ""
-        if not reg.converged:
+        if not (np.all(np.isfinite(reg.transform)) and np.all(np.isfinite(covariance))):
+            refusal = "non-finite pose or covariance (no map voxel near the predicted pose)"
+        elif not reg.converged:
             refusal = f"did not converge in {reg.iterations} iterations (ndt_max_iterations)"
         elif per_point < self.min_score:
             refusal = f"score per point {per_point:.3f} below ndt_min_score {self.min_score:g}"

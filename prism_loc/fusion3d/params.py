@@ -164,8 +164,15 @@ class Fusion3dParams:
         0.0, "Ellipsoidal (WGS84) altitude of the map origin", "gnss", "m", -1000.0, 10000.0, 0.001
     )
     datum_from_first_fix: bool = P.param(
-        False, doc="Take the first valid fix as the datum (no map alignment: for GNSS + IMU runs without a map)",
+        False, doc="Take the first valid fix as the datum (no map alignment: for GNSS + IMU runs without a map); "
+        "without a map and with datum_latitude and datum_longitude both 0 (unset) the first fix is the datum anyway",
         group="gnss",
+    )  # fmt: skip
+    gnss_max_datum_distance: float = _f(
+        10000.0, "A fix farther than this from the datum is refused with an ERROR naming the datum: a robot's map "
+        "is a site, not a continent (10 km: at that distance the ENU plane's up is 1.6 mrad off the local vertical, "
+        "10 km / 6371 km, a tenth of initial_roll_pitch_std; a fix 4,000 km off means a wrong or missing datum)",
+        "gnss", "m", 100.0, 1000000.0, 100.0,
     )  # fmt: skip
     gnss_antenna_x: float = _f(0.0, "Antenna x in base_link when the log has no TF for it", "gnss", "m", -10, 10, 0.001)
     gnss_antenna_y: float = _f(0.0, "Antenna y in base_link when the log has no TF for it", "gnss", "m", -10, 10, 0.001)
@@ -219,6 +226,12 @@ class Fusion3dParams:
     map_to_base_fallback: bool = P.param(
         True, doc="When the log has no odom -> base_link TF, report map -> base_link directly (map -> odom = identity)",
         group="frames",
+    )  # fmt: skip
+    refusal_window: float = _f(
+        5.0, "WARN while a source had more than half of its corrections of the last this many seconds refused (by "
+        "the gate, or an NDT registration that failed): a filter refusing most of its measurements is inconsistent "
+        "(its covariance too small for its errors) and must not report tracking. 5 s: 25 RTK fixes at 5 Hz, so a 1 s "
+        "jump (5 of 25 refused) does not warn, a filter refusing 73 % of its fixes does", "frames", "s", 0.5, 600.0, 0.5,
     )  # fmt: skip
     correction_timeout: float = _f(
         2.0, "WARN when neither GNSS nor NDT corrected the filter for this long (the covariance grows)",

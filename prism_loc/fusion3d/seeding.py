@@ -22,6 +22,17 @@ def imu_noise(p: Fusion3dParams) -> ImuNoise:
     )  # fmt: skip
 
 
+def prior_variance(p: Fusion3dParams) -> np.ndarray:
+    """(ERROR_DIM,) the initial_* variances: the first covariance's diagonal without a start's own numbers."""
+    sd = np.zeros(ERROR_DIM)
+    sd[DP] = p.initial_position_std
+    sd[DV] = p.initial_velocity_std
+    sd[DTH] = [p.initial_roll_pitch_std, p.initial_roll_pitch_std, p.initial_yaw_std]
+    sd[DAB] = p.initial_accel_bias_std
+    sd[DWB] = p.initial_gyro_bias_std
+    return sd**2
+
+
 def initial_filter(start: InitialState, mount: Mount, p: Fusion3dParams) -> Eskf:
     """The filter at `start`: the IMU body's state, its covariance from the initial_* standard deviations (the
     start's own for velocity, yaw and a fix's position when it has them)."""
@@ -29,16 +40,14 @@ def initial_filter(start: InitialState, mount: Mount, p: Fusion3dParams) -> Eskf
     # The IMU body's pose from base_link's: p_i = p_b + R_wb t_bi, q_wi = q_wb q_bi.
     p_i, q_i = body_pose_of(NominalState(p=start.position, q=start.orientation), t_bi, q_bi)
     state = NominalState(p=p_i, v=start.velocity, q=q_i, gyro_bias=start.gyro_bias)
-    sd = np.zeros(ERROR_DIM)
-    sd[DP] = p.initial_position_std
-    # A velocity from the GNSS track comes with its own std (a zero guess takes initial_velocity_std).
-    sd[DV] = p.initial_velocity_std if start.velocity_std is None else start.velocity_std
+    variance = prior_variance(p)
+    # A velocity from the fixes comes with its own std (a zero guess takes initial_velocity_std).
+    if start.velocity_std is not None:
+        variance[DV] = start.velocity_std**2
     # Local dtheta of the IMU ~ base_link's roll, pitch, yaw errors for a near-level mount (first order).
-    yaw_std = p.initial_yaw_std if start.yaw_std is None else max(start.yaw_std, 1e-3)
-    sd[DTH] = [p.initial_roll_pitch_std, p.initial_roll_pitch_std, yaw_std]
-    sd[DAB] = p.initial_accel_bias_std
-    sd[DWB] = p.initial_gyro_bias_std
-    covariance = np.diag(sd**2)
+    if start.yaw_std is not None:
+        variance[8] = max(start.yaw_std, 1e-3) ** 2
+    covariance = np.diag(variance)
     if start.position_covariance is not None:  # the fix the position came from
         covariance[DP, DP] = start.position_covariance
     return Eskf(state, covariance, imu_noise(p), p.gravity)

@@ -23,6 +23,7 @@ COUNTERS = (
     "gnss_fused",
     "gnss_before_imu",
     "gnss_lockout_resets",
+    "gnss_far_from_datum",
     "clouds",
     "clouds_without_map",
     "cloud_tf_failures",
