@@ -1,0 +1,54 @@
+"""fusion3d started in motion on a simulate3d drive: seed 1's world of test_fusion3d_simulate3d (built once per
+session, shared) cropped so that the log begins while the robot drives and turns, without /initialpose: issue 17's
+failure (the turn rate taken as a gyro bias, the velocity started at 0, good fixes refused as outliers)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("open3d")
+pytest.importorskip("trimesh")
+
+from test_fusion3d_simulate3d import DATUM, worlds  # noqa: E402, F401
+
+from prism_loc.evaluation.session_metrics import session_reference  # noqa: E402
+from prism_loc.io.log_reader import open_log  # noqa: E402
+from prism_loc.io.mcap_writer import Ros2McapWriter  # noqa: E402
+from prism_loc.open_session import open_session  # noqa: E402
+
+CROP = 16.2  # s after the world's start: 2.2 s into its first corner (0.33 rad/s at 1 m/s), fixes back since 16 s
+
+
+@pytest.fixture(scope="module")
+def in_motion(worlds, tmp_path_factory):  # noqa: F811
+    """Seed 1's world from CROP s on, without /initialpose (yaw from the NDT sweep), written with the project's own
+    MCAP writer (/tf_static kept, at the new start). Replayed once (~9 s of log)."""
+    world = worlds(1)[0]
+    path = tmp_path_factory.mktemp("in_motion") / "drive.mcap"
+    with open_log(world.log_path) as reader, Ros2McapWriter(path) as writer:
+        begin = reader.index.start + CROP
+        for item in reader.messages():
+            if item.topic == "/tf_static" or (item.topic != "/initialpose" and item.log_time >= begin):
+                writer.write(item.topic, item.msg, max(item.log_time, begin))
+    session = open_session(path, map_path=world.map_path, backend="fusion3d", overrides=list(DATUM))
+    session.run_to_end()
+    return session, session_reference(session)
+
+
+def test_a_drive_started_in_motion_tracks_without_refusing_good_fixes(in_motion):
+    session, reference = in_motion
+    state = session.state()
+    d = state.diagnostics
+    assert d["started_moving"] == 1.0 and d["yaw_source"] == "caller: ndt_yaw_sweep"
+    assert state.level == "OK", state.message
+    # the filter's own pose at its corrections (not trajectory.tum, which wheel odometry smooths), 2 s after the start
+    updates = session.update_arrays()
+    truth = reference.interpolate_full(updates.stamp)[0]
+    late = updates.stamp >= updates.stamp[0] + 2.0
+    error = np.linalg.norm(updates.position[late] - truth[late], axis=1)
+    assert np.sqrt(np.mean(error**2)) <= 0.05, error.max()  # issue 17's matrix bound
+    # refused good fixes <= 5 % (issue 17 item 2): the 5 jumped ones (19-20 s) aside
+    gated = d["gnss_fused"] + d["gnss_rejected"]
+    assert d["gnss_rejected"] - 5 <= 0.05 * gated and d["gnss_lockout_resets"] == d["ndt_lockout_resets"] == 0
+    assert d["gyro_bias_norm"] < 0.02  # the world's true bias ~0.005 rad/s; the turn rate would be 0.33
