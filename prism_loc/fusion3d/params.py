@@ -117,8 +117,10 @@ class Fusion3dParams:
     ndt_max_range: float = _f(60.0, "Scan points farther from the sensor are dropped", "ndt", "m", 0.5, 1000.0, 0.5)
     ndt_independent_points: float = _f(
         100.0, "The registration's Hessian covariance takes every point as independent and shrinks as 1 / N; it is "
-        "scaled by N / this, as if this many points were independent (larger: NDT trusted more)", "ndt", "points",
-        1.0, 100000.0, 1.0,
+        "scaled by N / this, as if this many points were independent (larger: NDT trusted more). Not yet re-derived: "
+        "on simulate3d (seed 3, started in motion) 100 gives registrations an NEES of 1.9 against the truth (6 "
+        "expected: 3x cautious) and an NIS of 0.55, while issue 17's sparse, ground-heavy world needed 10; the 3D "
+        "accuracy matrix is to settle one value for both", "ndt", "points", 1.0, 100000.0, 1.0,
     )  # fmt: skip
     ndt_min_score: float = _f(
         0.3, "A registration whose score per point, over the best a point can score (-d1, Magnusson 2009 eq. 6.8), "
