@@ -52,3 +52,30 @@ def test_a_drive_started_in_motion_tracks_without_refusing_good_fixes(in_motion)
     gated = d["gnss_fused"] + d["gnss_rejected"]
     assert d["gnss_rejected"] - 5 <= 0.05 * gated and d["gnss_lockout_resets"] == d["ndt_lockout_resets"] == 0
     assert d["gyro_bias_norm"] < 0.02  # the world's true bias ~0.005 rad/s; the turn rate would be 0.33
+
+
+def _nis(session, source: str) -> tuple[np.ndarray, int]:
+    """The gated corrections' squared Mahalanobis distances of `source` and their degrees of freedom."""
+    table = session.state().series[source].table()
+    d2 = table[:, 1]
+    gated = np.isfinite(d2)
+    return d2[gated], int(table[gated, 3][0])
+
+
+def test_neither_source_s_innovations_are_overconfident(in_motion):
+    """Bar-Shalom et al. 2001 sec. 5.4.2: N innovations of a consistent filter have sum d^2 ~ chi-square(N dof), so
+    their mean lies below chi2.ppf(0.975, N dof) / N 97.5 % of the time. Held to that upper side, the side of the
+    issue's failure (GNSS mean NIS 3672 on a crop started in motion before the fix). The lower side does not hold yet:
+    measured here, GNSS 2.17 against a band of [2.23, 3.88] for 37 fixes of 3 dof, NDT 0.55 of 6 on seed 3: the filter
+    is cautious, its NDT covariance (ndt_independent_points 100) ~3x too large on simulate3d. The jumped fixes (2.5 m,
+    d^2 in the thousands) are left out: the gate is there for them."""
+    from scipy.stats import chi2
+
+    session, _ = in_motion
+    d2, dof = _nis(session, "gnss")
+    good = d2[d2 < 100.0]
+    n = len(good)
+    assert n >= 30 and len(d2) - n <= 5
+    assert good.mean() <= chi2.ppf(0.975, n * dof) / n, good.mean()
+    d2, dof = _nis(session, "ndt")
+    assert d2.mean() <= chi2.ppf(0.975, len(d2) * dof) / len(d2), d2.mean()
