@@ -22,8 +22,8 @@ from pathlib import Path
 
 from prism_loc.backends import BACKENDS, SENSOR_ROLES, BackendSpec, backend_spec
 from prism_loc.errors import UserError
-from prism_loc.evaluation.topics import ODOMETRY_TYPE, ROLES, find_odometry, resolve_topics
 from prism_loc.io.log_reader import open_log
+from prism_loc.replay.topics import ODOMETRY_TYPE, ROLES, find_odometry, resolve_topics
 
 # --backend's help, the same for the studio, `evaluate` and `record`
 BACKEND_HELP = (

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from prism_loc.errors import UserError
-from prism_loc.evaluation.topics import ROLES
+from prism_loc.replay.topics import ROLES
 
 
 def named_topics(assignments: list[str]) -> dict[str, str]:

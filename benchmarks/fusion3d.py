@@ -19,7 +19,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from prism_loc.open_session import open_session  # noqa: E402
+from prism_loc.replay.open_session import open_session  # noqa: E402
 
 DATUM = ("datum_latitude=48.2629", "datum_longitude=11.6681", "datum_altitude=480")
 

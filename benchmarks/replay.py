@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from app.commands.evaluate import initial_covariance  # noqa: E402
-from prism_loc.open_session import open_session  # noqa: E402
+from prism_loc.replay.open_session import open_session  # noqa: E402
 
 INTEL = ROOT.parent / "shared" / "data" / "intel-lab-carmen"
 SAMPLE3D = ROOT / "maps" / "sample3d"

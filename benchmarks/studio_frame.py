@@ -30,7 +30,7 @@ from app.studio.studio import Source, Studio  # noqa: E402
 from prism_loc.backend import EstimatorState  # noqa: E402
 from prism_loc.maps.load import load_map  # noqa: E402
 from prism_loc.params import replace  # noqa: E402
-from prism_loc.session import Session  # noqa: E402
+from prism_loc.replay.session import Session  # noqa: E402
 
 
 def world_paths(args: argparse.Namespace) -> tuple[str, str]:

@@ -5,7 +5,7 @@ about it they read from `backend_spec(name)`, built from the class's own declara
 
 - `map_kind`: "occupancy_grid" (a Nav2 map.yaml, or the log's /map) or "point_cloud" (a .pcd);
   `map_required` (default true): false for a backend that also runs without a map (fusion3d: IMU + GNSS);
-- `inputs`: the topic roles it consumes (`prism_loc.evaluation.topics.ROLES`: "scan", "points", "imu",
+- `inputs`: the topic roles it consumes (`prism_loc.replay.topics.ROLES`: "scan", "points", "imu",
   "gnss"); TF, odometry and initial poses reach every backend, a reference none;
 - `capabilities`: "particles", "global_localization", "nav2_params" (reads nav2's `amcl:` files);
 - `nav2_node`, `nav2_ignored_keys`: the node whose `ros__parameters` a nav2 file holds for it, and the ROS

@@ -31,7 +31,7 @@ from prism_loc.laser2d.params import Laser2dParams
 from prism_loc.maps.nav2_yaml import load_map_yaml
 from prism_loc.messages import LaserScan
 from prism_loc.params import spec
-from prism_loc.session import Session
+from prism_loc.replay.session import Session
 
 BASE = {"duration": 8.0}
 ZERO_STAMPED = (20, 21, 22)  # indices of the /scan messages rewritten with stamp 0

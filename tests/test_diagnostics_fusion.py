@@ -10,7 +10,7 @@ import pytest
 from prism_loc.diagnostics import FUSION_STATUS_NAME, FUSION_VALUE_KEYS, DiagnosticsParams
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.mcap_writer import Ros2McapWriter
-from prism_loc.open_session import open_session
+from prism_loc.replay.open_session import open_session
 
 SAMPLE3D = Path(__file__).resolve().parents[1] / "maps" / "sample3d"
 PARAMS = SAMPLE3D / "fusion3d.yaml"

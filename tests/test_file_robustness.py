@@ -27,7 +27,7 @@ from prism_loc.maps.map_image import DEFAULT_MAX_MAP_CELLS, read_map_image
 from prism_loc.maps.nav2_yaml import load_map_yaml, occupancy_from_pixels
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.maps.pcd import MAX_CLOUD_POINTS, read_pcd, write_pcd
-from prism_loc.params_files import backend_params
+from prism_loc.replay.params_files import backend_params
 from prism_loc.yaml_safe import MAX_YAML_BYTES, MAX_YAML_DEPTH, load_yaml_bytes
 
 CORPUS = Path(__file__).parent / "corpus" / "files"

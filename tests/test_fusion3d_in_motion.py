@@ -15,7 +15,7 @@ from test_fusion3d_simulate3d import DATUM, worlds  # noqa: E402, F401
 from prism_loc.evaluation.session_metrics import session_reference  # noqa: E402
 from prism_loc.io.log_reader import open_log  # noqa: E402
 from prism_loc.io.mcap_writer import Ros2McapWriter  # noqa: E402
-from prism_loc.open_session import open_session  # noqa: E402
+from prism_loc.replay.open_session import open_session  # noqa: E402
 
 CROP = 16.2  # s after the world's start: 2.2 s into its first corner (0.33 rad/s at 1 m/s), fixes back since 16 s
 

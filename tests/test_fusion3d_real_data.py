@@ -14,7 +14,7 @@ from its first message), so both loosen `still_accel_std_max` / `still_gyro_std_
 the mean specific force of a window in motion (see the README numbers for what that costs).
 
 The KITTI log has no odometry, and `Session` refuses a log without an Odometry topic or an odom -> base TF
-(evaluation.topics.find_odometry), even for fusion3d, which does not read odometry: the KITTI run therefore drives
+(replay.topics.find_odometry), even for fusion3d, which does not read odometry: the KITTI run therefore drives
 `Fusion3dLocalizer` through `Replay` as the session would (tf_static first, then messages in stamp order); the Husky
 bag has wheel odometry and goes through `open_session`.
 """
@@ -36,8 +36,8 @@ from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.geometry import quaternion_from_rpy, rpy_from_quaternion
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.replay import Replay
-from prism_loc.open_session import open_session
-from prism_loc.session import REORDER_WINDOW
+from prism_loc.replay.open_session import open_session
+from prism_loc.replay.session import REORDER_WINDOW
 
 # The KITTI metadata's continuous-time sigmas (KittiEquivBiasedImu_metadata.txt), as fusion3d's densities.
 KITTI_OVERRIDES = [

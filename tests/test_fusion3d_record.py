@@ -18,7 +18,7 @@ pytest.importorskip("trimesh")
 
 from test_fusion3d_simulate3d import DATUM, JUMP, MODES, OUTAGE, worlds  # noqa: E402, F401
 
-from prism_loc.open_session import open_session  # noqa: E402
+from prism_loc.replay.open_session import open_session  # noqa: E402
 
 SEED = 1
 

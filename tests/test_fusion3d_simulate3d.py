@@ -20,7 +20,7 @@ pytest.importorskip("trimesh")
 
 from prism_loc.evaluation.session_metrics import session_metrics, session_reference  # noqa: E402
 from prism_loc.evaluation.tum import write_tum  # noqa: E402
-from prism_loc.open_session import open_session  # noqa: E402
+from prism_loc.replay.open_session import open_session  # noqa: E402
 from prism_loc.sim3d.lidar import SpinningLidar  # noqa: E402
 from prism_loc.sim3d.simulate import simulate3d  # noqa: E402
 

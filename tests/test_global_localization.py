@@ -15,7 +15,7 @@ from sim_fixtures import make_sim_world
 
 from prism_loc.evaluation.reference import pose_errors
 from prism_loc.laser2d import Laser2dLocalizer, Laser2dParams
-from prism_loc.session import Session
+from prism_loc.replay.session import Session
 
 STAND_STILL = 5.0  # s the robot stands in twin_a before driving out
 TWIN_WORLD = {"layout": "twin_rooms", "stand_still": STAND_STILL, "duration": 40.0}  # shared with test_evaluate_global

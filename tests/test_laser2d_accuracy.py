@@ -21,7 +21,7 @@ from sim_fixtures import make_sim_world
 from prism_loc.evaluation.metrics import converged_at
 from prism_loc.evaluation.reference import pose_errors
 from prism_loc.geometry import wrap_angle
-from prism_loc.session import Session
+from prism_loc.replay.session import Session
 
 SETTLE = 10.0  # s after the start
 MAX_POSITION_ERROR = 0.15  # m, after SETTLE

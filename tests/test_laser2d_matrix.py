@@ -16,7 +16,7 @@ import pytest
 from sim_fixtures import make_sim_world
 
 from prism_loc.evaluation.reference import pose_errors
-from prism_loc.session import Session
+from prism_loc.replay.session import Session
 from prism_loc.sim.clutter import Clutter
 from prism_loc.sim.lidar import LidarModel
 from prism_loc.sim.simulate import SimWorld, simulate2d

@@ -132,7 +132,7 @@ def test_use_numba_false_runs_numpy_and_returns_the_previous_setting(monkeypatch
 
 
 def test_numba_is_imported_on_the_first_update_not_with_the_session():
-    code = "import sys, prism_loc.session, prism_loc.laser2d; print('numba' in sys.modules)"
+    code = "import sys, prism_loc.replay.session, prism_loc.laser2d; print('numba' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
 

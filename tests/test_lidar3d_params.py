@@ -10,7 +10,7 @@ from prism_loc import params as P
 from prism_loc.backends import backend_spec
 from prism_loc.errors import UserError
 from prism_loc.lidar3d import Lidar3dParams
-from prism_loc.params_files import load_params_file
+from prism_loc.replay.params_files import load_params_file
 
 
 def test_the_registry_entry_says_pointcloud2_alone_against_a_pcd():

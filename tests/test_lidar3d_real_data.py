@@ -26,7 +26,7 @@ from prism_loc.evaluation.tum import read_tum
 from prism_loc.geometry import rpy_from_quaternion
 from prism_loc.lidar3d.motion import se3_matrix
 from prism_loc.ndt.euler import pose_matrix
-from prism_loc.open_session import open_session
+from prism_loc.replay.open_session import open_session
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 BALM = DATA / "balm-handheld-os0"

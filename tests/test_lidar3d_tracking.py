@@ -20,7 +20,7 @@ from app.commands import evaluate
 from prism_loc.geometry import yaw_from_quaternion
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.mcap_writer import Ros2McapWriter
-from prism_loc.open_session import open_session
+from prism_loc.replay.open_session import open_session
 
 SAMPLE3D = Path(__file__).resolve().parents[1] / "maps" / "sample3d"
 CHEAP = ["scan_points=500"]

@@ -20,7 +20,7 @@ from prism_loc.io.mcap_source import MCAP_MAGIC
 from prism_loc.io.mcap_writer import Ros2McapWriter, _MessageBuilder
 from prism_loc.io.replay import Replay
 from prism_loc.io.ros_dicts import to_ros_dict
-from prism_loc.session import MAX_GAP_TICKS, Session
+from prism_loc.replay.session import MAX_GAP_TICKS, Session
 
 HUMBLE = get_typestore(Stores.ROS2_HUMBLE)
 LASER_SCAN, ODOMETRY = "sensor_msgs/msg/LaserScan", "nav_msgs/msg/Odometry"

@@ -22,8 +22,8 @@ from prism_loc.evaluation.results_mcap import DIAGNOSTIC_NAME, ResultsRecorder, 
 from prism_loc.io.log_base import seconds
 from prism_loc.io.mcap_writer import Ros2McapWriter
 from prism_loc.io.ros_dicts import stamp_to_ros
-from prism_loc.open_session import open_session
-from prism_loc.timeline import StepResult
+from prism_loc.replay.open_session import open_session
+from prism_loc.replay.timeline import StepResult
 
 SCHEMA_DEPENDENCIES = {
     "nav2_msgs/msg/ParticleCloud": ["std_msgs/Header", "nav2_msgs/Particle", "geometry_msgs/Pose"],

@@ -26,7 +26,7 @@ from prism_loc.io.mcap_writer import Ros2McapWriter
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.messages import LaserScan, OccupancyGridMsg, Odometry, TFMessage, Transform
 from prism_loc.params import param
-from prism_loc.session import Session
+from prism_loc.replay.session import Session
 
 T0 = 1_700_000_000.0  # s
 
@@ -349,7 +349,7 @@ def test_laser2d_seek_is_bit_identical(world):
 def test_core_never_imports_viser(world):
     # In a fresh interpreter: the studio's tests import viser into this one.
     code = (
-        "import sys; from prism_loc.session import Session; "
+        "import sys; from prism_loc.replay.session import Session; "
         f"s = Session({str(world.log_path)!r}); s.run_until(s.start + 1.0); "
         "assert len(s.updates) > 0; print('viser' in sys.modules)"
     )
@@ -358,7 +358,7 @@ def test_core_never_imports_viser(world):
 
 
 def test_snapshot_store_due_usable_and_dropped():
-    from prism_loc.evaluation.snapshots import Snapshot, SnapshotStore
+    from prism_loc.replay.snapshots import Snapshot, SnapshotStore
 
     store = SnapshotStore(Snapshot(-np.inf, None, (0,), None, {}), interval=2.0)
     assert store.due(5.0)  # only the one before the first message: take one at once

@@ -11,7 +11,7 @@ import pytest
 from prism_loc.errors import UserError
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.mcap_writer import Ros2McapWriter
-from prism_loc.open_session import open_session
+from prism_loc.replay.open_session import open_session
 
 SAMPLE3D = Path(__file__).resolve().parents[1] / "maps" / "sample3d"
 DATUM = ["datum_latitude=48.2629", "datum_longitude=11.6681", "datum_altitude=480"]

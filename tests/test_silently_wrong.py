@@ -23,7 +23,7 @@ from prism_loc.laser2d import Laser2dLocalizer, Laser2dParams
 from prism_loc.laser2d.map_checks import coverage_problem, map_extent, outside_fraction
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.messages import LaserScan, OccupancyGridMsg, Odometry, TFMessage
-from prism_loc.session import Session
+from prism_loc.replay.session import Session
 
 COV = np.diag([0.25, 0.25, 0.07])
 

@@ -208,12 +208,12 @@ def test_initial_pose_is_near_the_start(world3d, log3d):
 
 def test_session_and_the_package_do_not_import_open3d():
     code = (
-        "import sys, prism_loc.session, prism_loc.sim3d.simulate; "
+        "import sys, prism_loc.replay.session, prism_loc.sim3d.simulate; "
         "assert 'open3d' not in sys.modules, 'open3d imported'; "
         "import prism_loc.sim; assert 'trimesh' not in sys.modules or 'prism_loc.sim3d.world' in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parents[1])
-    plain = "import sys, prism_loc.session; assert 'open3d' not in sys.modules and 'trimesh' not in sys.modules"
+    plain = "import sys, prism_loc.replay.session; assert 'open3d' not in sys.modules and 'trimesh' not in sys.modules"
     subprocess.run([sys.executable, "-c", plain], check=True, cwd=Path(__file__).resolve().parents[1])
 
 

@@ -19,7 +19,7 @@ from app.studio import params_io
 from app.studio.studio import Source, Studio
 from prism_loc import params as P
 from prism_loc.laser2d.params import Laser2dParams
-from prism_loc.session import Session
+from prism_loc.replay.session import Session
 
 B_PARAMS = P.replace(Laser2dParams(), source="test", sigma_hit=0.05, max_particles=800)
 

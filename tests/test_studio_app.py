@@ -22,7 +22,7 @@ from prism_loc.io.mcap_writer import Ros2McapWriter
 from prism_loc.laser2d.params import Laser2dParams
 from prism_loc.messages import Odometry
 from prism_loc.params import spec
-from prism_loc.session import Session
+from prism_loc.replay.session import Session
 
 
 @pytest.fixture(scope="module")

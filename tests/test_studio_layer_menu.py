@@ -35,7 +35,7 @@ def keys(layers) -> set[str]:
 
 @pytest.fixture(scope="module")
 def laser2d_frame() -> Frame:
-    from prism_loc.open_session import open_session
+    from prism_loc.replay.open_session import open_session
 
     if not (SAMPLE / "drive.mcap").exists():
         pytest.skip(f"{SAMPLE} not found")
@@ -126,7 +126,7 @@ def test_the_legend_lists_the_offered_layers_colours_only(laser2d_frame):
 
 def test_before_any_pose_the_raw_scan_is_drawn_at_the_odometry_pose_and_fits_the_walls_there():
     from prism_loc.geometry import compose, inverse, transform_points
-    from prism_loc.open_session import open_session
+    from prism_loc.replay.open_session import open_session
 
     if not (SAMPLE / "drive.mcap").exists():
         pytest.skip(f"{SAMPLE} not found")

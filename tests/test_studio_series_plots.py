@@ -23,7 +23,7 @@ from app.studio.robot_layers import Z_PATHS, TrajectoryLayer
 from app.studio.series_plots import GYRO_SCALE, bias_data, innovation_data, since_data
 from prism_loc.evaluation.history import Record
 from prism_loc.fusion3d.corrections import CORRECTION_COLUMNS, GNSS_COLUMNS, SAMPLE_COLUMNS
-from prism_loc.open_session import open_session
+from prism_loc.replay.open_session import open_session
 
 SAMPLE3D = Path(__file__).resolve().parents[1] / "maps" / "sample3d"
 

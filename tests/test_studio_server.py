@@ -76,7 +76,7 @@ def test_serve_prints_the_port_it_got_and_says_when_it_listens_on_all_interfaces
 
 def test_the_cores_never_import_viser_or_the_app():
     code = (
-        "import sys, prism_loc.session, prism_loc.backends, prism_loc.maps.load, prism_loc.params;"
+        "import sys, prism_loc.replay.session, prism_loc.backends, prism_loc.maps.load, prism_loc.params;"
         "bad = [m for m in sys.modules if m.split('.')[0] in ('viser', 'app')]; print(bad); assert not bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=studio_server.PROJECT_ROOT)

@@ -18,7 +18,7 @@ from prism_loc.evaluation.reference import ReferencePath, planar_pose_of, pose_o
 from prism_loc.evaluation.tum import read_tum
 from prism_loc.geometry import compose, inverse, quaternion_from_yaw, quaternion_multiply
 from prism_loc.io.log_reader import open_log
-from prism_loc.session import Session
+from prism_loc.replay.session import Session
 
 
 @pytest.fixture(scope="module")

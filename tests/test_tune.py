@@ -24,7 +24,7 @@ from app.entry import main
 from prism_loc import params as P
 from prism_loc.errors import UserError
 from prism_loc.laser2d.params import Laser2dParams
-from prism_loc.params_files import load_params_file
+from prism_loc.replay.params_files import load_params_file
 from prism_loc.tuning.objective import FAILURE_PENALTY, RunScore, aggregate, metric_value, run_score
 from prism_loc.tuning.report import TrialRow, render
 from prism_loc.tuning.runs import Runs

@@ -34,10 +34,10 @@ from app.topic_option import named_topics
 from prism_loc import params as P
 from prism_loc.errors import UserError
 from prism_loc.evaluation.session_metrics import session_metrics
-from prism_loc.evaluation.topics import ROLES
 from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS
-from prism_loc.open_session import open_session
-from prism_loc.params_files import backend_params
+from prism_loc.replay.open_session import open_session
+from prism_loc.replay.params_files import backend_params
+from prism_loc.replay.topics import ROLES
 
 HELP = "run two parameter sets over K seeds on the same log(s): each metric's mean and spread, B - A with a confidence interval"
 DEFAULT_SEEDS = 5

@@ -39,13 +39,13 @@ from prism_loc.backends import backend_spec
 from prism_loc.errors import UserError
 from prism_loc.evaluation.results_mcap import ResultsRecorder, write_results_mcap
 from prism_loc.evaluation.session_metrics import session_metrics
-from prism_loc.evaluation.topics import ROLES
 from prism_loc.evaluation.tum import write_tum
 from prism_loc.io.output_folder import output_folder
 from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS
 from prism_loc.mcl.filter import WAITING_MESSAGE
-from prism_loc.open_session import open_session
-from prism_loc.session import PROGRESS_EVERY
+from prism_loc.replay.open_session import open_session
+from prism_loc.replay.session import PROGRESS_EVERY
+from prism_loc.replay.topics import ROLES
 
 HELP = "replay a log through a backend and write trajectory.tum, metrics.json, params.yaml and localization.mcap"
 # "evaluate:  41%|████      | 24.6/60.0 s of log [00:03<00:04, 8.1x real time]"

@@ -30,7 +30,7 @@ from tqdm import tqdm
 from app import arg_types
 from app.backend_choice import BACKEND_HELP, backend_for
 from prism_loc.io.output_folder import output_folder
-from prism_loc.open_session import open_session
+from prism_loc.replay.open_session import open_session
 
 HELP = "replay a log and write the studio's scene as a .viser recording and a standalone .html demo"
 DEFAULT_FPS = 10.0  # frames per second of playback: smooth enough for a 10 Hz scan rate, half the 20 fps cost

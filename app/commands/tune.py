@@ -35,7 +35,7 @@ from prism_loc import params as P
 from prism_loc.backends import backend_spec
 from prism_loc.errors import UserError
 from prism_loc.io.output_folder import output_folder
-from prism_loc.params_files import backend_params
+from prism_loc.replay.params_files import backend_params
 from prism_loc.tuning.objective import FAILURE_PENALTY, METRICS, UPDATE_TIME, aggregate
 from prism_loc.tuning.report import TrialRow, correlation_importance, render
 from prism_loc.tuning.runs import Runs

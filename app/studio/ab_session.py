@@ -19,7 +19,7 @@ import numpy as np
 from app.studio import params_io
 from prism_loc import params as P
 from prism_loc.errors import UserError
-from prism_loc.session import Session
+from prism_loc.replay.session import Session
 
 MIRRORED = ("initial_pose", "global_localization")  # A's events B gets too; "params" events stay each one's own
 

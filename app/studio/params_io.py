@@ -15,7 +15,7 @@ from typing import Any
 from prism_loc import params as P
 from prism_loc.backends import backend_spec
 from prism_loc.errors import UserError
-from prism_loc.params_files import load_params_file
+from prism_loc.replay.params_files import load_params_file
 
 MAX_UPLOAD_BYTES = 1 << 20  # a full nav2 params file is ~20 kB; anything near 1 MiB is not a parameter file
 MAX_NAME_CHARS = 120

@@ -51,7 +51,7 @@ class Source:
 def open_source(source: Source, params: Any = None) -> Any:
     """The Session of `source` (a UserError naming the file or field when it cannot open); `params`: these
     parameters instead of the source's file or the defaults."""
-    from prism_loc.open_session import open_session
+    from prism_loc.replay.open_session import open_session
 
     return open_session(
         source.log_path,

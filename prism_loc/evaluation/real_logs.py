@@ -22,8 +22,8 @@ from prism_loc.evaluation.scan_alignment import WallDistance, read_endpoints, sc
 from prism_loc.evaluation.session_metrics import session_metrics
 from prism_loc.geometry import yaw_from_quaternion
 from prism_loc.laser2d.params import Laser2dParams
-from prism_loc.open_session import open_session
-from prism_loc.session import REORDER_WINDOW
+from prism_loc.replay.open_session import open_session
+from prism_loc.replay.session import REORDER_WINDOW
 
 INITIAL_FROM = ("reference", "odometry", "pose")
 

@@ -32,7 +32,7 @@ from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.evaluation.pose3d import compose3d, inverse3d, lift_planar
 from prism_loc.io.mcap_writer import Ros2McapWriter
 from prism_loc.io.ros_dicts import diagnostic_array_dict, particle_cloud_dict, pose_array_dict
-from prism_loc.timeline import StepResult
+from prism_loc.replay.timeline import StepResult
 
 DIAGNOSTIC_NAME = "prism_loc: localization"
 DIAGNOSTIC_PERIOD = 1.0  # s of log time

@@ -19,8 +19,8 @@ import numpy as np
 from prism_loc import params as P
 from prism_loc.errors import UserError
 from prism_loc.evaluation.session_metrics import session_metrics
-from prism_loc.open_session import open_session
-from prism_loc.session import Session
+from prism_loc.replay.open_session import open_session
+from prism_loc.replay.session import Session
 from prism_loc.tuning.objective import RunScore, failed, run_score
 
 RVIZ_SEED_STD = (0.5, 0.5, np.pi / 12)  # m, m, rad: RViz's 2D Pose Estimate, for a backend without initial_std_*

@@ -28,7 +28,7 @@ from PIL import Image
 
 from app.studio import drawing
 from app.studio.replay_panel import format_clock
-from prism_loc.session import Session
+from prism_loc.replay.session import Session
 
 pytestmark = pytest.mark.browser
 

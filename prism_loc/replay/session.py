@@ -2,7 +2,7 @@
 
 The timeline merges the log's messages (header-stamp order, `prism_loc.io.replay.Replay`) with the user's
 events (initial poses, parameter changes, global localization starts), ordered by the rules of
-`prism_loc.timeline`, so any replay of the same log, events and seed reproduces the same estimates bit for bit.
+`prism_loc.replay.timeline`, so any replay of the same log, events and seed reproduces the same estimates bit for bit.
 
 Seeking rests on snapshots: every `snapshot_interval` s of log time the session stores the estimator's
 `snapshot()` and the lengths of its histories, taken when everything with stamp <= S is processed and
@@ -35,17 +35,17 @@ from prism_loc.diagnostics import (
 )
 from prism_loc.errors import UserError
 from prism_loc.evaluation.history import PoseHistory, UpdateArrays
-from prism_loc.evaluation.snapshots import Snapshot, SnapshotStore
-from prism_loc.evaluation.topics import OdometrySource
 from prism_loc.evaluation.trajectory import ScanTrajectory
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.replay import LogMessage, Replay, stamp_of
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.params import validate
-from prism_loc.replay_record import ReplayRecord
-from prism_loc.session_diagnostics import note_skipped, session_view, skipped_messages
-from prism_loc.session_inputs import wire_inputs
-from prism_loc.timeline import Event, StepResult, events_through, timeline_stamp
+from prism_loc.replay.inputs import wire_inputs
+from prism_loc.replay.record import ReplayRecord
+from prism_loc.replay.session_diagnostics import note_skipped, session_view, skipped_messages
+from prism_loc.replay.snapshots import Snapshot, SnapshotStore
+from prism_loc.replay.timeline import Event, StepResult, events_through, timeline_stamp
+from prism_loc.replay.topics import OdometrySource
 
 PROGRESS_EVERY = 200  # messages between progress callbacks in run_to_end
 # s of log time the replay holds messages to put them in stamp order. Real logs need more than Replay's
@@ -62,7 +62,7 @@ MAX_GAP_TICKS = 120
 class Session:
     """Drives `backend` over the log at `log_path` (see the module docstring for the timeline).
 
-    Topics are found by type unless named in `topics` (role -> topic; roles in `evaluation.topics.ROLES`);
+    Topics are found by type unless named in `topics` (role -> topic; roles in `replay.topics.ROLES`);
     the map is `grid` or the log's first OccupancyGrid. Clock: `time`, `start`, `end`, `duration`,
     `progress`, `done`; `step()`, `run_until(t)`, `run_to_end()`, `seek(t)`. Events: `post_initial_pose`,
     `start_global_localization`, `set_params`, `rerun_from_here`, `restart`. Histories: `updates`, `update_arrays()`,

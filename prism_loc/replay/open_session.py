@@ -15,8 +15,8 @@ from prism_loc.backends import backend_spec
 from prism_loc.errors import UserError
 from prism_loc.maps.load import load_map_of_kind
 from prism_loc.maps.nav2_yaml import DEFAULT_MAX_MAP_CELLS
-from prism_loc.params_files import backend_params
-from prism_loc.session import REORDER_WINDOW, Session
+from prism_loc.replay.params_files import backend_params
+from prism_loc.replay.session import REORDER_WINDOW, Session
 
 
 def open_session(

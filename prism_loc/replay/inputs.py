@@ -1,11 +1,11 @@
-"""Which topics of a log feed a session's backend, in which role (`evaluation.topics.ROLES`), and what each
+"""Which topics of a log feed a session's backend, in which role (`replay.topics.ROLES`), and what each
 role does with a message.
 
 Topics are found by message type unless named (by the caller, or by nav2's `scan_topic` / `map_topic` in the
 params); a backend reads only the sensors it declares, so an IMU topic costs a laser backend nothing. The map is
 the one given or the log's first OccupancyGrid; odometry is the odom -> base_link the log carries (a backend that
 publishes map -> base_link itself also runs without). `SessionInputs.feed` hands a message to the estimator by
-role and records what the session keeps of it (`replay_record.ReplayRecord`).
+role and records what the session keeps of it (`record.ReplayRecord`).
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ from prism_loc.backend import UpdateResult
 from prism_loc.backends import BackendSpec
 from prism_loc.errors import UserError
 from prism_loc.evaluation.reference import planar_pose_of, pose_of
-from prism_loc.evaluation.topics import ROLES, OdometrySource, find_odometry, resolve_topics, topics_from_params
 from prism_loc.io.replay import LogMessage
 from prism_loc.maps.grid_message import grid_from_message
 from prism_loc.maps.occupancy import OccupancyGrid
-from prism_loc.replay_record import ReplayRecord
-from prism_loc.timeline import LOG_POSE_OVERRIDDEN, Event, user_seeded_before
+from prism_loc.replay.record import ReplayRecord
+from prism_loc.replay.timeline import LOG_POSE_OVERRIDDEN, Event, user_seeded_before
+from prism_loc.replay.topics import ROLES, OdometrySource, find_odometry, resolve_topics, topics_from_params
 
 UPDATE_ROLES = ("scan", "points", "gnss")  # inputs whose message may update the filter
 SCAN_ROLES = ("scan", "points")  # inputs that get a row in the trajectory

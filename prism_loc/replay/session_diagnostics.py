@@ -12,8 +12,8 @@ from prism_loc.backend import EstimatorState
 from prism_loc.backends import BackendSpec
 from prism_loc.diagnostics import MAX_NEFF_UPDATES, SessionView
 from prism_loc.maps.occupancy import OccupancyGrid
-from prism_loc.replay_record import ReplayRecord
-from prism_loc.session_inputs import sensor_input
+from prism_loc.replay.inputs import sensor_input
+from prism_loc.replay.record import ReplayRecord
 
 
 def skipped_messages(reader: Any) -> dict[str, Any]:
