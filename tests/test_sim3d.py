@@ -237,9 +237,25 @@ def test_bad_options_are_user_errors(tmp_path, argv, message):
         command.run(args)
 
 
+def _cloud_differences(shipped: list[np.ndarray], made: list[np.ndarray], step: float) -> list[str]:
+    """What differs between two lists of clouds beyond `step` (m), or in shape, one line per cloud."""
+    out = []
+    for k, (a, b) in enumerate(zip(shipped, made, strict=True)):
+        if a.shape != b.shape:
+            out.append(f"cloud {k}: {len(a)} points shipped, {len(b)} made")
+            continue
+        off = np.abs(a.astype(np.float64) - b.astype(np.float64)).max(axis=1, initial=0.0)
+        if np.any(off > step * (1 + 1e-6)):
+            out.append(f"cloud {k}: {np.count_nonzero(off > step)} points off by up to {off.max():.6f} m")
+    return out
+
+
 def test_bundled_sample_is_what_its_readme_command_generates(tmp_path):
     # maps/sample3d/README.md: python launch.py simulate3d --out maps/sample3d --seed 0 --duration 15
     #   --columns 225 --map-voxel 0.25. Map and world.yaml byte for byte; the log by its clouds and counts.
+    # The clouds within one step of the lidar's 2^-9 m rounding: Embree casts in float32, and another CPU or
+    # open3d / numpy build rounds a distance near a step's midpoint the other way (open3d-cpu 0.20.0 with numpy
+    # 2.4.6 moved 1-2 points in 26 of the 150 clouds by exactly 2^-9 m). The point counts must match exactly.
     if not (SAMPLE / "drive.mcap").is_file():
         pytest.fail(f"{SAMPLE} is missing; generate it with the command in its README.md")
     fresh = simulate3d(tmp_path, seed=0, duration=15.0, lidar=SpinningLidar(columns=225), map_voxel=0.25)
@@ -247,7 +263,19 @@ def test_bundled_sample_is_what_its_readme_command_generates(tmp_path):
         assert (SAMPLE / name).read_bytes() == (tmp_path / name).read_bytes(), f"regenerate maps/sample3d: {name}"
     shipped = [m.msg.xyz for m in open_log(SAMPLE / "drive.mcap").messages(["/points"])]
     made = [m.msg.xyz for m in open_log(fresh.log_path).messages(["/points"])]
-    assert len(shipped) == len(made) == 150
-    assert all(np.array_equal(a, b) for a, b in zip(shipped, made, strict=True))
+    assert len(shipped) == len(made) == 150, f"{len(shipped)} clouds shipped, {len(made)} made"
+    step = fresh.lidar.resolution
+    differences = _cloud_differences(shipped, made, step)
+    assert not differences, f"beyond {step} m, regenerate maps/sample3d:\n" + "\n".join(differences)
     total = sum(p.stat().st_size for p in SAMPLE.iterdir())
     assert total < 4_300_000  # bytes: the sample stays small
+
+
+def test_cloud_differences_say_what_differs():
+    step = 2.0**-9
+    a = np.zeros((4, 3), dtype=np.float32)
+    assert _cloud_differences([a], [a + np.float32(step)], step) == []  # one step: within the tolerance
+    moved = a.copy()
+    moved[2, 1] = 3 * step
+    assert _cloud_differences([a, a], [a, moved], step) == ["cloud 1: 1 points off by up to 0.005859 m"]
+    assert _cloud_differences([a], [a[:3]], step) == ["cloud 0: 4 points shipped, 3 made"]
