@@ -21,6 +21,7 @@ from app.entry import main
 from prism_loc.errors import UserError
 from prism_loc.io.log_reader import open_log
 from prism_loc.sim3d.lidar import SpinningLidar, raycasting_scene
+from prism_loc.sim3d.scenario import Scenario3d
 from prism_loc.sim3d.sensors import GRAVITY
 from prism_loc.sim3d.simulate import simulate3d
 from prism_loc.sim3d.world import ground_gradient, ground_height
@@ -217,12 +218,89 @@ def test_session_and_the_package_do_not_import_open3d():
     subprocess.run([sys.executable, "-c", plain], check=True, cwd=Path(__file__).resolve().parents[1])
 
 
+# The matrix's options at once on a tiny world: 4 s at 2 m/s from the first sample, the IMU upside down with given
+# biases, odometry turning 0.01 rad/s, a 1.2 m platform with nothing east of x = 0, GNSS at 2 Hz, +-30 deg, no seed.
+OPTIONS = Scenario3d(
+    speed=2.0,
+    start_speed=2.0,
+    imu_xyz=(0.3, 0.0, -0.2),
+    imu_rpy_deg=(180.0, 0.0, 90.0),
+    gyro_bias=(0.005, -0.004, 0.003),
+    accel_bias=(0.1, -0.08, 0.06),
+    odom_yaw_drift=0.01,
+    yard_height=1.2,
+    open_east_of=0.0,
+    gnss_rate_hz=2.0,
+    initial_pose=False,
+)
+
+
+@pytest.fixture(scope="session")
+def options_world(tmp_path_factory):
+    world = simulate3d(
+        tmp_path_factory.mktemp("sim3d_options"),
+        seed=3,
+        duration=4.0,
+        lidar=SpinningLidar(rings=8, fov_deg=(-30.0, 30.0), columns=90),
+        map_voxel=0.3,
+        scenario=OPTIONS,
+    )
+    reader = open_log(world.log_path)
+    by_topic: dict[str, list] = {}
+    for m in reader.messages(None):
+        by_topic.setdefault(m.topic, []).append(m.msg)
+    return world, by_topic
+
+
+def test_options_start_in_motion_with_the_imu_upside_down(options_world):
+    world, log = options_world
+    assert "/initialpose" not in log and len(log["/gnss"]) == 9  # 0 .. 4 s at 2 Hz
+    truth = np.array([m.position for m in log["/ground_truth"]])
+    assert np.linalg.norm(truth[1] - truth[0]) == pytest.approx(2.0 * 0.02, rel=1e-3)  # 2 m/s at 50 Hz from t = 0
+    (static,) = log["/tf_static"]
+    imu_mount = next(t for t in static.transforms if t.child_frame_id == "imu")
+    np.testing.assert_allclose(imu_mount.translation, [0.3, 0.0, -0.2])
+    upside_down = Rotation.from_quat(imu_mount.rotation).as_matrix()
+    np.testing.assert_allclose(upside_down[:, 2], [0.0, 0.0, -1.0], atol=1e-12)  # imu z points down
+    # 0 .. 1.2 s: straight east at a constant 2 m/s on flat ground (the ramp starts at x = 0, t = 1.25 s): the
+    # imu reads gravity along its own -z plus the given bias; noise of the mean of 240 samples ~1.3e-3 m/s^2.
+    still = [m for m in log["/imu"] if m.stamp - world.start_stamp < 1.2]
+    accel = np.mean([m.linear_acceleration for m in still], axis=0)
+    np.testing.assert_allclose(accel - OPTIONS.accel_bias, [0.0, 0.0, -GRAVITY], atol=6e-3)
+    gyro = np.mean([m.angular_velocity for m in still], axis=0)
+    np.testing.assert_allclose(gyro, OPTIONS.gyro_bias, atol=6e-4)
+    described = yaml.safe_load(world.world_yaml.read_text())
+    np.testing.assert_allclose(described["imu"]["accel_bias_m_s2"], OPTIONS.accel_bias)
+    assert described["scenario"]["start_speed"] == 2.0 and described["ground"]["yard_height_m"] == 1.2
+
+
+def test_options_shape_the_world_the_lidar_and_the_odometry(options_world):
+    world, log = options_world
+    # nothing east of x = 0; buildings west of it are where the same seed puts them without the option
+    assert world.world.objects and all(o["centre_m"][0] <= 0.0 for o in world.world.objects)
+    end = world.pose_at(np.array([world.start_stamp + 4.0]))[0][0]
+    np.testing.assert_allclose(end, [5.5, -7.0, 1.2 * 0.8200], atol=1e-4)  # 8 m from x = -2.5; smootherstep(5.5 / 8)
+    cloud = log["/points"][5].xyz.astype(float)
+    elevation = np.rad2deg(np.arctan2(cloud[:, 2], np.hypot(cloud[:, 0], cloud[:, 1])))
+    assert elevation.max() > 25.0 and elevation.min() < -25.0  # the +-30 deg rings (a 16-ring's reach is 15)
+    odom = log["/odom"]
+    odom_yaw = np.unwrap([2.0 * np.arctan2(m.orientation[2], m.orientation[3]) for m in odom])
+    true_yaw = np.unwrap([Rotation.from_quat(m.orientation).as_euler("ZYX")[0] for m in log["/ground_truth"]])
+    excess = (odom_yaw - odom_yaw[0]) - (true_yaw - true_yaw[0])
+    # 0.01 rad/s over 4 s is 0.04 rad; the drift model's own heading errors over 8 m add at most ~0.03 rad
+    assert excess[-1] == pytest.approx(0.04, abs=0.03)
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
         (["--gnss-outage", "5"], "--gnss-outage '5': expected START:LEN"),
         (["--gnss-jump", "a:1"], "--gnss-jump 'a:1': expected T:METRES"),
         (["--gnss-outage", "50:1"], "gnss_outage: expected START:LEN with 0 <= START < 6 s"),
+        (["--imu-rpy", "180:0"], "--imu-rpy '180:0': expected 3 numbers separated by ':'"),
+        (["--speed", "9"], "speed: expected 0.1 to 5 m/s, got 9.0"),
+        (["--fov", "30:-30"], "--fov '30:-30': expected LOW < HIGH"),
+        (["--accel-bias", "2:0:0"], "accel_bias: expected three values within"),
     ],
 )
 def test_bad_options_are_user_errors(tmp_path, argv, message):

@@ -4,9 +4,10 @@ The loop is lines and circular arcs (exact positions and headings, continuous he
 finite differences see a clean acceleration), counter-clockwise around the block: east along y = -7 (up
 the ramp), north along x = 13 (on the yard), west along y = 7 (down the ramp), south along x = -13. The
 speed profile: `stand_still` s at rest (an IMU can be initialised), then a raised-cosine start over
-`accel_time` s to `speed`, then constant.
+`accel_time` s to `speed`, then constant; with `start_speed` > 0 (and no stand-still) it is already moving at
+that speed at t = 0 and before, on the same smooth path (no vibration), and eases to `speed` the same way.
 
-base_link sits on the ground: its origin at z = ground_height(x, y), its z axis along the ground normal,
+base_link sits on the ground: its origin at z = ground.height(x, y), its z axis along the ground normal,
 its x axis the heading projected onto the ground plane (so roll and pitch follow the slope, yaw the path).
 """
 
@@ -16,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prism_loc.sim3d.world import ground_gradient, ground_height
+from prism_loc.sim3d.world import GROUND, Ground
 
 LOOP_HALF = (13.0, 7.0)  # m, half sizes of the loop's rectangle (x, y)
 CORNER_RADIUS = 3.0  # m
@@ -83,18 +84,24 @@ def body_rotation(yaw: np.ndarray, gradient: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class DrivePlan:
-    """The speed profile along the loop."""
+    """The speed profile along the loop, on a ground."""
 
-    speed: float = 1.0  # m/s, cruising
+    speed: float = 1.0  # m/s, cruising; the corners (3 m radius) turn at speed / 3 rad/s
     stand_still: float = 1.0  # s at rest at the start
-    accel_time: float = 1.0  # s of the raised-cosine start
+    accel_time: float = 1.0  # s of the raised-cosine change from start_speed to speed
     start_arc: float = START_X - (-(LOOP_HALF[0] - CORNER_RADIUS))  # m along the loop from (-10, -7)
+    start_speed: float = 0.0  # m/s at t = 0: above 0 the drive starts in motion (with stand_still 0)
+    ground: Ground = GROUND
 
     def arc_length(self, t: np.ndarray) -> np.ndarray:
-        """(...) m driven by time t (s from the start): the integral of the speed profile."""
-        tau = np.clip(np.asarray(t, dtype=float) - self.stand_still, 0.0, None)
-        ta, v = self.accel_time, self.speed
-        ramp = 0.5 * v * (np.minimum(tau, ta) - ta / np.pi * np.sin(np.pi * np.minimum(tau, ta) / ta))
+        """(...) m driven by time t (s from the start): the integral of the speed profile, v0 + (v - v0) times a
+        raised cosine from 0 to 1 over accel_time, then v."""
+        tau = np.asarray(t, dtype=float) - self.stand_still
+        ta, v, v0 = self.accel_time, self.speed, self.start_speed
+        within = np.clip(tau, 0.0, ta)
+        ramp = 0.5 * (v - v0) * (within - ta / np.pi * np.sin(np.pi * within / ta))
+        if v0:  # in motion before t = 0 too (the IMU's finite differences look there); skipped at rest, so the
+            ramp = ramp + v0 * np.minimum(tau, ta)  # default drive's floats are what they always were
         return ramp + v * np.maximum(tau - ta, 0.0)
 
     def planar(self, t: np.ndarray) -> np.ndarray:
@@ -104,5 +111,5 @@ class DrivePlan:
     def pose(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(position (..., 3) m, rotation (..., 3, 3)) of base_link in map at t (s from the start)."""
         x, y, yaw = np.moveaxis(self.planar(t), -1, 0)
-        rotation = body_rotation(yaw, ground_gradient(x, y))
-        return np.stack([x, y, ground_height(x, y)], axis=-1), rotation
+        rotation = body_rotation(yaw, self.ground.gradient(x, y))
+        return np.stack([x, y, self.ground.height(x, y)], axis=-1), rotation

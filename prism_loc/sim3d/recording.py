@@ -65,7 +65,7 @@ class LogPlan3d:
     gnss_times: np.ndarray  # (G,)
     gnss_geodetic: np.ndarray  # (G, 3) deg, deg, m
     gnss_variance: np.ndarray  # (3,) m^2, east, north, up
-    initial_pose_time: float
+    initial_pose_time: float | None  # s; None: no /initialpose
     initial_position: np.ndarray  # (3,)
     initial_quaternion: np.ndarray  # (4,)
     initial_covariance: np.ndarray  # (6, 6)
@@ -80,14 +80,15 @@ def _messages(plan: LogPlan3d) -> list[tuple[float, int, str, object]]:
 
     static = [Transform(t0, "base_link", m.frame, m.translation.copy(), m.quaternion()) for m in plan.mounts]
     add(t0, "/tf_static", TFMessage(static, static=True))
-    stamp = t0 + plan.initial_pose_time
-    add(
-        stamp,
-        "/initialpose",
-        PoseWithCovarianceStamped(
-            stamp, "map", plan.initial_position, plan.initial_quaternion, plan.initial_covariance
-        ),
-    )
+    if plan.initial_pose_time is not None:
+        stamp = t0 + plan.initial_pose_time
+        add(
+            stamp,
+            "/initialpose",
+            PoseWithCovarianceStamped(
+                stamp, "map", plan.initial_position, plan.initial_quaternion, plan.initial_covariance
+            ),
+        )
     pose_cov, twist_cov = np.diag(ODOM_POSE_VARIANCE), np.diag(ODOM_TWIST_VARIANCE)
     odom_q = quaternion_from_yaw(plan.odom_pose[:, 2])
     for k, rel in enumerate(plan.state_times):  # 50 per second

@@ -35,6 +35,9 @@ class ImuModel:
     accel_noise_std: float = 0.02  # m/s^2 per sample (white)
     gyro_bias_std: float = 0.003  # rad/s, per-axis spread of the constant bias drawn per world
     accel_bias_std: float = 0.05  # m/s^2
+    # Given biases (3,) replace the drawn ones; the draw still happens, so the noise that follows is the same.
+    gyro_bias: tuple[float, float, float] | None = None  # rad/s
+    accel_bias: tuple[float, float, float] | None = None  # m/s^2
 
 
 @dataclass(frozen=True)
@@ -85,6 +88,10 @@ class ImuSamples:
 def simulate_imu(pose: Pose, t: np.ndarray, model: ImuModel, rng: np.random.Generator) -> ImuSamples:
     gyro_bias = model.gyro_bias_std * rng.standard_normal(3)
     accel_bias = model.accel_bias_std * rng.standard_normal(3)
+    if model.gyro_bias is not None:
+        gyro_bias = np.array(model.gyro_bias, dtype=float)
+    if model.accel_bias is not None:
+        accel_bias = np.array(model.accel_bias, dtype=float)
     omega, force = true_imu(pose, t)
     omega = omega + gyro_bias + model.gyro_noise_std * rng.standard_normal(omega.shape)
     force = force + accel_bias + model.accel_noise_std * rng.standard_normal(force.shape)
@@ -127,17 +134,26 @@ def simulate_gnss(
 
 
 def wheel_odometry(
-    planar: np.ndarray, positions: np.ndarray, step: float, rng: np.random.Generator
+    planar: np.ndarray, positions: np.ndarray, step: float, rng: np.random.Generator, yaw_drift: float = 0.0
 ) -> DriftingOdometry:
     """Drifting odometry from the true planar poses (N, 3) and 3D positions (N, 3) every `step` s.
 
     The wheels roll the 3D distance: each planar step is lengthened to it before the drift model integrates,
     so on the 13 deg ramp the odometry overestimates the planar distance by up to 1 / cos(13 deg) - 1 = 2.6 %.
+    `yaw_drift` (rad/s) is a turn the odometry reports at every instant, moving or not (a yaw-rate bias, as a
+    gyro-aided odometry's): the path it integrates turns by yaw_drift * t more than the truth, each step
+    driven in that turned heading.
     """
     planar_step = np.diff(planar[:, :2], axis=0)
     flat = np.linalg.norm(planar_step, axis=1)
     rolled = np.linalg.norm(np.diff(positions, axis=0), axis=1)
     scale = np.divide(rolled, flat, out=np.ones_like(flat), where=flat > 0.0)
+    steps = planar_step * scale[:, None]
     unrolled = planar.copy()
-    unrolled[1:, :2] = planar[0, :2] + np.cumsum(planar_step * scale[:, None], axis=0)
+    if yaw_drift:
+        turn = yaw_drift * step * np.arange(len(planar))  # rad, the reported heading's excess at each sample
+        c, s = np.cos(turn[:-1]), np.sin(turn[:-1])
+        steps = np.stack([c * steps[:, 0] - s * steps[:, 1], s * steps[:, 0] + c * steps[:, 1]], axis=-1)
+        unrolled[:, 2] = planar[:, 2] + turn
+    unrolled[1:, :2] = planar[0, :2] + np.cumsum(steps, axis=0)
     return simulate_odometry(unrolled, step, rng)

@@ -24,6 +24,7 @@ from prism_loc.maps.pcd import write_pcd
 from prism_loc.sim3d.lidar import SpinningLidar, raycasting_scene, sweep
 from prism_loc.sim3d.path import LOOP_LENGTH, DrivePlan, loop_polyline
 from prism_loc.sim3d.recording import LogPlan3d, Mount, write_log
+from prism_loc.sim3d.scenario import Scenario3d
 from prism_loc.sim3d.sensors import (
     GnssFixes,
     GnssModel,
@@ -35,7 +36,7 @@ from prism_loc.sim3d.sensors import (
     wheel_odometry,
 )
 from prism_loc.sim3d.survey import survey_map
-from prism_loc.sim3d.world import World, build_world, ground_height
+from prism_loc.sim3d.world import World, build_world
 
 START_STAMP = 1_700_000_000.0  # s
 DATUM = (48.262_9, 11.668_1, 480.0)  # latitude, longitude (deg), ellipsoidal height (m) of the map origin
@@ -47,7 +48,6 @@ MAX_DURATION = 600.0  # s
 GNSS_JUMP_LENGTH = 1.0  # s
 
 LIDAR_MOUNT = Mount("lidar", np.array([0.1, 0.0, 1.0]), Rotation.from_euler("xyz", [0.0, 0.01, 0.03]).as_matrix())
-IMU_MOUNT = Mount("imu", np.array([0.05, -0.02, 0.25]), Rotation.from_euler("z", np.pi / 2).as_matrix())
 GNSS_MOUNT = Mount("gnss", np.array([-0.2, 0.0, 1.3]), np.eye(3))
 
 
@@ -77,6 +77,7 @@ class SimWorld3d:
     gnss_outage: tuple[float, float] | None
     gnss_jump: tuple[float, float] | None
     counts: dict[str, int] = field(default_factory=dict)
+    scenario: Scenario3d = field(default_factory=Scenario3d)
 
     def pose_at(self, stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The exact base_link pose in map (position (K, 3), rotation (K, 3, 3)) at absolute stamps (s)."""
@@ -132,23 +133,35 @@ def simulate3d(
     lidar: SpinningLidar | None = None,
     map_voxel: float = 0.1,
     progress: Callable[[str, int, int], None] | None = None,
+    scenario: Scenario3d | None = None,
 ) -> SimWorld3d:
     """Generate a world into `out_dir` (map.pcd, drive.mcap, world.yaml) and return what is known about it.
 
     `gnss_outage` = (start, length) s: no /gnss fixes then. `gnss_jump` = (t, metres): the fixes are
-    `metres` east of the truth for 1 s from t (still reported as RTK fixed).
+    `metres` east of the truth for 1 s from t (still reported as RTK fixed). `scenario`: the drive, IMU,
+    odometry and ground options (scenario.py); None is the default world.
     """
     _check(duration, gnss_outage, gnss_jump)
+    scenario = scenario or Scenario3d()
+    scenario.check()
     lidar = lidar or SpinningLidar()
     out_dir = output_folder(out_dir)
     world_rng, map_rng, lidar_rng, imu_rng, gnss_rng, odom_rng, pose_rng = (
         np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(7)
     )
-    plan = DrivePlan()
-    world = build_world(world_rng, loop_polyline())
-    mounts = {m.frame: m for m in (LIDAR_MOUNT, IMU_MOUNT, GNSS_MOUNT)}
+    ground = scenario.ground()
+    moving = scenario.start_speed > 0.0
+    plan = DrivePlan(
+        speed=scenario.speed,
+        stand_still=0.0 if moving else DrivePlan.stand_still,
+        start_speed=scenario.start_speed,
+        ground=ground,
+    )
+    world = build_world(world_rng, loop_polyline(), ground, scenario.open_east_of)
+    imu_mount = scenario.imu_mount()
+    mounts = {m.frame: m for m in (LIDAR_MOUNT, imu_mount, GNSS_MOUNT)}
 
-    map_xyz = survey_map(world.mesh, map_rng, voxel=map_voxel)
+    map_xyz = survey_map(world.mesh, map_rng, voxel=map_voxel, ground=ground)
     map_path = write_pcd(out_dir / "map.pcd", map_xyz)
 
     scene = raycasting_scene(world.mesh.vertices, world.mesh.faces)
@@ -161,9 +174,10 @@ def simulate3d(
         if progress is not None:
             progress("ray casting", k + 1, count)
 
-    imu_model, gnss_model = ImuModel(), GnssModel()
+    imu_model = ImuModel(gyro_bias=scenario.gyro_bias, accel_bias=scenario.accel_bias)
+    gnss_model = GnssModel(rate_hz=scenario.gnss_rate_hz)
     imu_t = np.arange(int(np.floor(duration * imu_model.rate_hz + 1e-9)) + 1) / imu_model.rate_hz
-    imu = simulate_imu(frame_pose(plan.pose, IMU_MOUNT.translation, IMU_MOUNT.rotation), imu_t, imu_model, imu_rng)
+    imu = simulate_imu(frame_pose(plan.pose, imu_mount.translation, imu_mount.rotation), imu_t, imu_model, imu_rng)
     gnss_t = np.arange(int(np.floor(duration * gnss_model.rate_hz + 1e-9)) + 1) / gnss_model.rate_hz
     jump = None if gnss_jump is None else (gnss_jump[0], gnss_jump[1], 0.0)
     gnss = simulate_gnss(
@@ -178,7 +192,7 @@ def simulate3d(
 
     odom_t = np.arange(int(np.floor(duration / ODOM_STEP + 1e-9)) + 1) * ODOM_STEP
     position, _ = plan.pose(odom_t)
-    odometry = wheel_odometry(plan.planar(odom_t), position, ODOM_STEP, odom_rng)
+    odometry = wheel_odometry(plan.planar(odom_t), position, ODOM_STEP, odom_rng, scenario.odom_yaw_drift)
     index = np.arange(0, len(odom_t), int(round(1.0 / (STATE_RATE_HZ * ODOM_STEP))))
     state_t = odom_t[index]
     truth_position, truth_rotation = plan.pose(state_t)
@@ -190,7 +204,7 @@ def simulate3d(
     x, y, yaw = plan.planar(INITIAL_POSE_AFTER) + np.array(
         [distance * np.cos(direction), distance * np.sin(direction), yaw_sign * yaw_offset]
     )
-    initial_position = np.array([x, y, float(ground_height(x, y))])
+    initial_position = np.array([x, y, float(ground.height(x, y))])
     _, true_rotation = plan.pose(np.array([INITIAL_POSE_AFTER]))
     roll, pitch, _ = Rotation.from_matrix(true_rotation[0]).as_euler("xyz")
     initial_quaternion = Rotation.from_euler("xyz", [roll, pitch, yaw]).as_quat()
@@ -217,7 +231,7 @@ def simulate3d(
         gnss_variance=np.array(
             [gnss_model.horizontal_noise_std**2, gnss_model.horizontal_noise_std**2, gnss_model.vertical_noise_std**2]
         ),
-        initial_pose_time=INITIAL_POSE_AFTER,
+        initial_pose_time=INITIAL_POSE_AFTER if scenario.initial_pose else None,
         initial_position=initial_position,
         initial_quaternion=initial_quaternion,
         initial_covariance=covariance,
@@ -236,6 +250,7 @@ def simulate3d(
             "stand_still_s": plan.stand_still,
             "distance_m": float(plan.arc_length(duration)),
         },
+        **({"scenario": scenario.changed()} if scenario.changed() else {}),
         "map": {"points": len(map_xyz), "voxel_m": map_voxel, "noise_std_m": 0.015},
         "lidar": {
             "rings": lidar.rings,
@@ -295,4 +310,5 @@ def simulate3d(
         gnss_outage=gnss_outage,
         gnss_jump=gnss_jump,
         counts=counts,
+        scenario=scenario,
     )

@@ -56,17 +56,45 @@ def smootherstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return u**3 * (10.0 + u * (-15.0 + 6.0 * u)), 30.0 * u**2 * (1.0 - u) ** 2, 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
 
 
+@dataclass(frozen=True)
+class Ground:
+    """The ground profile: flat, a ramp of `ramp_length` m from x = `ramp_start`, a yard `yard_height` m up."""
+
+    ramp_start: float = RAMP_START  # m
+    ramp_length: float = RAMP_LENGTH  # m
+    yard_height: float = YARD_HEIGHT  # m
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """(...) m, the ground under (x, y)."""
+        h, _, _ = smootherstep((np.asarray(x, dtype=float) - self.ramp_start) / self.ramp_length)
+        return self.yard_height * h + 0.0 * np.asarray(y, dtype=float)
+
+    def gradient(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """(..., 2) dz/dx, dz/dy of the ground."""
+        _, dh, _ = smootherstep((np.asarray(x, dtype=float) - self.ramp_start) / self.ramp_length)
+        dzdx = self.yard_height * dh / self.ramp_length
+        return np.stack([dzdx, np.zeros_like(dzdx + np.asarray(y, dtype=float))], axis=-1)
+
+    def describe(self) -> dict:
+        return {
+            "ramp_start_x_m": self.ramp_start,
+            "ramp_length_m": self.ramp_length,
+            "yard_height_m": self.yard_height,
+            "profile": "z = yard_height * smootherstep((x - ramp_start_x) / ramp_length), flat in y",
+        }
+
+
+GROUND = Ground()  # the default world's (and the bundled sample's)
+
+
 def ground_height(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """(...) m, the ground under (x, y)."""
-    h, _, _ = smootherstep((np.asarray(x, dtype=float) - RAMP_START) / RAMP_LENGTH)
-    return YARD_HEIGHT * h + 0.0 * np.asarray(y, dtype=float)
+    """(...) m, the default ground under (x, y)."""
+    return GROUND.height(x, y)
 
 
 def ground_gradient(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """(..., 2) dz/dx, dz/dy of the ground."""
-    _, dh, _ = smootherstep((np.asarray(x, dtype=float) - RAMP_START) / RAMP_LENGTH)
-    dzdx = YARD_HEIGHT * dh / RAMP_LENGTH
-    return np.stack([dzdx, np.zeros_like(dzdx + np.asarray(y, dtype=float))], axis=-1)
+    """(..., 2) dz/dx, dz/dy of the default ground."""
+    return GROUND.gradient(x, y)
 
 
 @dataclass
@@ -75,29 +103,25 @@ class World:
 
     mesh: trimesh.Trimesh  # everything, one mesh (the ground first)
     objects: list[dict] = field(default_factory=list)  # one dict per object: kind, centre, size ...
+    ground: Ground = GROUND
 
     def describe(self) -> dict:
         return {
             "extent_m": {"x": list(EXTENT[0]), "y": list(EXTENT[1])},
-            "ground": {
-                "ramp_start_x_m": RAMP_START,
-                "ramp_length_m": RAMP_LENGTH,
-                "yard_height_m": YARD_HEIGHT,
-                "profile": "z = yard_height * smootherstep((x - ramp_start_x) / ramp_length), flat in y",
-            },
+            "ground": self.ground.describe(),
             "objects": self.objects,
             "triangles": int(len(self.mesh.faces)),
         }
 
 
-def ground_mesh() -> trimesh.Trimesh:
+def ground_mesh(ground: Ground = GROUND) -> trimesh.Trimesh:
     import trimesh
 
     (x0, x1), (y0, y1) = EXTENT
     xs = np.linspace(x0, x1, int(round((x1 - x0) / GROUND_STEP[0])) + 1)
     ys = np.linspace(y0, y1, int(round((y1 - y0) / GROUND_STEP[1])) + 1)
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    vertices = np.stack([gx, gy, ground_height(gx, gy)], axis=-1).reshape(-1, 3)
+    vertices = np.stack([gx, gy, ground.height(gx, gy)], axis=-1).reshape(-1, 3)
     i, j = np.meshgrid(np.arange(len(xs) - 1), np.arange(len(ys) - 1), indexing="ij")
     a = (i * len(ys) + j).reshape(-1)
     b, c, d = a + len(ys), a + len(ys) + 1, a + 1  # counter-clockwise seen from above: normals up
@@ -118,11 +142,19 @@ def _distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarra
     return np.min(np.linalg.norm(points[:, None, :] - polyline[None, :, :], axis=-1), axis=1)
 
 
-def build_world(rng: np.random.Generator, loop: np.ndarray) -> World:
-    """The world for one seed; `loop` (P, 2) is the drive's centre line sampled every ~0.1 m (kept clear)."""
+def build_world(
+    rng: np.random.Generator, loop: np.ndarray, ground: Ground = GROUND, open_east_of: float | None = None
+) -> World:
+    """The world for one seed; `loop` (P, 2) is the drive's centre line sampled every ~0.1 m (kept clear).
+
+    `open_east_of` (m): objects whose centre lies east of this x are left out (an open, sparse area). They are
+    drawn all the same, so the objects kept are where they would be without it."""
     import trimesh
 
-    meshes = [ground_mesh()]
+    def kept(x: float) -> bool:
+        return open_east_of is None or x <= open_east_of
+
+    meshes = [ground_mesh(ground)]
     objects: list[dict] = []
     slots = np.array(BUILDING_SLOTS)  # (S, 4, 2)
     u = rng.uniform(size=(len(slots), 5))
@@ -132,7 +164,9 @@ def build_world(rng: np.random.Generator, loop: np.ndarray) -> World:
     yaw = np.deg2rad(rng.uniform(-BUILDING_YAW_DEG, BUILDING_YAW_DEG, size=len(slots)))
     centre = np.stack([cx, cy], axis=-1)
     for k in range(len(slots)):  # ten boxes: a loop over objects, not over rays or points
-        base = float(ground_height(cx[k], cy[k]))
+        if not kept(cx[k]):
+            continue
+        base = float(ground.height(cx[k], cy[k]))
         top = base + height[k]
         box = trimesh.creation.box(
             extents=(size_x[k], size_y[k], top + BASE_DEPTH),
@@ -165,7 +199,9 @@ def build_world(rng: np.random.Generator, loop: np.ndarray) -> World:
         wanted[kinds[i]] -= 1
         placed.append(candidates[i])
         x, y = candidates[i]
-        base = float(ground_height(x, y))
+        if not kept(x):
+            continue
+        base = float(ground.height(x, y))
         r = draws[i]
         if kinds[i] == "pillar":
             radius = PILLAR_RADIUS[0] + r[0] * np.ptp(PILLAR_RADIUS)
@@ -208,4 +244,4 @@ def build_world(rng: np.random.Generator, loop: np.ndarray) -> World:
                 }
             )
     mesh = trimesh.util.concatenate(meshes)
-    return World(mesh=mesh, objects=objects)
+    return World(mesh=mesh, objects=objects, ground=ground)
