@@ -90,3 +90,44 @@ def test_empty_map_is_a_user_error():
 
     with pytest.raises(UserError, match="no finite points"):
         GroundGrid.build(np.full((3, 3), np.nan), cell_size=0.5)
+
+
+def test_height_at_is_the_plane_under_each_point():
+    ground = GroundGrid.build(_slope(np.random.default_rng(3)), cell_size=0.5)
+    xy = np.array([[3.3, 4.1], [7.7, 2.2]])
+    np.testing.assert_allclose(ground.height_at(xy), ground.ground_at(xy, np.zeros(2))[0])
+    np.testing.assert_allclose(ground.height_at(xy), 0.1 * xy[:, 0], atol=2e-3)
+
+
+def _prepare(points, clearance, above_ground):
+    from prism_loc.messages import PointCloud
+    from prism_loc.ndt3d.scan import prepare_cloud
+
+    cloud = PointCloud(stamp=0.0, frame_id="lidar", xyz=points.astype(np.float32))
+    return prepare_cloud(
+        cloud, (np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])), min_range=0.0, max_range=100.0, min_height=-100.0,
+        max_height=100.0, leaf_size=0.3, max_points=600, rng=np.random.default_rng(0), motion=None,
+        above_ground=above_ground, ground_clearance=clearance,
+    )  # fmt: skip
+
+
+def test_ground_points_are_left_out_of_the_score_before_the_draw():
+    # A 10 x 10 m floor at z = 0 (1 point per 0.4 m cell: 625 voxels) and a wall x = 5, 0.5 .. 3 m high (150 voxels)
+    g = np.arange(0.0, 10.0, 0.4)
+    floor = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    floor = np.column_stack([floor, np.zeros(len(floor))])
+    y, z = np.meshgrid(np.arange(0.0, 10.0, 0.4), np.arange(0.5, 3.0, 0.4))
+    wall = np.column_stack([np.full(y.size, 5.05), y.ravel(), z.ravel()])
+    points = np.concatenate([floor, wall])
+
+    def height(p):
+        return p[:, 2]  # the ground is z = 0
+
+    split = _prepare(points, 0.3, height)
+    assert split.downsampled == len(points) and split.ground_left_out == len(floor)
+    assert len(split.points) == len(wall) and np.all(split.points[:, 2] >= 0.5)  # 150 < 600: all of the wall
+    every = _prepare(points, 0.0, height)  # 0 m: every point scored, as before the split
+    assert every.ground_left_out == 0 and len(every.points) == 600
+    # fewer than MIN_STRUCTURE_POINTS (20) above the ground: an open field, every point scored
+    few = _prepare(np.concatenate([floor, wall[:10]]), 0.3, height)
+    assert few.ground_left_out == 0 and len(few.points) == 600

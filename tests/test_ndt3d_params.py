@@ -13,7 +13,7 @@ from prism_loc.ndt3d import Ndt3dLocalizer, Ndt3dParams, load_ndt3d_params
 NDT_ONLY = {
     "ndt_resolution", "ndt_min_points_per_voxel", "ndt_eigen_ratio", "ndt_outlier_ratio", "likelihood_temperature",
     "scan_points", "scan_leaf_size", "scan_min_range", "scan_max_range", "scan_min_height", "scan_max_height",
-    "deskew_cloud", "ground_cell_size", "base_height",
+    "score_ground_clearance", "deskew_cloud", "ground_cell_size", "base_height",
 }  # fmt: skip
 
 

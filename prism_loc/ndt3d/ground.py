@@ -105,15 +105,22 @@ class GroundGrid:
         n = np.column_stack([-s[:, 0], -s[:, 1], np.ones(len(s))])
         return n / np.linalg.norm(n, axis=1, keepdims=True)
 
+    def _plane_height(self, xy: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        centre = self.origin + (np.column_stack([cols, rows]) + 0.5) * self.cell_size
+        return self.height[rows, cols] + np.einsum("ij,ij->i", xy - centre, self.slope[rows, cols])
+
+    def height_at(self, xy: np.ndarray) -> np.ndarray:
+        """(P,) m, the ground's z under points xy (P, 2): their cells' planes."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        return self._plane_height(xy, *self.cell_of(xy))
+
     def ground_at(self, xy: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(z (P,) m, roll (P,) rad, pitch (P,) rad) of a base resting on the ground at xy (P, 2) with heading
         yaw (P,) (see the module docstring for the angles)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         yaw = np.broadcast_to(np.asarray(yaw, dtype=float), (len(xy),))
         rows, cols = self.cell_of(xy)
-        centre = self.origin + (np.column_stack([cols, rows]) + 0.5) * self.cell_size
-        s = self.slope[rows, cols]
-        z = self.height[rows, cols] + np.einsum("ij,ij->i", xy - centre, s)
+        z = self._plane_height(xy, rows, cols)
         n = self.normals(rows, cols)
         c, sn = np.cos(yaw), np.sin(yaw)
         hx = c * n[:, 0] + sn * n[:, 1]  # Rz(-yaw) n

@@ -20,7 +20,7 @@ import numpy as np
 
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.errors import UserError
-from prism_loc.geometry import quaternion_from_rpy
+from prism_loc.geometry import compose, quaternion_from_rpy
 from prism_loc.maps.pcd import PcdCloud
 from prism_loc.mcl.clustering import cluster_particles
 from prism_loc.mcl.filter import WAITING_MESSAGE, FilterState, map_to_odom, resample, restart, update_due
@@ -35,7 +35,7 @@ from prism_loc.mcl.seeding import (
     planar_covariance,
 )
 from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
-from prism_loc.ndt import NdtVoxelMap
+from prism_loc.ndt import NdtVoxelMap, pose_matrix
 from prism_loc.ndt.voxel_map import ellipsoids_near
 from prism_loc.ndt3d.estimate import cloud_in_map, full_covariance
 from prism_loc.ndt3d.ground import GroundGrid, GroundSampler
@@ -167,6 +167,8 @@ class Ndt3dLocalizer:
             max_points=p.scan_points,
             rng=self.rng,
             motion=motion,
+            above_ground=self._height_above_ground(odom_pose),
+            ground_clearance=p.score_ground_clearance,
         )
         points = prepared.points
         if len(points) < MIN_SCAN_POINTS:
@@ -214,6 +216,8 @@ class Ndt3dLocalizer:
             points_used=len(points),
             points_received=prepared.received,
             points_cropped=prepared.cropped,
+            ground_points_left_out=prepared.ground_left_out,
+            ground_share=prepared.ground_left_out / max(prepared.downsampled, 1),
             deskewed=float(prepared.deskewed),
             mean_point_score=float(f.cloud["values"].mean()),
             last_update_stamp=stamp,
@@ -323,6 +327,20 @@ class Ndt3dLocalizer:
     def _make_sensor(self, p: Ndt3dParams) -> NdtSensorModel:
         return NdtSensorModel(self.ndt_map, self.ground, p.ndt_outlier_ratio, p.likelihood_temperature, p.base_height)
 
+    def _height_above_ground(self, odom_pose: np.ndarray):
+        """base-frame points (K, 3) -> (K,) m above the map's ground, the base at the pose odometry predicts
+        (the last estimate moved by the odometry since), standing on the ground there."""
+        f = self._f
+        pose = f.pose if f.map_to_odom is None else compose(f.map_to_odom, odom_pose)
+        z, roll, pitch = self._sensor.z_roll_pitch(np.asarray(pose, dtype=float)[None])[0]
+        m = pose_matrix(np.array([pose[0], pose[1], z, roll, pitch, pose[2]]))
+
+        def height(points: np.ndarray) -> np.ndarray:
+            in_map = points @ m[:3, :3].T + m[:3, 3]
+            return in_map[:, 2] - self.ground.height_at(in_map[:, :2])
+
+        return height
+
     def _tick(self, stamp: float) -> None:
         f = self._f
         f.clock = float(stamp) if not np.isfinite(f.clock) else max(f.clock, float(stamp))
@@ -368,6 +386,8 @@ class Ndt3dLocalizer:
             points_used=0,
             points_received=0,
             points_cropped=0,
+            ground_points_left_out=0,
+            ground_share=nan,
             deskewed=0.0,
             mean_point_score=nan,
             last_update_stamp=nan,

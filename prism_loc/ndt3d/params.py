@@ -72,11 +72,15 @@ class Ndt3dParams:
     # Tempering (Saarinen et al. weight a particle by the scan's score; the points are far from independent, as
     # neighbouring beams see the same surface): log w += likelihood_temperature * score, the score summing about
     # 0..2.2 per point at 1 m voxels (-d1 of eq. 6.8). At 1 a few hundred points make the particle 0.05 m closer
-    # to the truth hundreds of times likelier and one update keeps a handful of particles. On the synthetic drive of
-    # tests/test_ndt3d_localizer.py (600 points) 0.05 keeps a median ESS of 1 % of the particles, 0.02 of 4 %,
-    # 0.01 of 20 % (minimum 7 %) with mean 3D errors of 0.035-0.045 m over three seeds: 0.01.
+    # to the truth hundreds of times likelier and one update keeps a handful of particles. With every point scored
+    # (ground included) 0.01 kept a median ESS of 20 % on tests/test_ndt3d_localizer.py's drive. With the ground left
+    # out (score_ground_clearance) every scored point is structure, and where structure is sparse fewer than
+    # scan_points are left, so the same temperature pulls less. Re-derived on the 3D matrix (tests/test_3d_matrix.py,
+    # filter seed 0): 0.005 keeps a median ESS of 55-62 % but lets yaw reach 0.032 rad in 1 rad/s turns; 0.01 leaves
+    # 0.103 m mean error on the sparse platform and 0.036 rad of yaw starting in motion; 0.02 keeps all nine worlds
+    # within 0.044-0.061 m mean, 0.144 m max, 0.023 rad yaw, with a median ESS of 2-5 % (resampled every update).
     likelihood_temperature: float = P.param(
-        0.01,
+        0.02,
         doc="Exponent on the scan's NDT likelihood (log w += t * score); below 1 it undoes part of the "
         "independence assumption between points. Scales with scan_points: halve it when doubling them",
         group="ndt",
@@ -105,6 +109,21 @@ class Ndt3dParams:
     )
     scan_max_height: float = _length(
         100.0, "Points above this z in the base frame are dropped (100: no crop)", "scan", -100.0, 100.0, 0.05
+    )
+    # Ground points constrain z, roll and pitch, which the ground grid gives every particle already; in x, y and yaw
+    # they score alike wherever a particle stands, so a scan that is mostly ground (an open platform: 55-65 % of the
+    # downsampled points) dilutes the tempered score of the few walls and poles that tell particles apart. 0.3 m:
+    # above the ground grid's fit (5 cm inliers) plus the lidar's range noise and the tilt of a 0.3 m voxel 20 m
+    # out, below a kerb or a crate. Issue 17: on its platform world ndt3d's mean / max error went from 0.149 /
+    # 0.514 m with every point scored to 0.034 / 0.102 m with scan_min_height 0.3, which this does on ramps too.
+    score_ground_clearance: float = _length(
+        0.3,
+        "Scan points less than this above the map's ground (at the predicted pose) are left out of the NDT score: "
+        "they tell z / roll / pitch, which the ground grid gives, not x / y / yaw (0: score every point)",
+        "scan",
+        0.0,
+        5.0,
+        0.05,
     )
     deskew_cloud: bool = P.param(
         True,

@@ -2,7 +2,9 @@
 
 Order of the steps, cheapest first: the range crop (distance from the sensor) and the height crop (z in the base
 frame) on every point; then the voxel downsample (`scan_leaf_size`: evens the density, a lidar's near field holds
-most points) and a draw of `scan_points` with the filter's RNG; only the kept points are deskewed. Deskewing after
+most points), the ground split (voxels less than `score_ground_clearance` above the map's ground under them, at the
+odometry-predicted pose, are left out: ground says where z, roll and pitch are, which the ground grid already gives,
+and nothing of x, y, yaw), and a draw of `scan_points` with the filter's RNG; only the kept points are deskewed. Deskewing after
 the draw moves the same points as before it (each point moves by its own time); only which point stands for its
 voxel can differ from a deskew-first pipeline, by the few cm the sweep moves a point.
 
@@ -14,16 +16,20 @@ linearly (PoseTrack extrapolates its end segments), or, when TF has no such hist
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from prism_loc.cloud import ConstantTwist, PoseInterpolator, PoseTrack, deskew, preprocess, range_mask
+from prism_loc.cloud import ConstantTwist, PoseInterpolator, PoseTrack, deskew, preprocess, random_subsample, range_mask
 from prism_loc.geometry import quaternion_to_matrix
 from prism_loc.messages import Odometry, PointCloud
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
 SWEEP_WINDOW = 0.1  # s; the odometry interval the base velocity is taken over (one sweep of a 10 Hz lidar)
+# Fewer voxels above the ground than this: score them all, ground included. In an open field the update then runs
+# on odometry with a near-flat score, as it did before ground was left out, instead of on a handful of points.
+MIN_STRUCTURE_POINTS = 20
 
 
 @dataclass
@@ -33,6 +39,8 @@ class PreparedCloud:
     cropped: int  # left after the range and height crops
     deskewed: bool  # per-point times were used to move the points
     deskew_note: str  # why not, when the cloud had times but was not deskewed
+    ground_left_out: int = 0  # downsampled points near the ground, not scored
+    downsampled: int = 0  # points after the voxel downsample, before the ground split and the draw
 
 
 def sweep_motion(
@@ -67,17 +75,29 @@ def prepare_cloud(
     max_points: int,
     rng: np.random.Generator,
     motion: PoseInterpolator | None,
+    above_ground: Callable[[np.ndarray], np.ndarray] | None = None,
+    ground_clearance: float = 0.0,
 ) -> PreparedCloud:
     """The cloud's points in the base frame, ready to score. mount: (translation (3,), quaternion (4,)) of the
-    sensor in the base frame at the stamp; motion: the base's motion for deskewing, or None."""
+    sensor in the base frame at the stamp; motion: the base's motion for deskewing, or None. above_ground:
+    base-frame points (K, 3) -> (K,) m above the map's ground; the downsampled points lower than
+    `ground_clearance` are left out before the draw (unless fewer than MIN_STRUCTURE_POINTS would be left)."""
     xyz = np.asarray(cloud.xyz, dtype=np.float64).reshape(-1, 3)
     rotation = quaternion_to_matrix(np.asarray(mount[1], dtype=float))
     base = xyz @ rotation.T + np.asarray(mount[0], dtype=float)
     keep = range_mask(xyz, min_range, max_range) & (base[:, 2] >= min_height) & (base[:, 2] < max_height)
     idx = np.flatnonzero(keep)
     cropped = len(idx)
+    left_out = downsampled = 0
     if cropped:
-        idx = idx[preprocess(base[idx], leaf_size=leaf_size, max_points=max_points, rng=rng)]
+        idx = idx[preprocess(base[idx], leaf_size=leaf_size)]
+        downsampled = len(idx)
+        if above_ground is not None and ground_clearance > 0.0:
+            structure = above_ground(base[idx]) >= ground_clearance
+            if np.count_nonzero(structure) >= MIN_STRUCTURE_POINTS:
+                left_out = len(idx) - int(np.count_nonzero(structure))
+                idx = idx[structure]
+        idx = idx[random_subsample(len(idx), max_points, rng)]
     points = base[idx]
     note = ""
     deskewed = False
@@ -88,4 +108,4 @@ def prepare_cloud(
         elif np.any(times != 0.0):
             points = deskew(points, times, motion, float(cloud.stamp))
             deskewed = True
-    return PreparedCloud(points, len(xyz), cropped, deskewed, note)
+    return PreparedCloud(points, len(xyz), cropped, deskewed, note, left_out, downsampled)
