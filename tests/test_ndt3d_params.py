@@ -55,7 +55,9 @@ def test_the_mcl_parameters_carry_laser2d_names_units_and_aliases():
 
 
 def test_yaml_round_trip(tmp_path):
-    params = P.replace(Ndt3dParams(), scan_points=800, likelihood_temperature=0.02, alpha1=0.1)
+    params = P.replace(
+        Ndt3dParams(), scan_points=800, likelihood_temperature=0.03, score_ground_clearance=0.5, alpha1=0.1
+    )
     P.dump_yaml(params, tmp_path / "ndt3d.yaml", backend="ndt3d")
     assert load_ndt3d_params(tmp_path / "ndt3d.yaml") == params
 
