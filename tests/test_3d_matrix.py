@@ -1,0 +1,146 @@
+"""The 3D accuracy matrix (issue 17): ndt3d and fusion3d with their defaults on worlds unlike the bundled sample.
+
+The worlds are `matrix3d_worlds.WORLDS` (one or two conditions each: start in motion, IMU mounts and biases, fast
+turns, drifting odometry, a sparse platform, 128 rings, GNSS rate, outages and jumps, no /initialpose), each built
+once per session. Each backend is replayed as `evaluate` does (open_session + run_to_end + session_metrics) and
+judged at every scan after SETTLE s against the simulator's /ground_truth. Filter seed 0 runs always; seeds 1 and
+2 are marked slow. The bounds are the issue's; README ("How well it localizes") has the measured table.
+
+Cost on this 2-core machine (CPU time, one numba thread): a world ~3-5 s to build, ndt3d ~6 s, fusion3d ~13 s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("open3d")
+pytest.importorskip("trimesh")
+
+from matrix3d_worlds import DATUM, WORLDS, build, ground_share, ndt3d_start  # noqa: E402
+
+from prism_loc.evaluation.session_metrics import session_metrics, session_reference  # noqa: E402
+from prism_loc.open_session import open_session  # noqa: E402
+
+SETTLE = 10.0  # s after the start (issue 17: "bounds per world after 10 s")
+NDT3D_MEAN, NDT3D_MAX, NDT3D_YAW = 0.08, 0.25, 0.03  # m, m, rad (issue 17)
+FUSION3D_RMSE, FUSION3D_MAX_IN_OUTAGE, FUSION3D_ROTATION = 0.05, 0.20, 0.02  # m, m, rad (issue 17)
+SEEDS = (0, 1, 2)
+
+# fusion3d worlds that fail on this branch because fusion3d starts wrong in motion (issue 17 item 1, being built
+# on branch h1_fusion); measured numbers in the report. The lead removes the marks after merging.
+NEEDS_START_IN_MOTION = {"issue17"}
+START_IN_MOTION_FIX = pytest.mark.xfail(reason="needs the fusion3d start-in-motion fix (h1_fusion)", strict=True)
+
+_RUNS: dict[tuple, dict] = {}
+
+
+def _run(tmp_path_factory, backend: str, name: str, seed: int) -> dict:
+    """The replay's numbers: metrics after SETTLE, per-scan errors, the final state; once per session."""
+    key = (str(tmp_path_factory.getbasetemp()), backend, name, seed)
+    if key not in _RUNS:
+        world = build(tmp_path_factory, name)
+        overrides = ndt3d_start(world) if backend == "ndt3d" else list(DATUM)
+        session = open_session(world.log_path, map_path=world.map_path, backend=backend, overrides=overrides, seed=seed)
+        session.run_to_end()
+        trajectory = session.scan_trajectory()
+        truth = session_reference(session).interpolate_full(trajectory.stamp)[0]
+        _RUNS[key] = {
+            "world": world,
+            "metrics": session_metrics(session, settle_time=SETTLE),
+            "rel": trajectory.stamp - session.start,
+            "error": np.linalg.norm(trajectory.position - truth, axis=1),
+            "state": session.state(),
+        }
+    return _RUNS[key]
+
+
+def _cases(marked: set[str] = frozenset()) -> list:
+    out = []
+    for name in WORLDS:
+        for seed in SEEDS:
+            marks = [pytest.mark.slow(reason="seeds 1 and 2 repeat the matrix")] if seed else []
+            if name in marked:
+                marks.append(START_IN_MOTION_FIX)
+            out.append(pytest.param(name, seed, marks=marks, id=f"{name}-seed{seed}"))
+    return out
+
+
+def _skip_unless_asked(request, seed: int) -> None:
+    """Seeds 1 and 2 double the matrix's ~3 min: they run when asked for, `pytest -m slow tests/test_3d_matrix.py`."""
+    if seed and "slow" not in (request.config.getoption("markexpr") or ""):
+        pytest.skip("filter seeds 1 and 2 of the 3D matrix: run with -m slow")
+
+
+def _report(backend: str, name: str, seed: int, run: dict) -> str:
+    t3d = run["metrics"]["translation_error_m"]["after_settle"]
+    yaw = run["metrics"]["yaw_error_rad"]["after_settle"]
+    rot = run["metrics"]["rotation_error_rad"]["after_settle"]
+    state = run["state"]
+    return (
+        f"{backend} {name} seed {seed}: after {SETTLE:g} s {t3d['count']} scans, mean {t3d['mean']:.3f} m, "
+        f"rmse {t3d['rmse']:.3f} m, max {t3d['max']:.3f} m; yaw max {yaw['max']:.4f} rad, rotation max "
+        f"{rot['max']:.4f} rad; {state.level} {state.message}; world: {WORLDS[name].why}"
+    )
+
+
+@pytest.mark.parametrize(("name", "seed"), _cases())
+def test_ndt3d_holds_across_the_matrix(request, tmp_path_factory, name, seed):
+    _skip_unless_asked(request, seed)
+    run = _run(tmp_path_factory, "ndt3d", name, seed)
+    report = _report("ndt3d", name, seed, run)
+    print(report)
+    t3d = run["metrics"]["translation_error_m"]["after_settle"]
+    assert t3d["count"] >= 90, report  # 10 s of scans at 10 Hz
+    assert t3d["mean"] <= NDT3D_MEAN, report
+    assert t3d["max"] <= NDT3D_MAX, report
+    assert run["metrics"]["yaw_error_rad"]["after_settle"]["max"] <= NDT3D_YAW, report
+
+
+@pytest.mark.parametrize(("name", "seed"), _cases(NEEDS_START_IN_MOTION))
+def test_fusion3d_holds_across_the_matrix(request, tmp_path_factory, name, seed):
+    _skip_unless_asked(request, seed)
+    run = _run(tmp_path_factory, "fusion3d", name, seed)
+    world, state = run["world"], run["state"]
+    report = _report("fusion3d", name, seed, run)
+    outage, jump = WORLDS[name].gnss_outage, WORLDS[name].gnss_jump
+    rel, error = run["rel"], run["error"]
+    if outage is not None:
+        inside = (rel >= outage[0]) & (rel < outage[0] + min(outage[1], 8.0))  # the issue's bound: an 8 s outage
+        report += f"; max in the outage {error[inside].max():.3f} m"
+    # issue 17's "refused good RTK fixes <= 5 %" (2 cm noise against a 16.3 gate refuses ~1 in 1000 when consistent)
+    diagnostics = state.diagnostics
+    rejected, fixes = diagnostics["gnss_rejected_total"], len(world.gnss.t)
+    jumped = 0 if jump is None else int(np.count_nonzero((world.gnss.t >= jump[0]) & (world.gnss.t < jump[0] + 1.0)))
+    report += f"; {rejected:g} of {fixes} fixes rejected, {jumped} jumped"
+    print(report)
+    assert state.initialized, report
+    t3d = run["metrics"]["translation_error_m"]["after_settle"]
+    assert t3d["count"] >= 90 and t3d["rmse"] <= FUSION3D_RMSE, report
+    assert run["metrics"]["rotation_error_rad"]["after_settle"]["max"] <= FUSION3D_ROTATION, report
+    if outage is not None:
+        assert inside.sum() >= 75 and error[inside].max() <= FUSION3D_MAX_IN_OUTAGE, report
+    # Jumps rejected: every fix of the 1 s jump refused (none forced in by the lock-out guard), and few good ones
+    assert rejected >= jumped and diagnostics["gnss_lockout_resets"] == 0, report
+    assert rejected - jumped <= 0.05 * (fixes - jumped), report
+
+
+def test_the_matrix_worlds_carry_their_conditions(tmp_path_factory):
+    """Each world has what it is named for, so a silent option would not pass the matrix for free."""
+    platform = build(tmp_path_factory, "sparse_platform")
+    on_it = platform.truth_position[:, 0] > 8.5  # past the ramp's top (x = 8 m)
+    assert on_it.any() and np.all(platform.truth_position[on_it, 2] == pytest.approx(1.2))
+    shares = ground_share(platform, platform.scan_stamps - platform.start_stamp > 13.0)
+    # issue 17's platform had 55-65 % of a downsampled scan on the ground; this one is sparser: measured 0.70-0.73
+    assert 0.65 <= shares.min() and shares.max() <= 0.80, shares
+    assert all(o["centre_m"][0] <= 4.0 for o in platform.world.objects)
+    fast = build(tmp_path_factory, "fast_turns")
+    yaw_rate = np.abs(np.diff(np.unwrap(fast.plan.planar(np.arange(0.0, 20.0, 0.01))[:, 2]))) / 0.01
+    assert yaw_rate.max() == pytest.approx(1.0, abs=0.01)  # 3 m/s on the 3 m corners
+    moving = build(tmp_path_factory, "in_motion")
+    assert "/initialpose" not in moving.counts
+    assert np.linalg.norm(moving.truth_position[1] - moving.truth_position[0]) == pytest.approx(1.5 * 0.02, rel=1e-3)
+    tilted = build(tmp_path_factory, "tilted_imu_1hz")
+    assert tilted.counts["/gnss"] == 11  # 1 Hz over 0 .. 20 s is 21 fixes; the outage [10, 20) s takes 10
+    wide = build(tmp_path_factory, "rings128_wide")
+    assert wide.lidar.rings == 128 and wide.lidar.fov_deg == (-45.0, 45.0)
