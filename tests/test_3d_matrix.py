@@ -4,9 +4,10 @@ The worlds are `matrix3d_worlds.WORLDS` (one or two conditions each: start in mo
 turns, drifting odometry, a sparse platform, 128 rings, GNSS rate, outages and jumps, no /initialpose), each built
 once per session. Each backend is replayed as `evaluate` does (open_session + run_to_end + session_metrics) and
 judged at every scan after SETTLE s against the simulator's /ground_truth. Filter seed 0 runs always; seeds 1 and
-2 are marked slow. The bounds are the issue's; README ("How well it localizes") has the measured table.
+2 run with `-m slow` (skipped otherwise). The bounds are the issue's; README ("How well it localizes") has the table.
 
-Cost on this 2-core machine (CPU time, one numba thread): a world ~3-5 s to build, ndt3d ~6 s, fusion3d ~13 s.
+Cost on this 2-core machine (CPU time, one numba thread): a world 2-6 s to build, ndt3d 3-5 s, fusion3d 9-15 s;
+seed 0 of all nine ~3 min.
 """
 
 from __future__ import annotations
