@@ -124,10 +124,12 @@ def test_map_cloud_scan_cloud_and_voxels_draw(page3d, served3d, tmp_path):
         return int(np.sum(t < 0.25)), int(np.sum(t > 0.75))
 
     (red, green), (red0, green0) = score_pixels(close), score_pixels(no_scan)
-    # 600 points of 0.08 m from ~11 m, values spread over [0, 1] (ndt3d's per-point term of Magnusson eq. 6.10
-    # over its best: ~1/4 above 0.75, ~1/3 below 0.25 at 5 s): measured +2000 red, +1600 green pixels. Without
-    # the layer what stays is the 6-DoF axes' red and green and a few map pixels.
-    assert red - red0 > 500 and green - green0 > 500, f"red {red0} -> {red}, green {green0} -> {green} ({tmp_path})"
+    # 600 points of 0.08 m from ~11 m coloured by ndt3d's per-point term of Magnusson eq. 6.10 over its best. The
+    # ground is left out of the score (score_ground_clearance), so the drawn points are walls and poles, most near a
+    # voxel's mean: measured +190 red, +2400 green pixels (with the ground, +2000 red, +1600 green). Without the
+    # layer what stays is the 6-DoF axes' red and green and a few map pixels.
+    gained = (red - red0) + (green - green0)
+    assert gained > 1000 and green - green0 > 500, f"red {red0} -> {red}, green {green0} -> {green} ({tmp_path})"
 
     # 3. The NDT voxels, off by default: on, they cover the view near the robot in plasma colours; off, gone.
     voxels = layer(studio, "ellipsoids")
