@@ -13,7 +13,7 @@ from prism_loc.ndt3d import Ndt3dLocalizer, Ndt3dParams, load_ndt3d_params
 NDT_ONLY = {
     "ndt_resolution", "ndt_min_points_per_voxel", "ndt_eigen_ratio", "ndt_outlier_ratio", "likelihood_temperature",
     "scan_points", "scan_leaf_size", "scan_min_range", "scan_max_range", "scan_min_height", "scan_max_height",
-    "deskew_cloud", "ground_cell_size", "base_height",
+    "score_ground_clearance", "deskew_cloud", "ground_cell_size", "base_height",
 }  # fmt: skip
 
 
@@ -55,7 +55,9 @@ def test_the_mcl_parameters_carry_laser2d_names_units_and_aliases():
 
 
 def test_yaml_round_trip(tmp_path):
-    params = P.replace(Ndt3dParams(), scan_points=800, likelihood_temperature=0.02, alpha1=0.1)
+    params = P.replace(
+        Ndt3dParams(), scan_points=800, likelihood_temperature=0.03, score_ground_clearance=0.5, alpha1=0.1
+    )
     P.dump_yaml(params, tmp_path / "ndt3d.yaml", backend="ndt3d")
     assert load_ndt3d_params(tmp_path / "ndt3d.yaml") == params
 
