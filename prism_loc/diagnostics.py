@@ -25,7 +25,9 @@ names it already, and `diagnose` is where a `diagnose_fusion` would be dispatche
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from itertools import chain
 from pathlib import Path
 from typing import Any
 
@@ -317,6 +319,18 @@ def _values(
         "relocalization_scans_used": str(int(d.get("reloc_scans_used", 0))),
         "relocalization_scans_skipped": str(int(d.get("reloc_scans_skipped", 0))),
     }
+
+
+# Diagnostic ticks computed for one gap between consecutive stamps (a tick costs 1-6 ms): periodic work is bounded
+# by the messages, not by the clock's span. A silent gap's status settles once its input timeouts pass (seconds),
+# so the first ticks of a gap and its last one are computed and the middle of a longer gap is left out (grey on
+# the replay bar). Stamps far ahead of their log time are skipped by the reader already (`check_stamp_lead`).
+MAX_GAP_TICKS = 120
+
+
+def bounded_gap(ticks: range) -> Iterable[int]:
+    """The ticks of one gap to compute: all of a short gap; the first MAX_GAP_TICKS - 1 and the last of a long one."""
+    return ticks if len(ticks) <= MAX_GAP_TICKS else chain(ticks[: MAX_GAP_TICKS - 1], ticks[-1:])
 
 
 def tick_times(start: float, cursor: float, stamp: float, period: float = PERIOD_S) -> range:

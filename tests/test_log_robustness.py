@@ -14,13 +14,15 @@ from rosbags.typesys import Stores, get_typestore
 
 from app.commands.info import describe
 from prism_loc import messages as m
+from prism_loc.diagnostics import MAX_GAP_TICKS
 from prism_loc.errors import UserError
+from prism_loc.evaluation.results_mcap import ResultsRecorder
 from prism_loc.io.log_reader import open_log
 from prism_loc.io.mcap_source import MCAP_MAGIC
 from prism_loc.io.mcap_writer import Ros2McapWriter, _MessageBuilder
 from prism_loc.io.replay import Replay
 from prism_loc.io.ros_dicts import to_ros_dict
-from prism_loc.replay.session import MAX_GAP_TICKS, Session
+from prism_loc.replay.session import Session
 
 HUMBLE = get_typestore(Stores.ROS2_HUMBLE)
 LASER_SCAN, ODOMETRY = "sensor_msgs/msg/LaserScan", "nav_msgs/msg/Odometry"
@@ -388,8 +390,16 @@ def test_a_long_silent_gap_costs_a_bounded_number_of_diagnostic_ticks(short_worl
 
     path = _copy_changed(short_world, tmp_path / "gap.mcap", change)
     session = Session(path, grid=short_world.grid)
-    session.run_to_end()
+    recorder = ResultsRecorder(session)  # evaluate's 1 Hz /diagnostics of localization.mcap: the same bound
+    while (result := session.step()) is not None:
+        recorder.after_step(result)
+    recorder.finish()
     assert session.skipped_messages()["count"] == 0
     ticks = [round(t - session.start) for t, _ in session.diagnostic_timeline()]
     gap_first = [3 + k for k in range(MAX_GAP_TICKS - 1)]  # the gap opens after the tick at 2 s
     assert ticks == [0, 1, 2, *gap_first, 10002, 10003, 10004, 10005, 10006]
+    written = [round(tick - session.start) for tick, *_ in recorder.diagnostics]
+    # before the gap every second; of the gap its first MAX_GAP_TICKS - 1 ticks and its last (10,002 s); then to the end
+    assert written[:4] == [0, 1, 2, 3] and 10002 in written and written[-1] == round(session.end - session.start)
+    assert len(written) < 2 * MAX_GAP_TICKS  # not one per second of the 10,006 s span
+    assert written == sorted(set(written))

@@ -29,6 +29,7 @@ import numpy as np
 
 from prism_loc import messages as m
 from prism_loc.backend import EstimatorState, UpdateResult
+from prism_loc.diagnostics import bounded_gap
 from prism_loc.evaluation.pose3d import compose3d, inverse3d, lift_planar
 from prism_loc.io.mcap_writer import Ros2McapWriter
 from prism_loc.io.ros_dicts import diagnostic_array_dict, particle_cloud_dict, pose_array_dict
@@ -77,6 +78,7 @@ class ResultsRecorder:
         self._last_candidates: np.ndarray | None = None
         self.diagnostics: list[tuple[float, str, str, str, dict[str, Any]]] = []  # (tick, name, level, message, values)
         self._ticks = int(math.floor(max(session.duration, 0.0) / DIAGNOSTIC_PERIOD)) + 1
+        self._next_k = 0  # the next tick start + k s not yet passed (the middle of a long gap is left out)
 
     def after_step(self, result: StepResult) -> None:
         if self._next_tick() is not None and result.stamp >= self._next_tick():
@@ -93,15 +95,21 @@ class ResultsRecorder:
         self._diagnose(math.inf)
 
     def _next_tick(self) -> float | None:
-        k = len(self.diagnostics)
+        k = self._next_k
         return None if k >= self._ticks else self.session.start + k * DIAGNOSTIC_PERIOD
 
     def _diagnose(self, stamp: float) -> None:
-        """The seed's status (`Session.diagnostics`, the source the studio's panel shows) at each tick up to
-        `stamp`, from what the replay had processed by then."""
-        while (tick := self._next_tick()) is not None and tick <= stamp:
+        """The seed's status (`Session.diagnostics`, the source the studio's panel shows) at the ticks up to
+        `stamp`, from what the replay had processed by then; of a gap longer than MAX_GAP_TICKS s its first ticks
+        and its last (`bounded_gap`), so a log whose clock spans years costs what its messages cost."""
+        last = self._ticks - 1
+        if math.isfinite(stamp):
+            last = min(last, math.floor((stamp - self.session.start) / DIAGNOSTIC_PERIOD))
+        for k in bounded_gap(range(self._next_k, last + 1)):
+            tick = self.session.start + k * DIAGNOSTIC_PERIOD
             status = self.session.diagnostics(now=min(tick, self.session.end))
             self.diagnostics.append((tick, status.name, status.level, status.message, dict(status.values)))
+        self._next_k = max(self._next_k, last + 1)
 
     def _record_update(self, update: UpdateResult, state: EstimatorState) -> None:
         twist = getattr(state, "twist", None)

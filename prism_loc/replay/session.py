@@ -16,8 +16,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable, Iterable
-from itertools import chain
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +28,7 @@ from prism_loc.diagnostics import (
     DiagnosticsParams,
     DiagnosticStatus,
     DiagnosticTimeline,
+    bounded_gap,
     diagnose,
     status_name,
     tick_times,
@@ -52,11 +52,6 @@ PROGRESS_EVERY = 200  # messages between progress callbacks in run_to_end
 # 0.1 s default: in the Olin TurtleBot 4 bag /odom lags its log time by up to 0.32 s, and a 0.1 s window
 # drops 92 /tf and /odom messages as late, 0.5 s none.
 REORDER_WINDOW = 0.5
-# Diagnostic ticks computed for one gap between consecutive stamps (a tick costs 1-6 ms): periodic work is bounded
-# by the messages, not by the clock's span. A silent gap's status settles once its input timeouts pass (seconds),
-# so the first ticks of a gap and its last one are computed and the middle of a longer gap is left out (grey on
-# the replay bar). Stamps far ahead of their log time are skipped by the reader already (`check_stamp_lead`).
-MAX_GAP_TICKS = 120
 
 
 class Session:
@@ -325,7 +320,7 @@ class Session:
         timeline = self._diagnostic_ticks
         timeline.events_changed(self.events)
         if self.done:
-            for k in _bounded(tick_times(self.start, self._cursor, self.end, timeline.period)):
+            for k in bounded_gap(tick_times(self.start, self._cursor, self.end, timeline.period)):
                 if k not in timeline.ticks:
                     timeline.record(k, self.diagnostics(timeline.time_of(k)))
         return timeline.levels()
@@ -408,7 +403,7 @@ class Session:
         ticks = tick_times(self.start, self._cursor, stamp, timeline.period)
         if len(ticks):
             timeline.events_changed(self.events)
-            for k in _bounded(ticks):
+            for k in bounded_gap(ticks):
                 timeline.record(k, self.diagnostics(timeline.time_of(k)))
 
     def _maybe_snapshot(self) -> None:
@@ -438,8 +433,3 @@ class Session:
         # What was recorded beyond the current state and the remaining snapshots predates the event: drop it.
         self._record.discard_after(self._snapshots.latest_lengths())
         return event
-
-
-def _bounded(ticks: range) -> Iterable[int]:
-    """The ticks of one gap to compute: all of a short gap; the first MAX_GAP_TICKS - 1 and the last of a long one."""
-    return ticks if len(ticks) <= MAX_GAP_TICKS else chain(ticks[: MAX_GAP_TICKS - 1], ticks[-1:])
