@@ -53,7 +53,9 @@ def test_a_clearly_worse_b_is_reported_worse_with_an_interval_excluding_zero(wor
         assert row["difference"]["low"] > 0.0 and row["difference"]["n"] == 4
         # the mean difference is the difference of the means (every pair complete)
         assert row["difference"]["mean"] == pytest.approx(row["b"]["mean"] - row["a"]["mean"])
-    assert 0.05 < result["metrics"]["position_mean_m"]["difference"]["mean"] < 0.2
+    # 3 beams are 0.039 m worse on this world with issue 18's defaults (an update at every scan; 0.07 m with nav2's
+    # 0.25 m gate): clearly worse, and still far from an unrelated failure (metres)
+    assert 0.02 < result["metrics"]["position_mean_m"]["difference"]["mean"] < 0.2
     assert len(result["runs"]) == 8
     text = table_text(result)
     line = next(line for line in text.splitlines() if line.startswith("position error mean (m)"))

@@ -45,7 +45,8 @@ def test_writes_trajectory_metrics_and_params(world, first):
     # the scan's header stamp; the updates are a subset, listed in update_stamps.
     first_update = metrics["update_stamps"][0]
     assert trajectory.stamps.tolist() == world.scan_stamps[world.scan_stamps >= first_update].tolist()
-    assert len(trajectory) == metrics["poses"] > metrics["updates"] == len(metrics["update_stamps"]) > 20
+    # a pose at every scan; with an update at every scan that moved (laser2d's defaults) as many updates or fewer
+    assert len(trajectory) == metrics["poses"] >= metrics["updates"] == len(metrics["update_stamps"]) > 20
     assert set(metrics["update_stamps"]) <= set(trajectory.stamps.tolist())
     assert metrics["run"]["seed"] == 0 and metrics["run"]["backend"] == "laser2d"
     assert metrics["run"]["log"] == str(world.log_path.resolve())

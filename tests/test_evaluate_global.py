@@ -42,7 +42,7 @@ def test_trajectory_starts_at_the_commit_and_the_log_initial_pose_is_ignored(twi
     # A row per scan from the commit (its first update) on.
     assert trajectory.stamps[0] == reloc["commit_stamp"] == metrics["update_stamps"][0]
     assert trajectory.stamps.tolist() == twin.scan_stamps[twin.scan_stamps >= reloc["commit_stamp"]].tolist()
-    assert len(trajectory) == metrics["poses"] > metrics["updates"] > 20
+    assert len(trajectory) == metrics["poses"] >= metrics["updates"] > 20  # an update at every scan that moved
     # Fed, the /initialpose at 0.5 s would have started tracking there; ignored, nothing comes before the
     # commit, which the 5 s of standing in an aliased room push past STAND_STILL.
     assert twin.initial_pose_stamp - twin.start_stamp == 0.5
