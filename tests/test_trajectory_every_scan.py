@@ -18,7 +18,12 @@ from prism_loc.evaluation.reference import ReferencePath, planar_pose_of, pose_o
 from prism_loc.evaluation.tum import read_tum
 from prism_loc.geometry import compose, inverse, quaternion_from_yaw, quaternion_multiply
 from prism_loc.io.log_reader import open_log
+from prism_loc.laser2d.params import Laser2dParams
 from prism_loc.replay.session import Session
+
+# nav2's motion gate (0.25 m / 0.2 rad): laser2d's defaults update at every scan that moved, and the rows between
+# updates (map -> odom of the latest update composed with the odometry) are what these tests check
+GATED = replace(Laser2dParams(), update_min_d=0.25, update_min_a=0.2)
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +33,7 @@ def world(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def session(world):
-    session = Session(world.log_path, grid=world.grid)
+    session = Session(world.log_path, grid=world.grid, params=GATED)
     session.run_to_end()
     return session
 
@@ -36,7 +41,7 @@ def session(world):
 @pytest.fixture(scope="module")
 def evaluated(world, tmp_path_factory):
     out = tmp_path_factory.mktemp("every_scan")
-    return out, _run(world, out)
+    return out, _run(world, out, "--set", "update_min_d=0.25", "--set", "update_min_a=0.2")  # GATED, as `session`
 
 
 def test_a_row_for_every_scan_after_initialisation(world, session):
@@ -67,7 +72,7 @@ def test_each_row_is_map_to_odom_of_the_latest_update_composed_with_odometry(ses
 
 
 def test_seeking_back_rebuilds_the_same_rows(world, session):
-    replayed = Session(world.log_path, grid=world.grid)
+    replayed = Session(world.log_path, grid=world.grid, params=GATED)
     replayed.run_to_end()
     replayed.seek(world.start_stamp + 12.0)  # restores a snapshot: the scan histories are cut back with it
     assert len(replayed.scan_trajectory()) < len(session.scan_trajectory())
@@ -100,7 +105,7 @@ def test_reference_tum_is_the_reference_topic_as_read(world, evaluated):
 
 def test_same_seed_same_bytes(world, evaluated, tmp_path):
     out, _ = evaluated
-    _run(world, tmp_path)
+    _run(world, tmp_path, "--set", "update_min_d=0.25", "--set", "update_min_a=0.2")
     for name in ("trajectory.tum", "reference.tum"):  # (metrics.json holds wall-clock update times)
         assert (tmp_path / name).read_bytes() == (out / name).read_bytes(), name
 

@@ -157,8 +157,8 @@ def test_seeded_run_is_reproducible_and_two_objectives_give_a_front(world, tmp_p
 
 
 def test_bad_base_is_recovered(world, tmp_path, capsys):
-    """sigma_hit = 5.0 m (the spec's top, 25x the default: every beam looks likely): measured position rmse 0.160 m
-    on this world against 0.017 m with the defaults (0.42 / 0.023 m on the world before simulate2d's clutter).
+    """sigma_hit = 5.0 m (the spec's top, 25x the default: every beam looks likely): measured position rmse 0.079 m
+    on this world against 0.015 m with the defaults (an update at every scan; 0.160 / 0.017 m with nav2's gate) (0.42 / 0.023 m on the world before simulate2d's clutter).
     Tuning sigma_hit alone for 8 trials (trial 0 is the bad base) measured rmse 0.0175 m; the bound asks
     for 60 % of the gap back."""
     pytest.importorskip("optuna")
@@ -172,7 +172,7 @@ def test_bad_base_is_recovered(world, tmp_path, capsys):
     default = metric_value(runs.metrics(runs.logs[0], Laser2dParams(), 0), "position_rmse")
     best_params = load_params_file("laser2d", out / "best.yaml")  # best.yaml loads as evaluate loads it
     best = metric_value(runs.metrics(runs.logs[0], best_params, 0), "position_rmse")
-    assert bad > 0.1 and default < 0.04, (bad, default)
+    assert bad > 3 * default and default < 0.04, (bad, default)  # measured 0.079 vs 0.015 (issue 18's defaults)
     assert bad - best >= 0.6 * (bad - default), (bad, default, best)
     print(f"bad {bad:.4f} default {default:.4f} best {best:.4f}")
     assert (out / "report.html").is_file() and (out / "evaluate" / "best").is_dir()
