@@ -384,7 +384,7 @@ def test_global_localization_button_draws_the_candidates_it_finds(fresh):
 
 
 def test_candidate_labels_carry_the_score_then_the_posterior_once_there_is_one():
-    from app.studio.robot_layers import candidate_label
+    from app.studio.seed_layers import candidate_label
 
     assert candidate_label(0, 0.934, None) == "1: score 0.93"
     assert candidate_label(2, 0.5, 0.046) == "3: score 0.50 p 0.05"

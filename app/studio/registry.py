@@ -23,16 +23,15 @@ from app.studio.layers import LikelihoodFieldLayer, MapLayer, MetricGridLayer
 from app.studio.record_panel import RecordPanel
 from app.studio.replay_panel import ReplayPanel
 from app.studio.robot_layers import (
-    CandidateLayer,
     EstimateLayer,
     GhostEstimateLayer,
     GhostParticleLayer,
     GhostTrajectoryLayer,
     ParticleLayer,
     ScanLayer,
-    SeedLayer,
     TrajectoryLayer,
 )
+from app.studio.seed_layers import CandidateLayer, SeedLayer
 from app.studio.seed_tool import GlobalLocalizationPanel, InitialPosePanel
 from app.studio.source_panel import ErrorBanner, SourcePanel
 from app.studio.tuning_panel import TuningPanel
