@@ -9,6 +9,7 @@ were drawn by it.
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -180,12 +181,26 @@ def test_ndt3d_offers_its_layers_and_legend_and_says_when_it_is_seeking(page3d, 
     # the voxels are off by default: offered in Layers, not explained until shown
     assert "scan by score" in text and "occupied" not in text and "NDT voxels" not in text, text
 
-    # 3 s of ndt3d replay from the snapshot at 5 s: seconds even unloaded, so the page has time to show the state
+    # The seek is held until the page has shown its state: how long a seek takes depends on the snapshots the
+    # replay has and on the machine, and a quick one could come and go between two looks at the page.
+    session = studio.controller.session
+    release = threading.Event()
+    replay_seek = session.seek
+
+    def held_seek(t: float) -> None:
+        release.wait(timeout=REPLAY_TIMEOUT_S)
+        replay_seek(t)
+
     target = on_replay(studio, lambda s: s.start) + SEEK_TO_S
-    studio.controller.seek(target)
-    seeking = page.get_by_text(re.compile(r"seeking to t 0:0" + f"{SEEK_TO_S:.1f}".replace(".", r"\."))).first
-    seeking.wait_for(state="visible", timeout=1e3 * PAGE_TIMEOUT_S)
-    page.screenshot(path=str(tmp_path / "seeking.png"))
+    session.seek = held_seek
+    try:
+        studio.controller.seek(target)
+        seeking = page.get_by_text(re.compile(r"seeking to t 0:0" + f"{SEEK_TO_S:.1f}".replace(".", r"\."))).first
+        seeking.wait_for(state="visible", timeout=1e3 * PAGE_TIMEOUT_S)
+        page.screenshot(path=str(tmp_path / "seeking.png"))
+    finally:
+        release.set()
+        del session.seek
     seeking.wait_for(state="hidden", timeout=1e3 * REPLAY_TIMEOUT_S)  # done: the clock reads the new time
     assert on_replay(studio, lambda s: s.time) == pytest.approx(target, abs=0.2)
     page.get_by_text(re.compile(r"0:0" + f"{SEEK_TO_S:.1f}".replace(".", r"\.") + r" / ")).first.wait_for(
