@@ -51,7 +51,9 @@ class EstimatorState:
     # 3D backend puts its robot on (clicks to seed the pose land on it);
     # "markers": {"points" (F, 3), "values" (F,) 1 accepted, 0 rejected} e.g. the recent GNSS fixes;
     # "track": {"points" (T, 3)} a measured path through such points, e.g. every GNSS fix, drawn as a polyline.
-    # "raw_scan": {"points" (M, 2) odom frame} before any pose, the last scan's endpoints at the odometry pose.
+    # "raw_scan": {"points" (M, 2) odom frame} before any pose, the last scan's endpoints at the odometry pose;
+    # "raw_cloud": {"points" (M, 3) float32 m, "frame" str} before any pose, a 3D backend's last cloud as received
+    # in the odom frame, else base_link or the sensor's own frame at the origin (prism_loc.cloud.raw_view).
     drawables: dict[str, Any] = field(default_factory=dict)
     # What the backend recorded over time, by kind (the studio plots the columns it knows): each a copy of an
     # `evaluation.history.Record` (its `arrays()`: column -> (K,), "stamp" in s first), copied in O(chunk), built

@@ -26,6 +26,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from prism_loc.backend import PLANAR_ROWS, EstimatorState, UpdateResult
+from prism_loc.cloud.raw_view import RAW_TF_TOLERANCE_S, raw_cloud
 from prism_loc.errors import UserError
 from prism_loc.fusion3d.corrections import CorrectionRecord
 from prism_loc.fusion3d.eskf import Eskf
@@ -113,6 +114,7 @@ class Fusion3dLocalizer:
         else:  # with a map an unset datum refuses every fix (add_gnss): the map's origin is not the first fix
             self._r.datum = Datum(params.datum_latitude, params.datum_longitude, params.datum_altitude)
         self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self._raw_cloud: dict[str, Any] | None = None  # drawn before the start; not filter state, not snapshotted
 
     # -- the Estimator protocol ----------------------------------------------------------------------------
 
@@ -157,6 +159,8 @@ class Fusion3dLocalizer:
     def add_point_cloud(self, cloud: PointCloud) -> UpdateResult | None:
         r, p, c = self._r, self.params, self._r.counters
         c["clouds"] += 1
+        if r.filter is None:
+            self._raw_cloud = raw_cloud(cloud, self.tf, (p.odom_frame_id, p.base_frame_id), RAW_TF_TOLERANCE_S)
         if self.ndt is None:
             c["clouds_without_map"] += 1
             return None
@@ -279,6 +283,7 @@ class Fusion3dLocalizer:
 
     def restore(self, snapshot: Any) -> None:
         self._r, self._pending_pose, self.params = copy.deepcopy(snapshot)
+        self._raw_cloud = None  # the replay from the snapshot brings the next one
 
     def state(self) -> EstimatorState:
         r, p = self._r, self.params
@@ -392,6 +397,8 @@ class Fusion3dLocalizer:
         if self.ndt is not None and r.filter is not None:  # the voxels the scans register against, as ndt3d draws
             out["ellipsoids"] = ellipsoids_near(self.ndt.ndt_map, r.filter.x.p)
         out.update(r.record.gnss_drawables())  # the recent fixes as markers, the track through all of them
+        if r.filter is None and self._raw_cloud is not None:
+            out["raw_cloud"] = dict(self._raw_cloud)  # new arrays per cloud, never changed
         return out
 
     def _yaw_sweep(self, cloud: PointCloud, mount: tuple[np.ndarray, np.ndarray]) -> None:

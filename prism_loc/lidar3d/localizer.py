@@ -22,6 +22,7 @@ import numpy as np
 
 from prism_loc.backend import PLANAR_ROWS, EstimatorState, UpdateResult
 from prism_loc.cloud import ConstantTwist
+from prism_loc.cloud.raw_view import RAW_TF_TOLERANCE_S, raw_cloud
 from prism_loc.errors import UserError
 from prism_loc.geometry import compose, inverse, quaternion_from_rpy
 from prism_loc.lidar3d.matching import MIN_SCAN_POINTS, NdtPyramid
@@ -80,6 +81,7 @@ class Lidar3dLocalizer:
         self.ndt = NdtPyramid(self.map_points, params)
         self.ground = GroundGrid.build(self.map_points, params.ground_cell_size)
         self._t = _Track(counters=dict.fromkeys(COUNTERS, 0))
+        self._raw_cloud: dict[str, Any] | None = None  # drawn before any pose; not tracking state, not snapshotted
         if params.set_initial_pose:
             p = params
             pose = [p.initial_pose_x, p.initial_pose_y, p.initial_pose_z, p.initial_pose_roll, p.initial_pose_pitch,
@@ -117,6 +119,8 @@ class Lidar3dLocalizer:
         c["clouds_received"] += 1
         if t.pose is None:
             t.level, t.message = "OK", WAITING_MESSAGE
+            # in odom when the log has odom -> base_link, else at base_link (or the sensor) on the origin
+            self._raw_cloud = raw_cloud(cloud, self.tf, (p.odom_frame_id, p.base_frame_id), RAW_TF_TOLERANCE_S)
             return None
         mount, note = self._mount(cloud.frame_id, stamp)
         if mount is None:
@@ -172,6 +176,7 @@ class Lidar3dLocalizer:
         s = copy.deepcopy(snapshot)
         self.set_params(s["params"])
         self._t, self.tf = s["track"], s["tf"]
+        self._raw_cloud = None  # the replay from the snapshot brings the next one
         self.rng.bit_generator.state = s["rng"]
 
     def measurement_field(self) -> np.ndarray | None:
@@ -185,6 +190,8 @@ class Lidar3dLocalizer:
         }
         diagnostics: dict[str, Any] = {**t.counters, **t.values, "ndt_voxels": float(len(self.ndt.fine))}
         if t.pose is None:
+            if self._raw_cloud is not None:
+                drawables["raw_cloud"] = dict(self._raw_cloud)  # new arrays per cloud, never changed
             return EstimatorState(level=t.level, message=t.message, diagnostics=diagnostics, drawables=drawables)
         position, orientation, pose, cov6 = self._pose()
         if t.cloud is not None:

@@ -19,6 +19,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from prism_loc.backend import EstimatorState, UpdateResult
+from prism_loc.cloud.raw_view import raw_cloud
 from prism_loc.errors import UserError
 from prism_loc.geometry import compose, quaternion_from_rpy
 from prism_loc.maps.pcd import PcdCloud
@@ -88,6 +89,7 @@ class Ndt3dLocalizer:
         self._sensor = self._make_sensor(params)
         self._motion = make_motion_model(params)
         self._f = _Filter()
+        self._raw_cloud: dict[str, Any] | None = None  # drawn before any pose; not filter state, not snapshotted
         self._reset_counters()
         if params.set_initial_pose:
             why = "initial pose (parameters initial_pose.x/y/yaw)"
@@ -135,10 +137,11 @@ class Ndt3dLocalizer:
         c["clouds_received"] += 1
         f.cloud_stamps.append(stamp)
         self._tick(stamp)
+        base, warning = self._base_frame()
         if f.particles is None:
             f.level, f.message = "OK", WAITING_MESSAGE
+            self._raw_cloud = raw_cloud(cloud, self.tf, (p.odom_frame_id, base), p.transform_tolerance)
             return None
-        base, warning = self._base_frame()
         try:
             odom_pose = self.tf.lookup_pose2d(p.odom_frame_id, base, stamp, p.transform_tolerance)
             mount = self.tf.lookup(base, cloud.frame_id, stamp, p.transform_tolerance)
@@ -255,6 +258,7 @@ class Ndt3dLocalizer:
         self.rng.bit_generator.state = s["rng"]
         self._frames = s["frames"]
         self._last_odometry = s["last_odometry"]
+        self._raw_cloud = None  # the replay from the snapshot brings the next one
 
     def measurement_field(self) -> np.ndarray | None:
         return None  # no 2D field: the NDT voxels are drawn as ellipsoids
@@ -291,6 +295,8 @@ class Ndt3dLocalizer:
             drawables["cloud"] = {k: v.copy() for k, v in f.cloud.items()}
         if f.position is not None:
             drawables["ellipsoids"] = ellipsoids_near(self.ndt_map, f.position)
+        if f.particles is None and self._raw_cloud is not None:
+            drawables["raw_cloud"] = dict(self._raw_cloud)  # new arrays per cloud, never changed
 
         def copied(a):
             return None if a is None else a.copy()
