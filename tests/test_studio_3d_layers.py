@@ -13,15 +13,18 @@ import viser
 from scipy.spatial.transform import Rotation
 
 from app.studio import drawing, drawing3d
+from app.studio.capture import copy_state
 from app.studio.cloud_layers import (
     MAX_ELLIPSOIDS,
     EllipsoidLayer,
     EstimatePath3dLayer,
     MapCloudLayer,
     PoseAxesLayer,
+    RawCloudLayer,
     ScoredCloudLayer,
 )
 from app.studio.frame import Frame, history_from_arrays
+from app.studio.layer_menu import LayerOffer, legend_rows
 from app.studio.registry import LAYERS
 from prism_loc.backend import EstimatorState
 
@@ -135,6 +138,53 @@ def test_the_scored_cloud_is_red_at_zero_green_at_one_float32_and_gone_when_abse
     assert "points" not in layer._handles
 
 
+def test_before_a_pose_ndt3d_s_raw_cloud_is_drawn_grey_and_after_one_its_scored_cloud_replaces_it(server, calls):
+    """A real ndt3d on the synthetic world of tests/ndt3d_world.py: one sweep with odometry and no pose, then a pose
+    and the same sweep (the forced first update)."""
+    from ndt3d_world import lidar_sweep, mount_transform, sample_map, trajectory
+
+    from app.studio.robot_layers import RAW_SCAN_LEGEND, RAW_SCAN_RGB
+    from prism_loc.messages import Odometry
+    from prism_loc.ndt3d import Ndt3dLocalizer, Ndt3dParams
+
+    world = sample_map(20.0, np.random.default_rng(1))
+    loc = Ndt3dLocalizer(Ndt3dParams(), world, seed=0)
+    loc.add_transform(mount_transform(), static=True)
+    x, y, yaw = trajectory(np.array([0.1]))[0]
+    loc.add_odometry(Odometry(
+        stamp=0.1, frame_id="odom", child_frame_id="base_link", position=np.array([x, y, 0.0]),
+        orientation=np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]), pose_covariance=np.zeros((6, 6)),
+        linear_velocity=np.zeros(3), angular_velocity=np.zeros(3), twist_covariance=np.zeros((6, 6)),
+    ))  # fmt: skip
+    sweep = lidar_sweep(0.1, np.random.default_rng(0))
+    layers = [RawCloudLayer(server), ScoredCloudLayer(server)]
+    raw, scored = layers
+    offer = LayerOffer(layers)
+
+    def draw() -> Frame:
+        frame = Frame(map_cloud=world, state=copy_state(loc.state()), params=loc.params)
+        for layer in layers:
+            layer.update(frame)
+        offer.update(frame)
+        return frame
+
+    loc.add_point_cloud(sweep.cloud)
+    frame = draw()
+    handle = raw._handles["points"]
+    assert len(handle.points) == len(sweep.cloud.xyz) == 10_916 and handle.precision == "float32"
+    assert np.all(handle.colors == RAW_SCAN_RGB) and "points" not in scored._handles
+    assert [layer.key for layer in offer.offered] == ["raw_cloud"]
+    assert [text for _, text in legend_rows(offer.offered, frame)] == [RAW_SCAN_LEGEND]  # in odom: RViz's way
+
+    loc.set_initial_pose(None, np.array([x, y, yaw]), np.diag([0.01, 0.01, 0.003]))
+    loc.add_point_cloud(sweep.cloud)
+    frame = draw()
+    cloud = frame.state.drawables["cloud"]
+    assert "points" not in raw._handles and len(scored._handles["points"].points) == len(cloud["points"]) > 100
+    assert calls["add_point_cloud"] == 2  # one node each: the raw cloud's, gone, then the scored cloud's
+    assert [text for _, text in legend_rows(offer.offered, frame)] == ["scan by score, poor to good"]
+
+
 # --- the ellipsoids ---------------------------------------------------------------------------------------
 
 
@@ -231,7 +281,7 @@ def test_the_3d_path_follows_the_history_z_and_a_planar_history_has_none(server)
 
 
 def test_every_3d_layer_is_registered_once():
-    for cls in (MapCloudLayer, ScoredCloudLayer, EllipsoidLayer, PoseAxesLayer, EstimatePath3dLayer):
+    for cls in (MapCloudLayer, RawCloudLayer, ScoredCloudLayer, EllipsoidLayer, PoseAxesLayer, EstimatePath3dLayer):
         assert LAYERS.count(cls) == 1
     assert len({cls.key for cls in LAYERS}) == len(LAYERS)
 

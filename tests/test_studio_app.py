@@ -433,3 +433,28 @@ def test_the_reference_is_chosen_in_the_page_and_odometry_is_labelled_a_stand_in
     wait_until(lambda: source.reference.value.startswith("/odom"), what="the dropdown to follow")
     fresh.set_reference("/ground_truth").result(30)
     assert fresh.controller.call(lambda s: s.topics["reference"]) == "/ground_truth"
+
+
+def test_a_camera_move_resizes_the_particles_and_the_robot_while_paused(fresh):
+    """What viser's camera callback hands the View panel (position, look-at, fov), with the replay paused: the next
+    frame is drawn at once, the particles 2 % and the robot 3 % of the view's height (app/studio/marker_size.py)."""
+    from types import SimpleNamespace
+
+    view = panel(fresh, "View")
+    layers = {layer.key: layer for layer in fresh.layers}
+    for height, expected in ((78.0, 2.0 ** (19 / 4)), (7.8, 2.0 ** (6 / 4))):  # 27.5 m and 2.75 m, rounded
+        view._camera_moved(SimpleNamespace(position=(0.0, -0.02 * height, height), look_at=(0.0, 0.0, 0.0),
+                                           fov=math.radians(20.0)))  # fmt: skip
+        frame = wait_until(
+            lambda expected=expected: (
+                fresh.renderer.last_frame
+                if fresh.renderer.last_frame.view_height_m == pytest.approx(expected)
+                else None
+            ),
+            what=f"a frame drawn for a {expected:.2f} m view",
+        )
+        particles = layers["particles"]
+        scales = np.asarray(particles._handles["mesh"].batched_scales)[: particles.drawn]
+        assert particles.drawn == len(frame.state.particles) and np.allclose(scales, 0.02 * expected)
+        assert layers["estimate"]._handles["frame"].axes_length == pytest.approx(0.03 * expected)
+    fresh.set_view_height(None)

@@ -78,8 +78,8 @@ def test_a_click_lands_on_the_ground_field_of_a_3d_map():
     assert ray_surface_point(origin, np.array([0.0, 0.0, 1.0]), ground) is None  # pointing up
 
 
-def test_the_robot_is_drawn_readable_on_a_large_map_and_true_to_scale_on_a_small_one():
-    from app.studio.robot_layers import ROBOT_SIZE_M, particle_arrow_m, robot_size_m
+def test_before_any_camera_the_robot_is_drawn_readable_on_a_large_map_and_true_to_scale_on_a_small_one():
+    from app.studio.marker_size import ROBOT_SIZE_M, particle_arrow_m, robot_size_m
 
     assert robot_size_m(10.0) == ROBOT_SIZE_M  # a 10 m room: as it is
     assert robot_size_m(25.0) == pytest.approx(0.75)  # the bundled sample: 3 % of its larger side
@@ -88,3 +88,24 @@ def test_the_robot_is_drawn_readable_on_a_large_map_and_true_to_scale_on_a_small
     # particles 2 % of the map (so two thirds of the robot), 0.25 m at least, 3 m at most
     assert particle_arrow_m(25.0) == pytest.approx(0.5) and particle_arrow_m(40.0) == pytest.approx(0.8)
     assert particle_arrow_m(5.0) == 0.25 and particle_arrow_m(1000.0) == 3.0 and particle_arrow_m(None) == 0.25
+
+
+def test_with_a_camera_particles_and_the_robot_keep_their_share_of_the_view_whatever_the_zoom():
+    from app.studio.marker_size import VIEW_STEP, particle_arrow_m, robot_size_m, view_height_m
+
+    # the bundled sample fitted top-down: a 20 deg view from 78 m shows 2 * 78 * tan(10 deg) = 27.5 m, rounded to
+    # 2^(19 / 4) = 26.9 m (the nearest step of 2^(1/4))
+    whole = view_height_m((0.0, -1.56, 78.0), (0.0, 0.0, 0.0), math.radians(20.0))
+    assert whole == pytest.approx(2.0 ** (19 / 4)) and whole / VIEW_STEP < 27.5 < whole * VIEW_STEP
+    # zoomed in 10x on one corner: a tenth of the size in metres, the same share of the screen (2 % and 3 %)
+    close = view_height_m((0.0, -0.156, 7.8), (0.0, 0.0, 0.0), math.radians(20.0))
+    assert close == pytest.approx(whole * 2.0 ** (-13 / 4)) and 2.5 < close < 2.9
+    for view in (whole, close):
+        assert particle_arrow_m(25.0, view) == pytest.approx(0.02 * view)
+        assert robot_size_m(25.0, view) == pytest.approx(0.03 * view)
+    assert robot_size_m(25.0, close) < 0.1 < 0.6  # smaller than the robot's map-based floor: readable, not huge
+    # the orbit camera's 75 deg at 40 m: 61.4 m high (64 m rounded), the robot 1.9 m; the map's size no longer matters
+    orbit = view_height_m((0.0, -14.0, 37.5), (0.0, 0.0, 0.0), math.radians(75.0))
+    assert orbit == pytest.approx(2.0 ** (24 / 4)) and robot_size_m(None, orbit) == robot_size_m(1000.0, orbit)
+    # a camera that says nothing (not reported yet: at its look-at point) leaves the map's sizes in force
+    assert view_height_m((1.0, 2.0, 3.0), (1.0, 2.0, 3.0), math.radians(75.0)) is None

@@ -61,12 +61,16 @@ def backend_capabilities(name: Any) -> frozenset[str]:
         return frozenset()
 
 
-def capture_frame(session: Any, replay: ReplaySettings, error: str = "", companion: Any = None) -> Frame:
-    """The frame of `session` now (None: an empty frame with the replay settings), with the page's `error`.
+def capture_frame(
+    session: Any, replay: ReplaySettings, error: str = "", companion: Any = None, view_height_m: float | None = None
+) -> Frame:
+    """The frame of `session` now (None: an empty frame with the replay settings), with the page's `error` and the
+    height its view shows (`Frame.view_height_m`).
 
     `companion`: the A/B `Companion` (its `session` and `name`), whose frame goes to `frame.b`; None: no B.
     """
     frame = Frame(playing=replay.playing, speed=replay.speed, rate=replay.rate, loop=replay.loop, error=error)
+    frame.view_height_m = view_height_m
     frame.seeking_to = getattr(replay, "seeking_to", None)
     if session is None:
         return frame
@@ -88,6 +92,6 @@ def capture_frame(session: Any, replay: ReplaySettings, error: str = "", compani
     if hasattr(session, "diagnostics"):  # the seed's status and its per-second levels (prism_loc.diagnostics)
         frame.diagnostic, frame.diagnostic_timeline = session.diagnostics(), session.diagnostic_timeline()
     if companion is not None:
-        frame.b = capture_frame(companion.session, replay)
+        frame.b = capture_frame(companion.session, replay, view_height_m=view_height_m)  # the same view
         frame.b.label = companion.name
     return frame

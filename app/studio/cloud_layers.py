@@ -19,6 +19,8 @@ import numpy as np
 from app.studio import drawing, drawing3d
 from app.studio.frame import Frame
 from app.studio.layers import AXES_RGB, Layer, rgb
+from app.studio.marker_size import robot_size_m
+from app.studio.robot_layers import RAW_SCAN_LEGEND, RAW_SCAN_RGB
 from prism_loc.backend import full_pose
 
 MAP_POINT_SIZE_M = 0.05
@@ -26,7 +28,7 @@ SCAN_POINT_SIZE_M = 0.15  # three times the map's, so the scored scan reads on t
 ICOSPHERE_SUBDIVISIONS = 1  # 42 vertices, 80 faces per ellipsoid: round enough at voxel sizes of 0.5 - 2 m
 ELLIPSOID_SIGMA = 2.0
 MAX_ELLIPSOIDS = 3000  # nearest the robot; the backend already limits them, this keeps the browser's share bounded
-POSE_AXES_M = 1.0  # 6-DoF axes: readable beside a 0.6 m planar estimate frame and over a 100 m map
+POSE_AXES_M = 1.0  # 6-DoF axes before any camera: readable beside a 0.6 m planar estimate frame and over a 100 m map
 PATH_3D_THICKNESS = 0.04
 
 
@@ -113,7 +115,7 @@ class ScoredCloudLayer(Layer):
             return
         self._shown = key
         xyz = np.asarray(points, dtype=np.float32).reshape(-1, 3)
-        colors = drawing.colormap(np.ones(len(xyz)) if values is None else values, drawing.SCORE_STOPS)
+        colors = self._colors(values, len(xyz))
         handle = self._handles.get("points")
         if handle is None:
             handle = self.scene.add_point_cloud(
@@ -127,6 +129,30 @@ class ScoredCloudLayer(Layer):
             self._keep("points", handle)
         else:
             handle.points, handle.colors = xyz, colors
+
+    def _colors(self, values: np.ndarray | None, count: int) -> np.ndarray:
+        return drawing.colormap(np.ones(count) if values is None else values, drawing.SCORE_STOPS)
+
+
+class RawCloudLayer(ScoredCloudLayer):
+    """`drawables["raw_cloud"]`: before any pose, the last cloud as received, grey, in the odom frame drawn with
+    map = odom as RViz does with no map -> odom (or at the origin without odometry): the walls the robot sees, so
+    the user can tell where to click. A pose ends it; the scored cloud at the estimate takes its place."""
+
+    key = "raw_cloud"
+    label = "Scan cloud, before a pose"
+    drawable = "raw_cloud"
+
+    def legend_rows(self, frame: Frame) -> tuple:
+        raw = frame.state.drawables.get(self.drawable)
+        if not self.visible or raw is None:
+            return ()
+        if raw.get("frame") == getattr(frame.params, "odom_frame_id", "odom"):
+            return (((RAW_SCAN_RGB,), RAW_SCAN_LEGEND),)
+        return (((RAW_SCAN_RGB,), "scan at the origin (no odometry), no pose yet: click where it fits"),)
+
+    def _colors(self, values: np.ndarray | None, count: int) -> np.ndarray:
+        return np.tile(np.array(RAW_SCAN_RGB, dtype=np.uint8), (count, 1))
 
 
 class MarkerLayer(ScoredCloudLayer):
@@ -222,12 +248,17 @@ class PoseAxesLayer(Layer):
     """The 6-DoF estimate as axes (x red, y green, z blue), when the backend reports a full pose.
 
     A planar backend leaves `position` and `orientation` None; its pose is the planar estimate frame's
-    (`EstimateLayer`), so nothing is drawn twice.
+    (`EstimateLayer`), so nothing is drawn twice. Sized as the planar robot (`marker_size.robot_size_m`) once a
+    browser reports its camera; POSE_AXES_M before.
     """
 
     key = "pose3d"
     label = "Estimate, 6-DoF"
     legend = ((AXES_RGB, "robot axes x, y, z"),)
+
+    def __init__(self, server: Any) -> None:
+        super().__init__(server)
+        self.size_m = POSE_AXES_M
 
     def offered(self, frame: Frame) -> bool:
         return frame.state.position is not None
@@ -240,10 +271,12 @@ class PoseAxesLayer(Layer):
         position, orientation, _ = full_pose(
             state.pose, state.covariance, state.position, state.orientation, state.pose_covariance
         )
+        size = POSE_AXES_M if frame.view_height_m is None else robot_size_m(None, frame.view_height_m)
         handle = self._handles.get("frame")
-        if handle is None:
+        if handle is None or size != self.size_m:
+            self.size_m = size
             handle = self.scene.add_frame(
-                f"/{self.key}/frame", axes_length=POSE_AXES_M, axes_radius=0.05, origin_radius=0.1
+                f"/{self.key}/frame", axes_length=size, axes_radius=0.05 * size, origin_radius=0.1 * size
             )
             self._keep("frame", handle)
         handle.position, handle.wxyz = position, drawing3d.wxyz_from_xyzw(orientation)

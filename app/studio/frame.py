@@ -44,6 +44,9 @@ class Frame:
     params: Any = None  # the parameters the estimator runs with now (Session.params_in_effect)
     capabilities: frozenset[str] = frozenset()  # what the backend declares it can do (`BackendSpec.capabilities`)
     seeking_to: float | None = None  # s, log stamp: a seek is replaying up to it (the state shown is the old one)
+    # m the view shows top to bottom at its look-at point, from the camera a browser moved last (marker_size.py);
+    # None before any: particles and the robot are then sized to the map
+    view_height_m: float | None = None
     b: Frame | None = None  # A/B: B's frame at the same time (its `label` says what B's parameters came from)
     label: str = ""
 

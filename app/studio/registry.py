@@ -15,6 +15,7 @@ from app.studio.cloud_layers import (
     MarkerLayer,
     PoseAxesLayer,
     PoseCovarianceLayer,
+    RawCloudLayer,
     ScoredCloudLayer,
 )
 from app.studio.diagnostics_panel import DiagnosticsPanel
@@ -50,6 +51,7 @@ LAYERS = (
     ParticleLayer,
     GhostParticleLayer,
     ScanLayer,
+    RawCloudLayer,
     ScoredCloudLayer,
     MarkerLayer,
     EstimateLayer,

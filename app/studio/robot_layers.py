@@ -9,19 +9,15 @@ frame (`frame.b`) in B_RGB under `/ab/...`; with no B they hold no scene node.
 
 from __future__ import annotations
 
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
-from app.studio import camera, drawing
+from app.studio import drawing
 from app.studio.frame import Frame
 from app.studio.layers import AXES_RGB, Layer, rgb
+from app.studio.marker_size import MapSize, particle_arrow_m, robot_size_m
 
-# Arrow length: 2 % of the map's larger side (0.5 m on the 25 m sample, 0.8 m on the 40 m 3D sample), so a
-# whole-map view shows them as arrows (~15 px in a 1280 px page), not as a few pixels; within these bounds (m).
-PARTICLE_ARROW_FRACTION = 0.02
-PARTICLE_ARROW_MIN_M, PARTICLE_ARROW_MAX_M = 0.25, 3.0
 Z_PARTICLES = 0.02  # m above the map, so they never z-fight with the texture
 Z_SCAN = 0.05
 Z_PATHS = 0.03
@@ -30,30 +26,14 @@ B_RGB = (140, 210, 0)
 B_HEX = "#8cd200"
 
 
-class MapSize:
-    """The larger side (m) of the map a frame shows, grid or cloud (`camera.extent_of`), computed once per map."""
-
-    def __init__(self) -> None:
-        self._world: Any = None
-        self.size_m: float | None = None
-
-    def of(self, frame: Frame) -> float | None:
-        world = frame.grid if frame.grid is not None else frame.map_cloud
-        if world is not self._world:
-            self._world = world
-            extent = None
-            if world is not None:
-                extent = camera.extent_of(world if frame.grid is not None else SimpleNamespace(xyz=world))
-            self.size_m = None if extent is None else float(max(extent[1]))
-        return self.size_m
-
-
 class ParticleLayer(Layer):
     """Particles as small arrows (position + heading) coloured by weight, one batched mesh.
 
     KLD sampling changes the particle count at every update, and re-creating the node costs ~1.5 ms
     server-side (viser builds the props anew), so instances are allocated in blocks of CAPACITY_BLOCK and
-    the unused ones drawn with scale 0: a count change within the capacity is a plain array update.
+    the unused ones drawn with scale 0: a count change within the capacity is a plain array update. The mesh is
+    a 1 m arrow and each instance's scale its drawn length (`marker_size.particle_arrow_m`, a share of the view),
+    so a zoom changes the scales alone.
     """
 
     key = "particles"
@@ -65,9 +45,8 @@ class ParticleLayer(Layer):
         super().__init__(server)
         self._capacity = 0
         self._map = MapSize()
-        self._size_m: float | None = None
         self.drawn = 0
-        self.arrow_m = PARTICLE_ARROW_MIN_M
+        self.arrow_m = particle_arrow_m(None)
 
     def offered(self, frame: Frame) -> bool:
         return frame.state.particles is not None or "particles" in frame.capabilities
@@ -87,10 +66,7 @@ class ParticleLayer(Layer):
         if weights is None or len(weights) != n:
             weights = np.full(n, 1.0 / n)
         handle = self._handles.get("mesh")
-        size_m = self._map.of(frame)
-        if size_m != self._size_m:
-            self._size_m, handle = size_m, None  # arrow size follows the map's size
-            self.arrow_m = particle_arrow_m(size_m)
+        self.arrow_m = particle_arrow_m(self._map.of(frame), frame.view_height_m)
         capacity = (
             self._capacity
             if handle is not None and n <= self._capacity
@@ -104,11 +80,11 @@ class ParticleLayer(Layer):
         colors = np.zeros((capacity, 3), dtype=np.uint8)
         colors[:n] = self._colors(weights)
         scales = np.zeros(capacity, dtype=np.float32)
-        scales[:n] = 1.0
+        scales[:n] = self.arrow_m
         if handle is None or capacity != self._capacity:
             handle = self.scene.add_batched_meshes_simple(
                 f"/{self.key}/mesh",
-                *drawing.arrow_mesh(self.arrow_m, 0.55 * self.arrow_m),
+                *drawing.arrow_mesh(1.0, 0.55),
                 batched_wxyzs=wxyzs,
                 batched_positions=positions,
                 batched_scales=scales,
@@ -131,27 +107,6 @@ class ParticleLayer(Layer):
 
     def _colors(self, weights: np.ndarray) -> np.ndarray:
         return drawing.weight_colors(weights)
-
-
-def particle_arrow_m(map_size_m: float | None) -> float:
-    """A particle arrow's length for a map whose larger side is `map_size_m` (None: no map, the smallest)."""
-    if map_size_m is None:
-        return PARTICLE_ARROW_MIN_M
-    return float(np.clip(PARTICLE_ARROW_FRACTION * map_size_m, PARTICLE_ARROW_MIN_M, PARTICLE_ARROW_MAX_M))
-
-
-ROBOT_SIZE_M = 0.6  # axes length on a room-sized map: a TurtleBot's footprint
-# of the map's larger side: 0.75 m on the 25 m sample, 1.2 m on the 40 m 3D sample, 6 m on a 200 m map, so the
-# robot stands out of its particles (2 %) in a whole-map view
-ROBOT_SIZE_FRACTION = 0.03
-ROBOT_SIZE_MAX_M = 10.0
-
-
-def robot_size_m(map_size_m: float | None) -> float:
-    """The estimate's drawn size: readable on a whole-map view of a large map, true to scale on a small one."""
-    if map_size_m is None:
-        return ROBOT_SIZE_M
-    return float(np.clip(ROBOT_SIZE_FRACTION * map_size_m, ROBOT_SIZE_M, ROBOT_SIZE_MAX_M))
 
 
 class EstimateLayer(Layer):
@@ -183,7 +138,7 @@ class EstimateLayer(Layer):
         pose = np.asarray(pose, dtype=float)
         position = np.array([pose[0], pose[1], Z_PATHS])
         wxyz = drawing.wxyz_from_yaw(pose[2])
-        size = robot_size_m(self._map.of(frame))
+        size = robot_size_m(self._map.of(frame), frame.view_height_m)
         handle = self._handles.get("frame")
         if handle is None or getattr(self, "_size", None) != size:
             self._drop("frame")
@@ -210,6 +165,7 @@ class EstimateLayer(Layer):
 
 SCAN_RGB = (0, 175, 230)  # cyan: apart from the green reference path and the red heavy particles
 RAW_SCAN_RGB = (110, 110, 125)  # grey: a scan at the odometry pose, not at an estimate (there is none yet)
+RAW_SCAN_LEGEND = "scan at the odometry pose, no pose yet: click where it fits"
 
 
 class ScanLayer(Layer):
@@ -235,7 +191,7 @@ class ScanLayer(Layer):
         if frame.state.scan_points is not None:
             return (((SCAN_RGB,), "scan at the estimate"),)
         if "raw_scan" in frame.state.drawables:
-            return (((RAW_SCAN_RGB,), "scan at the odometry pose, no pose yet: click where it fits"),)
+            return (((RAW_SCAN_RGB,), RAW_SCAN_LEGEND),)
         return ()
 
     def update(self, frame: Frame) -> None:

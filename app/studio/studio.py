@@ -88,6 +88,7 @@ class Studio:
         self.error = ""
         self.summary = ""
         self.tuning_status = ""
+        self.view_height_m: float | None = None  # the last moved camera's (marker_size.view_height_m), under lock
         self.controller = ReplayController(self._capture, on_error=self.show_error)
         self.ab = ABCompare(self)  # A/B: B beside A (controller.companion), its actions
         self.renderer = FrameRenderer(self._draw)
@@ -238,6 +239,13 @@ class Studio:
         self.notify("prism_loc", message, color="red")
         self.controller.request_frame()
 
+    def set_view_height(self, height_m: float | None) -> None:
+        """A browser's camera moved (the View panel): particles and the robot are resized from the next frame."""
+        with self.lock:
+            changed, self.view_height_m = height_m != self.view_height_m, height_m
+        if changed:
+            self.controller.request_frame()
+
     def clear_error(self) -> None:
         with self.lock:
             self.error = ""
@@ -315,8 +323,9 @@ class Studio:
     def _capture(self, session: Any, controller: ReplayController) -> None:
         """On the replay thread: copy what the frame needs and hand it to the renderer (never blocks)."""
         with self.lock:
-            error = self.error
-        self.renderer.submit(capture_frame(session, controller, error=error, companion=controller.companion))
+            error, view = self.error, self.view_height_m
+        frame = capture_frame(session, controller, error=error, companion=controller.companion, view_height_m=view)
+        self.renderer.submit(frame)
 
     def _draw(self, frame: Frame) -> None:
         with self.server.atomic(), quietly():

@@ -2,7 +2,8 @@
 
 Camera placements are computed in `app/studio/camera.py`; this panel applies them to every connected browser
 (viser's cameras are per client) and, when following, moves each camera with the estimate every frame while
-keeping the user's zoom and angle.
+keeping the user's zoom and angle. Each browser's camera reports its moves: the height the view shows sizes the
+particles and the robot (`marker_size`), from the camera moved last (the scene is one for every browser).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 
 from app.studio import camera
 from app.studio.frame import Frame
+from app.studio.marker_size import view_height_m
 from app.studio.panel import Panel
 
 TOP_DOWN, ORBIT = "top-down", "orbit"
@@ -34,6 +36,14 @@ class ViewPanel(Panel):
         self.mode.on_update(self.callback(lambda _e: self.fit_map()))
         self.fit.on_click(self.callback(lambda _e: self.fit_map()))
         self._world: Any = None
+        studio.server.on_client_connect(self._watch_camera)
+
+    def _watch_camera(self, client: Any) -> None:
+        client.camera.on_update(self._camera_moved)
+
+    def _camera_moved(self, cam: Any) -> None:
+        """viser's camera callback (a thread of its pool): the new view's height, posted as a setting."""
+        self.studio.set_view_height(view_height_m(cam.position, cam.look_at, cam.fov))
 
     def view_for(self, world: Any) -> camera.View | None:
         extent = camera.extent_of(world)
