@@ -437,7 +437,7 @@ def test_the_reference_is_chosen_in_the_page_and_odometry_is_labelled_a_stand_in
 
 def test_a_camera_move_resizes_the_particles_and_the_robot_while_paused(fresh):
     """What viser's camera callback hands the View panel (position, look-at, fov), with the replay paused: the next
-    frame is drawn at once, the particles 2 % and the robot 3 % of the view's height (app/studio/marker_size.py)."""
+    frame is drawn at once, the particles 2.5 % and the robot 4 % of the view's height (app/studio/marker_size.py)."""
     from types import SimpleNamespace
 
     view = panel(fresh, "View")
@@ -455,6 +455,6 @@ def test_a_camera_move_resizes_the_particles_and_the_robot_while_paused(fresh):
         )
         particles = layers["particles"]
         scales = np.asarray(particles._handles["mesh"].batched_scales)[: particles.drawn]
-        assert particles.drawn == len(frame.state.particles) and np.allclose(scales, 0.02 * expected)
-        assert layers["estimate"]._handles["frame"].axes_length == pytest.approx(0.03 * expected)
+        assert particles.drawn == len(frame.state.particles) and np.allclose(scales, 0.025 * expected)
+        assert layers["estimate"]._handles["frame"].axes_length == pytest.approx(0.04 * expected)
     fresh.set_view_height(None)

@@ -97,14 +97,14 @@ def test_with_a_camera_particles_and_the_robot_keep_their_share_of_the_view_what
     # 2^(19 / 4) = 26.9 m (the nearest step of 2^(1/4))
     whole = view_height_m((0.0, -1.56, 78.0), (0.0, 0.0, 0.0), math.radians(20.0))
     assert whole == pytest.approx(2.0 ** (19 / 4)) and whole / VIEW_STEP < 27.5 < whole * VIEW_STEP
-    # zoomed in 10x on one corner: a tenth of the size in metres, the same share of the screen (2 % and 3 %)
+    # zoomed in 10x on one corner: a tenth of the size in metres, the same share of the screen (2.5 % and 4 %)
     close = view_height_m((0.0, -0.156, 7.8), (0.0, 0.0, 0.0), math.radians(20.0))
     assert close == pytest.approx(whole * 2.0 ** (-13 / 4)) and 2.5 < close < 2.9
     for view in (whole, close):
-        assert particle_arrow_m(25.0, view) == pytest.approx(0.02 * view)
-        assert robot_size_m(25.0, view) == pytest.approx(0.03 * view)
-    assert robot_size_m(25.0, close) < 0.1 < 0.6  # smaller than the robot's map-based floor: readable, not huge
-    # the orbit camera's 75 deg at 40 m: 61.4 m high (64 m rounded), the robot 1.9 m; the map's size no longer matters
+        assert particle_arrow_m(25.0, view) == pytest.approx(0.025 * view)
+        assert robot_size_m(25.0, view) == pytest.approx(0.04 * view)
+    assert robot_size_m(25.0, close) < 0.12 < 0.6  # smaller than the robot's map-based floor: readable, not huge
+    # the orbit camera's 75 deg at 40 m: 61.4 m high (64 m rounded), the robot 2.6 m; the map's size no longer matters
     orbit = view_height_m((0.0, -14.0, 37.5), (0.0, 0.0, 0.0), math.radians(75.0))
     assert orbit == pytest.approx(2.0 ** (24 / 4)) and robot_size_m(None, orbit) == robot_size_m(1000.0, orbit)
     # a camera that says nothing (not reported yet: at its look-at point) leaves the map's sizes in force

@@ -17,10 +17,11 @@ import numpy as np
 
 from app.studio import camera
 
-# Shares of the view's height: 16 px and 24 px of an 800 px page, arrows read as arrows and the robot stands out of
-# its particles; on a whole-map view of the 25 m sample (27.5 m high) 0.55 m and 0.8 m.
-PARTICLE_VIEW_SHARE = 0.02
-ROBOT_VIEW_SHARE = 0.03
+# Shares of the view's height: 20 px and 32 px of an 800 px page, arrows read as arrows and the robot stands out of
+# its particles (at 2 % and 3 %, seen on the 3D sample from 6 m, the robot's axes were lost among the particles);
+# on a whole-map view of the 25 m sample (27.5 m high) 0.7 m and 1.1 m.
+PARTICLE_VIEW_SHARE = 0.025
+ROBOT_VIEW_SHARE = 0.04
 # The view's height moves in steps of 2^(1/4) (19 %): a zoom gesture resends the sizes a few times, not at every
 # camera message, and a size within a step of the exact one is not seen.
 VIEW_STEP = 2.0**0.25

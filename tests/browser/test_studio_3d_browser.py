@@ -101,6 +101,29 @@ def page3d(chromium, served3d):
     page.close()
 
 
+def test_before_a_pose_the_raw_cloud_is_drawn_grey_in_the_odom_frame(page3d, served3d, tmp_path):
+    """At 0.3 s, before the log's /initialpose (0.5 s): ndt3d's last cloud as received, grey, in the odom frame
+    (drawn with map = odom), and the legend says to click where it fits. First in the module: 3 clouds of replay."""
+    from app.studio.robot_layers import RAW_SCAN_RGB
+
+    page, client = page3d
+    _, studio = served3d
+    state = on_replay(studio, lambda s: (s.seek(s.start + 0.3), s.estimator.state())[1])
+    assert not state.initialized and state.drawables["raw_cloud"]["frame"] == "odom", state.message
+    raw = state.drawables["raw_cloud"]["points"]
+    assert len(raw) > 2800  # the sample's 2,819-3,226 returns a sweep, all of them
+    look_at(client, raw.mean(axis=0), height=20.0, south=8.0)
+    studio.controller.request_frame()
+    page.get_by_text("click where it fits").first.wait_for(state="visible", timeout=1e3 * PAGE_TIMEOUT_S)
+    with_raw = settled_pixels(page, tmp_path / "raw_cloud.png")
+    show(studio, "raw_cloud", False)
+    without = settled_pixels(page, tmp_path / "raw_cloud_hidden.png", unlike=with_raw)
+    show(studio, "raw_cloud", True)
+    grey = color_pixels(with_raw, RAW_SCAN_RGB, tolerance=30) - color_pixels(without, RAW_SCAN_RGB, tolerance=30)
+    # ~3,200 points of 0.15 m from ~22 m, ~10 px each: measured 32,000 grey pixels with the layer, none without it
+    assert grey > 5000, f"{grey} grey pixels of the raw cloud ({tmp_path})"
+
+
 def test_map_cloud_scan_cloud_and_voxels_draw(page3d, served3d, tmp_path):
     page, client = page3d
     _, studio = served3d
