@@ -172,13 +172,19 @@ class LogReader:
                 continue  # the ns bounds are wider than the float bounds; decide in seconds
             k = seen_at.get((topic, log_ns), 0)
             seen_at[(topic, log_ns)] = k + 1
-            ros_type = self.index.topics[topic].ros_type
-            try:
-                msg = from_ros(ros_type, decode(), topic=topic, log_time=log_time)
-            except MESSAGE_ERRORS as exc:
-                self._skip(topic, log_ns, k, exc)
-                continue
-            yield LogMessage(topic, ros_type, log_time, msg)
+            message = self.convert(topic, log_ns, k, decode)
+            if message is not None:
+                yield message
+
+    def convert(self, topic: str, log_ns: int, k: int, decode: Decode) -> LogMessage | None:
+        """The `k`-th message on `topic` at `log_ns` as a LogMessage, or None: skipped and counted (module doc)."""
+        ros_type = self.index.topics[topic].ros_type
+        try:
+            msg = from_ros(ros_type, decode(), topic=topic, log_time=seconds(log_ns))
+        except MESSAGE_ERRORS as exc:
+            self._skip(topic, log_ns, k, exc)
+            return None
+        return LogMessage(topic, ros_type, seconds(log_ns), msg)
 
     def _skip(self, topic: str, log_ns: int, k: int, exc: BaseException) -> None:
         if (topic, log_ns, k) in self._skipped_ids:

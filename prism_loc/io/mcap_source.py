@@ -273,21 +273,30 @@ class McapLogReader(LogReader):
             raise BadMessage(f"channel {channel.id} has no schema")
         decoder = self._decoders.get(schema.id)
         if decoder is None:
-            try:
-                # The vendored rosidl parser prints each bad line to stderr before raising: the reason we
-                # record says it once, in the skip summary, instead of lines of noise on the console.
-                with contextlib.redirect_stderr(io.StringIO()):
-                    decoder = self._factory.decoder_for(channel.message_encoding, schema)
-                if decoder is None:
-                    decoder = f"no decoder for {channel.message_encoding} messages with a {schema.encoding} schema"
-                else:
-                    decoder = _fast(schema, decoder)
-            except Exception as exc:  # the schema text is untrusted: the msg parser raises many types
-                decoder = f"schema {schema.name} (id {schema.id}) cannot be parsed ({_failure(exc)})"
-            self._decoders[schema.id] = decoder
-        if isinstance(decoder, str):
-            raise BadMessage(decoder)
-        try:
-            return decoder(message.data)
-        except McapError as exc:
-            raise BadMessage(f"undecodable CDR ({_failure(exc)})") from exc
+            decoder = self._decoders[schema.id] = schema_decoder(self._factory, channel.message_encoding, schema)
+        return decode_with(decoder, message.data)
+
+
+def schema_decoder(factory: DecoderFactory, message_encoding: str, schema: Schema) -> Callable[[bytes], Any] | str:
+    """The decoder of messages in `message_encoding` with `schema` (an MCAP Schema record: a log's, or a live
+    channel's), or why there is none: the text of the BadMessage each such message is skipped with."""
+    try:
+        # The vendored rosidl parser prints each bad line to stderr before raising: the reason we
+        # record says it once, in the skip summary, instead of lines of noise on the console.
+        with contextlib.redirect_stderr(io.StringIO()):
+            decoder = factory.decoder_for(message_encoding, schema)
+        if decoder is None:
+            return f"no decoder for {message_encoding} messages with a {schema.encoding} schema"
+        return _fast(schema, decoder)
+    except Exception as exc:  # the schema text is untrusted: the msg parser raises many types
+        return f"schema {schema.name} (id {schema.id}) cannot be parsed ({_failure(exc)})"
+
+
+def decode_with(decoder: Callable[[bytes], Any] | str, data: bytes) -> Any:
+    """One message's ROS object by `schema_decoder`'s result; BadMessage when there is no decoder or bad CDR."""
+    if isinstance(decoder, str):
+        raise BadMessage(decoder)
+    try:
+        return decoder(data)
+    except McapError as exc:
+        raise BadMessage(f"undecodable CDR ({_failure(exc)})") from exc

@@ -8,27 +8,21 @@ rosbag2_storage_mcap) writes one, so ROS 2 tools, Foxglove and rosbags read it b
   rosbag2_transport/qos.cpp); /tf_static and /map offered transient_local, as their publishers latch;
 - zstd chunks, message indexes, chunk indexes and statistics in the summary (the mcap library's
   defaults), so a reader gets counts without reading data and can seek by time.
-Serialisation is rosbags' CDR serializer (little endian, numpy arrays written as blocks).
+Serialisation is rosbags' CDR serializer (little endian, numpy arrays written as blocks), in
+`prism_loc.io.cdr_encode.Ros2Encoder` (which also registers the types the Humble store lacks).
 
 Besides the dataclasses, `write_dict` takes any type of the store as nested dicts with the ROS 2 field names
-(`to_ros_dict`'s form). Types the Humble store lacks are registered from their packages' .msg text
-(EXTRA_MSG_DEFINITIONS: nav2_msgs' ParticleCloud and Particle), so their schemas are generated the same way.
-A message whose last field is a sequence of float64-only messages (nav2_msgs/Particle: 8 float64) may give that
-field as an (N, width) float64 array: it is written as one block after the sequence length, the bytes rosbags
-would write element by element (2000 particles: 0.1 ms instead of 30 ms).
+(`to_ros_dict`'s form).
 """
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from mcap.writer import CompressionType, Writer
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from rosbags.typesys.base import Nodetype
 
+from prism_loc.io.cdr_encode import EXTRA_MSG_DEFINITIONS, Ros2Encoder, _MessageBuilder  # noqa: F401 (re-exported)
 from prism_loc.io.replay import stamp_of
 from prism_loc.io.ros_dicts import ROS_TYPE_OF, stamp_to_ros, to_ros_dict
 
@@ -46,67 +40,10 @@ QOS_TEMPLATE = (
 )
 DURABILITY_TRANSIENT_LOCAL, DURABILITY_VOLATILE = 1, 2
 
-# .msg files as the packages ship them, for the types rosbags' Humble store does not hold.
-# nav2_msgs (ros-navigation/navigation2, nav2_msgs/msg/): what nav2_amcl publishes on /particle_cloud.
-EXTRA_MSG_DEFINITIONS = {
-    "nav2_msgs/msg/Particle": (
-        "# This represents an individual particle with weight produced by a particle filter\n\n"
-        "geometry_msgs/Pose pose\n\nfloat64 weight\n"
-    ),
-    "nav2_msgs/msg/ParticleCloud": (
-        "# This represents a particle cloud containing particle poses and weights\n\n"
-        "std_msgs/Header header\n\n# Array of particles in the cloud\nParticle[] particles\n"
-    ),
-}
-
-NUMPY_TYPES = {
-    "bool": np.bool_,
-    "byte": np.uint8,
-    "char": np.uint8,
-    "int8": np.int8,
-    "uint8": np.uint8,
-    "int16": np.int16,
-    "uint16": np.uint16,
-    "int32": np.int32,
-    "uint32": np.uint32,
-    "int64": np.int64,
-    "uint64": np.uint64,
-    "float32": np.float32,
-    "float64": np.float64,
-}
-
 
 def qos_profile_yaml(topic: str) -> str:
     durability = DURABILITY_TRANSIENT_LOCAL if topic in LATCHED_TOPICS else DURABILITY_VOLATILE
     return QOS_TEMPLATE.format(durability=durability)
-
-
-class _MessageBuilder:
-    """Nested dicts from `to_ros_dict` -> rosbags message objects, field by field from the type store."""
-
-    def __init__(self, typestore: Any) -> None:
-        self.typestore = typestore
-
-    def build(self, typename: str, value: dict[str, Any]) -> Any:
-        kwargs = {}
-        for name, (nodetype, detail) in self.typestore.fielddefs[typename][1]:
-            kwargs[name] = self._field(nodetype, detail, value[name])
-        return self.typestore.types[typename](**kwargs)
-
-    def _field(self, nodetype: int, detail: Any, value: Any) -> Any:
-        if nodetype == Nodetype.NAME:
-            return self.build(detail, value)
-        if nodetype == Nodetype.BASE:
-            kind = detail[0]
-            if kind == "string":
-                return str(value)
-            if kind == "bool":
-                return bool(value)
-            return float(value) if kind.startswith("float") else int(value)
-        (sub_type, sub_detail), _ = detail  # ARRAY or SEQUENCE of sub_type
-        if sub_type == Nodetype.BASE and sub_detail[0] in NUMPY_TYPES:
-            return np.ascontiguousarray(value, dtype=NUMPY_TYPES[sub_detail[0]]).reshape(-1)
-        return [self._field(sub_type, sub_detail, v) for v in value]
 
 
 class Ros2McapWriter:
@@ -114,13 +51,7 @@ class Ros2McapWriter:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self._typestore = get_typestore(Stores.ROS2_HUMBLE)
-        extra: dict[str, Any] = {}
-        for name, text in EXTRA_MSG_DEFINITIONS.items():
-            extra.update(get_types_from_msg(text, name))
-        self._typestore.register(extra)
-        self._float64_widths: dict[str, int | None] = {}
-        self._builder = _MessageBuilder(self._typestore)
+        self._encoder = Ros2Encoder()
         self._file = open(self.path, "wb")  # closed by close()
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library="prism_loc Ros2McapWriter (mcap-python)")
@@ -148,7 +79,7 @@ class Ros2McapWriter:
             return known[0]
         schema_id = self._schemas.get(ros_type)
         if schema_id is None:
-            msgdef, _ = self._typestore.generate_msgdef(ros_type, ros_version=2)
+            msgdef = self._encoder.msgdef(ros_type)
             schema_id = self._writer.register_schema(ros_type, "ros2msg", msgdef.encode())
             self._schemas[ros_type] = schema_id
         metadata = {"offered_qos_profiles": qos_profile_yaml(topic)}
@@ -166,13 +97,13 @@ class Ros2McapWriter:
     def write_dict(self, topic: str, ros_type: str, value: dict[str, Any], log_time: float) -> None:
         """Append a message of `ros_type` (e.g. "diagnostic_msgs/msg/DiagnosticArray") given as nested dicts with
         its ROS 2 field names, on `topic` at `log_time` s."""
-        if ros_type not in self._typestore.fielddefs:
+        if not self._encoder.knows(ros_type):
             raise TypeError(f"{topic}: {ros_type} is not a known ROS 2 message type")
         self._add(topic, ros_type, value, log_time)
 
     def _add(self, topic: str, ros_type: str, value: dict[str, Any], t: float) -> None:
         channel_id = self._channel(topic, ros_type)
-        data = self._serialize(ros_type, value)
+        data = self._encoder.serialize(ros_type, value)
         split = stamp_to_ros(t)  # exact integer ns; t * 1e9 in float64 would round to 256 ns near 1.7e18
         log_ns = split["sec"] * 1_000_000_000 + split["nanosec"]
         sequence = self._sequence.get(topic, 0)
@@ -181,28 +112,4 @@ class Ros2McapWriter:
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def _serialize(self, ros_type: str, value: dict[str, Any]) -> bytes:
-        name, (nodetype, detail) = self._typestore.fielddefs[ros_type][1][-1]
-        block = value.get(name)
-        if not (isinstance(block, np.ndarray) and nodetype == Nodetype.SEQUENCE and detail[0][0] == Nodetype.NAME):
-            return bytes(self._typestore.serialize_cdr(self._builder.build(ros_type, value), ros_type))
-        width = self._float64_width(detail[0][1])
-        if width is None:
-            raise TypeError(f"{ros_type}.{name}: an array is only accepted for messages of float64 fields")
-        block = np.ascontiguousarray(block, dtype="<f8").reshape(-1, width)
-        head = bytes(self._typestore.serialize_cdr(self._builder.build(ros_type, {**value, name: []}), ros_type))
-        # CDR (XTypes 1.3 sec. 7.4.1): the sequence length is the last 4 bytes of the empty message; the first
-        # element is aligned to 8 bytes, counted from after the 4-byte encapsulation header.
-        padding = b"\0" * (-(len(head) - 4) % 8) if len(block) else b""
-        return head[:-4] + struct.pack("<I", len(block)) + padding + block.tobytes()
-
-    def _float64_width(self, typename: str) -> int | None:
-        """How many float64 a message of only float64 fields (nested) holds, e.g. nav2_msgs/Particle 8; else None."""
-        if typename not in self._float64_widths:
-            width: int | None = 0
-            for _, (nodetype, detail) in self._typestore.fielddefs[typename][1]:
-                inner = self._float64_width(detail) if nodetype == Nodetype.NAME else None
-                if nodetype == Nodetype.BASE and detail[0] == "float64":
-                    inner = 1
-                width = None if width is None or inner is None else width + inner
-            self._float64_widths[typename] = width
-        return self._float64_widths[typename]
+        return self._encoder.serialize(ros_type, value)

@@ -65,10 +65,7 @@ class Replay:
         self._reset()
 
     def _reset(self) -> None:
-        self.dropped_zero_stamps: dict[str, int] = {}
-        self.late: dict[str, int] = {}
-        self.ahead = 0  # messages whose stamp led their log time by more than STAMP_LEAD_TOLERANCE
-        self.yielded = 0
+        self._order = StampOrder(self.reader, self.reorder_window, start=self.start)
         self._log_time: float | None = None
         self._done = False
 
@@ -84,44 +81,82 @@ class Replay:
 
     def __iter__(self) -> Iterator[LogMessage]:
         self._reset()
-        heap: list[tuple[float, int, LogMessage]] = []
-        released = float("-inf")  # largest stamp yielded from the heap so far
-        window = self.reorder_window
-        why_late = f"out of order by more than the {window:g} s reorder window"
-        for arrival, item in enumerate(self.reader.messages(self.topics, start=self.read_from)):
+        order = self._order
+        for item in self.reader.messages(self.topics, start=self.read_from):
             self._log_time = item.log_time
-            # Release what no message within the window can precede any more.
-            horizon = item.log_time - window
-            while heap and heap[0][0] <= horizon:
-                released, _, ready = heapq.heappop(heap)
-                self.yielded += 1
-                yield ready
-            stamp = stamp_of(item.msg)
-            if stamp - item.log_time > STAMP_LEAD_TOLERANCE:
-                self.ahead += 1
-            before_start = self.start is not None and stamp <= self.start
-            if _is_static(item.msg):
-                if not before_start:
-                    self.yielded += 1
-                    yield item
-                continue
-            if stamp == 0.0:
-                self.dropped_zero_stamps[item.topic] = self.dropped_zero_stamps.get(item.topic, 0) + 1
-                continue
-            if before_start:
-                continue  # before the seek point: not ours, and cannot affect what follows (see module doc)
-            if stamp < released:
-                self.late[item.topic] = self.late.get(item.topic, 0) + 1
-                self.reader.drop(item, stamp, f"is {released - stamp:.3g} s before one already replayed ({why_late})")
-                continue
-            if stamp <= horizon:
-                released = stamp  # older than all that waits: out in order at once
-                self.yielded += 1
-                yield item
-                continue
-            heapq.heappush(heap, (stamp, arrival, item))
-        while heap:
-            _, _, ready = heapq.heappop(heap)
-            self.yielded += 1
-            yield ready
+            yield from order.push(item)
+        yield from order.flush()
         self._done = True
+
+    @property
+    def dropped_zero_stamps(self) -> dict[str, int]:
+        return self._order.dropped_zero_stamps
+
+    @property
+    def late(self) -> dict[str, int]:
+        return self._order.late
+
+    @property
+    def ahead(self) -> int:
+        return self._order.ahead
+
+    @property
+    def yielded(self) -> int:
+        return self._order.yielded
+
+
+class StampOrder:
+    """The stamp-order rule of `Replay` (module docstring), pushed one message at a time: `push(message)` returns
+    what it releases, in order, `flush()` the rest at the end. A live stream (`prism_loc.live`) pushes the messages
+    as they arrive; `Replay` pushes a log's. `reader.drop` counts a late message as skipped."""
+
+    def __init__(self, reader: Any, reorder_window: float, start: float | None = None) -> None:
+        self.reader = reader
+        self.window = float(reorder_window)
+        self.start = start
+        self.dropped_zero_stamps: dict[str, int] = {}
+        self.late: dict[str, int] = {}
+        self.ahead = 0  # messages whose stamp led their log time by more than STAMP_LEAD_TOLERANCE
+        self.yielded = 0
+        self._heap: list[tuple[float, int, LogMessage]] = []
+        self._released = float("-inf")  # largest stamp released from the heap so far
+        self._arrivals = 0
+        self._why_late = f"out of order by more than the {self.window:g} s reorder window"
+
+    def push(self, item: LogMessage) -> list[LogMessage]:
+        """`item` in; the messages it releases (those no message within the window can precede any more)."""
+        heap, out = self._heap, []
+        horizon = item.log_time - self.window
+        while heap and heap[0][0] <= horizon:
+            self._released, _, ready = heapq.heappop(heap)
+            out.append(ready)
+        stamp = stamp_of(item.msg)
+        if stamp - item.log_time > STAMP_LEAD_TOLERANCE:
+            self.ahead += 1
+        before_start = self.start is not None and stamp <= self.start
+        if _is_static(item.msg):
+            if not before_start:
+                out.append(item)
+        elif stamp == 0.0:
+            self.dropped_zero_stamps[item.topic] = self.dropped_zero_stamps.get(item.topic, 0) + 1
+        elif before_start:
+            pass  # before the seek point: not ours, and cannot affect what follows (see module doc)
+        elif stamp < self._released:
+            self.late[item.topic] = self.late.get(item.topic, 0) + 1
+            self.reader.drop(
+                item, stamp, f"is {self._released - stamp:.3g} s before one already replayed ({self._why_late})"
+            )
+        elif stamp <= horizon:
+            self._released = stamp  # older than all that waits: out in order at once
+            out.append(item)
+        else:
+            heapq.heappush(heap, (stamp, self._arrivals, item))
+        self._arrivals += 1
+        self.yielded += len(out)
+        return out
+
+    def flush(self) -> list[LogMessage]:
+        """What still waits, in stamp order (the end of a log)."""
+        out = [heapq.heappop(self._heap)[2] for _ in range(len(self._heap))]
+        self.yielded += len(out)
+        return out

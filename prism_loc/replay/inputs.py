@@ -105,10 +105,7 @@ def wire_inputs(
     """The topics, map and odometry `spec`'s backend reads from the log of `reader` (at `log_path`, for messages).
 
     Raises UserError when the log has no sensor the backend can update with, or lacks a map or odometry it needs."""
-    topics = dict(topics or {})
-    skip = set(topics) | ({"map"} if grid is not None else set())  # map_topic is moot with a map file
-    named = {**topics_from_params(params, reader.index, log_path, skip), **topics}
-    resolved = resolve_topics(reader.index, named, log_path)
+    resolved = resolve_inputs(reader.index, log_path, params, topics, map_given=grid is not None)
     sensors = [role for role in spec.inputs if resolved.get(role) is not None]
     if not any(role in UPDATE_ROLES for role in sensors):
         wanted = " or ".join(ROLES[role][0][0] for role in spec.inputs if role in UPDATE_ROLES)
@@ -126,12 +123,30 @@ def wire_inputs(
         if spec.needs_odometry:
             raise
         odometry = OdometrySource()
+    roles = input_roles(resolved, spec, use_log_initial_pose)
+    return SessionInputs(topics=resolved, grid=grid, odometry=odometry, roles=roles)
+
+
+def resolve_inputs(
+    index: Any, log_path: str, params: Any, topics: dict[str, str] | None, map_given: bool
+) -> dict[str, str | None]:
+    """role -> topic (None: not there) in a `LogIndex`: named by the user (`topics`), by the params' topic
+    parameters, else found by type (`replay.topics`). `map_given`: a map file, so the map topic is moot."""
+    topics = dict(topics or {})
+    skip = set(topics) | ({"map"} if map_given else set())
+    named = {**topics_from_params(params, index, log_path, skip), **topics}
+    return resolve_topics(index, named, log_path)
+
+
+def input_roles(resolved: dict[str, str | None], spec: BackendSpec, use_log_initial_pose: bool) -> dict[str, list[str]]:
+    """topic -> the roles it feeds `spec`'s backend, in dispatch order: the topics a session reads (a live
+    source subscribes to exactly these)."""
     roles: dict[str, list[str]] = {}
     for role in ("tf_static", "tf", "odom", "initialpose", "reference", *spec.inputs):
         topic = resolved.get(role)
         if topic is not None and (role != "initialpose" or use_log_initial_pose):
             roles.setdefault(topic, []).append(role)
-    return SessionInputs(topics=resolved, grid=grid, odometry=odometry, roles=roles)
+    return roles
 
 
 def map_from_log(reader: Any, topics: dict[str, str | None], log_path: str) -> OccupancyGrid:

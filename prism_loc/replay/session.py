@@ -36,7 +36,7 @@ from prism_loc.diagnostics import (
 from prism_loc.errors import UserError
 from prism_loc.evaluation.history import PoseHistory, UpdateArrays
 from prism_loc.evaluation.trajectory import ScanTrajectory
-from prism_loc.io.log_reader import open_log
+from prism_loc.io.log_reader import LogReader, open_log
 from prism_loc.io.replay import LogMessage, Replay, stamp_of
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.params import validate
@@ -81,10 +81,12 @@ class Session:
         use_log_initial_pose: bool = True,
         snapshot_interval: float = 2.0,
         reorder_window: float = REORDER_WINDOW,
+        reader: LogReader | None = None,
     ) -> None:
         self.snapshot_interval = snapshot_interval
         self.log_path = str(log_path)
-        self.reader = open_log(log_path)
+        # `reader`: messages from elsewhere than a file at log_path (a live stream, `prism_loc.live`)
+        self.reader = reader if reader is not None else open_log(log_path)
         self.backend = backend
         self._backend = backend_spec(backend)
         self._backend_cls = self._backend.cls
