@@ -40,6 +40,31 @@ def open_session(
     """
     if not str(log_path or "").strip():
         raise UserError("log: expected the path of a ROS 2 .mcap, rosbag2 folder, .db3 or ROS 1 .bag")
+    params, world = session_params_and_map(
+        backend, map_path, params, params_path, overrides, global_localization, max_map_cells
+    )
+    return Session(
+        log_path,
+        grid=world,
+        backend=backend,
+        params=params,
+        seed=seed,
+        topics=topics,
+        use_log_initial_pose=not global_localization,
+        reorder_window=reorder_window,
+    )
+
+
+def session_params_and_map(
+    backend: str,
+    map_path: str | Path | None,
+    params: Any,
+    params_path: str | Path | None,
+    overrides: Iterable[str],
+    global_localization: bool,
+    max_map_cells: int,
+) -> tuple[Any, Any]:
+    """(parameters, map or None) of a session of `backend`, read and checked (open_session; a live session too)."""
     spec = backend_spec(backend)
     if params is None:
         params = backend_params(backend, params_path, overrides)
@@ -54,13 +79,4 @@ def open_session(
         world = load_map_of_kind(spec.map_kind, map_path, f"backend {backend}", max_map_cells)
     elif spec.map_kind == "point_cloud" and spec.map_required:
         raise UserError(f"backend {backend} needs a point-cloud map: give it with --map map.pcd")
-    return Session(
-        log_path,
-        grid=world,
-        backend=backend,
-        params=params,
-        seed=seed,
-        topics=topics,
-        use_log_initial_pose=not global_localization,
-        reorder_window=reorder_window,
-    )
+    return params, world
