@@ -4,7 +4,7 @@
 times) to a new file: the reference a live run is compared with. `SliceServer(path)` advertises each topic of
 that file with its ROS 2 schema and "cdr" encoding; once a client subscribes it sends the messages at their
 recorded pace (log time differences as wall time), with their log times. What clients publish (clientPublish)
-is kept in `received` as (topic, schema name, bytes).
+is kept in `received` as (topic, schema name, bytes), the schemas they advertised in `client_schemas`.
 """
 
 from __future__ import annotations
@@ -71,6 +71,7 @@ class SliceServer:
         self.subscribed: set[str] = set()
         self.received: list[tuple[str, str, bytes]] = []
         self._client_channels: dict[int, tuple[str, str]] = {}
+        self.client_schemas: dict[str, bytes] = {}  # topic -> the schema a client advertised it with
         self._first_subscription = threading.Event()
         self.sent = 0
         self.server = foxglove.start_server(
@@ -96,6 +97,7 @@ class SliceServer:
 
     def on_client_advertise(self, client, channel) -> None:
         self._client_channels[channel.id] = (channel.topic, channel.schema_name)
+        self.client_schemas[channel.topic] = bytes(channel.schema or b"")
 
     def on_client_unadvertise(self, client, client_channel_id) -> None:
         pass

@@ -85,6 +85,7 @@ def status_line(a: Frame, b: Frame | None) -> str:
 
 class ABPanel(Panel):
     title = "A/B"
+    modes = ("replay",)  # B is a second replay of the same log
     expand_by_default = False
 
     def __init__(self, studio) -> None:

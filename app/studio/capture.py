@@ -87,6 +87,11 @@ def capture_frame(session: Any, replay: ReplaySettings, error: str = "", compani
     frame.capabilities = backend_capabilities(getattr(session, "backend", None))
     if hasattr(session, "diagnostics"):  # the seed's status and its per-second levels (prism_loc.diagnostics)
         frame.diagnostic, frame.diagnostic_timeline = session.diagnostics(), session.diagnostic_timeline()
+    link = getattr(session, "live", None)
+    if link is not None:
+        from prism_loc.live.status import live_status
+
+        frame.live = live_status(link)
     if companion is not None:
         frame.b = capture_frame(companion.session, replay)
         frame.b.label = companion.name

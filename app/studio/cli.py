@@ -43,6 +43,19 @@ def add_studio_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="ROLE=TOPIC",
         help="name the topic of a role (scan, odom, tf, initialpose, map, reference, ...); default: found by type",
     )
+    parser.add_argument(
+        "--connect",
+        metavar="URL",
+        help="localize live on a robot: its foxglove_bridge's ws://HOST:8765 (with --map; see docs/live.md)",
+    )
+    parser.add_argument(
+        "--record-to", metavar="FILE", help="with --connect: record the robot's stream to this new .mcap as it arrives"
+    )
+    parser.add_argument(
+        "--publish",
+        action="store_true",
+        help="with --connect: also publish our pose (/prism_loc/amcl_pose) and /diagnostics to the robot",
+    )
     # dests differ from the headless commands' own --seed / --topic, which a subcommand would otherwise overwrite
     parser.add_argument(
         "--seed",

@@ -44,6 +44,7 @@ class Frame:
     params: Any = None  # the parameters the estimator runs with now (Session.params_in_effect)
     capabilities: frozenset[str] = frozenset()  # what the backend declares it can do (`BackendSpec.capabilities`)
     seeking_to: float | None = None  # s, log stamp: a seek is replaying up to it (the state shown is the old one)
+    live: Any = None  # prism_loc.live.status.LiveStatus of a live session (the Live panel), else None
     b: Frame | None = None  # A/B: B's frame at the same time (its `label` says what B's parameters came from)
     label: str = ""
 

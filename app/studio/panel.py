@@ -73,6 +73,7 @@ class Panel:
 
     title: str = ""
     expand_by_default: bool = True
+    modes: tuple[str, ...] = ("replay", "live")  # the sources it is shown for (`Source.mode`)
 
     def __init__(self, studio: StudioActions) -> None:
         self.studio = studio

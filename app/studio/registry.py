@@ -20,6 +20,7 @@ from app.studio.cloud_layers import (
 from app.studio.diagnostics_panel import DiagnosticsPanel
 from app.studio.layer_menu import LegendPanel
 from app.studio.layers import LikelihoodFieldLayer, MapLayer, MetricGridLayer
+from app.studio.live_panel import LivePanel
 from app.studio.record_panel import RecordPanel
 from app.studio.replay_panel import ReplayPanel
 from app.studio.robot_layers import (
@@ -65,6 +66,7 @@ PANELS = (
     ErrorBanner,
     LegendPanel,  # open, above everything else: what the colours of the layers on screen mean
     ReplayPanel,
+    LivePanel,  # in place of Replay on a live source (`--connect`)
     InitialPosePanel,
     GlobalLocalizationPanel,
     DiagnosticsPanel,

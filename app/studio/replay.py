@@ -8,6 +8,9 @@ must not block (the renderer keeps only the newest frame, so slow drawing skips 
 A/B: `companion` (None unless a B is loaded, `app.studio.ab_session.Companion`) is a second Session that follows
 this one: after every action and seek it takes the session's events and clock (`follow`), after every message
 the session steps its clock (`follow_clock`), so seeks, re-runs and play move both.
+
+Live (`live` True, a `prism_loc.live` session): no replay clock; the thread steps whatever has arrived, always,
+and Pause only stops the frames (the view freezes while the estimator goes on).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ FRAME_PERIOD_S = 1.0 / 15.0  # frames captured for drawing at most ~15 Hz
 # When the filter falls behind the clock by more than this much wall time, the clock waits for it
 # instead of bursting to catch up later (s).
 MAX_LAG_S = 0.25
+LIVE_STATUS_PERIOD_S = 0.5  # live, nothing arriving: a frame this often anyway, so the message ages count up
 
 
 class ReplayController:
@@ -58,6 +62,10 @@ class ReplayController:
         self._anchor: tuple[float, float] | None = None  # (wall, log) where the clock was last set
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="prism-loc-replay", daemon=True)
+        # live (a `LiveSession` is open): the estimator takes the robot's messages as they come, whatever `playing`
+        # says; `playing` is whether the view follows it (False: the view is frozen, the page says "paused")
+        self.live = False
+        self._live_frame_at = 0.0
 
     # --- settings (any thread) ---
     @property
@@ -127,7 +135,9 @@ class ReplayController:
             self._run_actions()
             session = self.session
             now = time.perf_counter()
-            if session is not None and self._playing:
+            if session is not None and self.live:
+                self._advance_live(session)
+            elif session is not None and self._playing:
                 self._advance(session, now)
                 if last_rate_sample is not None and session.time < last_rate_sample[1]:
                     last_rate_sample = (now, session.time)  # a loop wrap or a seek back: no rate over the jump
@@ -147,7 +157,7 @@ class ReplayController:
                 self._dirty = False
                 self._safe(lambda session=session: self._publish(session, self))
                 self.frames_published += 1
-            if not self._playing or session is None:
+            if (not self._playing and not self.live) or session is None:
                 self._wake.wait(self.frame_period)
                 self._wake.clear()
 
@@ -216,6 +226,21 @@ class ReplayController:
         if not stepped:
             self._wake.wait(min(self.frame_period, 0.01))
             self._wake.clear()
+
+    def _advance_live(self, session: Any) -> None:
+        """Step the messages that have arrived, for at most one frame period (a step waits `poll_s` for one)."""
+        deadline = time.perf_counter() + self.frame_period
+        stepped = False
+        while not session.done and time.perf_counter() < deadline:
+            result: list = []
+            if not self._safe(lambda: result.append(session.step())):
+                break  # one bad message was reported; the next loop takes the next one
+            if result[0] is None:
+                break  # nothing waits: draw, then poll again
+            stepped = True
+        if self._playing and (stepped or time.perf_counter() - self._live_frame_at > LIVE_STATUS_PERIOD_S):
+            self._dirty = True  # a frame with the new state, or at least the ages of the messages
+            self._live_frame_at = time.perf_counter()
 
     def _follow(self, clock_only: bool = False) -> None:
         """B onto the session's events and clock (or its clock only); a B that fails is cleared, A plays on."""

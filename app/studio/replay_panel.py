@@ -79,6 +79,7 @@ def jump_targets(levels: list[tuple[float, str]], start: float) -> dict[str, flo
 
 class ReplayPanel(Panel):
     title = "Replay"
+    modes = ("replay",)  # live: the Live panel instead
 
     def __init__(self, studio) -> None:
         super().__init__(studio)

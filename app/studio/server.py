@@ -17,7 +17,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from app.backend_choice import backend_for
+from app.backend_choice import backend_for, map_kind_of
 from app.studio.client_limits import (
     MAX_MESSAGE_BYTES,
     install_short_log_lines,
@@ -42,7 +42,13 @@ ALL_INTERFACES = ("0.0.0.0", "::")
 
 
 def source_from_args(args: argparse.Namespace) -> Source:
-    """The map and log to open: the user's, else the bundled sample (its map only with its own log)."""
+    """The map and log to open: the user's, else the bundled sample (its map only with its own log); or, with
+    --connect, the robot's stream (`live_source_from_args`)."""
+    if getattr(args, "connect", None):
+        return live_source_from_args(args)
+    for option in ("record_to", "publish"):
+        if getattr(args, option, None):
+            raise UserError(f"--{option.replace('_', '-')} goes with --connect (a live robot)")
     log = getattr(args, "log", None)
     map_path = getattr(args, "map", None)
     backend = getattr(args, "backend", None)
@@ -67,6 +73,35 @@ def source_from_args(args: argparse.Namespace) -> Source:
         seed=int(getattr(args, "studio_seed", 0) or 0),
         topics=topics,
         max_map_cells=getattr(args, "max_map_cells", None) or Source.max_map_cells,
+    )
+
+
+def live_source_from_args(args: argparse.Namespace) -> Source:
+    """`--connect URL --map MAP [--backend B] [--record-to FILE] [--publish]`: a live source. The URL and the
+    recording's path come from here only; the page never names either (docs/security.md)."""
+    from prism_loc.live.session import check_url
+
+    if getattr(args, "log", None) or getattr(args, "sample", None):
+        raise UserError("--connect localizes on a robot's stream; it cannot be combined with --log or --sample")
+    map_path = getattr(args, "map", None)
+    if not map_path:
+        raise UserError("--connect needs --map (the robot's map.yaml or .pcd): a live session reads no /map")
+    backend = getattr(args, "backend", None)
+    if backend is None:
+        backend = backend_for(None, map_path, "") if map_kind_of(map_path) == "occupancy_grid" else None
+    if backend is None:
+        raise UserError("--connect with a .pcd map: name the backend with --backend (ndt3d, lidar3d or fusion3d)")
+    return Source(
+        log_path="",
+        map_path=map_path,
+        backend=backend,
+        params_path=getattr(args, "params", None),
+        seed=int(getattr(args, "studio_seed", 0) or 0),
+        topics=named_topics(getattr(args, "studio_topics", None) or []),
+        max_map_cells=getattr(args, "max_map_cells", None) or Source.max_map_cells,
+        connect=check_url(args.connect),
+        record_to=getattr(args, "record_to", None),
+        publish=bool(getattr(args, "publish", False)),
     )
 
 
@@ -104,7 +139,7 @@ def start_studio(
     refuse_large_uploads(server, notify=studio.show_error)
     studio.guard = guard
     studio.url = guard.url("localhost" if host in ALL_INTERFACES else host)
-    if source is not None and source.log_path:
+    if source is not None and (source.log_path or source.connect):
         studio.open(source, opened=opened)
     return server, studio
 
@@ -137,7 +172,19 @@ def serve(args: argparse.Namespace) -> int:
     elif args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"listening on {args.host}, as asked with --host", flush=True)
     with_map = f" with map {source.map_path}" if source.map_path else ""
-    print(f"opening log {source.log_path}{with_map}, backend {source.backend}", flush=True)
+    if source.connect:
+        from prism_loc.live.status import live_status
+
+        link = opened.live
+        print(
+            f"live from {source.connect}{with_map}, backend {source.backend}: {', '.join(link.subscribed)}", flush=True
+        )
+        if source.record_to:
+            print(f"recording the stream to {source.record_to}", flush=True)
+        published = ", ".join(live_status(link).publishing)
+        print(f"a seed in the page is published as /initialpose; we publish: {published}", flush=True)
+    else:
+        print(f"opening log {source.log_path}{with_map}, backend {source.backend}", flush=True)
     print(f"the page may open maps and logs under: {', '.join(str(f) for f in roots.folders)}", flush=True)
     try:
         wait_until_interrupted()

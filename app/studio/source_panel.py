@@ -62,6 +62,7 @@ class SourcePanel(Panel):
     """
 
     title = "Data"
+    modes = ("replay",)  # live, what is open comes from the command line only
 
     def __init__(self, studio) -> None:
         super().__init__(studio)

@@ -43,6 +43,15 @@ class Source:
     seed: int = 0
     topics: dict[str, str] = dataclasses.field(default_factory=dict)  # role -> topic the user named
     max_map_cells: int = DEFAULT_MAX_MAP_CELLS  # the largest map image read (--max-map-cells)
+    # live (`--connect`): the robot's foxglove_bridge instead of a log, and what to do with it; command line only
+    connect: str | None = None
+    record_to: str | None = None
+    publish: bool = False
+
+    @property
+    def mode(self) -> str:
+        """ "live" when connecting to a robot, else "replay": which panels the studio shows."""
+        return "live" if self.connect else "replay"
 
     def with_paths(self, **changes: Any) -> Source:
         return dataclasses.replace(self, **changes)
@@ -50,7 +59,22 @@ class Source:
 
 def open_source(source: Source, params: Any = None) -> Any:
     """The Session of `source` (a UserError naming the file or field when it cannot open); `params`: these
-    parameters instead of the source's file or the defaults."""
+    parameters instead of the source's file or the defaults. Live: a LiveSession connected to `source.connect`."""
+    if source.connect:
+        from prism_loc.live.session import open_live
+
+        return open_live(
+            source.connect,
+            map_path=source.map_path,
+            backend=source.backend,
+            params=params,
+            params_path=source.params_path,
+            seed=source.seed,
+            topics=dict(source.topics) or None,
+            record_to=source.record_to,
+            publish=source.publish,
+            max_map_cells=source.max_map_cells,
+        )
     from prism_loc.replay.open_session import open_session
 
     return open_session(
@@ -92,7 +116,8 @@ class Studio:
         self.ab = ABCompare(self)  # A/B: B beside A (controller.companion), its actions
         self.renderer = FrameRenderer(self._draw)
         self.layers = [cls(server) for cls in layers]
-        self.panels = [cls(self) for cls in panels]
+        # the replay controls, data and A/B panels need a log; a live source shows the Live panel instead
+        self.panels = [cls(self) for cls in panels if source.mode in getattr(cls, "modes", ("replay", "live"))]
         # last in the side panel; offers the layers the open backend draws (and the legend panel lists them)
         self.layer_menu = LayerMenu(server.gui, self.layers, self._toggle, self.show_error)
 
@@ -105,6 +130,9 @@ class Studio:
     def close(self) -> None:
         self.controller.stop()
         self.renderer.stop()
+        session = self.controller.session
+        if callable(getattr(session, "close", None)):
+            session.close()  # live: the connection ends and the recording gets its summary
 
     def open(self, source: Source, keep_params: bool = False, opened: Any = None):
         """Open a map + log on the replay thread; on a UserError the page shows it and the old session stays.
@@ -117,7 +145,10 @@ class Studio:
 
         def action(_old: Any) -> Any:
             session = opened if opened is not None else open_source(source, None if source.params_path else kept)
-            self.controller.playing = False
+            if _old is not None and _old is not session and callable(getattr(_old, "close", None)):
+                _old.close()  # a live session's connection and recording end with it
+            self.controller.live = hasattr(session, "live")
+            self.controller.playing = self.controller.live  # live: the view follows the robot from the start
             self.controller.session, self.controller.companion = session, None  # B was on the old data set
             self.layer_menu.reset()  # the new backend's layers, not the old one's
             with self.lock:
@@ -151,8 +182,26 @@ class Studio:
         )
 
     def post_initial_pose(self, pose: np.ndarray, covariance: np.ndarray):
-        future = self.controller.post(lambda s: s and s.post_initial_pose(pose, covariance))
+        """Seed the filter; live, also send it to the robot as /initialpose (its own localization re-seeds)."""
         where = f"({pose[0]:.2f}, {pose[1]:.2f}) m, {np.degrees(pose[2]):.0f}°"
+
+        def action(session: Any) -> Any:
+            if session is None:
+                return None
+            event = session.post_initial_pose(pose, covariance)
+            link = getattr(session, "live", None)
+            if link is not None:
+                frame_id = getattr(session.params_in_effect, "global_frame_id", "map")
+                sent = link.publisher.initial_pose(pose, covariance, event.stamp, frame_id)
+                robot = (
+                    "sent to the robot on /initialpose"
+                    if sent
+                    else "not sent: the robot's server offers no clientPublish"
+                )
+                self.notify("Initial pose", f"{where}: {robot}")
+            return event
+
+        future = self.controller.post(action)
         self.notify("Initial pose", f"{where}: the filter starts again from it")
         return future
 

@@ -1,0 +1,92 @@
+"""The studio on a live robot (`--connect`): the Live panel instead of the timeline, Pause freezes the view while the
+estimator goes on, and a seed from the page reaches the robot as /initialpose. Against foxglove-sdk's server
+(`tests/live_server.py`) serving the 2D sample at its recorded pace; about 8 s."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from live_server import SliceServer, write_slice
+from polling import wait_until
+
+from app.entry import build_parser
+from app.studio.server import source_from_args, start_studio
+from app.studio.studio import open_source
+from prism_loc.errors import UserError
+from prism_loc.io.cdr_decode import compile_decoder
+from prism_loc.live.publish import POSE_TYPE
+
+ROOT = Path(__file__).resolve().parents[1]
+MAP = str(ROOT / "maps/sample/map.yaml")
+
+
+def test_live_options_come_from_the_command_line_and_are_checked():
+    parse = build_parser().parse_args
+    source = source_from_args(parse(["--connect", "ws://robot:8765", "--map", MAP, "--record-to", "x.mcap"]))
+    assert (source.mode, source.connect, source.backend, source.record_to, source.publish) == (
+        "live",
+        "ws://robot:8765",
+        "laser2d",
+        "x.mcap",
+        False,
+    )
+    with pytest.raises(UserError, match="--connect needs --map"):
+        source_from_args(parse(["--connect", "ws://robot:8765"]))
+    with pytest.raises(UserError, match="cannot be combined with --log or --sample"):
+        source_from_args(parse(["--connect", "ws://robot:8765", "--map", MAP, "--log", "drive.mcap"]))
+    with pytest.raises(UserError, match="--record-to goes with --connect"):
+        source_from_args(parse(["--record-to", "x.mcap"]))
+    with pytest.raises(UserError, match="--publish goes with --connect"):
+        source_from_args(parse(["--publish"]))
+    with pytest.raises(UserError, match="name the backend with --backend"):
+        source_from_args(parse(["--connect", "ws://robot:8765", "--map", "map.pcd"]))
+    with pytest.raises(UserError, match="expected a ws://HOST:PORT"):
+        source_from_args(parse(["--connect", "file:///etc/passwd", "--map", MAP]))
+
+
+def decode_pose(schema_text: str, data: bytes):
+    return compile_decoder(POSE_TYPE, schema_text, lambda d: None)(data)
+
+
+def test_the_studio_runs_live_pauses_only_its_view_and_a_seed_reaches_the_robot(tmp_path):
+    served = write_slice(ROOT / "maps/sample/drive.mcap", tmp_path / "slice.mcap", 3.0)
+    robot = SliceServer(served)
+    args = build_parser().parse_args(["--connect", robot.url, "--map", MAP, "--publish"])
+    source = source_from_args(args)
+    session = open_source(source)
+    server, studio = start_studio("127.0.0.1", 0, source, opened=session)
+    try:
+        titles = [panel.title for panel in studio.panels]
+        assert "Live" in titles and not {"Replay", "Data", "A/B"} & set(titles)
+        wait_until(lambda: len(session.updates) >= 3, timeout=30, what="live filter updates")
+        assert studio.controller.playing and studio.controller.live
+        # Pause: the frames stop, the estimator goes on with what arrives
+        studio.controller.playing = False
+        time.sleep(0.3)  # the frame the pause itself asks for
+        frames, updates = studio.controller.frames_published, len(session.updates)
+        wait_until(lambda: len(session.updates) >= updates + 3, timeout=30, what="updates while paused")
+        assert studio.controller.frames_published == frames
+        # a seed from the page: ours, and the robot's /initialpose with the same pose and covariance
+        pose, covariance = np.array([1.5, -0.5, 0.75]), np.diag([0.25, 0.25, 0.0685])
+        event = studio.post_initial_pose(pose, covariance).result(10)
+        assert event.kind == "initial_pose"
+        wait_until(lambda: any(t == "/initialpose" for t, _, _ in robot.received), timeout=10, what="/initialpose")
+    finally:
+        studio.close()
+        server.stop()
+        robot.stop()
+    (data,) = [d for t, _, d in robot.received if t == "/initialpose"]
+    msg = decode_pose(robot.client_schemas["/initialpose"].decode(), data)  # by the schema the robot was given
+    assert (msg.header.frame_id, msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) == ("map", event.stamp)
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    assert (p.x, p.y, p.z) == (1.5, -0.5, 0.0)
+    assert 2 * np.arctan2(q.z, q.w) == pytest.approx(0.75, abs=1e-12) and (q.x, q.y) == (0.0, 0.0)
+    cov = np.asarray(msg.pose.covariance).reshape(6, 6)
+    np.testing.assert_array_equal(cov[np.ix_([0, 1, 5], [0, 1, 5])], covariance)
+    # --publish: our estimate and status went to the robot too, each on its own topic
+    topics = {t for t, _, _ in robot.received}
+    assert {"/prism_loc/amcl_pose", "/diagnostics"} <= topics
+    assert session.live.client.status == "closed" and session.done
