@@ -232,10 +232,12 @@ class ReplayController:
         deadline = time.perf_counter() + self.frame_period
         stepped = False
         while not session.done and time.perf_counter() < deadline:
-            result: list = []
-            if not self._safe(lambda: result.append(session.step())):
-                break  # one bad message was reported; the next loop takes the next one
-            if result[0] is None:
+            try:
+                result = session.step()
+            except Exception as exc:
+                self._report(exc)
+                break  # reported in the page; the next loop takes the next message
+            if result is None:
                 break  # nothing waits: draw, then poll again
             stepped = True
         if self._playing and (stepped or time.perf_counter() - self._live_frame_at > LIVE_STATUS_PERIOD_S):
