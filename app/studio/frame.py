@@ -47,6 +47,7 @@ class Frame:
     # m the view shows top to bottom at its look-at point, from the camera a browser moved last (marker_size.py);
     # None before any: particles and the robot are then sized to the map
     view_height_m: float | None = None
+    live: Any = None  # prism_loc.live.status.LiveStatus of a live session (the Live panel), else None
     b: Frame | None = None  # A/B: B's frame at the same time (its `label` says what B's parameters came from)
     label: str = ""
 
