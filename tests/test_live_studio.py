@@ -4,12 +4,17 @@ estimator goes on, and a seed from the page reaches the robot as /initialpose. A
 
 from __future__ import annotations
 
+import signal
+import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from live_server import SliceServer, write_slice
+from mcap.reader import make_reader
 from polling import wait_until
 
 from app.entry import build_parser
@@ -90,3 +95,34 @@ def test_the_studio_runs_live_pauses_only_its_view_and_a_seed_reaches_the_robot(
     topics = {t for t, _, _ in robot.received}
     assert {"/prism_loc/amcl_pose", "/diagnostics"} <= topics
     assert session.live.client.status == "closed" and session.done
+
+
+def test_sigterm_ends_the_studio_with_the_live_recording_complete(tmp_path):
+    """`timeout`, `docker stop` and systemd stop a studio with SIGTERM: the recording must still get its summary
+    (a file without one is refused as truncated), as it does on Ctrl+C."""
+    with socket.socket() as probe:  # a free port for the studio's page
+        probe.bind(("127.0.0.1", 0))
+        page_port = probe.getsockname()[1]
+    served = write_slice(ROOT / "maps/sample/drive.mcap", tmp_path / "slice.mcap", 3.0)
+    server = SliceServer(served)
+    record = tmp_path / "live.mcap"
+    studio = subprocess.Popen(
+        [sys.executable, str(ROOT / "launch.py"), "--connect", server.url, "--map", MAP]
+        + ["--port", str(page_port), "--record-to", str(record)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        server.wait_served()
+        # the recorder's writer holds a chunk in memory, so the file's size says nothing: wait on what was sent
+        wait_until(lambda: server.sent == len(server.rows), timeout=60, what="the slice to be served")
+        studio.send_signal(signal.SIGTERM)
+        out, _ = studio.communicate(timeout=60)
+    finally:
+        studio.kill()
+        server.stop()
+    assert studio.returncode == 0, out
+    with open(record, "rb") as f:
+        summary = make_reader(f).get_summary()  # None for a file cut off without its summary
+    assert summary is not None and summary.statistics.message_count > 0, out

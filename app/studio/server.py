@@ -13,6 +13,7 @@ import argparse
 import contextlib
 import io
 import secrets
+import signal
 import threading
 from pathlib import Path
 from typing import Any
@@ -153,16 +154,46 @@ def wait_until_interrupted() -> None:
     threading.Event().wait()
 
 
+def stop_on_sigterm() -> None:
+    """SIGTERM (`timeout`, `docker stop`, systemd) ends the studio as Ctrl+C does, through the same cleanup: a live
+    recording gets its summary and the session closes, instead of dying with a truncated file."""
+
+    def terminated(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, terminated)
+
+
 def serve(args: argparse.Namespace) -> int:
     source = source_from_args(args)
     # The command line's own mistakes (a missing map or log, a map of the wrong kind, a bad --params) end the
     # command here, as one line and exit 2 (app/entry.py), before any server starts: the page's error banner is
     # for what the page chose. The session opened here is the one the studio then replays.
+    stop_on_sigterm()
     opened = open_source(source)
-    roots = DataRoots.from_args(getattr(args, "data_root", None) or [], source)
-    server, studio = start_studio(
-        args.host, args.port, source, share=bool(getattr(args, "share", False)), data_roots=roots, opened=opened
-    )
+    server = studio = None
+    try:
+        roots = DataRoots.from_args(getattr(args, "data_root", None) or [], source)
+        server, studio = start_studio(
+            args.host, args.port, source, share=bool(getattr(args, "share", False)), data_roots=roots, opened=opened
+        )
+        announce(args, source, studio, opened, roots)
+        wait_until_interrupted()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if studio is not None:
+            studio.close()  # closes the session it replays
+        elif callable(getattr(opened, "close", None)):
+            opened.close()
+        if server is not None:
+            server.stop()
+    return 0
+
+
+def announce(args: argparse.Namespace, source: Any, studio: Any, opened: Any, roots: DataRoots) -> None:
+    """The link, what is opened, and what the page may open, on stdout."""
     print(f"prism_loc studio: {studio.url}  (Ctrl+C to stop)", flush=True)
     if args.host in ALL_INTERFACES:
         print(
@@ -186,11 +217,3 @@ def serve(args: argparse.Namespace) -> int:
     else:
         print(f"opening log {source.log_path}{with_map}, backend {source.backend}", flush=True)
     print(f"the page may open maps and logs under: {', '.join(str(f) for f in roots.folders)}", flush=True)
-    try:
-        wait_until_interrupted()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        studio.close()
-        server.stop()
-    return 0
