@@ -341,3 +341,11 @@ def dump_nav2_yaml(params: Any, path: str | Path, nav2_node: str) -> None:
             node = node.setdefault(parent, {})
         node[leaf] = getattr(params, info.name)
     Path(path).write_text(yaml.safe_dump({nav2_node: {"ros__parameters": ros}}, sort_keys=False))
+
+
+def with_default(params_type: type, name: str, default: Any) -> Any:
+    """The field `name` of `params_type`, declared once there, with another default: a subclass that needs a
+    different default takes it this way instead of declaring the parameter again (range, unit and doc stay)."""
+    base = {f.name: f for f in dataclasses.fields(params_type)}[name]
+    info = dict(base.metadata[_META_KEY], default=default)
+    return field(default=default, metadata={_META_KEY: info})

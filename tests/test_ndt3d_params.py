@@ -15,6 +15,8 @@ NDT_ONLY = {
     "scan_points", "scan_leaf_size", "scan_min_range", "scan_max_range", "scan_min_height", "scan_max_height",
     "score_ground_clearance", "deskew_cloud", "ground_cell_size", "base_height",
 }  # fmt: skip
+# 3D global localization's own (the projection and the NDT refinement); its bbs_* fields are laser2d's
+NDT_ONLY |= {info.name for info in P.spec(Ndt3dParams) if info.name.startswith("reloc3d_")}
 
 
 def test_defaults_are_valid_and_documented():
@@ -42,6 +44,8 @@ def test_direct_construction_is_checked_too():
         Ndt3dParams(scan_min_range=2.0, scan_max_range=1.0)
     with pytest.raises(UserError, match=r"scan_max_height"):
         Ndt3dParams(scan_min_height=1.0, scan_max_height=0.5)
+    with pytest.raises(UserError, match=r"reloc3d_band_high \(0.4\) must exceed reloc3d_band_low \(0.5\)"):
+        Ndt3dParams(reloc3d_band_high=0.4)
 
 
 def test_the_mcl_parameters_carry_laser2d_names_units_and_aliases():

@@ -5,7 +5,8 @@ One cloud update, composed from the shared stages of `prism_loc.mcl` as laser2d 
   downsample, draw, deskew; scan.py) -> propagate (odometry motion model) -> reweight (NDT score with z, roll,
   pitch from the ground grid; sensor.py) -> recovery averages -> resample every resample_interval updates (KLD,
   random poses on the ground) -> estimate (heaviest cluster, lifted onto the ground) -> map -> odom.
-The first cloud after an initial pose always updates, as nav2 does (its pf_init_ flag).
+The first cloud after an initial pose always updates, as nav2 does (its pf_init_ flag). Without a pose, global
+localization (relocalize.py, `prism_loc.global3d`) takes the clouds until it commits, then seeds the filter.
 """
 
 from __future__ import annotations
@@ -40,12 +41,16 @@ from prism_loc.ndt.voxel_map import ellipsoids_near
 from prism_loc.ndt3d.estimate import cloud_in_map, full_covariance
 from prism_loc.ndt3d.ground import GroundGrid, GroundSampler
 from prism_loc.ndt3d.params import GROUND_FIELDS, MAP_FIELDS, Ndt3dParams
+from prism_loc.ndt3d.relocalize import CloudRelocalization
 from prism_loc.ndt3d.scan import prepare_cloud, sweep_motion
 from prism_loc.ndt3d.sensor import NdtSensorModel
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
 MIN_SCAN_POINTS = 10  # fewer points after preprocessing: no update (the score would say nothing)
 RATE_WINDOW = 10  # clouds over which input_rate_hz is measured
+# The global search's cloud: projected at reloc3d_grid_resolution (0.2 m), so a 0.1 m voxel filter keeps every
+# cell's evidence; the cap bounds a 128-ring cloud's cost (the search subsamples its projection to bbs_max_points).
+SEARCH_LEAF, SEARCH_MAX_POINTS = 0.1, 30_000  # m, points
 
 
 @dataclass
@@ -68,7 +73,7 @@ class Ndt3dLocalizer:
     Params: ClassVar[type] = Ndt3dParams
     map_kind: ClassVar[str] = "point_cloud"  # the session loads a .pcd (prism_loc.maps.pcd.read_pcd) for it
     inputs: ClassVar[tuple[str, ...]] = ("points",)  # PointCloud2 only: a LaserScan topic is not read
-    capabilities: ClassVar[frozenset[str]] = frozenset({"particles"})  # no global localization on a cloud yet
+    capabilities: ClassVar[frozenset[str]] = frozenset({"particles", "global_localization"})
 
     def __init__(self, params: Ndt3dParams, cloud_map: PcdCloud | np.ndarray, seed: int = 0) -> None:
         if not isinstance(params, Ndt3dParams):
@@ -87,6 +92,7 @@ class Ndt3dLocalizer:
         self._sampler = GroundSampler(self.ground)
         self._sensor = self._make_sensor(params)
         self._motion = make_motion_model(params)
+        self._reloc = CloudRelocalization(params, self.map_points, self.ground, self.ndt_map)
         self._f = _Filter()
         self._reset_counters()
         if params.set_initial_pose:
@@ -106,10 +112,20 @@ class Ndt3dLocalizer:
         self.params = params
         self._sensor = self._make_sensor(params)
         self._motion = make_motion_model(params)
+        self._reloc.set_params(params, self.ground, self.ndt_map)
 
     def set_initial_pose(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray) -> None:
-        """Re-seed max_particles from N(pose, covariance (3, 3) or (6, 6)); the next cloud updates."""
+        """Re-seed max_particles from N(pose, covariance (3, 3) or (6, 6)); the next cloud updates. A running global
+        localization is cancelled: the user's pose wins."""
+        self._reloc.cancel()
         self._seed(stamp, pose, covariance, "initial pose")
+
+    def start_global_localization(self, stamp: float | None = None) -> None:
+        """Find the robot on the whole map from the next cloud on; the filter stops until the search commits."""
+        self._reloc.start(float("nan") if stamp is None else float(stamp))
+        f = self._f
+        self._f = _Filter(counters=f.counters, stamp=stamp, clock=f.clock, cloud_stamps=f.cloud_stamps)
+        self._f.message = "relocalization searching"
 
     @property
     def tf(self) -> TfBuffer:
@@ -135,7 +151,10 @@ class Ndt3dLocalizer:
         c["clouds_received"] += 1
         f.cloud_stamps.append(stamp)
         self._tick(stamp)
-        if f.particles is None:
+        if f.particles is None and p.global_localization_at_start and not self._reloc.ever_started:
+            self.start_global_localization(stamp)
+            f = self._f
+        if f.particles is None and not self._reloc.active:
             f.level, f.message = "OK", WAITING_MESSAGE
             return None
         base, warning = self._base_frame()
@@ -148,14 +167,18 @@ class Ndt3dLocalizer:
             f.level = "WARN"
             f.message = f"cloud at {stamp:.3f} s skipped: no TF {p.odom_frame_id} -> {base} -> {cloud.frame_id}: {exc}"
             return None
+        motion = None
+        if p.deskew_cloud and cloud.time is not None:
+            motion = sweep_motion(self.tf, p.odom_frame_id, base, stamp, p.transform_tolerance, self._last_odometry)
+        if self._reloc.active:
+            if not self._relocalize(cloud, mount, odom_pose, motion):
+                return None
+            f = self._f  # committed: seeded at the committed pose, and this cloud is its first update
         first = f.pf_odom_pose is None
         if not update_due(f, odom_pose, p.update_min_d, p.update_min_a):
             c["gated_clouds"] += 1
             return None
         start = time.perf_counter()
-        motion = None
-        if p.deskew_cloud and cloud.time is not None:
-            motion = sweep_motion(self.tf, p.odom_frame_id, base, stamp, p.transform_tolerance, self._last_odometry)
         prepared = prepare_cloud(
             cloud,
             mount,
@@ -245,6 +268,7 @@ class Ndt3dLocalizer:
                 "frames": self._frames,
                 "last_odometry": self._last_odometry,
                 "params": self.params,
+                "relocalization": self._reloc.snapshot(),
             }
         )
 
@@ -255,6 +279,7 @@ class Ndt3dLocalizer:
         self.rng.bit_generator.state = s["rng"]
         self._frames = s["frames"]
         self._last_odometry = s["last_odometry"]
+        self._reloc.restore(s["relocalization"])
 
     def measurement_field(self) -> np.ndarray | None:
         return None  # no 2D field: the NDT voxels are drawn as ellipsoids
@@ -295,7 +320,7 @@ class Ndt3dLocalizer:
         def copied(a):
             return None if a is None else a.copy()
 
-        return EstimatorState(
+        state = EstimatorState(
             stamp=f.stamp,
             initialized=f.particles is not None,
             pose=copied(f.pose),
@@ -312,6 +337,8 @@ class Ndt3dLocalizer:
             diagnostics=diagnostics,
             drawables=drawables,
         )
+        self._reloc.fill_state(state)
+        return state
 
     # -- internals ----------------------------------------------------------------------------------------
 
@@ -371,6 +398,22 @@ class Ndt3dLocalizer:
         best = clusters.labels == 0
         f.pose_covariance = full_covariance(f.particles[best], f.weights[best], zrp[best], mean6, f.covariance)
         f.map_to_odom = map_to_odom(f.pose, odom_pose)
+
+    def _relocalize(self, cloud: PointCloud, mount, odom_pose: np.ndarray, motion) -> bool:
+        """Feed the cloud to the global search; True when it committed and the filter is seeded at its pose. The
+        search gets the cropped, deskewed cloud at SEARCH_LEAF, not the filter's draw of scan_points."""
+        p, stamp = self.params, float(cloud.stamp)
+        prepared = prepare_cloud(cloud, mount, min_range=p.scan_min_range, max_range=p.scan_max_range,
+                                 min_height=p.scan_min_height, max_height=p.scan_max_height, leaf_size=SEARCH_LEAF,
+                                 max_points=SEARCH_MAX_POINTS, rng=self.rng, motion=motion)  # fmt: skip
+        committed = self._reloc.add_cloud(stamp, prepared.points, np.asarray(mount[0]), odom_pose, self.rng)
+        self._f.stamp = stamp
+        if committed is None:
+            self._f.message = f"relocalization {self._reloc.search.status}"
+            return False
+        # seeded as an initial pose at the cloud's stamp, so the forced first update integrates no motion
+        self._seed(stamp, committed, initial_covariance(p), "relocalized")
+        return True
 
     def _reset_counters(self) -> None:
         nan = float("nan")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from prism_loc import params as P
 from prism_loc.errors import UserError
+from prism_loc.global3d.params import Relocalization3dParams
 from prism_loc.mcl import params as mcl_params
 
 # Changing one of these rebuilds the NDT map; GROUND_FIELDS the ground grid (Ndt3dLocalizer.set_params).
@@ -33,8 +34,11 @@ def _length(default: float, doc: str, group: str, low: float, high: float, step:
 
 
 @dataclass(frozen=True)
-class Ndt3dParams:
-    """NDT-MCL over a .pcd map: planar particles (x, y, yaw), z / roll / pitch from the map's ground."""
+class Ndt3dParams(Relocalization3dParams):
+    """NDT-MCL over a .pcd map: planar particles (x, y, yaw), z / roll / pitch from the map's ground.
+
+    The global-localization fields (`bbs_*`, `reloc3d_*`, `global_localization_at_start`) come from the base class.
+    """
 
     # --- motion (the shared odometry models of prism_loc.mcl.motion; Thrun et al. table 5.6)
     rot_noise_from_rot: float = mcl_params.alpha("alpha1", ALPHA_DEFAULT, against_nav2=False)
@@ -171,7 +175,7 @@ class Ndt3dParams:
     initial_std_yaw: float = mcl_params.initial_std_yaw()
 
     def __post_init__(self) -> None:
-        P.validate(self)  # per-field ranges, also for direct construction
+        super().__post_init__()  # per-field ranges (also for direct construction), the search's height band
         mcl_params.check_particle_counts(self)
         if self.scan_max_range <= self.scan_min_range:
             raise UserError(

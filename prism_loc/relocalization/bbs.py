@@ -24,7 +24,7 @@ from prism_loc.errors import UserError
 from prism_loc.geometry import between, compose
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.relocalization.likelihood_pyramid import SCORE_MAX, LikelihoodPyramid
-from prism_loc.relocalization.params import RelocalizationParams
+from prism_loc.relocalization.params import GlobalSearchParams
 from prism_loc.relocalization.search_tree import PoseGrid, TreeSearch, yaw_groups
 
 _REACH_STEP = 4.0  # m: the pyramid's frame grows in steps of this, so scans of similar range share it
@@ -69,7 +69,7 @@ def angular_step_for(points: np.ndarray, resolution: float) -> float:
 class BranchAndBoundMatcher:
     """Exact global (or windowed) scan matching on one map; the pyramid is built once here."""
 
-    def __init__(self, params: RelocalizationParams, grid: OccupancyGrid, reach: float = 0.0) -> None:
+    def __init__(self, params: GlobalSearchParams, grid: OccupancyGrid, reach: float = 0.0) -> None:
         """`reach` (m): the scan range to prepare for; the pyramid grows on demand when a scan reaches further."""
         self.params = params
         self.grid = grid

@@ -22,6 +22,7 @@ from prism_loc.backend import EstimatorState
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.relocalization.bbs import BranchAndBoundMatcher, MatchResult
 from prism_loc.relocalization.params import RelocalizationParams
+from prism_loc.relocalization.report import report_relocalization
 from prism_loc.relocalization.verify import Hypotheses, HypothesisVerifier, moved_enough
 
 MIN_SEARCH_POINTS = 10  # fewer subsampled points cannot pin down x, y and yaw; such scans are skipped
@@ -185,29 +186,23 @@ class GlobalLocalizer:
 
     def fill_state(self, state: EstimatorState) -> None:
         """Copy what the studio draws (candidates, scores, posteriors, status) into a backend's state."""
-        s, d, nan = self._s, state.diagnostics, float("nan")
-        state.candidates = self.candidates
-        state.candidate_scores = self.scores
-        state.candidate_posteriors = self.posteriors
-        state.relocalization = self.status
-        d["reloc_search_s"] = self.search_time_s
-        d["reloc_scans_used"] = float(self.scans_used)
-        d["reloc_scans_skipped"] = float(self.scans_skipped)
-        for reason, count in sorted(s.skipped.items()):
-            d[f"reloc_skipped: {reason}"] = float(count)
-        d["reloc_started_stamp"] = nan if s.started is None else s.started
-        d["reloc_committed_stamp"] = nan if s.committed_stamp is None else s.committed_stamp
-        # Which of `candidates` was committed (-1: none), so a reader needs no other accessor for its pose.
-        d["reloc_committed_index"] = -1.0 if s.committed_index is None else float(s.committed_index)
-        if s.hypotheses is not None and s.hypotheses.shifts:
-            d["reloc_rematch_shift_m"] = s.hypotheses.shifts[-1]
-        if self.status == "ambiguous":
-            state.level = "WARN"
-            state.message = (
-                f"relocalization ambiguous after {self.scans_used} scans: best posterior {self.posteriors.max():.2f}"
-            )
-        elif self.status != "committed":
-            state.message = f"relocalization {self.status}"
+        s = self._s
+        shift = s.hypotheses.shifts[-1] if s.hypotheses is not None and s.hypotheses.shifts else None
+        report_relocalization(
+            state,
+            status=self.status,
+            candidates=self.candidates,
+            scores=self.scores,
+            posteriors=self.posteriors,
+            search_time_s=self.search_time_s,
+            scans_used=self.scans_used,
+            skipped=s.skipped,
+            started=s.started,
+            committed_stamp=s.committed_stamp,
+            committed_index=s.committed_index,
+        )
+        if shift is not None:
+            state.diagnostics["reloc_rematch_shift_m"] = shift
 
     def snapshot(self) -> _State:
         """A deep copy of all state; `restore` of it, then the same scans, gives identical results."""

@@ -18,7 +18,10 @@ _GROUP = "relocalization"
 
 
 @dataclass(frozen=True)
-class RelocalizationParams:
+class GlobalSearchParams:
+    """The search, its candidates and the verification's decision: what every global localization shares (laser2d's
+    and the 3D backends', `prism_loc.global3d.params`, which take other defaults)."""
+
     # --- when ---
     global_localization_at_start: bool = param(
         False,
@@ -186,6 +189,12 @@ class RelocalizationParams:
         high=10000.0,
         step=0.1,
     )
+
+
+@dataclass(frozen=True)
+class RelocalizationParams(GlobalSearchParams):
+    """laser2d's: the shared fields plus the likelihood-field verification's own."""
+
     bbs_verify_random_floor: float = param(
         0.05,
         doc="per-point likelihood floor, as z_rand in Thrun et al. eq. 6.13: one stray point cannot veto a pose",

@@ -1,0 +1,151 @@
+"""3D global localization (issue 21): the floor levelling, the projection, one scan's search on a matrix world, and
+ndt3d started with no pose on a short drive (`open_session(..., global_localization=True)`, as `evaluate --global`).
+
+The world is the 3D matrix's "at_rest" (seed 11: a 40 m x 32 m loop with a ramp to a raised yard, 16 rings) cut to
+7 s, built once per session (~5 s); the search's targets are the issue's (the right pose within 0.3 m / 0.05 rad).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from prism_loc.global3d.levelling import level_scan, rotation_between
+from prism_loc.global3d.params import Relocalization3dParams
+from prism_loc.global3d.projection import project_map, project_scan
+from prism_loc.ndt3d.ground import GroundGrid
+
+RIGHT_POSITION, RIGHT_YAW = 0.3, 0.05  # m, rad (issue 21)
+
+
+def _room(rng: np.random.Generator) -> np.ndarray:
+    """(N, 3) a 10 m x 8 m room: a floor at z = 0, 3 m walls, a pillar at (7, 2); 5 cm grid points, 1 mm noise."""
+    g = np.arange(0.0, 10.0, 0.05)
+    h = np.arange(0.0, 8.0, 0.05)
+    z = np.arange(0.0, 3.0, 0.05)
+    floor = np.stack(np.meshgrid(g, h), -1).reshape(-1, 2)
+    floor = np.column_stack([floor, np.zeros(len(floor))])
+    walls = [np.stack(np.meshgrid(g, z), -1).reshape(-1, 2)]
+    south = np.column_stack([walls[0][:, 0], np.zeros(len(walls[0])), walls[0][:, 1]])
+    north = south + [0.0, 8.0, 0.0]
+    wz = np.stack(np.meshgrid(h, z), -1).reshape(-1, 2)
+    west = np.column_stack([np.zeros(len(wz)), wz[:, 0], wz[:, 1]])
+    east = west + [10.0, 0.0, 0.0]
+    a = np.linspace(0.0, 2 * np.pi, 40, endpoint=False)
+    pillar = np.stack(np.meshgrid(a, z), -1).reshape(-1, 2)
+    pillar = np.column_stack([7.0 + 0.2 * np.cos(pillar[:, 0]), 2.0 + 0.2 * np.sin(pillar[:, 0]), pillar[:, 1]])
+    points = np.vstack([floor, south, north, west, east, pillar])
+    return points + rng.normal(0.0, 0.001, points.shape)
+
+
+def test_levelling_recovers_the_tilt_and_height_of_a_tilted_sensor():
+    rng = np.random.default_rng(3)
+    room = _room(rng)
+    # a sensor 1.4 m above the floor at (4, 3), rolled 0.3 rad and pitched -0.15 rad (a handheld one's tilt)
+    tilt = rotation_between(
+        np.array([0.0, 0.0, 1.0]),
+        np.array([np.sin(0.15), -np.sin(0.3), 1.0]) / np.linalg.norm([np.sin(0.15), -np.sin(0.3), 1.0]),
+    )
+    sensor = room - [4.0, 3.0, 1.4]
+    sensor = sensor[np.linalg.norm(sensor, axis=1) < 12.0] @ tilt  # world -> sensor: R^T p
+    lev = level_scan(sensor, np.random.default_rng(0))
+    assert lev.height == pytest.approx(1.4, abs=0.01)
+    expected_normal = tilt.T @ np.array([0.0, 0.0, 1.0])  # world up seen from the sensor
+    assert np.degrees(np.arccos(lev.normal @ expected_normal)) < 0.2
+    assert lev.tilt == pytest.approx(np.arccos(expected_normal[2]), abs=0.005)
+    levelled = lev.level(sensor)
+    assert np.median(levelled[levelled[:, 2] < -1.2, 2]) == pytest.approx(-1.4, abs=0.01)  # the floor, flat
+
+
+def test_levelling_without_a_floor_takes_the_scan_as_level():
+    walls_only = _room(np.random.default_rng(1))
+    walls_only = walls_only[walls_only[:, 2] > 0.5] - [5.0, 4.0, 0.0]
+    lev = level_scan(walls_only, np.random.default_rng(0), fallback_height=0.7)
+    assert lev.inliers == 0 and lev.height == 0.7 and np.array_equal(lev.rotation, np.eye(3))
+
+
+def test_projection_marks_the_band_occupied_and_the_ground_free():
+    room = _room(np.random.default_rng(2))
+    ground = GroundGrid.build(room, 0.5)
+    grid = project_map(room, ground, 0.2, (0.5, 2.5))
+    assert grid.resolution == 0.2 and np.allclose(grid.origin, [-2.2, -2.2, 0.0])  # MARGIN of 2 m, floored to cells
+    at = grid.world_to_cell(np.array([[7.0, 2.15], [5.0, 0.02], [5.0, 4.0], [-1.0, 4.0]]))
+    values = grid.data[at[:, 0], at[:, 1]]
+    assert values.tolist() == [100, 100, 0, -1]  # the pillar, the south wall, the floor, outside the walls
+    # The scan: only what lies in the band above its floor, as x, y.
+    scan = np.array([[1.0, 0.0, -1.3], [2.0, 0.0, -0.5], [3.0, 0.0, 0.9], [4.0, 0.0, 1.2]])  # floor 1.4 m below
+    assert project_scan(scan, 1.4, (0.5, 2.5)).tolist() == [[2.0, 0.0], [3.0, 0.0]]
+
+
+# --- the matrix world ---------------------------------------------------------------------------------------------
+
+pytest.importorskip("open3d")
+pytest.importorskip("trimesh")
+
+from matrix3d_worlds import WORLDS  # noqa: E402
+
+from prism_loc.io.log_reader import open_log  # noqa: E402
+from prism_loc.maps.pcd import read_pcd  # noqa: E402
+from prism_loc.ndt import NdtVoxelMap  # noqa: E402
+from prism_loc.sim3d.simulate import simulate3d  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    kwargs = dict(WORLDS["at_rest"].kwargs(), duration=7.0, gnss_outage=None, gnss_jump=None)
+    return simulate3d(tmp_path_factory.mktemp("global3d_at_rest"), **kwargs)
+
+
+def _truth_planar(world, stamp: float) -> np.ndarray:
+    position, rotation = world.pose_at(np.array([stamp]))
+    return np.array([position[0, 0], position[0, 1], np.arctan2(rotation[0, 1, 0], rotation[0, 0, 0])])
+
+
+def test_one_scan_finds_the_right_pose_first_on_flat_ground_and_on_the_ramp(world):
+    from prism_loc.global3d.search import GlobalSearch3d
+
+    points = read_pcd(world.map_path).xyz.astype(float)
+    search = GlobalSearch3d(
+        Relocalization3dParams(), points, GroundGrid.build(points, 0.5), NdtVoxelMap.build(points, 1.0)
+    )
+    clouds = [m.msg for m in open_log(world.log_path).messages(["/points"])]
+    rng = np.random.default_rng(0)
+    for index in (0, 60):  # standing at the start; on the ramp, pitched 0.13 rad
+        cloud = clouds[index]
+        base_p, base_r = world.pose_at(np.array([cloud.stamp]))
+        lidar_p, lidar_r = world.frame_pose_at("lidar", np.array([cloud.stamp]))
+        mount_r = base_r[0].T @ lidar_r[0]
+        mount_t = base_r[0].T @ (lidar_p[0] - base_p[0])
+        found = search.search(cloud.xyz.astype(float) @ mount_r.T + mount_t, mount_t, rng)
+        truth = _truth_planar(world, cloud.stamp)
+        best = found.planar[0]
+        assert np.hypot(*(best[:2] - truth[:2])) < RIGHT_POSITION
+        assert abs((best[2] - truth[2] + np.pi) % (2 * np.pi) - np.pi) < RIGHT_YAW
+        # the refined z is the truth's (the ground plus the base's 0 m): roll and pitch came from the levelling
+        assert found.transforms[0, 2, 3] == pytest.approx(base_p[0, 2], abs=0.1)
+        assert found.fits[0] > 0.8 and (len(found.fits) == 1 or found.fits[0] > found.fits[1] + 0.2)
+        # the floor's tilt is the base's (the lidar's mount is levelled with it): 0 at the start, 0.13 rad on the ramp
+        assert found.levelling.tilt == pytest.approx(np.arccos(base_r[0, 2, 2]), abs=0.03)
+
+
+def test_ndt3d_starts_without_a_pose_and_commits_the_right_one(world):
+    from prism_loc.evaluation.session_metrics import session_metrics
+    from prism_loc.replay.open_session import open_session
+
+    session = open_session(world.log_path, map_path=world.map_path, backend="ndt3d", seed=0, global_localization=True)
+    session.run_to_end()
+    metrics = session_metrics(session, settle_time=0.5)
+    reloc = metrics["relocalization"]
+    assert reloc["state"] == "committed" and reloc["commit_check"]["right"] is True
+    assert reloc["commit_check"]["position_error_m"] < RIGHT_POSITION
+    assert reloc["commit_check"]["yaw_error_rad"] < RIGHT_YAW
+    # The drive stands 1 s, then starts: 4 counted scans 0.5 m apart after the search scan, within 10 s of motion.
+    assert 1.0 < reloc["commit_time_s"] < 6.0
+    assert reloc["scans_used"] == 5  # the search scan and bbs_verify_scans counted ones
+    assert set(reloc["skipped_reasons"]) == {"waiting for motion"}
+    assert max(c["posterior"] for c in reloc["candidates"]) >= 0.95
+    # After the commit the filter tracks: from 0.5 s after it, within the matrix's ndt3d bound (0.25 m max).
+    assert metrics["translation_error_m"]["after_settle"]["max"] < 0.25
+    values = session.diagnostics().values  # the seed's relocalization values, as laser2d reports them
+    assert (values["relocalization"], values["relocalization_scans_used"]) == ("committed", "5")
+    assert int(values["relocalization_scans_skipped"]) == sum(reloc["skipped_reasons"].values())
