@@ -149,3 +149,43 @@ def test_ndt3d_starts_without_a_pose_and_commits_the_right_one(world):
     values = session.diagnostics().values  # the seed's relocalization values, as laser2d reports them
     assert (values["relocalization"], values["relocalization_scans_used"]) == ("committed", "5")
     assert int(values["relocalization_scans_skipped"]) == sum(reloc["skipped_reasons"].values())
+
+
+def test_lidar3d_starts_without_a_pose_its_hypotheses_at_constant_velocity(world):
+    """LiDAR alone: no odometry carries the hypotheses, each is predicted at its own constant velocity and
+    registered on every cloud; the best one's motion opens the motion gate."""
+    from prism_loc.evaluation.session_metrics import session_metrics
+    from prism_loc.replay.open_session import open_session
+
+    session = open_session(world.log_path, map_path=world.map_path, backend="lidar3d", seed=0, global_localization=True)
+    session.run_to_end()
+    metrics = session_metrics(session, settle_time=0.5)
+    reloc = metrics["relocalization"]
+    assert reloc["state"] == "committed" and reloc["commit_check"]["right"] is True
+    assert reloc["commit_check"]["position_error_m"] < RIGHT_POSITION
+    assert reloc["commit_check"]["yaw_error_rad"] < RIGHT_YAW
+    # standing still for 1 s opens no gate: the same 4 counted scans 0.5 m apart as with ndt3d's odometry
+    assert 1.0 < reloc["commit_time_s"] < 6.0
+    assert reloc["scans_used"] == 5 and set(reloc["skipped_reasons"]) == {"waiting for motion"}
+    assert max(c["posterior"] for c in reloc["candidates"]) >= 0.95
+    # then lidar3d tracks from the committed pose (lidar3d's 15 mm on its own drive)
+    assert metrics["translation_error_m"]["after_settle"]["max"] < 0.02
+    values = session.diagnostics().values
+    assert (values["relocalization"], values["relocalization_scans_used"]) == ("committed", "5")
+
+
+def test_lidar3d_lost_after_a_wrong_seed_searches_again_and_recovers(world):
+    """A seed 5 m and 1.5 rad off: max_refused_scans (3) refused clouds say lost, and with
+    global_localization_at_start the whole map is searched again from that cloud on."""
+    from prism_loc.evaluation.session_metrics import session_metrics
+    from prism_loc.replay.open_session import open_session
+
+    session = open_session(world.log_path, map_path=world.map_path, backend="lidar3d", seed=0, global_localization=True)
+    session.post_initial_pose(np.array([5.0, -2.0, 1.5]), np.diag([0.1, 0.1, 0.05]), stamp=session.start + 0.5)
+    session.run_to_end()
+    metrics = session_metrics(session, settle_time=0.5)
+    reloc = metrics["relocalization"]
+    assert reloc["started_stamp"] - session.start == pytest.approx(0.8, abs=0.01)  # clouds at 0.6, 0.7, 0.8 s refused
+    assert reloc["state"] == "committed" and reloc["commit_check"]["right"] is True
+    assert reloc["commit_check"]["position_error_m"] < RIGHT_POSITION
+    assert metrics["translation_error_m"]["after_settle"]["max"] < 0.02

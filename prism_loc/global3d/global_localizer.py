@@ -5,9 +5,12 @@ verify the candidates over moving scans, commit only when one dominates, "ambigu
     verifying --(k >= bbs_verify_scans, best posterior >= bbs_commit_posterior, its fit >= reloc3d_min_fit)--> committed
     verifying --(k reaches bbs_verify_max_scans undecided)--> ambiguous
 
-Each hypothesis is a full map <- base transform (K, 4, 4) carried by the backend's motion between scans (ndt3d: its
-wheel odometry; lidar3d: a constant-velocity guess), NDT-registered again on every counted scan (odometry drift and
-the guess's error are absorbed there, as laser2d's windowed re-match does), and scored by that scan's NDT score:
+Each hypothesis is a full map <- base transform (K, 4, 4) carried by the backend's motion between scans and
+NDT-registered again (odometry drift and a guess's error are absorbed there, as laser2d's windowed re-match does):
+with odometry (ndt3d) every hypothesis moves as the odometry did and is registered on the counted scans; without
+(lidar3d, `odom=None`) each moves at its own constant velocity (the twist between its last two registrations,
+`prism_loc.lidar3d.motion`'s model) and is registered on every scan, the best one's motion standing in for the
+odometry of the motion gate. A counted scan adds its NDT score to each hypothesis's evidence:
 
     l_k = sum over points of the point's score / (-d1)    (Magnusson 2009 eq. 6.10 in units of a perfect point)
 
@@ -54,6 +57,8 @@ class _State:
     fits: np.ndarray | None = None  # (K,) score per point at the last counted (or search) scan
     odom: np.ndarray | None = None  # (4, 4) motion frame pose at the last scan
     odom_at_count: np.ndarray | None = None  # (4, 4) at the last counted (or search) scan
+    twists: np.ndarray | None = None  # (K, 6) body twists (m/s, rad/s) of the hypotheses, without odometry
+    last_stamp: float | None = None  # s, of the last scan the hypotheses were moved to
     counted: int = 0
     committed_index: int | None = None
     committed_stamp: float | None = None
@@ -74,6 +79,7 @@ class GlobalLocalizer3d:
     ) -> None:
         self.params, self.map_points, self.ground, self.ndt_map = params, map_points, ground, ndt_map
         self._search: GlobalSearch3d | None = None
+        self._tracked_points = 0  # points of the last constant-velocity registration
         self._s = _State()
 
     @property
@@ -101,16 +107,15 @@ class GlobalLocalizer3d:
         stamp: float,
         points_base: np.ndarray,
         sensor_offset: np.ndarray,
-        odom: np.ndarray,
+        odom: np.ndarray | None,
         rng: np.random.Generator,
     ) -> str:
         """Feed one scan: points (M, 3) in the base frame (deskewed to the stamp), the sensor's origin (3,) in the
-        base frame, and the base's pose (4, 4) in the motion frame (odom) at the stamp; returns the status."""
+        base frame, and the base's pose (4, 4) in the odometry frame at the stamp (None: no odometry, the
+        hypotheses move at constant velocity); returns the status."""
         s = self._s
-        odom = np.asarray(odom, dtype=float).reshape(4, 4)
-        if s.transforms is not None:
-            s.transforms = s.transforms @ (np.linalg.inv(s.odom) @ odom)  # each hypothesis moved as the base was
-            s.odom = odom
+        if s.status in ("committed", "ambiguous") or len(points_base) < MIN_SCAN_POINTS or s.transforms is None:
+            self._follow_odometry(odom)
         if s.status in ("committed", "ambiguous"):
             s.skipped["decided"] += 1
             return s.status
@@ -118,16 +123,59 @@ class GlobalLocalizer3d:
             s.skipped[f"fewer than {MIN_SCAN_POINTS} points"] += 1
             return s.status
         if s.transforms is None:
-            self._first_search(points_base, sensor_offset, odom, rng)
-        elif not moved_enough(self.params, planar(s.odom_at_count), planar(odom)):
-            s.skipped["waiting for motion"] += 1
+            self._first_search(float(stamp), points_base, sensor_offset, odom, rng)
+            return s.status
+        if odom is None:
+            self._track(float(stamp), points_base, rng)  # moved and registered: the best one's motion is the odometry
         else:
-            self._count(points_base, rng)
-            self._decide(float(stamp))
+            self._follow_odometry(odom)
+        if not moved_enough(self.params, planar(s.odom_at_count), planar(s.odom)):
+            s.skipped["waiting for motion"] += 1
+            return s.status
+        if odom is not None:
+            s.transforms, s.fits, n = self._refine(points_base, s.transforms, rng)
+        else:
+            n = self._tracked_points
+        s.log_likelihood = s.log_likelihood + s.fits * n  # the sum of eq. 6.10 over the points / -d1
+        s.odom_at_count = s.odom.copy()
+        s.counted += 1
+        s.scans_used += 1
+        self._decide(float(stamp))
         return s.status
 
-    def _first_search(self, points, sensor_offset, odom, rng) -> None:
+    def _follow_odometry(self, odom: np.ndarray | None) -> None:
+        """Each hypothesis moved as the base was since the last scan (nothing without odometry or hypotheses)."""
         s = self._s
+        if odom is None or s.transforms is None:
+            return
+        odom = np.asarray(odom, dtype=float).reshape(4, 4)
+        s.transforms = s.transforms @ (np.linalg.inv(s.odom) @ odom)
+        s.odom = odom
+
+    def _refine(self, points, transforms, rng) -> tuple[np.ndarray, np.ndarray, int]:
+        ndt_points = self.searcher.ndt_points(points, rng)
+        refined, fits = self.searcher.refine(ndt_points, transforms)
+        return refined, fits, len(ndt_points)
+
+    def _track(self, stamp: float, points, rng) -> None:
+        """Without odometry: every hypothesis predicted at its constant velocity, registered, its velocity renewed."""
+        # lidar3d's constant-velocity model, imported here: the lidar3d package imports ndt3d, which imports this one
+        from prism_loc.lidar3d.motion import body_twist, se3_matrix
+
+        s = self._s
+        dt = stamp - s.last_stamp
+        if not dt > 0.0:
+            return
+        predicted = np.stack([t @ se3_matrix(w * dt) for t, w in zip(s.transforms, s.twists, strict=True)])
+        best = int(np.argmax(s.log_likelihood))
+        refined, s.fits, self._tracked_points = self._refine(points, predicted, rng)
+        s.twists = np.stack([body_twist(a, b, dt) for a, b in zip(s.transforms, refined, strict=True)])
+        s.odom = s.odom @ np.linalg.inv(s.transforms[best]) @ refined[best]
+        s.transforms, s.last_stamp = refined, stamp
+
+    def _first_search(self, stamp: float, points, sensor_offset, odom, rng) -> None:
+        s = self._s
+        odom = np.eye(4) if odom is None else np.asarray(odom, dtype=float).reshape(4, 4)
         if s.search_odom is not None and not moved_enough(self.params, s.search_odom, planar(odom)):
             s.skipped["waiting for motion"] += 1  # a failed search is retried once the view has changed
             return
@@ -139,17 +187,8 @@ class GlobalLocalizer3d:
             s.fits = s.search.fits.copy()
             s.log_likelihood = s.fits * s.search.points_scored  # the sum of eq. 6.10 over the points / -d1
             s.odom, s.odom_at_count = odom.copy(), odom.copy()
+            s.twists, s.last_stamp = np.zeros((len(s.transforms), 6)), stamp
             s.status = "pending: waiting for motion"
-
-    def _count(self, points, rng) -> None:
-        s = self._s
-        searcher = self.searcher
-        ndt_points = searcher.ndt_points(points, rng)
-        s.transforms, s.fits = searcher.refine(ndt_points, s.transforms)
-        s.log_likelihood = s.log_likelihood + s.fits * len(ndt_points)
-        s.odom_at_count = s.odom.copy()
-        s.counted += 1
-        s.scans_used += 1
 
     def _decide(self, stamp: float) -> None:
         s, p = self._s, self.params

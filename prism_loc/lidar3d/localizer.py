@@ -8,7 +8,9 @@ One cloud (hdl_localization with `use_imu: false`, Autoware's ndt_scan_matcher w
   velocity; refused: the prediction, its covariance grown by the prediction_*_std, WARN; `max_refused_scans` in a
   row: ERROR (lost), the velocity dropped, each scan registered from the last accepted pose until one is accepted.
 The pose is published as map -> base_link, or map -> odom when the log has an odom -> base_link TF (REP-105).
-Seeds: /initialpose, a click or the parameters; planar ones stand on the map's ground (seed.py).
+Seeds: /initialpose, a click or the parameters; planar ones stand on the map's ground (seed.py). Without one, global
+localization (`prism_loc.global3d`, its hypotheses moving at constant velocity) takes the clouds until it commits;
+a lost track (max_refused_scans) starts it again when `global_localization_at_start` is set.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from prism_loc.backend import PLANAR_ROWS, EstimatorState, UpdateResult
 from prism_loc.cloud import ConstantTwist
 from prism_loc.errors import UserError
 from prism_loc.geometry import compose, inverse, quaternion_from_rpy
+from prism_loc.global3d.relocalization import CloudRelocalization
 from prism_loc.lidar3d.matching import MIN_SCAN_POINTS, NdtPyramid
 from prism_loc.lidar3d.motion import body_twist, predict, se3_matrix
 from prism_loc.lidar3d.params import GROUND_FIELDS, Lidar3dParams
@@ -33,6 +36,7 @@ from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
 from prism_loc.ndt.euler import pose_vector
 from prism_loc.ndt.voxel_map import ellipsoids_near
 from prism_loc.ndt3d.ground import GroundGrid
+from prism_loc.ndt3d.localizer import SEARCH_LEAF, SEARCH_MAX_POINTS
 from prism_loc.ndt3d.scan import prepare_cloud
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
@@ -65,7 +69,7 @@ class Lidar3dLocalizer:
     Params: ClassVar[type] = Lidar3dParams
     map_kind: ClassVar[str] = "point_cloud"
     inputs: ClassVar[tuple[str, ...]] = ("points",)
-    capabilities: ClassVar[frozenset[str]] = frozenset()
+    capabilities: ClassVar[frozenset[str]] = frozenset({"global_localization"})
     needs_odometry: ClassVar[bool] = False  # LiDAR alone: it publishes map -> base_link
 
     def __init__(self, params: Lidar3dParams, cloud_map: PcdCloud | np.ndarray, seed: int = 0) -> None:
@@ -79,6 +83,7 @@ class Lidar3dLocalizer:
         self.tf = TfBuffer()
         self.ndt = NdtPyramid(self.map_points, params)
         self.ground = GroundGrid.build(self.map_points, params.ground_cell_size)
+        self._reloc = CloudRelocalization(params, self.map_points, self.ground, self.ndt.fine)
         self._t = _Track(counters=dict.fromkeys(COUNTERS, 0))
         if params.set_initial_pose:
             p = params
@@ -96,11 +101,19 @@ class Lidar3dLocalizer:
         if any(getattr(params, n) != getattr(self.params, n) for n in GROUND_FIELDS):
             self.ground = GroundGrid.build(self.map_points, params.ground_cell_size)
         self.params = params
+        self._reloc.set_params(params, self.ground, self.ndt.fine)
 
     def set_initial_pose(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray) -> None:
         """Track from pose (3,) x y yaw (z, roll, pitch from the ground) or (6,) x y z roll pitch yaw, covariance
-        (3, 3) or (6, 6); the velocity is forgotten, the next cloud registers from the pose."""
+        (3, 3) or (6, 6); the velocity is forgotten, the next cloud registers from the pose. A running global
+        localization is cancelled: the user's pose wins."""
+        self._reloc.cancel()
         self._seed(stamp, pose, covariance, "initial pose")
+
+    def start_global_localization(self, stamp: float | None = None) -> None:
+        """Find the sensor on the whole map from the next cloud on; tracking stops until the search commits."""
+        self._reloc.start(float("nan") if stamp is None else float(stamp))
+        self._t = _Track(counters=self._t.counters, message="relocalization searching")
 
     def add_transform(self, transform: Transform, static: bool) -> None:
         self.tf.add(transform, static)
@@ -115,7 +128,10 @@ class Lidar3dLocalizer:
         t, p, c = self._t, self.params, self._t.counters
         stamp = float(cloud.stamp)
         c["clouds_received"] += 1
-        if t.pose is None:
+        if t.pose is None and p.global_localization_at_start and not self._reloc.ever_started:
+            self.start_global_localization(stamp)
+            t = self._t
+        if t.pose is None and not self._reloc.active:
             t.level, t.message = "OK", WAITING_MESSAGE
             return None
         mount, note = self._mount(cloud.frame_id, stamp)
@@ -124,6 +140,9 @@ class Lidar3dLocalizer:
             t.values["last_tf_failure_stamp"] = stamp  # the diagnostics: is the last cloud's TF failing?
             t.level, t.message = "WARN", f"cloud at {stamp:.3f} s skipped: {note}"
             return None
+        if self._reloc.active and not self._relocalize(cloud, mount):
+            return None
+        t = self._t  # committed: seeded at the committed pose, and this cloud registers from it
         start = time.perf_counter()
         # the sweep's middle (s after the stamp): a registration is unbiased there whatever the twist error
         middle = 0.0 if cloud.time is None else float(np.mean(cloud.time))
@@ -166,13 +185,14 @@ class Lidar3dLocalizer:
 
     def snapshot(self) -> Any:
         return copy.deepcopy({"track": self._t, "rng": self.rng.bit_generator.state, "tf": self.tf,
-                              "params": self.params})  # fmt: skip
+                              "params": self.params, "relocalization": self._reloc.snapshot()})  # fmt: skip
 
     def restore(self, snapshot: Any) -> None:
         s = copy.deepcopy(snapshot)
         self.set_params(s["params"])
         self._t, self.tf = s["track"], s["tf"]
         self.rng.bit_generator.state = s["rng"]
+        self._reloc.restore(s["relocalization"])
 
     def measurement_field(self) -> np.ndarray | None:
         return None  # no 2D field: the NDT voxels are drawn as ellipsoids
@@ -185,7 +205,9 @@ class Lidar3dLocalizer:
         }
         diagnostics: dict[str, Any] = {**t.counters, **t.values, "ndt_voxels": float(len(self.ndt.fine))}
         if t.pose is None:
-            return EstimatorState(level=t.level, message=t.message, diagnostics=diagnostics, drawables=drawables)
+            state = EstimatorState(level=t.level, message=t.message, diagnostics=diagnostics, drawables=drawables)
+            self._reloc.fill_state(state)
+            return state
         position, orientation, pose, cov6 = self._pose()
         if t.cloud is not None:
             drawables["cloud"] = {k: v.copy() for k, v in t.cloud.items()}
@@ -193,7 +215,7 @@ class Lidar3dLocalizer:
         diagnostics.update(covariance_trace_position=float(np.trace(cov6[:3, :3])),
                            speed=float("nan") if t.twist is None else float(np.linalg.norm(t.twist[:3])))  # fmt: skip
         twist_covariance = None if t.twist is None else np.zeros((6, 6))  # not estimated: the difference of two poses
-        return EstimatorState(
+        state = EstimatorState(
             stamp=t.stamp,
             initialized=True,
             pose=pose,
@@ -209,6 +231,8 @@ class Lidar3dLocalizer:
             diagnostics=diagnostics,
             drawables=drawables,
         )
+        self._reloc.fill_state(state)
+        return state
 
     # -- internals ----------------------------------------------------------------------------------------
 
@@ -270,6 +294,10 @@ class Lidar3dLocalizer:
             return None
         if c["refused_in_a_row"] == p.max_refused_scans:
             c["lost_count"] += 1
+            if p.global_localization_at_start:  # recovery: the whole map searched again from the next cloud
+                self.start_global_localization(stamp)
+                self._t.message = f"lost ({text}): relocalization searching"
+                return None
         t.twist = None  # a velocity that lost the map would carry the prediction further away
         if t.anchor is not None:
             t.pose = t.anchor[1]
@@ -279,6 +307,21 @@ class Lidar3dLocalizer:
             "registering from the last accepted pose: give an initial pose"
         )
         return None
+
+    def _relocalize(self, cloud: PointCloud, mount) -> bool:
+        """Feed the cloud to the global search (no odometry: its hypotheses move at constant velocity); True when it
+        committed and tracking starts at the committed pose."""
+        p, stamp = self.params, float(cloud.stamp)
+        prepared = prepare_cloud(cloud, mount, min_range=p.scan_min_range, max_range=p.scan_max_range,
+                                 min_height=-np.inf, max_height=np.inf, leaf_size=SEARCH_LEAF,
+                                 max_points=SEARCH_MAX_POINTS, rng=self.rng, motion=None)  # fmt: skip
+        committed = self._reloc.add_cloud(stamp, prepared.points, np.asarray(mount[0]), None, self.rng)
+        if committed is None:
+            self._t.message = f"relocalization {self._reloc.search.status}"
+            return False
+        covariance = np.diag([p.initial_std_x, p.initial_std_y, p.initial_std_yaw]) ** 2
+        self._seed(stamp, pose_vector(committed), covariance, "relocalized")
+        return True
 
     def _pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(position (3,), orientation (4,) x y z w, planar x y yaw (3,), covariance (6, 6)) of the estimate."""

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from prism_loc import params as P
 from prism_loc.errors import UserError
+from prism_loc.global3d.params import Relocalization3dParams
 from prism_loc.mcl import params as mcl_params
 from prism_loc.ndt.registration import NEIGHBOURHOODS
 
@@ -33,8 +34,11 @@ def _angle(default: float, doc: str) -> float:
 
 
 @dataclass(frozen=True)
-class Lidar3dParams:
-    """PointCloud2 alone against a .pcd map: constant-velocity prediction, coarse-to-fine NDT, a 6-DoF pose."""
+class Lidar3dParams(Relocalization3dParams):
+    """PointCloud2 alone against a .pcd map: constant-velocity prediction, coarse-to-fine NDT, a 6-DoF pose.
+
+    The global-localization fields (`bbs_*`, `reloc3d_*`, `global_localization_at_start`) come from the base class.
+    """
 
     # --- scan (prism_loc.cloud, through ndt3d's prepare_cloud)
     scan_leaf_size: float = _f(
@@ -147,7 +151,7 @@ class Lidar3dParams:
     initial_std_yaw: float = mcl_params.initial_std_yaw()
 
     def __post_init__(self) -> None:
-        P.validate(self)  # per-field ranges, also for direct construction
+        super().__post_init__()  # per-field ranges (also for direct construction), the search's height band
         if self.ndt_neighbours not in NEIGHBOURHOODS:
             raise UserError(f"Lidar3dParams: ndt_neighbours {self.ndt_neighbours}: expected 1, 7 or 27")
         if self.scan_max_range <= self.scan_min_range:

@@ -6,7 +6,7 @@ One cloud update, composed from the shared stages of `prism_loc.mcl` as laser2d 
   pitch from the ground grid; sensor.py) -> recovery averages -> resample every resample_interval updates (KLD,
   random poses on the ground) -> estimate (heaviest cluster, lifted onto the ground) -> map -> odom.
 The first cloud after an initial pose always updates, as nav2 does (its pf_init_ flag). Without a pose, global
-localization (relocalize.py, `prism_loc.global3d`) takes the clouds until it commits, then seeds the filter.
+localization (`prism_loc.global3d.relocalization`) takes the clouds until it commits, then seeds the filter.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import numpy as np
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.errors import UserError
 from prism_loc.geometry import compose, quaternion_from_rpy
+from prism_loc.global3d.relocalization import CloudRelocalization
 from prism_loc.maps.pcd import PcdCloud
 from prism_loc.mcl.clustering import cluster_particles
 from prism_loc.mcl.filter import WAITING_MESSAGE, FilterState, map_to_odom, resample, restart, update_due
@@ -41,7 +42,6 @@ from prism_loc.ndt.voxel_map import ellipsoids_near
 from prism_loc.ndt3d.estimate import cloud_in_map, full_covariance
 from prism_loc.ndt3d.ground import GroundGrid, GroundSampler
 from prism_loc.ndt3d.params import GROUND_FIELDS, MAP_FIELDS, Ndt3dParams
-from prism_loc.ndt3d.relocalize import CloudRelocalization
 from prism_loc.ndt3d.scan import prepare_cloud, sweep_motion
 from prism_loc.ndt3d.sensor import NdtSensorModel
 from prism_loc.tf_buffer import TfBuffer, TransformError
@@ -412,7 +412,8 @@ class Ndt3dLocalizer:
             self._f.message = f"relocalization {self._reloc.search.status}"
             return False
         # seeded as an initial pose at the cloud's stamp, so the forced first update integrates no motion
-        self._seed(stamp, committed, initial_covariance(p), "relocalized")
+        planar = np.array([committed[0, 3], committed[1, 3], np.arctan2(committed[1, 0], committed[0, 0])])
+        self._seed(stamp, planar, initial_covariance(p), "relocalized")
         return True
 
     def _reset_counters(self) -> None:

@@ -1,19 +1,20 @@
-"""ndt3d's side of 3D global localization: when the search runs and what it is fed (laser2d's relocalize.py for
-clouds). The search and its verification are `prism_loc.global3d.GlobalLocalizer3d`.
+"""A 3D backend's side of global localization: when the search runs and what it is fed (laser2d's relocalize.py
+for clouds), shared by ndt3d (with its odometry) and lidar3d (without). The search and its verification are
+`GlobalLocalizer3d`.
 
 It runs on demand (`start_global_localization`, the studio's button, `evaluate --global`) or from the first cloud
-with `global_localization_at_start`, is cancelled by an initial pose, and ends at a commit, which seeds the particle
-filter around the committed pose as an initial pose would. While it runs the filter is idle (it has no pose to
-track). An ambiguous verification stays reported, its hypotheses following the odometry, until the user gives an
-initial pose or starts again: nothing is seeded behind the user's back. The projection and the search's tables are
-built at the first start (0.5 s for the 40 m x 32 m matrix worlds), not with every localizer.
+with `global_localization_at_start`, is cancelled by an initial pose, and ends at a commit, which seeds the backend
+at the committed pose as an initial pose would. While it runs the backend is idle (it has no pose to track). An
+ambiguous verification stays reported, its hypotheses following the odometry (or their constant velocities), until
+the user gives an initial pose or starts again: nothing is seeded behind the user's back. The projection and the
+search's tables are built at the first start (0.5 s for the 40 m x 32 m matrix worlds), not with every localizer.
 """
 
 from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,7 +22,9 @@ from prism_loc.backend import EstimatorState
 from prism_loc.global3d.global_localizer import GlobalLocalizer3d
 from prism_loc.global3d.params import Relocalization3dParams
 from prism_loc.ndt import NdtVoxelMap
-from prism_loc.ndt3d.ground import GroundGrid
+
+if TYPE_CHECKING:  # ndt3d imports this module
+    from prism_loc.ndt3d.ground import GroundGrid
 
 
 @dataclass
@@ -41,7 +44,7 @@ def planar_matrix(pose: np.ndarray) -> np.ndarray:
 
 
 class CloudRelocalization:
-    """A `GlobalLocalizer3d` run for a planar filter on a cloud map (ndt3d)."""
+    """A `GlobalLocalizer3d` run for a backend on a cloud map."""
 
     def __init__(
         self, params: Relocalization3dParams, map_points: np.ndarray, ground: GroundGrid, ndt_map: NdtVoxelMap
@@ -68,20 +71,16 @@ class CloudRelocalization:
         self._phase.active = self._phase.shown = False
 
     def add_cloud(
-        self, stamp: float, points_base: np.ndarray, sensor_offset: np.ndarray, odom_pose: np.ndarray, rng
+        self, stamp: float, points_base: np.ndarray, sensor_offset: np.ndarray, odom_pose: np.ndarray | None, rng
     ) -> np.ndarray | None:
-        """Feed one cloud (base frame, deskewed) with the odometry pose (3,) at its stamp; the committed planar
-        pose (3,) when this cloud committed, else None."""
-        status = self.search.add_scan(stamp, points_base, sensor_offset, planar_matrix(odom_pose), rng)
+        """Feed one cloud (base frame, deskewed) with the odometry pose (3,) at its stamp (None: no odometry); the
+        committed map <- base transform (4, 4) when this cloud committed, else None."""
+        odom = None if odom_pose is None else planar_matrix(odom_pose)
+        status = self.search.add_scan(stamp, points_base, sensor_offset, odom, rng)
         if status != "committed":
             return None
         self._phase.active = False
-        return self.committed_pose
-
-    @property
-    def committed_pose(self) -> np.ndarray | None:
-        t = self.search.committed_transform
-        return None if t is None else np.array([t[0, 3], t[1, 3], np.arctan2(t[1, 0], t[0, 0])])
+        return self.search.committed_transform
 
     def fill_state(self, state: EstimatorState) -> None:
         if self._phase.shown:
