@@ -106,7 +106,9 @@ def test_defaults_are_valid_and_documented():
         assert info.doc and info.group
         if info.kind in ("int", "float"):
             assert info.low <= info.default <= info.high and info.step > 0
-            assert info.unit or info.name in ("gate_probability", "gnss_min_status"), info.name
+            # the global search's counts and scores (prism_loc.global3d.params, shared with ndt3d) have no unit
+            shared = info.name.startswith(("bbs_", "reloc3d_"))
+            assert info.unit or shared or info.name in ("gate_probability", "gnss_min_status"), info.name
     assert p.gate_probability == 0.999 and p.map_to_base_fallback is True and p.gravity == STANDARD_GRAVITY
 
 

@@ -189,3 +189,61 @@ def test_lidar3d_lost_after_a_wrong_seed_searches_again_and_recovers(world):
     assert reloc["state"] == "committed" and reloc["commit_check"]["right"] is True
     assert reloc["commit_check"]["position_error_m"] < RIGHT_POSITION
     assert metrics["translation_error_m"]["after_settle"]["max"] < 0.02
+
+
+# --- fusion3d: no GNSS (an outage over the whole drive), and with RTK ------------------------------------------------
+
+from matrix3d_worlds import DATUM  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def world_without_gnss(tmp_path_factory):
+    kwargs = dict(WORLDS["at_rest"].kwargs(), duration=9.0, gnss_outage=(0.0, 9.0), gnss_jump=None)
+    return simulate3d(tmp_path_factory.mktemp("global3d_no_gnss"), **kwargs)
+
+
+def _fusion3d(world, *overrides: str):
+    from prism_loc.replay.open_session import open_session
+
+    return open_session(world.log_path, map_path=world.map_path, backend="fusion3d", seed=0,
+                        global_localization=True, overrides=(*DATUM, *overrides))  # fmt: skip
+
+
+def test_fusion3d_without_gnss_starts_from_the_search(world_without_gnss):
+    from prism_loc.evaluation.session_metrics import session_metrics
+
+    session = _fusion3d(world_without_gnss)
+    session.run_to_end()
+    metrics = session_metrics(session, settle_time=0.5)
+    reloc = metrics["relocalization"]
+    assert reloc["state"] == "committed" and reloc["commit_check"]["right"] is True
+    assert reloc["commit_check"]["position_error_m"] < RIGHT_POSITION and 1.0 < reloc["commit_time_s"] < 6.0
+    values = session.diagnostics().values
+    assert values["yaw_source"] == "initial_pose"  # the commit is the initializer's pose; roll, pitch from gravity
+    assert metrics["translation_error_m"]["after_settle"]["max"] < 0.02
+
+
+def test_fusion3d_lost_without_gnss_searches_again(world_without_gnss):
+    """A seed 5 m / 1.5 rad off at 4 s: every registration refused, no fix, for global_localization_lost_time
+    (1 s here): the map is searched again and the commit re-seeds the running filter."""
+    from prism_loc.evaluation.session_metrics import session_metrics
+
+    session = _fusion3d(world_without_gnss, "global_localization_lost_time=1.0")
+    session.post_initial_pose(np.array([5.0, -2.0, 1.5]), np.diag([0.1, 0.1, 0.05]), stamp=session.start + 4.0)
+    session.run_to_end()
+    metrics = session_metrics(session, settle_time=0.5)
+    reloc = metrics["relocalization"]
+    assert 5.0 <= reloc["started_stamp"] - session.start <= 5.3  # 1 s after the wrong seed's last correction
+    assert reloc["state"] == "committed" and reloc["commit_check"]["right"] is True
+    assert reloc["commit_check"]["position_error_m"] < RIGHT_POSITION
+    assert session.diagnostics().values["yaw_source"] == "global localization"
+    assert metrics["translation_error_m"]["after_settle"]["max"] < 0.02
+
+
+def test_fusion3d_with_rtk_takes_the_fix_and_cancels_the_search(world):
+    """With fixes the filter starts from the first fix and the NDT yaw sweep there: the search is cancelled and
+    not reported, and the fixes keep the lost clock from running."""
+    session = _fusion3d(world)
+    session.run_to_end()
+    values = session.diagnostics().values
+    assert values["yaw_source"] == "caller: ndt_yaw_sweep" and "relocalization" not in values

@@ -39,6 +39,7 @@ from prism_loc.fusion3d.ndt_correction import MIN_SCAN_POINTS, NdtCorrector, Sca
 from prism_loc.fusion3d.output import base_twist
 from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.fusion3d.refusals import RefusalWindow
+from prism_loc.fusion3d.relocalize import FusionRelocalization
 from prism_loc.fusion3d.seeding import imu_noise, initial_filter, prior_variance, reseed
 from prism_loc.fusion3d.status import COUNTERS, filter_diagnostics, fusion_values, tracking_status
 from prism_loc.geometry import quaternion_from_rpy, quaternion_to_matrix, rpy_from_quaternion
@@ -86,7 +87,7 @@ class Fusion3dLocalizer:
     Params: ClassVar[type] = Fusion3dParams
     map_kind: ClassVar[str] = "point_cloud"
     inputs: ClassVar[tuple[str, ...]] = ("imu", "gnss", "points")
-    capabilities: ClassVar[frozenset] = frozenset()
+    capabilities: ClassVar[frozenset] = frozenset({"global_localization"})  # with a map (relocalize.py)
     map_required: ClassVar[bool] = False  # without a map: IMU + GNSS only (no NDT corrections)
     needs_odometry: ClassVar[bool] = False  # without wheel odometry it publishes map -> base_link
 
@@ -113,6 +114,7 @@ class Fusion3dLocalizer:
         else:  # with a map an unset datum refuses every fix (add_gnss): the map's origin is not the first fix
             self._r.datum = Datum(params.datum_latitude, params.datum_longitude, params.datum_altitude)
         self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self._reloc = FusionRelocalization(params, self._map_points, None if self.ndt is None else self.ndt.ndt_map)
 
     # -- the Estimator protocol ----------------------------------------------------------------------------
 
@@ -122,6 +124,7 @@ class Fusion3dLocalizer:
             raise UserError(f"fusion3d: expected Fusion3dParams, got {type(params).__name__}")
         self.ndt = corrector_for(self.ndt, self._map_points, params)
         self.params = params
+        self._reloc.set_params(params, None if self.ndt is None else self.ndt.ndt_map)
         self._r.refusals.window = params.refusal_window
         if self._r.filter is not None:
             self._r.filter.noise = imu_noise(params)
@@ -134,6 +137,7 @@ class Fusion3dLocalizer:
         if not p.use_initial_pose:
             r.counters["initial_poses_ignored"] += 1
             return
+        self._reloc.cancel()  # the user's pose wins over a running search
         pose = np.asarray(pose, dtype=float)
         position = np.array([pose[0], pose[1], 0.0])
         orientation = quaternion_from_rpy(0.0, 0.0, float(pose[2]))
@@ -144,6 +148,13 @@ class Fusion3dLocalizer:
                 self._try_start(r.initializer)
             return
         self._reseed(float(pose[0]), float(pose[1]), float(pose[2]))
+
+    def start_global_localization(self, stamp: float | None = None) -> None:
+        """Search the whole map from the next cloud on (relocalize.py); the filter keeps running meanwhile."""
+        if not self._reloc.available:
+            self._r.level, self._r.message = "WARN", "global localization needs a .pcd map (--map)"
+            return
+        self._reloc.start(float("nan") if stamp is None else float(stamp))
 
     def add_transform(self, transform: Transform, static: bool) -> None:
         self.tf.add(transform, static)
@@ -169,9 +180,17 @@ class Fusion3dLocalizer:
                 f"cloud at {cloud.stamp:.3f} s skipped: no TF {p.base_frame_id} <- {cloud.frame_id}: {exc}",
             )
             return None
+        starting = r.filter is None and self._pending_pose is None and not self._reloc.ever_started
+        lost = r.filter is not None and self._reloc.lost(r.record.seconds_since(r.stamp), float(cloud.stamp))
+        if (starting and p.global_localization_at_start) or lost:
+            self.start_global_localization(float(cloud.stamp))
+        if self._reloc.active:
+            self._relocalize(cloud, mount)
         if r.filter is None:
             self._yaw_sweep(cloud, mount)
             return None
+        if self._reloc.active:
+            return None  # lost: the registrations from the filter's pose were refused for seconds
         start = time.perf_counter()
         lead = float(cloud.stamp) - r.stamp  # the points are deskewed to the filter's time
         twist = base_twist(r.filter, r.imu_sample[1], r.mount, 0.0)[0]
@@ -275,10 +294,11 @@ class Fusion3dLocalizer:
         return self._result(r.stamp, (time.perf_counter() - start) * 1e3)
 
     def snapshot(self) -> Any:
-        return copy.deepcopy((self._r, self._pending_pose, self.params))
+        return copy.deepcopy((self._r, self._pending_pose, self.params, self._reloc.snapshot()))
 
     def restore(self, snapshot: Any) -> None:
-        self._r, self._pending_pose, self.params = copy.deepcopy(snapshot)
+        self._r, self._pending_pose, self.params, reloc = copy.deepcopy(snapshot)
+        self._reloc.restore(reloc)
 
     def state(self) -> EstimatorState:
         r, p = self._r, self.params
@@ -288,7 +308,7 @@ class Fusion3dLocalizer:
         if r.filter is None:
             waiting = r.initializer.waiting_for() if r.initializer is not None else "waiting for IMU samples"
             diagnostics.update(self.fusion_values())
-            return EstimatorState(
+            state = EstimatorState(
                 stamp=r.stamp,
                 initialized=False,
                 level="ERROR" if r.datum_error else "OK",
@@ -297,6 +317,8 @@ class Fusion3dLocalizer:
                 drawables=drawables,
                 series=r.record.series(),
             )
+            self._reloc.fill_state(state)
+            return state
         position, orientation, cov6 = base_pose(r.filter, r.mount)
         yaw = float(rpy_from_quaternion(orientation)[2])
         to_odom = self._map_to_odom(position, yaw)
@@ -315,7 +337,7 @@ class Fusion3dLocalizer:
         diagnostics.update(filter_diagnostics(r.filter, cov6))
         gyro_var = p.gyro_noise_density**2 * max(values["imu_rate_hz"], 1.0)
         twist, twist_cov = base_twist(r.filter, r.imu_sample[1], r.mount, gyro_var)
-        return EstimatorState(
+        state = EstimatorState(
             stamp=r.stamp,
             initialized=True,
             pose=np.array([position[0], position[1], yaw]),
@@ -332,6 +354,8 @@ class Fusion3dLocalizer:
             drawables=drawables,
             series=r.record.series(),
         )
+        self._reloc.fill_state(state)
+        return state
 
     def fusion_values(self) -> dict[str, Any]:
         """The values of the `prism_loc_fusion: fusion` status (status.fusion_values). Seconds since a correction
@@ -413,6 +437,25 @@ class Fusion3dLocalizer:
         init.set_yaw(found[0], "ndt_yaw_sweep")
         self._try_start(init)
 
+    def _relocalize(self, cloud: PointCloud, mount: tuple[np.ndarray, np.ndarray]) -> None:
+        """Feed the search; a commit is the initial pose before the start and re-seeds a running filter."""
+        r = self._r
+        committed = self._reloc.add_cloud(cloud, mount, r.rng)
+        if committed is None:
+            if r.filter is not None:
+                r.level, r.message = "WARN", f"lost: relocalization {self._reloc.status}"
+            return
+        x, y, yaw = float(committed[0, 3]), float(committed[1, 3]), float(np.arctan2(committed[1, 0], committed[0, 0]))
+        if r.filter is None:
+            self._pending_pose = (committed[:3, 3].copy(), quaternion_from_rpy(0.0, 0.0, yaw))
+            if r.initializer is not None:  # else the first IMU sample's initializer takes it
+                r.initializer.set_initial_pose(*self._pending_pose)
+                self._try_start(r.initializer)
+            return
+        self._reseed(x, y, yaw)
+        r.yaw_source = "global localization"
+        r.message = f"relocalized at x {x:.2f} y {y:.2f} yaw {yaw:.3f}"
+
     def _reseed(self, x: float, y: float, yaw: float) -> None:
         """Move a running filter's base_link to (x, y, yaw) (seeding.reseed)."""
         r = self._r
@@ -442,6 +485,8 @@ class Fusion3dLocalizer:
         r.filter = initial_filter(start, r.mount, self.params)
         r.stamp, r.yaw_source, r.record.started_at = start.stamp, start.yaw_source, start.stamp
         r.started_moving = start.moving
+        if start.position_source == "gnss":
+            self._reloc.cancel()  # the fix gives the position, the NDT yaw sweep or the track the yaw
         bias = "gyro bias 0 (moving at the start)" if start.moving else "gyro bias from the still window"
         r.level, r.message = (
             "OK",

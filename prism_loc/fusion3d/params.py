@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from prism_loc import params as P
 from prism_loc.errors import UserError
 from prism_loc.fusion3d.eskf import STANDARD_GRAVITY
+from prism_loc.global3d.params import Relocalization3dParams
 
 PI = math.pi
 
@@ -30,8 +31,11 @@ def _frame(default: str, doc: str) -> str:
 
 
 @dataclass(frozen=True)
-class Fusion3dParams:
-    """ESKF fusion of IMU, GNSS and NDT registration against a .pcd map (without a map: IMU + GNSS)."""
+class Fusion3dParams(Relocalization3dParams):
+    """ESKF fusion of IMU, GNSS and NDT registration against a .pcd map (without a map: IMU + GNSS).
+
+    The global-localization fields (`bbs_*`, `reloc3d_*`, `global_localization_at_start`) come from the base class.
+    """
 
     # --- imu noise (Solà 2017 eqs. 270-271)
     accel_noise_density: float = _f(
@@ -239,6 +243,11 @@ class Fusion3dParams:
         2.0, "WARN when neither GNSS nor NDT corrected the filter for this long (the covariance grows)",
         "frames", "s", 0.1, 600.0, 0.1,
     )  # fmt: skip
+    global_localization_lost_time: float = _f(
+        3.0, "With global_localization_at_start (and a map): search the whole map again when neither NDT nor GNSS "
+        "corrected the running filter for this long (every registration refused, no fix); RTK fixes keep it from "
+        "running", "relocalization", "s", 0.5, 600.0, 0.5,
+    )  # fmt: skip
     map_frame_id: str = _frame("map", "World frame of the estimate (ENU around the datum)")
     odom_frame_id: str = _frame("odom", "Odometry frame (REP-105)")
     base_frame_id: str = _frame("base_link", "The robot's body frame, whose pose is estimated")
@@ -246,7 +255,7 @@ class Fusion3dParams:
     gnss_frame_id: str = _frame("", "The GNSS antenna's frame; empty: the NavSatFix message's frame_id")
 
     def __post_init__(self) -> None:
-        P.validate(self, "Fusion3dParams")
+        super().__post_init__()  # per-field ranges (also for direct construction), the search's height band
         if self.ndt_neighbours not in (1, 7, 27):
             raise UserError(f"Fusion3dParams: ndt_neighbours {self.ndt_neighbours}: expected 1, 7 or 27")
         if self.ndt_max_range <= self.ndt_min_range:

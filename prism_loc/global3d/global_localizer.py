@@ -231,6 +231,10 @@ class GlobalLocalizer3d:
         return None if s.committed_index is None else s.transforms[s.committed_index].copy()
 
     @property
+    def committed_stamp(self) -> float | None:
+        return self._s.committed_stamp
+
+    @property
     def last_search(self) -> Candidates3d | None:
         return self._s.search
 
