@@ -316,3 +316,33 @@ def test_the_full_pose_covariance_is_a_2_sigma_ellipsoid_at_the_pose(server):
     np.testing.assert_allclose(np.asarray(handle.batched_positions).reshape(3), [3.0, 2.0, 0.5], atol=1e-6)
     layer.update(Frame(state=EstimatorState(pose=np.zeros(3), covariance=np.eye(3))))  # planar: not drawn
     assert "mesh" not in layer._handles
+
+
+def test_3d_candidates_are_axes_at_their_full_pose_sized_and_labelled_by_posterior(server):
+    from app.studio.seed_layers import Candidate3dLayer, CandidateLayer
+
+    rotation = Rotation.from_euler("xyz", [0.05, -0.1, 1.2])
+    transforms = np.tile(np.eye(4), (2, 1, 1))
+    transforms[0, :3, :3], transforms[0, :3, 3] = rotation.as_matrix(), [4.0, -2.0, 1.3]
+    transforms[1, :3, 3] = [30.0, 5.0, 0.0]
+    state = EstimatorState(
+        candidates=np.array([[4.0, -2.0, 1.2], [30.0, 5.0, 0.0]]),
+        candidate_scores=np.array([0.91, 0.55]),
+        drawables={"candidates3d": {"transforms": transforms, "posteriors": np.array([0.97, 0.03])}},
+    )
+    layer = Candidate3dLayer(server)
+    assert layer.offered(Frame(state=state)) and layer.shows(Frame(state=state))
+    layer.update(Frame(state=state))
+    first, second = layer._handles["axes_0"], layer._handles["axes_1"]
+    np.testing.assert_allclose(first.position, [4.0, -2.0, 1.3])
+    x, y, z, w = rotation.as_quat()
+    np.testing.assert_allclose(first.wxyz, [w, x, y, z], atol=1e-9)
+    assert first.axes_length == pytest.approx(0.5 + 1.5 * 0.97) and second.axes_length == pytest.approx(0.545)
+    assert layer._handles["label_0"].text == "1: score 0.91 p 0.97"
+    np.testing.assert_allclose(layer._handles["label_1"].position, [30.0, 5.0, 1.0])
+    planar = CandidateLayer(server)  # the planar arrows leave a 3D search's candidates to the 6-DoF layer
+    planar.update(Frame(state=state))
+    assert not planar._handles
+    state.drawables["candidates3d"] = {"transforms": np.zeros((0, 4, 4)), "posteriors": np.zeros(0)}
+    layer.update(Frame(state=state))
+    assert not layer._handles and not layer.shows(Frame(state=state))

@@ -75,8 +75,9 @@ def test_ndt3d_offers_its_cloud_voxels_and_particles_and_no_occupancy_layer():
     voxels = {"means": np.zeros((2, 3)), "covariances": np.tile(np.eye(3), (2, 1, 1)), "values": np.ones(2)}
     offered = keys(offer().update(cloud_frame("ndt3d", cloud=cloud, ellipsoids=voxels)))
     assert {"map_cloud", "ellipsoids", "scored_cloud", "particles", "pose3d", "trajectory3d"} <= offered
-    # no grid, no GNSS markers, no relocalization (ndt3d declares only "particles")
+    # no grid, no GNSS markers; its global localization's candidates are 6-DoF ones, not the planar arrows
     assert not offered & {"map", "grid", "likelihood", "markers", "candidates", "scan"}
+    assert "candidates3d" in offered
 
 
 def test_fusion3d_offers_its_fixes_and_no_particles():

@@ -31,7 +31,7 @@ from app.studio.robot_layers import (
     ScanLayer,
     TrajectoryLayer,
 )
-from app.studio.seed_layers import CandidateLayer, SeedLayer
+from app.studio.seed_layers import Candidate3dLayer, CandidateLayer, SeedLayer
 from app.studio.seed_tool import GlobalLocalizationPanel, InitialPosePanel
 from app.studio.source_panel import ErrorBanner, SourcePanel
 from app.studio.tuning_panel import TuningPanel
@@ -58,6 +58,7 @@ LAYERS = (
     PoseCovarianceLayer,
     SeedLayer,
     CandidateLayer,
+    Candidate3dLayer,
 )
 
 # Folders in the side panel, top to bottom (the Layers folder, built from LAYERS, comes last).

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from app.studio import drawing
+from app.studio import drawing, drawing3d
 from app.studio.frame import Frame
 from app.studio.layers import Layer
 from app.studio.robot_layers import Z_SCAN
@@ -70,7 +70,10 @@ class CandidateLayer(Layer):
     ARROW_M = 0.9
 
     def offered(self, frame: Frame) -> bool:
-        return frame.state.candidates is not None or "global_localization" in frame.capabilities
+        if "candidates3d" in frame.state.drawables:
+            return False  # a 3D search's: Candidate3dLayer
+        searches = "global_localization" in frame.capabilities and frame.map_cloud is None
+        return frame.state.candidates is not None or searches
 
     def shows(self, frame: Frame) -> bool:
         return frame.state.candidates is not None and len(frame.state.candidates) > 0
@@ -96,8 +99,8 @@ class CandidateLayer(Layer):
         self._shown = key
         for name in list(self._handles):
             self._drop(name)
-        if candidates is None or len(candidates) == 0:
-            return
+        if candidates is None or len(candidates) == 0 or "candidates3d" in state.drawables:
+            return  # none, or a 3D search's: Candidate3dLayer draws those at their full pose
         poses = np.asarray(candidates, dtype=float).reshape(-1, 3)
         support = posteriors if posteriors is not None else scores
         values = np.ones(len(poses)) if support is None else support
@@ -127,3 +130,49 @@ def _per_candidate(values: np.ndarray | None, candidates: np.ndarray | None) -> 
         return None
     values = np.asarray(values, dtype=float).reshape(-1)
     return values if len(values) == len(np.asarray(candidates).reshape(-1, 3)) else None
+
+
+class Candidate3dLayer(Layer):
+    """A 3D search's candidates (`drawables["candidates3d"]`: map <- base (K, 4, 4) and posteriors) as axes at
+    their full 6-DoF pose, sized by posterior, labelled with rank, fit and posterior."""
+
+    key = "candidates3d"
+    label = "Relocalization candidates, 6-DoF"
+    AXES_M = (0.5, 2.0)  # m: the axes' length at posterior 0 and 1
+    LABEL_ABOVE_M = 1.0
+
+    def offered(self, frame: Frame) -> bool:
+        searches = "global_localization" in frame.capabilities and frame.map_cloud is not None
+        return "candidates3d" in frame.state.drawables or searches
+
+    def shows(self, frame: Frame) -> bool:
+        return len(frame.state.drawables.get("candidates3d", {}).get("transforms", ())) > 0
+
+    def __init__(self, server: Any) -> None:
+        super().__init__(server)
+        self._shown: bytes | None = None
+
+    def update(self, frame: Frame) -> None:
+        drawn = frame.state.drawables.get("candidates3d")
+        transforms = np.zeros((0, 4, 4)) if drawn is None else np.asarray(drawn["transforms"], float).reshape(-1, 4, 4)
+        posteriors = np.zeros(0) if drawn is None else np.asarray(drawn["posteriors"], float).reshape(-1)
+        if len(posteriors) != len(transforms):
+            posteriors = np.full(len(transforms), 1.0 / max(len(transforms), 1))
+        scores = _per_candidate(frame.state.candidate_scores, frame.state.candidates)
+        key = b"".join(a.tobytes() for a in (transforms, posteriors) + (() if scores is None else (scores,)))
+        if key == self._shown:
+            return  # the hypotheses move at each scan of the verification, not every frame
+        self._shown = key
+        for name in list(self._handles):
+            self._drop(name)
+        wxyz = drawing3d.wxyz_from_matrices(transforms[:, :3, :3])
+        low, high = self.AXES_M
+        for i, (t, q, p) in enumerate(zip(transforms, wxyz, posteriors, strict=True)):
+            size = low + (high - low) * float(p)
+            axes = self.scene.add_frame(f"/{self.key}/axes_{i}", axes_length=size, axes_radius=0.04 + 0.04 * float(p),
+                                        origin_radius=0.08, wxyz=q, position=t[:3, 3])  # fmt: skip
+            self._keep(f"axes_{i}", axes)
+            score = None if scores is None or len(scores) != len(transforms) else scores[i]
+            text = candidate_label(i, score, float(p))
+            label = self.scene.add_label(f"/{self.key}/label_{i}", text, position=t[:3, 3] + [0, 0, self.LABEL_ABOVE_M])
+            self._keep(f"label_{i}", label)
