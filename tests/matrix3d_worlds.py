@@ -109,8 +109,9 @@ def build(tmp_path_factory: pytest.TempPathFactory, name: str) -> SimWorld3d:
 
 
 def ndt3d_start(world: SimWorld3d) -> list[str]:
-    """Overrides that seed ndt3d where the log has no /initialpose (ndt3d has no global localization): the
-    truth at the first scan, 0.2 m and 0.1 rad off as simulate3d's /initialpose is."""
+    """Overrides that seed ndt3d where the log has no /initialpose, so the matrix measures tracking (its global
+    localization is benchmarks/global3d.py's): the truth at the first scan, 0.2 m and 0.1 rad off as
+    simulate3d's /initialpose is."""
     if world.scenario.initial_pose:
         return []
     position, rotation = world.pose_at(world.scan_stamps[:1])
