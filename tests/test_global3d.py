@@ -1,8 +1,10 @@
 """3D global localization (issue 21): the floor levelling, the projection, one scan's search on a matrix world, and
-ndt3d started with no pose on a short drive (`open_session(..., global_localization=True)`, as `evaluate --global`).
+ndt3d, lidar3d and fusion3d started with no pose on a short drive (`open_session(..., global_localization=True)`, as
+`evaluate --global`); lidar3d and fusion3d also lost after a wrong seed and recovered.
 
 The world is the 3D matrix's "at_rest" (seed 11: a 40 m x 32 m loop with a ramp to a raised yard, 16 rings) cut to
-7 s, built once per session (~5 s); the search's targets are the issue's (the right pose within 0.3 m / 0.05 rad).
+7 s (fusion3d's without GNSS: 9 s with an outage over all of it), built once per module (~5 s each); the search's
+targets are the issue's (the right pose within 0.3 m / 0.05 rad). The twin buildings are test_global3d_twins.py.
 """
 
 from __future__ import annotations
