@@ -5,8 +5,13 @@ numpy's `score_derivatives` streams about 30 temporaries of (pairs, 3, 3) throug
 10,000 points on the project's machine); fused, each point is transformed, hashed (`voxel_hash.VoxelHash`, as
 `batch_numba` does), and its (voxel) pairs scored and differentiated in registers.
 
-The points are split into a fixed number of chunks (`CHUNKS`, not the thread count) summed in chunk order, so
-the result does not depend on how many threads numba runs. The arithmetic mirrors `score.score_derivatives`
+The points are split into a fixed number of chunks (`CHUNKS`) summed in chunk order. The chunks run one after the
+other on the calling thread, not in `prange` threads: one evaluation is 0.3-5 ms of work, and numba's OpenMP
+workers spin-wait between such short parallel regions. On the project's shared 2-core machine (load average 7-12)
+the threaded kernel cost 15x the CPU of this one in fusion3d's replay (172 ms against 12 ms of CPU a registration
+of ~1,200 points) and 2.6x its wall time on the 15,950-point pair of benchmarks/register.py (826 ms against 318
+ms); the chunks keep the summation order of that threaded version, so its results are unchanged to the bit
+(issue 22). The arithmetic mirrors `score.score_derivatives`
 term by term (Magnusson 2009 eqs. 6.12, 6.13); tests/test_ndt_registration.py checks that they agree.
 numba is imported when this module is: import it lazily (`registration` does).
 """
@@ -14,7 +19,7 @@ numba is imported when this module is: import it lazily (`registration` does).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from prism_loc.ndt.radius_score import DELTAS_27, OFFSETS_27, RADIUS_NEIGHBOURS
 from prism_loc.ndt.voxel_hash import VoxelHash
@@ -76,7 +81,7 @@ class FusedScore:
         return float(total[0]), total[1:7].copy(), hessian, int(pairs.sum())
 
 
-@njit(cache=True, parallel=True, fastmath=False)
+@njit(cache=True, fastmath=False)
 def derivative_sums(points, rot, trans, d_rot, d2_rot, res, offset, clamp_lo, clamp_hi, bits, hash_keys, hash_values,
                     size_bits, max_probe, missing, starts, voxels, offsets, means, icovs, d1, d2, order, n_chunks,
                     radius2):  # fmt: skip
@@ -91,7 +96,7 @@ def derivative_sums(points, rot, trans, d_rot, d2_rot, res, offset, clamp_lo, cl
     use_radius = radius2 < np.inf
     out = np.zeros((n_chunks, 43))
     pairs = np.zeros(n_chunks, dtype=np.int64)
-    for c in prange(n_chunks):
+    for c in range(n_chunks):
         # the rotation's derivatives as scalars (r{k}{a}{b} = dR / d theta_k [a, b]; q{i}{j}{a}{b} = d2R / d theta_i d theta_j)
         r000, r001, r002 = d_rot[0, 0, 0], d_rot[0, 0, 1], d_rot[0, 0, 2]
         r010, r011, r012 = d_rot[0, 1, 0], d_rot[0, 1, 1], d_rot[0, 1, 2]
