@@ -14,6 +14,8 @@ Solà eq. 260's Euler start-of-interval R; position and velocity then follow eq.
 Jacobian Fx is the exact one of this discrete step (Solà eq. 269 is its first-order form); the noise enters as
 Fi Qi Fi^T (eqs. 270-271) with the densities integrated over dt, plus optional turn terms that grow with the angle
 turned (`process_noise`).
+`propagate_batch` does the same over the samples between two corrections, in one call of the numba kernel of
+propagate_numba.py when numba is installed (`use_numba(False)` forces this module's numpy, the reference).
 `update` is the Kalman update (eqs. 274-276, Joseph form), the error injection (eqs. 282-283) and the reset (eqs.
 285-287), behind an optional chi-square gate (gate.py).
 """
@@ -22,6 +24,8 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
+from functools import lru_cache
+from types import ModuleType
 
 import numpy as np
 
@@ -33,6 +37,30 @@ STANDARD_GRAVITY = 9.80665  # m/s^2 (CGPM 1901)
 ERROR_DIM = 15
 # Blocks of the error state (15,): dp, dv, dtheta, da_b, dw_b.
 DP, DV, DTH, DAB, DWB = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15))
+
+_numba_enabled = True  # the one switch, set by use_numba()
+
+
+def use_numba(enabled: bool) -> bool:
+    """Propagate batches with the numba kernel when numba is installed (True, the default) or with the numpy
+    reference (False). Returns the previous setting, so a caller can restore it."""
+    global _numba_enabled
+    previous, _numba_enabled = _numba_enabled, bool(enabled)
+    return previous
+
+
+def propagation_kernel() -> ModuleType | None:
+    """The `propagate_numba` module, or None when use_numba(False) is set or numba is not installed."""
+    return _load_kernel() if _numba_enabled else None
+
+
+@lru_cache(maxsize=1)
+def _load_kernel() -> ModuleType | None:
+    try:
+        from prism_loc.fusion3d import propagate_numba
+    except ImportError:
+        return None
+    return propagate_numba
 
 
 @dataclass
@@ -184,6 +212,32 @@ class Eskf:
         self.x = nominal_step(self.x, accel, gyro, dt, self.gravity)
         p = fx @ self.P @ fx.T + process_noise(self.noise, dt, rate)  # Solà eq. 268's P <- Fx P Fx^T + Fi Qi Fi^T
         self.P = 0.5 * (p + p.T)
+
+    def propagate_batch(self, accels: np.ndarray, gyros: np.ndarray, dts: np.ndarray) -> None:
+        """`propagate` over K intervals in order: accels, gyros (K, 3) (m/s^2, rad/s, body frame), dts (K,) s."""
+        accels = np.ascontiguousarray(accels, dtype=float).reshape(-1, 3)
+        gyros = np.ascontiguousarray(gyros, dtype=float).reshape(-1, 3)
+        dts = np.ascontiguousarray(dts, dtype=float).reshape(-1)
+        if not len(accels) == len(gyros) == len(dts):
+            raise ValueError(f"{len(accels)} accels, {len(gyros)} gyros, {len(dts)} dts: expected as many of each")
+        kernel = propagation_kernel()
+        if kernel is None:
+            for accel, gyro, dt in zip(accels, gyros, dts, strict=True):
+                self.propagate(accel, gyro, float(dt))
+            return
+        if not np.all(dts > 0.0):
+            raise ValueError(f"dt {dts[~(dts > 0.0)][0]}: expected > 0 s")
+        n = self.noise
+        densities = (n.accel_noise_density, n.gyro_noise_density, n.accel_bias_random_walk, n.gyro_bias_random_walk)
+        # squared in Python as process_noise squares them, so the kernel's products are process_noise's
+        densities_sq = np.array([d * d for d in densities])
+        turn_var = np.array([n.gyro_turn_std**2, n.accel_turn_std**2])
+        x = self.x
+        p, v, q, cov = x.p.astype(float), x.v.astype(float), x.q.astype(float), self.P.copy()
+        kernel.propagate_samples(p, v, q, x.accel_bias.astype(float), x.gyro_bias.astype(float), cov, accels, gyros,
+                                 dts, self.gravity, densities_sq, turn_var, kernel.POWERS)  # fmt: skip
+        self.x = NominalState(p=p, v=v, q=q, accel_bias=x.accel_bias.copy(), gyro_bias=x.gyro_bias.copy())
+        self.P = cov
 
     def innovation_covariance(self, jacobian: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """S = H P H^T + R (m, m)."""

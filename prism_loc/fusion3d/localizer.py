@@ -3,7 +3,9 @@
 One IMU sample: mount (TF base_link <- imu frame, else the imu_mount_* parameters: frames.py) -> before the first
 state, the initializer (still window, yaw source) and then the filter seeded from its result (seeding.py) -> after
 it, one ESKF propagation over [previous stamp, stamp] with the mean of the two samples (trapezoid in the
-measurements, mid-point in the rotation: eskf.py).
+measurements, mid-point in the rotation: eskf.py). The intervals wait in `_Run.pending` until something reads the
+filter (a correction, `state()`, a seed, new parameters) and are then propagated in one batch
+(`Eskf.propagate_batch`, the numba kernel): the same numbers as one `propagate` per sample, at 1 / 50 of its cost.
 One NavSatFix: ENU around the datum (gnss.py) -> antenna lever arm in the IMU body -> chi-square-gated point update
 (measurements.point_measurement). The filter's body is the IMU; base_link's pose is composed from it for the output.
 One PointCloud (with a map): deskewed with the IMU-propagated twist, registered from the predicted pose
@@ -62,6 +64,7 @@ class _Run:
     initializer: Initializer | None = None
     imu_stamp: float | None = None
     imu_sample: tuple[np.ndarray, np.ndarray] | None = None  # (accel, gyro) of the previous sample
+    pending: list = field(default_factory=list)  # (accel, gyro, dt) intervals not yet propagated (_propagated)
     datum: Datum | None = None
     mount: tuple[np.ndarray, np.ndarray] | None = None  # (t, q) base_link <- imu, fixed at the start
     stamp: float | None = None
@@ -124,7 +127,7 @@ class Fusion3dLocalizer:
         self.params = params
         self._r.refusals.window = params.refusal_window
         if self._r.filter is not None:
-            self._r.filter.noise = imu_noise(params)
+            self._propagated().noise = imu_noise(params)  # the intervals before the change with the old noise
 
     def set_initial_pose(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray) -> None:
         """A planar x y yaw. Before the start: the yaw source (roll and pitch from gravity, position from the fix
@@ -172,6 +175,7 @@ class Fusion3dLocalizer:
         if r.filter is None:
             self._yaw_sweep(cloud, mount)
             return None
+        self._propagated()
         start = time.perf_counter()
         lead = float(cloud.stamp) - r.stamp  # the points are deskewed to the filter's time
         twist = base_twist(r.filter, r.imu_sample[1], r.mount, 0.0)[0]
@@ -230,9 +234,9 @@ class Fusion3dLocalizer:
             r.level, r.message = "WARN", f"IMU gap of {dt:.3f} s at {stamp:.3f} s (> imu_max_dt): not integrated"
         else:
             prev_accel, prev_gyro = r.imu_sample
-            r.filter.propagate(0.5 * (prev_accel + accel), 0.5 * (prev_gyro + gyro), dt)
+            r.pending.append((0.5 * (prev_accel + accel), 0.5 * (prev_gyro + gyro), dt))
         r.imu_stamp, r.imu_sample, r.stamp = stamp, (accel, gyro), stamp
-        r.record.sample_if_due(stamp, r.filter.x)
+        r.record.sample_if_due(stamp, r.filter.x)  # the biases only, which propagation does not change
 
     def add_gnss(self, msg: NavSatFix) -> UpdateResult | None:
         r, p = self._r, self.params
@@ -261,6 +265,7 @@ class Fusion3dLocalizer:
             r.initializer.add_fix(out.fix, antenna_in_base(self.tf, p, p.gnss_frame_id or msg.frame_id))
             self._try_start(r.initializer)
             return None
+        self._propagated()
         start = time.perf_counter()
         lever = lever_arm_in_imu(antenna_in_base(self.tf, p, p.gnss_frame_id or msg.frame_id), r.mount)
         # The fix is of its stamp, the state of the last IMU sample (at most one IMU period apart): the antenna moved
@@ -275,12 +280,14 @@ class Fusion3dLocalizer:
         return self._result(r.stamp, (time.perf_counter() - start) * 1e3)
 
     def snapshot(self) -> Any:
+        self._propagated()
         return copy.deepcopy((self._r, self._pending_pose, self.params))
 
     def restore(self, snapshot: Any) -> None:
         self._r, self._pending_pose, self.params = copy.deepcopy(snapshot)
 
     def state(self) -> EstimatorState:
+        self._propagated()
         r, p = self._r, self.params
         diagnostics: dict[str, Any] = dict(r.counters)
         drawables = self._drawables()
@@ -339,6 +346,7 @@ class Fusion3dLocalizer:
         r = self._r
         trace, odom = 0.0, False
         if r.filter is not None:
+            self._propagated()
             position, orientation, cov6 = base_pose(r.filter, r.mount)
             trace = float(np.trace(cov6[:3, :3]))
             odom = self._map_to_odom(position, float(rpy_from_quaternion(orientation)[2])) is not None
@@ -349,6 +357,15 @@ class Fusion3dLocalizer:
         return None
 
     # -- pieces ---------------------------------------------------------------------------------------------
+
+    def _propagated(self) -> Eskf:
+        """The running filter with every pending IMU interval propagated (one `propagate_batch`)."""
+        r = self._r
+        if r.pending:
+            accels, gyros, dts = zip(*r.pending, strict=True)
+            r.pending.clear()
+            r.filter.propagate_batch(np.array(accels), np.array(gyros), np.array(dts))
+        return r.filter
 
     def _result(self, stamp: float, update_ms: float) -> UpdateResult:
         position, orientation, cov6 = base_pose(self._r.filter, self._r.mount)
@@ -416,7 +433,7 @@ class Fusion3dLocalizer:
     def _reseed(self, x: float, y: float, yaw: float) -> None:
         """Move a running filter's base_link to (x, y, yaw) (seeding.reseed)."""
         r = self._r
-        reseed(r.filter, r.mount, x, y, yaw, self.params)
+        reseed(self._propagated(), r.mount, x, y, yaw, self.params)
         r.yaw_source = "initial_pose"
         r.counters["reseeds"] += 1
         r.level, r.message = "OK", f"re-seeded at x {x:.2f} y {y:.2f} yaw {yaw:.3f} (initial pose)"

@@ -14,6 +14,7 @@ import numpy as np
 from prism_loc.geometry import quaternion_multiply, quaternion_to_matrix
 
 SMALL_ANGLE = 1e-8  # rad; below it the series forms are exact to double precision
+JR_SERIES_ANGLE = 1e-5  # rad; below it Jr is its series to second order (the rest, ~t^3 / 24, is below 1e-16)
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -60,7 +61,7 @@ def right_jacobian(phi: np.ndarray) -> np.ndarray:
     phi = np.asarray(phi, dtype=float)
     theta = float(np.linalg.norm(phi))
     k = skew(phi)
-    if theta < 1e-5:  # series: Jr = I - k / 2 + k^2 / 6 + O(t^3)
+    if theta < JR_SERIES_ANGLE:  # series: Jr = I - k / 2 + k^2 / 6 + O(t^3)
         return np.eye(3) - 0.5 * k + (k @ k) / 6.0
     return np.eye(3) - ((1.0 - np.cos(theta)) / theta**2) * k + ((theta - np.sin(theta)) / theta**3) * (k @ k)
 
