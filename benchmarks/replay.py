@@ -1,6 +1,7 @@
 """Headless replay speed of every backend (issue 22): log seconds / wall seconds and where the wall time goes.
 
-Run on demand: `python benchmarks/replay.py [--case NAME ...] [--office DIR] [--repeats 1] [--profile OUT.prof]`.
+Run on demand: `python benchmarks/replay.py [--case NAME ...] [--office DIR] [--drive3d DIR] [--repeats 1]
+[--profile OUT.prof]`.
 
 Each case opens a Session as `evaluate` does (`open_session`; printed apart: map read, NDT voxel map, numba load)
 and replays it to the end (`Session.run_to_end`). Columns:
@@ -13,7 +14,9 @@ and replays it to the end (`Session.run_to_end`). Columns:
 
 Cases: `office` is a 190 s `simulate2d --layout office4 --seed 1 --duration 190` drive (made in a temporary folder
 unless `--office DIR` names one), `sample2d` the bundled 2D sample, `intel` the Intel Research Lab ROS 1 bag
-(`../shared/data/intel-lab-carmen/`, skipped when absent), `ndt3d` and `fusion3d` the bundled 3D sample.
+(`../shared/data/intel-lab-carmen/`, skipped when absent), `ndt3d` and `fusion3d` the bundled 3D sample, `drive3d`
+fusion3d on `simulate3d --seed 0` with its defaults (60 s, IMU 200 Hz, 10 Hz lidar of 16 rings x 900 columns, a
+0.1 m map: the issue's full-size drive; made in a temporary folder unless `--drive3d DIR` names one, ~65 MB).
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ INTEL_START = (976052890.244, (0.600, -0.032, -0.355))
 DATUM = ("datum_latitude=48.2629", "datum_longitude=11.6681", "datum_altitude=480")  # maps/sample3d/world.yaml
 
 
-def cases(office: Path) -> dict[str, dict]:
+def cases(office: Path, drive3d: Path) -> dict[str, dict]:
     return {
         "office": dict(log=office / "drive.mcap", map_path=office / "map.yaml", backend="laser2d"),
         "sample2d": dict(
@@ -59,13 +62,16 @@ def cases(office: Path) -> dict[str, dict]:
         "fusion3d": dict(
             log=SAMPLE3D / "drive.mcap", map_path=SAMPLE3D / "map.pcd", backend="fusion3d", overrides=list(DATUM)
         ),
+        # simulate3d's datum is the same for every seed (prism_loc/sim3d), so the sample's DATUM fits.
+        "drive3d": dict(
+            log=drive3d / "drive.mcap", map_path=drive3d / "map.pcd", backend="fusion3d", overrides=list(DATUM)
+        ),
     }
 
 
-def make_office(folder: Path) -> None:
-    command = [sys.executable, str(ROOT / "launch.py"), "simulate2d", "--out", str(folder)]
-    command += ["--layout", "office4", "--seed", "1", "--duration", "190"]
-    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, env={**os.environ, "PYTHONPATH": str(ROOT)})
+def simulate(command: str, folder: Path, *args: str) -> None:
+    line = [sys.executable, str(ROOT / "launch.py"), command, "--out", str(folder), *args]
+    subprocess.run(line, check=True, stdout=subprocess.DEVNULL, env={**os.environ, "PYTHONPATH": str(ROOT)})
 
 
 def run_case(name: str, case: dict, profile: str | None) -> dict:
@@ -78,7 +84,7 @@ def run_case(name: str, case: dict, profile: str | None) -> dict:
         stamp, pose = case["initial_pose"]
         session.post_initial_pose(np.array(pose), initial_covariance(session.params), stamp)
     opened, cpu = time.perf_counter(), time.process_time()
-    profiler = cProfile.Profile() if profile else None
+    profiler = cProfile.Profile(time.process_time) if profile else None  # CPU: the machine is shared
     if profiler is not None:
         profiler.enable()
     session.run_to_end()
@@ -106,18 +112,22 @@ def run_case(name: str, case: dict, profile: str | None) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--case", action="append", help="office, sample2d, intel, ndt3d, fusion3d (default: all)")
+    parser.add_argument(
+        "--case", action="append", help="office, sample2d, intel, ndt3d, fusion3d, drive3d (default: all)"
+    )
     parser.add_argument("--office", type=Path, help="folder of a simulate2d office drive (default: made here)")
+    parser.add_argument("--drive3d", type=Path, help="folder of a simulate3d --seed 0 drive (default: made here)")
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--profile", help="write a cProfile of each case's replay to PROFILE.<case>")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        office = args.office
-        chosen = args.case or list(cases(Path(tmp)))
-        if office is None and "office" in chosen:
-            office = Path(tmp) / "office"
-            make_office(office)
-        table = cases(office or Path(tmp))
+        office, drive3d = args.office or Path(tmp) / "office", args.drive3d or Path(tmp) / "drive3d"
+        chosen = args.case or list(cases(office, drive3d))
+        if args.office is None and "office" in chosen:
+            simulate("simulate2d", office, "--layout", "office4", "--seed", "1", "--duration", "190")
+        if args.drive3d is None and "drive3d" in chosen:
+            simulate("simulate3d", drive3d, "--seed", "0")
+        table = cases(office, drive3d)
         rows = []
         for name in chosen:
             if name == "intel" and not INTEL.exists():

@@ -22,7 +22,7 @@ from prism_loc.fusion3d.eskf import (
 )
 from prism_loc.fusion3d.measurements import point_measurement, pose_measurement
 from prism_loc.fusion3d.so3 import exp_quaternion, log_quaternion, rotation_matrix
-from prism_loc.geometry import quaternion_conjugate, quaternion_from_rpy, quaternion_multiply
+from prism_loc.geometry import quaternion_conjugate, quaternion_from_rpy, quaternion_multiply, quaternion_to_matrix
 
 G = np.array([0.0, 0.0, -STANDARD_GRAVITY])
 
@@ -248,3 +248,13 @@ def test_reset_jacobian_rotates_the_attitude_covariance_as_eq_287():
     g = reset_jacobian(dtheta)
     assert np.allclose(g[6:9, 6:9], np.eye(3) - 0.5 * np.array([[0, -0.2, 0], [0.2, 0, 0], [0, 0, 0]]))
     assert np.array_equal(g[:6, :6], np.eye(6)) and np.array_equal(g[9:, 9:], np.eye(6))
+
+
+def test_rotation_matrix_is_geometry_s_to_the_bit():
+    # so3.rotation_matrix repeats quaternion_to_matrix on Python floats: the same bits, not merely close ones (the
+    # ESKF's outputs stay byte-identical). Unit, near-unit and unnormalised quaternions, one with a zero component.
+    rng = np.random.default_rng(5)
+    quaternions = [*rng.normal(size=(500, 4)), *(0.3 * rng.normal(size=(100, 4))), np.array([0.0, 0.0, -0.6, 0.8])]
+    for q in quaternions:
+        assert np.array_equal(rotation_matrix(q), quaternion_to_matrix(q)), q
+    assert rotation_matrix(np.array([0.0, 0.0, 0.0, 2.0])).tolist() == np.eye(3).tolist()

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import math
+from bisect import bisect_left
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,7 +74,38 @@ class History:
 
 class PoseHistory(History):
     """Poses with their stamps: the planar pose (x, y, yaw) of each, and its full pose when one was given
-    (position (3,), orientation (4,) x y z w; otherwise the planar pose lifted: z = 0, yaw only)."""
+    (position (3,), orientation (4,) x y z w; otherwise the planar pose lifted: z = 0, yaw only).
+
+    `at` is asked after every filter update while the odometry grows: through `path()` that rebuilt the arrays
+    of the whole history each time, quadratic in the log's length (issue 22). The stamps are therefore kept
+    beside the items with the places where they decrease, and a view in stamp order interpolates only the two
+    entries around the query, the same numbers as the whole path gives."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._stamps: list[float] = []  # of _items, index for index
+        self._descents: set[int] = set()  # indices k whose stamp is not >= item k - 1's (NaN included), of all items
+
+    def append(self, item: Any) -> None:
+        k = self._length
+        super().append(item)
+        if k < len(self._stamps):  # rewritten: its pair with the kept item after it changes too
+            self._stamps[k] = item[0]
+            self._flag(k + 1)
+        else:
+            self._stamps.append(item[0])
+        self._flag(k)
+
+    def discard_after(self, length: int) -> None:
+        super().discard_after(length)
+        del self._stamps[max(length, 0) :]
+        self._descents = {k for k in self._descents if k < len(self._stamps)}
+
+    def _flag(self, k: int) -> None:
+        if 0 < k < len(self._stamps) and not self._stamps[k] >= self._stamps[k - 1]:
+            self._descents.add(k)
+        else:
+            self._descents.discard(k)
 
     def add(
         self, stamp: float, pose: np.ndarray, position: np.ndarray | None = None, orientation: np.ndarray | None = None
@@ -128,6 +160,16 @@ class PoseHistory(History):
 
     def at(self, stamp: float) -> np.ndarray | None:
         """The pose interpolated at `stamp`, held constant before the first and after the last entry."""
+        count = self._length
+        if count and not any(k < count for k in self._descents):
+            # In stamp order, ReferencePath.interpolate reads the entries i, i + 1 around the query only
+            # (its _segments): the same i here, the same two rows, the same numbers.
+            stamps = self._stamps
+            clamped = min(max(float(stamp), stamps[0]), stamps[count - 1])
+            i = min(max(bisect_left(stamps, clamped, 0, count) - 1, 0), max(count - 2, 0))
+            end = min(i + 2, count)  # the items past the view are not the path's
+            pair = ReferencePath(np.array(stamps[i:end]), np.array([item[1] for item in self._items[i:end]]))
+            return pair.interpolate(np.array([clamped]), max_gap=math.inf)[0][0]
         path = self.path()
         if len(path) == 0:
             return None

@@ -307,7 +307,7 @@ class Fusion3dLocalizer:
         position, orientation, cov6 = base_pose(r.filter, r.mount)
         yaw = float(rpy_from_quaternion(orientation)[2])
         to_odom = self._map_to_odom(position, yaw)
-        values = self.fusion_values()
+        values = self._fusion_values(float(np.trace(cov6[:3, :3])), to_odom is not None)
         last = r.message or f"tracking (yaw from {r.yaw_source})"
         level, message = tracking_status(r.level, last, to_odom is not None, values, p)
         inconsistent = r.refusals.warning(r.stamp)
@@ -344,14 +344,11 @@ class Fusion3dLocalizer:
         """The values of the `prism_loc_fusion: fusion` status (status.fusion_values). Seconds since a correction
         count from the filter's start when none came yet; the frames say what the published TF is."""
         r = self._r
-        trace, odom = 0.0, False
-        if r.filter is not None:
-            self._propagated()
-            position, orientation, cov6 = base_pose(r.filter, r.mount)
-            trace = float(np.trace(cov6[:3, :3]))
-            odom = self._map_to_odom(position, float(rpy_from_quaternion(orientation)[2])) is not None
-        since = r.record.seconds_since(r.stamp)
-        return fusion_values(r.counters, r.imu_stamps, since, trace, odom, r.yaw_source, self.params)
+        if r.filter is None:
+            return self._fusion_values(0.0, False)
+        position, orientation, cov6 = base_pose(self._propagated(), r.mount)
+        odom = self._map_to_odom(position, float(rpy_from_quaternion(orientation)[2])) is not None
+        return self._fusion_values(float(np.trace(cov6[:3, :3])), odom)
 
     def measurement_field(self) -> np.ndarray | None:
         return None
@@ -366,6 +363,13 @@ class Fusion3dLocalizer:
             r.pending.clear()
             r.filter.propagate_batch(np.array(accels), np.array(gyros), np.array(dts))
         return r.filter
+
+    def _fusion_values(self, position_trace: float, odom: bool) -> dict[str, Any]:
+        """fusion_values with base_link's position variance trace (m^2) and whether map -> odom is known, which
+        state() has at hand (computed again they were a third of its time, called after every update)."""
+        r = self._r
+        since = r.record.seconds_since(r.stamp)
+        return fusion_values(r.counters, r.imu_stamps, since, position_trace, odom, r.yaw_source, self.params)
 
     def _result(self, stamp: float, update_ms: float) -> UpdateResult:
         position, orientation, cov6 = base_pose(self._r.filter, self._r.mount)

@@ -9,9 +9,11 @@ Quaternions are stored x y z w (the project's convention); Solà writes w first,
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from prism_loc.geometry import quaternion_multiply, quaternion_to_matrix
+from prism_loc.geometry import quaternion_multiply
 
 SMALL_ANGLE = 1e-8  # rad; below it the series forms are exact to double precision
 JR_SERIES_ANGLE = 1e-5  # rad; below it Jr is its series to second order (the rest, ~t^3 / 24, is below 1e-16)
@@ -67,8 +69,21 @@ def right_jacobian(phi: np.ndarray) -> np.ndarray:
 
 
 def rotation_matrix(q: np.ndarray) -> np.ndarray:
-    """(3, 3) R(q) of a unit quaternion x y z w (world <- body for the filter's q)."""
-    return quaternion_to_matrix(q)
+    """(3, 3) R(q) of a unit quaternion x y z w (world <- body for the filter's q).
+
+    geometry.quaternion_to_matrix's arithmetic on Python floats: the same operations in the same order (the norm's
+    sum of squares is sequential there too, numpy's reduction of four numbers), so the same bits, in 1/8 of the
+    time of its 13 small-array calls (fusion3d takes ~10 of these per update)."""
+    x, y, z, w = (float(c) for c in np.asarray(q, dtype=float).reshape(4))
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def box_plus(q: np.ndarray, dtheta: np.ndarray) -> np.ndarray:

@@ -99,15 +99,19 @@ def _imu(obj: Any, topic: str | None = None, **_: Any) -> m.Imu:
     def given(name: str) -> bool:
         return covariances[f"{name}_covariance"][0, 0] != -1.0
 
-    orientation = _quat_raw(obj.orientation)
+    # the raw values only of what is not given (200 Hz of IMU read each given vector twice, issue 22)
     if given("orientation"):
         orientation = check.quaternion("orientation", obj.orientation)
-    angular_velocity = _vec_raw(obj.angular_velocity)
+    else:
+        orientation = _quat_raw(obj.orientation)
     if given("angular_velocity"):
         angular_velocity = check.vector("angular_velocity", obj.angular_velocity, VELOCITY_BOUND, "rad/s")
-    linear_acceleration = _vec_raw(obj.linear_acceleration)
+    else:
+        angular_velocity = _vec_raw(obj.angular_velocity)
     if given("linear_acceleration"):
         linear_acceleration = check.vector("linear_acceleration", obj.linear_acceleration, ACCELERATION_BOUND, "m/s^2")
+    else:
+        linear_acceleration = _vec_raw(obj.linear_acceleration)
     return m.Imu(
         stamp=stamp,
         frame_id=obj.header.frame_id,

@@ -44,6 +44,18 @@ def _elemental(axis: int, angle: np.ndarray, order: int = 0) -> np.ndarray:
     return out
 
 
+def _elemental_derivatives(axis: int, angle: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`_elemental` of one angle for orders 0, 1, 2: the same entries (one cos and one sin, negated), built at once."""
+    c, s = np.cos(np.asarray(angle, dtype=float)), np.sin(np.asarray(angle, dtype=float))
+    out = []
+    for cc, ss, one in ((c, s, 1.0), (-s, c, 0.0), (-c, -s, 0.0)):
+        m = np.zeros((3, 3))
+        i, j = [(1, 2), (2, 0), (0, 1)][axis]
+        m[axis, axis], m[i, i], m[j, j], m[i, j], m[j, i] = one, cc, cc, -ss, ss
+        out.append(m)
+    return out[0], out[1], out[2]
+
+
 def rotation_matrices(angles: np.ndarray, convention: str = "rpy") -> np.ndarray:
     """(..., 3, 3) rotation matrices of (..., 3) angles (roll, pitch, yaw), rad."""
     angles = np.asarray(angles, dtype=float)
@@ -59,19 +71,27 @@ def rotation_derivatives(angles: np.ndarray, convention: str = "rpy") -> tuple[n
     """
     angles = np.asarray(angles, dtype=float).reshape(3)
     factors = _check(convention)
-    mats = [[_elemental(ax, angles[ax], order) for order in range(3)] for ax in range(3)]
+    mats = [_elemental_derivatives(ax, angles[ax]) for ax in range(3)]
+    # Each product is eye @ F0 @ F1 @ F2 left to right with the factors' derivative orders; the partial products
+    # are shared between the 10 distinct ones (16 + 3 matrix products instead of 39: the same operands in the same
+    # order, the same bits), which registration asks for at every evaluation.
+    partial: dict[tuple[int, ...], np.ndarray] = {(): np.eye(3)}
 
     def product(orders: dict[int, int]) -> np.ndarray:
-        out = np.eye(3)
+        key: tuple[int, ...] = ()
         for ax in factors:
-            out = out @ mats[ax][orders.get(ax, 0)]
-        return out
+            prefix, key = key, (*key, orders.get(ax, 0))
+            if key not in partial:
+                partial[key] = partial[prefix] @ mats[ax][key[-1]]
+        return partial[key]
 
-    d_r = np.stack([product({i: 1}) for i in range(3)])
+    d_r = np.empty((3, 3, 3))
     d2_r = np.empty((3, 3, 3, 3))
     for i in range(3):
-        for j in range(3):
-            d2_r[i, j] = product({i: 2}) if i == j else product({i: 1, j: 1})
+        d_r[i] = product({i: 1})
+        d2_r[i, i] = product({i: 2})
+        for j in range(i):
+            d2_r[i, j] = d2_r[j, i] = product({i: 1, j: 1})
     return product({}), d_r, d2_r
 
 
