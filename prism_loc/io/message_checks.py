@@ -123,9 +123,10 @@ class Checker:
         c = as_floats(values, n * n)
         if c.size != n * n:
             self.fail(field, f"{c.size} numbers", f"{n * n} ({n} x {n}, row-major)")
-        within = np.abs(c) <= COVARIANCE_BOUND  # NaN and inf compare False
-        if not within.all():
-            bad = int(np.flatnonzero(~within)[0])
+        # On the Python floats (as `vector`): 4x cheaper than numpy's abs, compare and all over 9 or 36 numbers,
+        # three times per 200 Hz IMU message (issue 22). NaN and inf compare False: refused.
+        if not all(abs(x) <= COVARIANCE_BOUND for x in c.tolist()):
+            bad = int(np.flatnonzero(~(np.abs(c) <= COVARIANCE_BOUND))[0])
             self.fail(f"{field}[{bad}]", c[bad], f"finite covariance entries with |c| <= {COVARIANCE_BOUND:g}")
         return c.reshape(n, n).copy()
 
