@@ -3,7 +3,9 @@
 One IMU sample: mount (TF base_link <- imu frame, else the imu_mount_* parameters: frames.py) -> before the first
 state, the initializer (still window, yaw source) and then the filter seeded from its result (seeding.py) -> after
 it, one ESKF propagation over [previous stamp, stamp] with the mean of the two samples (trapezoid in the
-measurements, mid-point in the rotation: eskf.py).
+measurements, mid-point in the rotation: eskf.py). The intervals wait in `_Run.pending` until something reads the
+filter (a correction, `state()`, a seed, new parameters) and are then propagated in one batch
+(`Eskf.propagate_batch`, the numba kernel): the same numbers as one `propagate` per sample, at 1 / 50 of its cost.
 One NavSatFix: ENU around the datum (gnss.py) -> antenna lever arm in the IMU body -> chi-square-gated point update
 (measurements.point_measurement). The filter's body is the IMU; base_link's pose is composed from it for the output.
 One PointCloud (with a map): deskewed with the IMU-propagated twist, registered from the predicted pose
@@ -64,6 +66,7 @@ class _Run:
     initializer: Initializer | None = None
     imu_stamp: float | None = None
     imu_sample: tuple[np.ndarray, np.ndarray] | None = None  # (accel, gyro) of the previous sample
+    pending: list = field(default_factory=list)  # (accel, gyro, dt) intervals not yet propagated (_propagated)
     datum: Datum | None = None
     mount: tuple[np.ndarray, np.ndarray] | None = None  # (t, q) base_link <- imu, fixed at the start
     stamp: float | None = None
@@ -129,7 +132,7 @@ class Fusion3dLocalizer:
         self._reloc.set_params(params, None if self.ndt is None else self.ndt.ndt_map)
         self._r.refusals.window = params.refusal_window
         if self._r.filter is not None:
-            self._r.filter.noise = imu_noise(params)
+            self._propagated().noise = imu_noise(params)  # the intervals before the change with the old noise
 
     def set_initial_pose(self, stamp: float | None, pose: np.ndarray, covariance: np.ndarray) -> None:
         """A planar x y yaw. Before the start: the yaw source (roll and pitch from gravity, position from the fix
@@ -195,6 +198,7 @@ class Fusion3dLocalizer:
             return None
         if self._reloc.active:
             return None  # lost: the registrations from the filter's pose were refused for seconds
+        self._propagated()
         start = time.perf_counter()
         lead = float(cloud.stamp) - r.stamp  # the points are deskewed to the filter's time
         twist = base_twist(r.filter, r.imu_sample[1], r.mount, 0.0)[0]
@@ -253,9 +257,9 @@ class Fusion3dLocalizer:
             r.level, r.message = "WARN", f"IMU gap of {dt:.3f} s at {stamp:.3f} s (> imu_max_dt): not integrated"
         else:
             prev_accel, prev_gyro = r.imu_sample
-            r.filter.propagate(0.5 * (prev_accel + accel), 0.5 * (prev_gyro + gyro), dt)
+            r.pending.append((0.5 * (prev_accel + accel), 0.5 * (prev_gyro + gyro), dt))
         r.imu_stamp, r.imu_sample, r.stamp = stamp, (accel, gyro), stamp
-        r.record.sample_if_due(stamp, r.filter.x)
+        r.record.sample_if_due(stamp, r.filter.x)  # the biases only, which propagation does not change
 
     def add_gnss(self, msg: NavSatFix) -> UpdateResult | None:
         r, p = self._r, self.params
@@ -284,6 +288,7 @@ class Fusion3dLocalizer:
             r.initializer.add_fix(out.fix, antenna_in_base(self.tf, p, p.gnss_frame_id or msg.frame_id))
             self._try_start(r.initializer)
             return None
+        self._propagated()
         start = time.perf_counter()
         lever = lever_arm_in_imu(antenna_in_base(self.tf, p, p.gnss_frame_id or msg.frame_id), r.mount)
         # The fix is of its stamp, the state of the last IMU sample (at most one IMU period apart): the antenna moved
@@ -298,6 +303,7 @@ class Fusion3dLocalizer:
         return self._result(r.stamp, (time.perf_counter() - start) * 1e3)
 
     def snapshot(self) -> Any:
+        self._propagated()
         return copy.deepcopy((self._r, self._pending_pose, self.params, self._reloc.snapshot()))
 
     def restore(self, snapshot: Any) -> None:
@@ -306,6 +312,7 @@ class Fusion3dLocalizer:
         self._raw_cloud = None  # the replay from the snapshot brings the next one
 
     def state(self) -> EstimatorState:
+        self._propagated()
         r, p = self._r, self.params
         diagnostics: dict[str, Any] = dict(r.counters)
         drawables = self._drawables()
@@ -327,7 +334,7 @@ class Fusion3dLocalizer:
         position, orientation, cov6 = base_pose(r.filter, r.mount)
         yaw = float(rpy_from_quaternion(orientation)[2])
         to_odom = self._map_to_odom(position, yaw)
-        values = self.fusion_values()
+        values = self._fusion_values(float(np.trace(cov6[:3, :3])), to_odom is not None)
         last = r.message or f"tracking (yaw from {r.yaw_source})"
         level, message = tracking_status(r.level, last, to_odom is not None, values, p)
         inconsistent = r.refusals.warning(r.stamp)
@@ -366,18 +373,32 @@ class Fusion3dLocalizer:
         """The values of the `prism_loc_fusion: fusion` status (status.fusion_values). Seconds since a correction
         count from the filter's start when none came yet; the frames say what the published TF is."""
         r = self._r
-        trace, odom = 0.0, False
-        if r.filter is not None:
-            position, orientation, cov6 = base_pose(r.filter, r.mount)
-            trace = float(np.trace(cov6[:3, :3]))
-            odom = self._map_to_odom(position, float(rpy_from_quaternion(orientation)[2])) is not None
-        since = r.record.seconds_since(r.stamp)
-        return fusion_values(r.counters, r.imu_stamps, since, trace, odom, r.yaw_source, self.params)
+        if r.filter is None:
+            return self._fusion_values(0.0, False)
+        position, orientation, cov6 = base_pose(self._propagated(), r.mount)
+        odom = self._map_to_odom(position, float(rpy_from_quaternion(orientation)[2])) is not None
+        return self._fusion_values(float(np.trace(cov6[:3, :3])), odom)
 
     def measurement_field(self) -> np.ndarray | None:
         return None
 
     # -- pieces ---------------------------------------------------------------------------------------------
+
+    def _propagated(self) -> Eskf:
+        """The running filter with every pending IMU interval propagated (one `propagate_batch`)."""
+        r = self._r
+        if r.pending:
+            accels, gyros, dts = zip(*r.pending, strict=True)
+            r.pending.clear()
+            r.filter.propagate_batch(np.array(accels), np.array(gyros), np.array(dts))
+        return r.filter
+
+    def _fusion_values(self, position_trace: float, odom: bool) -> dict[str, Any]:
+        """fusion_values with base_link's position variance trace (m^2) and whether map -> odom is known, which
+        state() has at hand (computed again they were a third of its time, called after every update)."""
+        r = self._r
+        since = r.record.seconds_since(r.stamp)
+        return fusion_values(r.counters, r.imu_stamps, since, position_trace, odom, r.yaw_source, self.params)
 
     def _result(self, stamp: float, update_ms: float) -> UpdateResult:
         position, orientation, cov6 = base_pose(self._r.filter, self._r.mount)
@@ -466,7 +487,7 @@ class Fusion3dLocalizer:
     def _reseed(self, x: float, y: float, yaw: float) -> None:
         """Move a running filter's base_link to (x, y, yaw) (seeding.reseed)."""
         r = self._r
-        reseed(r.filter, r.mount, x, y, yaw, self.params)
+        reseed(self._propagated(), r.mount, x, y, yaw, self.params)
         r.yaw_source = "initial_pose"
         r.counters["reseeds"] += 1
         r.level, r.message = "OK", f"re-seeded at x {x:.2f} y {y:.2f} yaw {yaw:.3f} (initial pose)"
