@@ -78,7 +78,7 @@ def run_case(name: str, case: dict, profile: str | None) -> dict:
         stamp, pose = case["initial_pose"]
         session.post_initial_pose(np.array(pose), initial_covariance(session.params), stamp)
     opened, cpu = time.perf_counter(), time.process_time()
-    profiler = cProfile.Profile() if profile else None
+    profiler = cProfile.Profile(time.process_time) if profile else None  # CPU: the machine is shared
     if profiler is not None:
         profiler.enable()
     session.run_to_end()

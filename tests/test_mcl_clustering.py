@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from prism_loc.mcl import clustering
 from prism_loc.mcl.clustering import cluster_particles
+from prism_loc.mcl.kld import bin_coordinates
 
 
 def test_clusters_heaviest_first_with_weighted_statistics():
@@ -30,3 +32,31 @@ def test_a_cluster_across_plus_minus_pi_stays_one_with_its_mean_at_pi():
     clusters = cluster_particles(poses, np.full(4, 0.25))
     assert clusters.count == 1
     assert abs(abs(clusters.means[0, 2]) - np.pi) < 1e-9
+
+
+def _random_clouds(rng: np.random.Generator, n: int) -> np.ndarray:
+    """n poses around 1-5 centres with spreads from a few cm (one bin) to 3 m (many touching bins), yaw across +-pi."""
+    k = int(rng.integers(1, 6))
+    centres = rng.uniform(-20.0, 20.0, (k, 3))
+    spread = rng.uniform(0.05, 3.0, k)[rng.integers(0, k, n), None]
+    return centres[rng.integers(0, k, n)] + rng.normal(0.0, 1.0, (n, 3)) * spread * np.array([1.0, 1.0, 0.5])
+
+
+def test_numba_labels_and_statistics_equal_the_numpy_reference_exactly(monkeypatch):
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(7)
+    for n in [1, 2, 3, *rng.integers(4, 3000, 60)]:
+        poses = _random_clouds(rng, int(n))
+        weights = rng.random(len(poses))
+        weights /= weights.sum()
+        bins = bin_coordinates(poses)
+        labels, count = clustering.bin_cluster_labels(bins)
+        reference_labels, reference_count = clustering.bin_cluster_labels_numpy(bins)
+        assert count == reference_count
+        np.testing.assert_array_equal(labels, reference_labels)  # also the order scipy numbers components in
+        fast = cluster_particles(poses, weights, bins)
+        with monkeypatch.context() as patch:
+            patch.setattr(clustering, "_kernels", lambda: None)  # the numpy path
+            reference = cluster_particles(poses, weights, bins)
+        for field in ("weights", "means", "covariances", "labels"):
+            np.testing.assert_array_equal(getattr(fast, field), getattr(reference, field))  # bit for bit
