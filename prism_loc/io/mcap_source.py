@@ -32,6 +32,7 @@ from mcap_ros2.decoder import DecoderFactory
 from prism_loc.errors import BadMessage, UserError
 from prism_loc.io.cdr_decode import Unsupported, compile_decoder
 from prism_loc.io.log_base import Decode, LogIndex, LogReader, TopicInfo, one_line, seconds
+from prism_loc.io.mcap_order import iter_log_time_order
 from prism_loc.io.ros_convert import normalize_ros_type
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"  # MCAP spec "Magic": first and last 8 bytes of every complete file
@@ -249,9 +250,8 @@ class McapLogReader(LogReader):
     ) -> Iterator[tuple[str, int, Decode]]:
         last_ns = None
         try:
-            for schema, channel, message in self._reader.iter_messages(
-                topics=topics, starting_at=start_ns, ending_before=end_ns, log_time_order=True
-            ):
+            # validate_crcs as the SeekingReader was made (mcap's default, False)
+            for schema, channel, message in iter_log_time_order(self._reader, self._file, topics, start_ns, end_ns):
                 last_ns = message.log_time
                 yield channel.topic, message.log_time, functools.partial(self._decode, schema, channel, message)
         except UserError:
