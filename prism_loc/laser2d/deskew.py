@@ -42,14 +42,27 @@ def usable_time_increment(scan: LaserScan) -> tuple[float, str]:
 
 
 def base_velocity(
-    tf: TfBuffer, odom_frame: str, base_frame: str, stamp: float, tolerance: float, window: float = VELOCITY_WINDOW
+    tf: TfBuffer,
+    odom_frame: str,
+    base_frame: str,
+    stamp: float,
+    tolerance: float,
+    window: float = VELOCITY_WINDOW,
+    at_stamp: np.ndarray | None = None,
 ) -> np.ndarray | None:
-    """(3,) vx, vy (m/s, base frame) and yaw rate (rad/s) just before `stamp`; None without enough odometry."""
+    """(3,) vx, vy (m/s, base frame) and yaw rate (rad/s) just before `stamp`; None without enough odometry.
+
+    `at_stamp`: the caller's own lookup_pose2d(odom_frame, base_frame, stamp, tolerance), reused when the window
+    ends at the stamp (the same lookup: one of the three TF lookups a scan costs, issue 22).
+    """
     span = tf.span(odom_frame, base_frame)
     end = stamp if span is None else min(stamp, span[1])
     try:
         before = tf.lookup_pose2d(odom_frame, base_frame, end - window, 0.0)
-        after = tf.lookup_pose2d(odom_frame, base_frame, end, tolerance)
+        if at_stamp is not None and end == stamp:
+            after = at_stamp
+        else:
+            after = tf.lookup_pose2d(odom_frame, base_frame, end, tolerance)
     except TransformError:
         return None
     return between(before, after) / window

@@ -185,7 +185,7 @@ class Laser2dLocalizer:
         if not update_due(f, odom_pose, p.update_min_d, p.update_min_a):
             c["gated_scans"] += 1
             return None
-        beams = self._beams(scan, p.max_beams, p.laser_model_type == "beam", base, laser_pose, mirrored)
+        beams = self._beams(scan, p.max_beams, p.laser_model_type == "beam", base, laser_pose, mirrored, odom_pose)
         if len(beams.ranges) < 2:
             c["empty_scans"] += 1
             f.level, f.message = "WARN", f"scan at {scan.stamp:.3f} s has {len(beams.ranges)} valid returns: no update"
@@ -304,20 +304,30 @@ class Laser2dLocalizer:
             laser_pose, mirrored = self._laser_pose(base, scan.frame_id, scan.stamp)
         except TransformError:
             return None
-        beams = self._beams(scan, len(scan.ranges), False, base, laser_pose, mirrored)
+        beams = self._beams(scan, len(scan.ranges), False, base, laser_pose, mirrored, odom_pose)
         return transform_points(compose(odom_pose, laser_pose), beams.points())
 
     def _beams(
-        self, scan: LaserScan, count: int, keep_max_range: bool, base: str, laser_pose: np.ndarray, mirrored: bool
+        self,
+        scan: LaserScan,
+        count: int,
+        keep_max_range: bool,
+        base: str,
+        laser_pose: np.ndarray,
+        mirrored: bool,
+        odom_pose: np.ndarray,
     ) -> ScanBeams:
-        """`count` valid beams of the scan, in the laser frame, mirrored and deskewed as configured."""
+        """`count` valid beams of the scan, in the laser frame, mirrored and deskewed as configured; `odom_pose`
+        odom -> base at the scan's stamp (looked up once per scan)."""
         p = self.params
         beams = select_beams(scan, count, p.laser_min_range, p.laser_max_range, keep_max_range)
         if mirrored:  # an upside-down laser sweeps the other way (nav2 turns angle_min / increment into the base)
             beams.bearings = -beams.bearings
         time_increment, _ = usable_time_increment(scan)  # 0 for an absurd one: see _update_diagnosis
         if p.deskew_scan and time_increment != 0.0:
-            velocity = base_velocity(self.tf, p.odom_frame_id, base, scan.stamp, p.transform_tolerance)
+            velocity = base_velocity(
+                self.tf, p.odom_frame_id, base, scan.stamp, p.transform_tolerance, at_stamp=odom_pose
+            )
             if velocity is not None:
                 beams = deskew_beams(beams, laser_pose, velocity, time_increment)
         return beams
@@ -348,7 +358,7 @@ class Laser2dLocalizer:
 
         The search gets every valid beam (it subsamples them itself to bbs_max_points), not max_beams.
         """
-        beams = self._beams(scan, len(scan.ranges), False, base, laser_pose, mirrored)
+        beams = self._beams(scan, len(scan.ranges), False, base, laser_pose, mirrored, odom_pose)
         status = self._reloc.add_scan(float(scan.stamp), beams, laser_pose, odom_pose)
         self._f.stamp = float(scan.stamp)
         if status != "committed":
