@@ -8,7 +8,7 @@ import copy
 import numpy as np
 import pytest
 
-from prism_loc.evaluation.history import Record
+from prism_loc.evaluation.history import Record, StampHistory
 
 
 def test_a_record_keeps_rows_in_order_seals_full_chunks_and_drops_the_oldest_beyond_its_capacity():
@@ -40,3 +40,27 @@ def test_a_copy_of_a_record_shares_only_its_sealed_chunks_and_behaves_as_a_full_
     for k in range(7, 12):  # the original seals its second chunk; the copy's stays its own
         record.append(float(k))
     np.testing.assert_array_equal(twin.arrays()["stamp"], [0, 1, 2, 3, 4, 5, 100])
+
+
+def test_stamp_history_extends_its_sorted_array_and_equals_sorting_the_view_through_truncates_and_rewrites():
+    rng = np.random.default_rng(5)
+    history, stamps = StampHistory(), []  # `stamps`: the view as a plain list, the reference
+    t = 0.0
+    for step in range(400):
+        action = rng.integers(0, 20)
+        if action < 16:  # mostly in order, as a log delivers them; now and then an older stamp
+            t += float(rng.uniform(0.0, 0.2))
+            stamp = t if action < 14 else t - float(rng.uniform(0.0, 3.0))
+            history.add(stamp)
+            stamps.append(stamp)
+        elif action < 18 and len(history):  # a seek back: the view shrinks, the next adds overwrite
+            length = max(0, len(history) - int(rng.integers(0, 8)))
+            history.truncate(length)
+            stamps = stamps[:length]
+        elif action == 18 and len(history):
+            length = max(0, len(history) - int(rng.integers(0, 8)))
+            history.discard_after(length)
+            stamps = stamps[:length]
+        if step % 3 == 0 or action >= 16:
+            np.testing.assert_array_equal(history.arrays(), np.sort(np.array(stamps, dtype=float)))
+    assert len(history) == len(stamps) > 20

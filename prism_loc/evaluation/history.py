@@ -137,14 +137,45 @@ class PoseHistory(History):
 
 
 class StampHistory(History):
-    """Stamps (s), e.g. of the sensor messages a session dispatched."""
+    """Stamps (s), e.g. of the sensor messages a session dispatched.
+
+    The sorted array is extended with the stamps appended since it was built, not rebuilt from the list: the
+    session reads it at every 1 Hz diagnostic tick, and rebuilding 13,631 scan stamps at each of the Intel log's
+    2691 ticks was quadratic (issue 22). Items before the view's end change only through `truncate` and
+    `discard_after`, which drop a sorted prefix longer than the view.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._sorted = np.zeros(0)  # the first `_sorted_length` items, sorted
+        self._sorted_length = 0
 
     def add(self, stamp: float) -> None:
         self.append(float(stamp))
 
+    def truncate(self, length: int) -> None:
+        super().truncate(length)
+        self._forget_beyond(length)
+
+    def discard_after(self, length: int) -> None:
+        super().discard_after(length)
+        self._forget_beyond(self._length)
+
+    def _forget_beyond(self, length: int) -> None:
+        if self._sorted_length > length:
+            self._sorted, self._sorted_length = np.zeros(0), 0
+
     def arrays(self) -> np.ndarray:
-        """(K,) stamps, sorted."""
-        return self._cached(lambda items: np.sort(np.array(items, dtype=float), kind="stable"))
+        """(K,) stamps, sorted (the same values as sorting them all: a sorted float array is unique)."""
+        if self._sorted_length != self._length:
+            new = np.array(self._items[self._sorted_length : self._length], dtype=float)
+            after = len(self._sorted) == 0 or new[0] >= self._sorted[-1]
+            if after and np.all(new[1:] >= new[:-1]):
+                merged = np.concatenate([self._sorted, new])  # in order, as a log delivers them
+            else:
+                merged = np.sort(np.concatenate([self._sorted, new]), kind="stable")
+            self._sorted, self._sorted_length = merged, self._length
+        return self._sorted
 
 
 @dataclass
