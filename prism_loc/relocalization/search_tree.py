@@ -50,7 +50,7 @@ def _load_kernels() -> ModuleType | None:
     return bound_numba
 
 
-_THRESHOLD_STEP = 0.02  # mean per-point score the threshold falls per round: few rounds, few surplus leaves
+_THRESHOLD_STEP = 0.04  # mean per-point score the threshold falls per round: few rounds, few surplus leaves
 _LOOKUP_CHUNK = 1 << 21  # (points x nodes) elements per batch, ~8 MB of int32 indices
 
 
