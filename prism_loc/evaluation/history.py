@@ -79,7 +79,11 @@ class PoseHistory(History):
         self, stamp: float, pose: np.ndarray, position: np.ndarray | None = None, orientation: np.ndarray | None = None
     ) -> None:
         full = None
-        if position is not None or orientation is not None:
+        if position is not None and orientation is not None:  # both given (a reference message): nothing to lift
+            full = np.concatenate(
+                [np.asarray(position, dtype=float).reshape(3), np.asarray(orientation, dtype=float).reshape(4)]
+            )
+        elif position is not None or orientation is not None:
             lifted_position, lifted_orientation = lift_planar(np.asarray(pose, dtype=float).reshape(3))
             full = np.concatenate(
                 [
