@@ -8,6 +8,8 @@ and replays it to the end (`Session.run_to_end`). Columns:
   time of the same (on a machine shared with other jobs the one to compare; numba threads add theirs);
 - `filter s`: the sum of the updates' `update_ms` (the filter's own work: motion, sensor model, resampling for
   laser2d; registration and the ESKF / particle update for the 3D backends), and its share of the wall time;
+- `filter cpu s` (laser2d): the process time of the same three steps, and its share of `cpu s`: the pipeline
+  (reading, decoding, TF, beams, clustering, histories, diagnostics) is `cpu s` - `filter cpu s`;
 - `read s`: a second pass of the reader alone over the session's topics (decode + convert to `prism_loc.messages`),
   a part of the pipeline: pipeline = wall - filter.
 
@@ -68,6 +70,31 @@ def make_office(folder: Path) -> None:
     subprocess.run(command, check=True, stdout=subprocess.DEVNULL, env={**os.environ, "PYTHONPATH": str(ROOT)})
 
 
+def _time_laser2d_filter(estimator) -> list[float] | None:
+    """[CPU s] that grows with the process time spent in laser2d's motion model, sensor model and resampling (what
+    its update_ms times, in wall time), by wrapping them on this one estimator; None for other backends. CPU, not
+    wall: on this shared machine wall time mostly measures the other jobs. The numba kernels' threads are counted,
+    as in the `cpu s` column."""
+    if not all(hasattr(estimator, name) for name in ("_motion", "_sensor", "_resample")):
+        return None
+    total = [0.0]
+
+    def timed(function):
+        def wrapper(*args, **kwargs):
+            start = time.process_time()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                total[0] += time.process_time() - start
+
+        return wrapper
+
+    estimator._motion.sample = timed(estimator._motion.sample)
+    estimator._sensor.log_likelihood = timed(estimator._sensor.log_likelihood)
+    estimator._resample = timed(estimator._resample)
+    return total
+
+
 def run_case(name: str, case: dict, profile: str | None) -> dict:
     start = time.perf_counter()
     session = open_session(
@@ -77,6 +104,7 @@ def run_case(name: str, case: dict, profile: str | None) -> dict:
     if "initial_pose" in case:
         stamp, pose = case["initial_pose"]
         session.post_initial_pose(np.array(pose), initial_covariance(session.params), stamp)
+    filter_cpu = _time_laser2d_filter(session._estimator)
     opened, cpu = time.perf_counter(), time.process_time()
     profiler = cProfile.Profile(time.process_time) if profile else None  # CPU: the machine is shared
     if profiler is not None:
@@ -92,6 +120,7 @@ def run_case(name: str, case: dict, profile: str | None) -> dict:
     count = sum(1 for _ in session.reader.messages(topics))
     read_s = time.perf_counter() - read_start
     return dict(
+        filter_cpu=filter_cpu[0] if filter_cpu else math.nan,
         case=name,
         log=session.duration,
         open=opened - start,
@@ -128,14 +157,16 @@ def main() -> None:
     load = os.getloadavg()
     print(f"load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min), {os.cpu_count()} cores")
     print(
-        "| case | log s | messages | updates | open s | wall s | x real | cpu s | x real (cpu) | filter s (share) | read s (share) |"
+        "| case | log s | messages | updates | open s | wall s | x real | cpu s | x real (cpu) | filter s (share) | "
+        "filter cpu s (share) | read s (share) |"
     )
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
         print(
             f"| {r['case']} | {r['log']:.1f} | {r['messages']} | {r['updates']} | {r['open']:.2f} | {r['wall']:.2f} | "
             f"{r['log'] / r['wall']:.1f}x | {r['cpu']:.2f} | {r['log'] / r['cpu']:.1f}x | "
             f"{r['filter']:.2f} ({r['filter'] / r['wall']:.0%}) | "
+            f"{r['filter_cpu']:.2f} ({r['filter_cpu'] / r['cpu']:.0%}) | "
             f"{r['read']:.2f} ({r['read'] / r['wall']:.0%}) |"
         )
 
