@@ -3,7 +3,7 @@
 Run on demand: `python benchmarks/relocalization.py [--repeats 3]`. Prints, per map (30 m x 20 m and
 100 m x 100 m at 0.05 m) and per number of candidates K, the median search time, the nodes scored, the
 yaws searched (Hess eq. 7 from the scan's farthest point) and how far the best candidate is from the truth.
-Targets on the project's 2-core machine: < 0.5 s and < 3 s with the default parameters (K = 5).
+Targets on the project's 2-core machine, K = 5 and the default parameters: <= 0.05 s and <= 0.3 s (issue 22; were 0.5 and 3 s).
 
 The worlds are the simulator's "rooms" buildings (irregular furnished rooms on a corridor with pillars):
 one for the small map, a 4 x 6 tiling of buildings with different seeds, cropped, for the large one. The
@@ -34,7 +34,7 @@ RES = 0.05  # m / cell
 BEAMS = 720
 RANGE_MAX = 12.0  # m
 RANGE_NOISE_STD = 0.01  # m
-TARGETS = {"30 x 20 m": 0.5, "100 x 100 m": 3.0}  # s, whole-map search with the default parameters
+TARGETS = {"30 x 20 m": 0.05, "100 x 100 m": 0.3}  # s, whole-map search, default parameters (issue 22; was 0.5 / 3)
 
 
 def tiled_map(rows: int, cols: int, height: int, width: int) -> tuple[OccupancyGrid, np.ndarray]:
