@@ -3,7 +3,9 @@ the best source available.
 
 - Still detection: the last `still_window` s of IMU samples are still when every axis' standard deviation is below
   `still_accel_std_max` (m/s^2) and `still_gyro_std_max` (rad/s), and the fixes of those seconds did not move
-  (fix_motion.moved): a steady drive spreads the IMU's samples as little as rest does. Such a steady window in motion
+  (fix_motion.moved) nor did NDT's registrations of the clouds of those seconds (`add_registration`, for a start
+  without GNSS: from a given pose, each cloud registered from the last one's result): a steady drive spreads the
+  IMU's samples as little as rest does. Such a steady window in motion
   still gives roll and pitch, from the specific force less the centripetal term (fix_motion.gravity_in_motion), but
   no gyro bias: its mean rate is the turn (the bias starts at 0, initial_gyro_bias_std).
 - Roll and pitch from gravity: at rest the accelerometer reads the specific force f = R^T (a - g) = R^T [0, 0, g]
@@ -12,16 +14,18 @@ the best source available.
   R = Rz(yaw) Ry(pitch) Rx(roll), so roll = atan2(f_y, f_z), pitch = atan2(-f_x, hypot(f_y, f_z)).
 - Gyro bias: the mean body rate over a still window (the earth's rate, 7.3e-5 rad/s, is left in it).
 - Velocity: the fixes' least-squares velocity (fix_motion.fix_velocity) with its covariance, whatever the yaw source
-  (the antenna's; its lever-arm term w x R l is 0.02 m/s at 0.085 rad/s and 0.2 m, within the fit's noise); zero
-  with initial_velocity_std without two fixes.
+  (the antenna's; its lever-arm term w x R l is 0.02 m/s at 0.085 rad/s and 0.2 m, within the fit's noise); without
+  two fixes the registrations' (base_link's, the same fit); zero with initial_velocity_std without either.
 - Yaw, in order: a given initial pose (`set_initial_pose`); else a yaw the caller supplies (`set_yaw`, e.g. an NDT
   yaw sweep); else the GNSS track once the antenna has moved `yaw_track_min_distance` m: the chord's heading, which
   is base_link's heading for a forward drive (x forward) without side slip. The chord is restarted when the gyro says
   the body turned more than `yaw_track_max_turn` rad along it; for a constant-rate arc the chord's heading is the
   heading at mid-chord, so half of the gyro's turn along the chord is added to give the heading now.
 - After the still window, the gyro (bias removed) carries the attitude forward, so roll and pitch stay those of now.
-Position: base_link = antenna - R l (lever arm l in base_link) at the latest valid fix, or the given pose's when no
-fix came yet (a given pose is planar, z = 0). `sweep_origin` gives where an NDT yaw sweep should start.
+Position: base_link = antenna - R l (lever arm l in base_link) at the latest valid fix; without a fix, the latest
+registration from the given pose (its yaw carried by the gyro, its position by the registrations' velocity: a drive
+started in motion has left the given pose behind), else the given pose's (planar, z = 0). `sweep_origin` gives where
+an NDT yaw sweep should start.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ from prism_loc.geometry import (
     quaternion_from_rpy,
     quaternion_multiply,
     quaternion_rotate,
+    quaternion_to_matrix,
     rpy_from_quaternion,
     wrap_angle,
 )
@@ -60,7 +65,7 @@ class InitialState:
     velocity: np.ndarray  # (3,) m/s, world (from the fixes, fix_motion.fix_velocity; zero without two fixes)
     gyro_bias: np.ndarray  # (3,) rad/s, IMU frame
     yaw_source: str  # "initial_pose", "caller: <name>" or "gnss_track"
-    position_source: str  # "initial_pose" or "gnss"
+    position_source: str  # "initial_pose", "ndt_registration" (registrations from the given pose) or "gnss"
     yaw_std: float | None = None  # rad, from the track's chord and its fixes' noise; None: the source gives none
     position_covariance: np.ndarray | None = None  # (3, 3) m^2 of the fix the position came from; None: given pose
     velocity_std: float | None = None  # m/s of `velocity` from the fixes; None: no fixes (zero is a guess)
@@ -113,6 +118,9 @@ class Initializer:
         self._track_gyro_yaw = 0.0  # the gyro-carried yaw when _track_yaw was taken
         self._track_yaw_std = 0.0  # rad
         self._recent: deque = deque()  # (stamp, antenna ENU (3,), horizontal variance m^2) of every recent fix
+        self._registered: deque = deque()  # (stamp, base_link (3,), horizontal variance m^2) of recent registrations
+        self._last_registration: np.ndarray | None = None  # (4, 4) map <- base_link of the latest one
+        self._last_registration_at: tuple[float, float | None] = (0.0, None)  # its (stamp, gyro-carried yaw then)
         self.moving = False  # the attitude's window was steady motion, not rest
 
     # -- inputs ---------------------------------------------------------------------------------------------
@@ -137,8 +145,12 @@ class Initializer:
         if not steady:
             return
         force = quaternion_rotate(self.q_bi, mean_accel)
-        fixes = [f for f in self._recent if f[0] >= self._window[0][0]]  # those of the window
-        velocity = mean_velocity([f[0] for f in fixes], [f[1] for f in fixes], [f[2] for f in fixes])
+        velocity = None
+        for track in (self._recent, self._registered):  # the fixes', else the registrations' displacement
+            rows = [f for f in track if f[0] >= self._window[0][0]]  # those of the window
+            velocity = mean_velocity([f[0] for f in rows], [f[1] for f in rows], [f[2] for f in rows])
+            if moved(velocity):
+                break
         self.moving = moved(velocity)
         if self.moving:  # a steady drive: its mean rate is the turn, not a bias
             self.gyro_bias = np.zeros(3)
@@ -181,6 +193,34 @@ class Initializer:
             var = sum(float(across @ c @ across) for c in (self._fix_covariances[0], self._fix_covariances[-1]))
             self._track_yaw_std = float(np.arctan2(np.sqrt(var), np.hypot(chord[0], chord[1])))
 
+    def add_registration(self, stamp: float, transform: np.ndarray, covariance: np.ndarray) -> None:
+        """An NDT registration of a cloud before the start: map <- base_link (4, 4), its (6, 6) covariance (position
+        first). The first one, from the given pose, is only the start of the next (it converged from a guess that
+        may be decimetres off: its displacement would look like motion); each later one counts."""
+        first = self._last_registration is None
+        self._last_registration = np.asarray(transform, dtype=float).copy()
+        self._last_registration_at = (float(stamp), self._gyro_yaw())
+        if first:
+            return
+        cov = np.asarray(covariance, dtype=float)
+        self._registered.append((float(stamp), self._last_registration[:3, 3].copy(), 0.5 * (cov[0, 0] + cov[1, 1])))
+        while self._registered and self._registered[0][0] < stamp - VELOCITY_WINDOW:
+            self._registered.popleft()
+
+    def registration_start(self) -> np.ndarray | None:
+        """(4, 4) map <- base_link to register a cloud from before the start: the latest registration, else the
+        given pose (roll and pitch from gravity once known, else level); None without a given pose (a start from
+        GNSS has the fixes' displacement)."""
+        if self._last_registration is not None:
+            return self._last_registration
+        if self._given is None:
+            return None
+        roll, pitch = (0.0, 0.0) if self._q_base is None else rpy_from_quaternion(self._q_base)[:2]
+        start = np.eye(4)
+        start[:3, :3] = quaternion_to_matrix(quaternion_from_rpy(float(roll), float(pitch), self._given[1]))
+        start[:3, 3] = self._given[0]
+        return start
+
     def set_initial_pose(self, position: np.ndarray, orientation: np.ndarray) -> None:
         """A given base_link pose in the world: its position and yaw are used; roll and pitch come from gravity."""
         yaw = float(rpy_from_quaternion(orientation)[2])
@@ -222,7 +262,11 @@ class Initializer:
         q = quaternion_multiply(quaternion_from_rpy(0.0, 0.0, yaw - self._gyro_yaw()), self._q_base)
         q = q / np.linalg.norm(q)
         position_covariance = None
-        if self._given is not None and not self._fixes:  # a planar pose (z = 0): a fix, when there is one, is better
+        if self._given is not None and not self._fixes and self._last_registration is not None:
+            yaw, position = self._registered_pose()
+            q = quaternion_multiply(quaternion_from_rpy(0.0, 0.0, yaw - self._gyro_yaw()), self._q_base)
+            q, position_source = q / np.linalg.norm(q), "ndt_registration"
+        elif self._given is not None and not self._fixes:  # a planar pose (z = 0): a fix, when there is one, is better
             position, position_source = self._given[0].copy(), "initial_pose"
         else:
             position, position_source = self._fixes[-1][1] - quaternion_rotate(q, self.lever_arm), "gnss"
@@ -254,9 +298,22 @@ class Initializer:
         level = quaternion_from_rpy(float(roll), float(pitch), 0.0)
         return self._fixes[-1][1] - quaternion_rotate(level, self.lever_arm), float(roll), float(pitch)
 
+    def _registered_pose(self) -> tuple[float, np.ndarray]:
+        """(yaw rad, position (3,) m) of base_link now from the latest registration: a drive started in motion has
+        left the given pose behind (1 m at 1 m/s over a 1 s still window, and a turn's yaw with it), so its yaw is
+        carried to now by the gyro and its position by the registrations' velocity."""
+        stamp, gyro_yaw = self._last_registration_at
+        rotation = self._last_registration[:3, :3]
+        yaw = float(np.arctan2(rotation[1, 0], rotation[0, 0]))  # R = Rz Ry Rx
+        if gyro_yaw is not None:
+            yaw += wrap_angle(self._gyro_yaw() - gyro_yaw)
+        fit = self._fix_velocity()
+        velocity = np.zeros(3) if fit is None else fit[0]
+        return yaw, self._last_registration[:3, 3] + velocity * (self._imu_stamp - stamp)
+
     def _fix_velocity(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """fix_motion.fix_velocity of the recent fixes."""
-        fixes = list(self._recent)
+        """fix_motion.fix_velocity of the recent fixes, else of the recent registrations."""
+        fixes = list(self._recent) if len(self._recent) >= 2 else list(self._registered)
         if len(fixes) < 2:
             return None
         return fix_velocity([f[0] for f in fixes], [f[1] for f in fixes], [f[2] for f in fixes])

@@ -170,6 +170,7 @@ class Fusion3dLocalizer:
             )
             return None
         if r.filter is None:
+            self._register_before_start(cloud, mount)
             self._yaw_sweep(cloud, mount)
             return None
         start = time.perf_counter()
@@ -373,7 +374,8 @@ class Fusion3dLocalizer:
             r.filter, m, r.guard, source, p.gate_lockout_rejections, p.gate_probability, prior_variance(p)
         )
         r.record.gated(source, stamp, update.checked, update.accepted, update.forced, position)
-        r.refusals.add(source, stamp, refused=not (update.accepted or update.forced))
+        nis = update.checked.mahalanobis_squared / update.checked.dof
+        r.refusals.add(source, stamp, refused=not (update.accepted or update.forced), nis_per_dof=nis)
         if update.forced:
             r.counters[f"{source}_lockout_resets"] += 1
         elif not update.accepted:
@@ -393,6 +395,22 @@ class Fusion3dLocalizer:
             out["ellipsoids"] = ellipsoids_near(self.ndt.ndt_map, r.filter.x.p)
         out.update(r.record.gnss_drawables())  # the recent fixes as markers, the track through all of them
         return out
+
+    def _register_before_start(self, cloud: PointCloud, mount: tuple[np.ndarray, np.ndarray]) -> None:
+        """Before the start, from a given pose: the cloud registered from the last registration (not deskewed: the
+        motion is not known yet, and every sweep's skew is alike), for the initializer's stillness and velocity
+        without GNSS (initialization.Initializer.add_registration)."""
+        init = self._r.initializer
+        start = None if init is None else init.registration_start()
+        if start is None:
+            return
+        points = prepare_scan(cloud, mount, ScanSettings.of(self.params), self._r.rng, None)
+        if len(points) < MIN_SCAN_POINTS:
+            return
+        found = self.ndt.register(points, start)
+        self._r.counters["ndt_registrations_before_start"] += 1
+        if not found.refusal:
+            init.add_registration(float(cloud.stamp), found.registration.transform, found.covariance)
 
     def _yaw_sweep(self, cloud: PointCloud, mount: tuple[np.ndarray, np.ndarray]) -> None:
         """Before the start, without an initial pose: the yaw of the best NDT registration over yaw_sweep_count yaws

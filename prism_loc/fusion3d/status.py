@@ -29,6 +29,7 @@ COUNTERS = (
     "cloud_tf_failures",
     "ndt_empty",
     "ndt_registrations",
+    "ndt_registrations_before_start",
     "ndt_not_converged",
     "ndt_low_score",
     "ndt_rejected",
