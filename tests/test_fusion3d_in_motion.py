@@ -105,9 +105,8 @@ def _nis(session, source: str) -> tuple[np.ndarray, int]:
 def test_neither_source_s_innovations_are_overconfident(in_motion):
     """Bar-Shalom et al. 2001 sec. 5.4.2: N innovations of a consistent filter have sum d^2 ~ chi-square(N dof), so
     their mean lies below chi2.ppf(0.975, N dof) / N 97.5 % of the time. Held to that upper side, the side of the
-    issue's failure (GNSS mean NIS 3672 on a crop started in motion before the fix). The lower side does not hold yet:
-    measured here, GNSS 2.17 against a band of [2.23, 3.88] for 37 fixes of 3 dof, NDT 0.55 of 6 on seed 3: the filter
-    is cautious, its NDT covariance (ndt_independent_points 100) ~3x too large on simulate3d. The jumped fixes (2.5 m,
+    issue's failure (GNSS mean NIS 3672 on a crop started in motion before the fix). The lower side is the 3D
+    matrix's (tests/test_3d_matrix.py; why NDT's sits below: `ndt_independent_points`' doc). The jumped fixes (2.5 m,
     d^2 in the thousands) are left out: the gate is there for them."""
     from scipy.stats import chi2
 

@@ -116,11 +116,14 @@ class Fusion3dParams:
     ndt_min_range: float = _f(1.0, "Scan points closer to the sensor are dropped", "ndt", "m", 0.0, 100.0, 0.1)
     ndt_max_range: float = _f(60.0, "Scan points farther from the sensor are dropped", "ndt", "m", 0.5, 1000.0, 0.5)
     ndt_independent_points: float = _f(
-        100.0, "The registration's Hessian covariance takes every point as independent and shrinks as 1 / N; it is "
-        "scaled by N / this, as if this many points were independent (larger: NDT trusted more). Not yet re-derived: "
-        "on simulate3d (seed 3, started in motion) 100 gives registrations an NEES of 1.9 against the truth (6 "
-        "expected: 3x cautious) and an NIS of 0.55, while issue 17's sparse, ground-heavy world needed 10; the 3D "
-        "accuracy matrix is to settle one value for both", "ndt", "points", 1.0, 100000.0, 1.0,
+        250.0, "The registration's Hessian covariance takes every point as independent and shrinks as 1 / N; it is "
+        "scaled by N / this, as if this many points were independent (larger: NDT trusted more). Derived on the 3D "
+        "matrix (tests/test_3d_matrix.py, seed 0): with 100 the registrations' NEES against the truth was 0.38-0.40 "
+        "per dof, 3x cautious; with 250 its median over the nine worlds is 0.94 (0.37-1.98). Their NIS stays below 1 "
+        "(0.15-0.62): the default IMU noise is a real IMU's, 14x simulate3d's per sqrt(Hz), so the prediction's share "
+        "of the innovation covariance is cautious, and a registration's error is mostly a bias shared with the ones "
+        "before it (z -1.6 to -3.3 mm on every world), which innovations do not see", "ndt", "points", 1.0,
+        100000.0, 1.0,
     )  # fmt: skip
     ndt_min_score: float = _f(
         0.3, "A registration whose score per point, over the best a point can score (-d1, Magnusson 2009 eq. 6.8), "
