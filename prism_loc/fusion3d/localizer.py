@@ -194,6 +194,7 @@ class Fusion3dLocalizer:
         if self._reloc.active:
             self._relocalize(cloud, mount)
         if r.filter is None:
+            self._register_before_start(cloud, mount)
             self._yaw_sweep(cloud, mount)
             return None
         if self._reloc.active:
@@ -423,7 +424,8 @@ class Fusion3dLocalizer:
             r.filter, m, r.guard, source, p.gate_lockout_rejections, p.gate_probability, prior_variance(p)
         )
         r.record.gated(source, stamp, update.checked, update.accepted, update.forced, position)
-        r.refusals.add(source, stamp, refused=not (update.accepted or update.forced))
+        nis = update.checked.mahalanobis_squared / update.checked.dof
+        r.refusals.add(source, stamp, refused=not (update.accepted or update.forced), nis_per_dof=nis)
         if update.forced:
             r.counters[f"{source}_lockout_resets"] += 1
         elif not update.accepted:
@@ -445,6 +447,22 @@ class Fusion3dLocalizer:
         if r.filter is None and self._raw_cloud is not None:
             out["raw_cloud"] = dict(self._raw_cloud)  # new arrays per cloud, never changed
         return out
+
+    def _register_before_start(self, cloud: PointCloud, mount: tuple[np.ndarray, np.ndarray]) -> None:
+        """Before the start, from a given pose: the cloud registered from the last registration (not deskewed: the
+        motion is not known yet, and every sweep's skew is alike), for the initializer's stillness and velocity
+        without GNSS (initialization.Initializer.add_registration)."""
+        init = self._r.initializer
+        start = None if init is None else init.registration_start()
+        if start is None:
+            return
+        points = prepare_scan(cloud, mount, ScanSettings.of(self.params), self._r.rng, None)
+        if len(points) < MIN_SCAN_POINTS:
+            return
+        found = self.ndt.register(points, start)
+        self._r.counters["ndt_registrations_before_start"] += 1
+        if not found.refusal:
+            init.add_registration(float(cloud.stamp), found.registration.transform, found.covariance)
 
     def _yaw_sweep(self, cloud: PointCloud, mount: tuple[np.ndarray, np.ndarray]) -> None:
         """Before the start, without an initial pose: the yaw of the best NDT registration over yaw_sweep_count yaws
