@@ -131,7 +131,10 @@ def test_the_replay_thread_advances_and_frames_get_drawn(fresh):
     frame = wait_until(lambda: fresh.renderer.last_frame if fresh.renderer.last_frame.time > start + 5.0 else None)
     assert frame.state.particles is not None and len(frame.history["t"]) > 10
     particles = next(layer for layer in fresh.layers if layer.key == "particles")
-    assert particles.drawn == len(frame.state.particles)
+    # the layer and last_frame are set one after the other by the render thread: wait for the pair to agree
+    wait_until(
+        lambda: particles.drawn == len(fresh.renderer.last_frame.state.particles), what="the frame's particles drawn"
+    )
     fresh.controller.speed = 1.0
 
 
@@ -300,11 +303,15 @@ def test_the_rate_is_never_negative_across_a_loop_wrap(fresh):
     fresh.controller.loop, fresh.controller.speed = True, 2.0
     rates = []
     fresh.controller.playing = True
-    start = time.monotonic()
-    while time.monotonic() - start < 3.0:  # the wrap comes ~0.75 s in at 2x; sample the rate around it
+    # the wrap comes ~0.75 s in at 2x on a quiet machine, later on a loaded one: sample the rate until it has come
+    # and for 1 s after (at most 120 s)
+    deadline, wrapped_at = time.monotonic() + 120.0, None
+    while time.monotonic() < deadline and (wrapped_at is None or time.monotonic() < wrapped_at + 1.0):
         rates.append(fresh.controller.rate)
+        if wrapped_at is None and fresh.controller.call(lambda s: s.time) < end - 1.5:
+            wrapped_at = time.monotonic()
         time.sleep(0.05)
-    wrapped = fresh.controller.call(lambda s: s.time) < end - 1.5
+    wrapped = wrapped_at is not None
     fresh.controller.playing, fresh.controller.loop, fresh.controller.speed = False, False, 1.0
     assert wrapped and min(rates) >= 0.0 and max(rates) > 0.5
 
@@ -368,9 +375,13 @@ def test_global_localization_button_draws_the_candidates_it_finds(fresh):
             break
     assert state.candidates is not None and len(state.candidates) > 0, state.relocalization
     layer = next(layer for layer in fresh.layers if layer.key == "candidates")
-    wait_until(lambda: "arrows" in layer._handles, what="the candidate arrows")
-    labels = [name for name in layer._handles if name.startswith("label_")]
-    assert len(labels) == len(layer._handles["arrows"].batched_positions) >= 1
+
+    def labelled() -> bool:  # the arrows first, then one label per arrow, drawn by the render thread
+        handles = dict(layer._handles)
+        labels = [name for name in handles if name.startswith("label_")]
+        return "arrows" in handles and len(labels) == len(handles["arrows"].batched_positions) >= 1
+
+    wait_until(labelled, what="a label on every candidate arrow")
     # Issue 5: each candidate is labelled with its score and its posterior (the state's own numbers).
     first = layer._handles["label_0"].text
     assert first == f"1: score {state.candidate_scores[0]:.2f} p {state.candidate_posteriors[0]:.2f}", first
