@@ -5,4 +5,6 @@ set -euo pipefail
 cd "$(dirname "$0")"
 python -m pip install --quiet --disable-pip-version-check -e '.[test]'
 bash .ci/install_browser.sh && bash .ci/install_postgres.sh
-python -m pytest "$@"
+# two workers (this machine's cores; PRISM_TEST_WORKERS to change), each test file on one worker so that its
+# module fixtures (generated worlds, servers, browsers) are built once
+python -m pytest -n "${PRISM_TEST_WORKERS:-2}" --dist loadfile "$@"

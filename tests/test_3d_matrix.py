@@ -3,8 +3,9 @@
 The worlds are `matrix3d_worlds.WORLDS` (one or two conditions each: start in motion, IMU mounts and biases, fast
 turns, drifting odometry, a sparse platform, 128 rings, GNSS rate, outages and jumps, no /initialpose), each built
 once per session. Each backend is replayed as `evaluate` does (open_session + run_to_end + session_metrics) and
-judged at every scan after SETTLE s against the simulator's /ground_truth. Filter seed 0 runs always; seeds 1 and
-2 run with `-m slow` (skipped otherwise). The bounds are the issue's; README ("How well it localizes") has the table.
+judged at every scan after SETTLE s against the simulator's /ground_truth. In the default suite: seed 0 of every world for
+ndt3d, and of FUSION3D_DEFAULT_WORLDS for fusion3d (its replays cost 3x ndt3d's); the rest, and filter seeds 1 and 2,
+are marked slow (`bash run_tests.sh -m slow`, CI's second stage). The bounds are the issue's; README ("How well it localizes") has the table.
 
 Cost on this 2-core machine (CPU time, one numba thread): a world 2-6 s to build, ndt3d 3-5 s, fusion3d 9-15 s;
 seed 0 of all nine ~3 min.
@@ -56,19 +57,19 @@ def _run(tmp_path_factory, backend: str, name: str, seed: int) -> dict:
     return _RUNS[key]
 
 
-def _cases() -> list:
+# fusion3d's worlds in the default suite: the issue's own drive, and a start in motion with no /initialpose
+FUSION3D_DEFAULT_WORLDS = ("issue17", "in_motion")
+
+
+def _cases(backend: str) -> list:
+    """(world, seed) params; seeds 1 and 2, and fusion3d's seed 0 outside FUSION3D_DEFAULT_WORLDS, marked slow."""
     out = []
     for name in WORLDS:
         for seed in SEEDS:
-            marks = [pytest.mark.slow(reason="seeds 1 and 2 repeat the matrix")] if seed else []
+            default = seed == 0 and (backend == "ndt3d" or name in FUSION3D_DEFAULT_WORLDS)
+            marks = [] if default else [pytest.mark.slow]
             out.append(pytest.param(name, seed, marks=marks, id=f"{name}-seed{seed}"))
     return out
-
-
-def _skip_unless_asked(request, seed: int) -> None:
-    """Seeds 1 and 2 double the matrix's ~3 min: they run when asked for, `pytest -m slow tests/test_3d_matrix.py`."""
-    if seed and "slow" not in (request.config.getoption("markexpr") or ""):
-        pytest.skip("filter seeds 1 and 2 of the 3D matrix: run with -m slow")
 
 
 def _report(backend: str, name: str, seed: int, run: dict) -> str:
@@ -83,9 +84,8 @@ def _report(backend: str, name: str, seed: int, run: dict) -> str:
     )
 
 
-@pytest.mark.parametrize(("name", "seed"), _cases())
-def test_ndt3d_holds_across_the_matrix(request, tmp_path_factory, name, seed):
-    _skip_unless_asked(request, seed)
+@pytest.mark.parametrize(("name", "seed"), _cases("ndt3d"))
+def test_ndt3d_holds_across_the_matrix(tmp_path_factory, name, seed):
     run = _run(tmp_path_factory, "ndt3d", name, seed)
     report = _report("ndt3d", name, seed, run)
     print(report)
@@ -112,9 +112,8 @@ def _consistency(name: str, run: dict) -> dict:
     return out
 
 
-@pytest.mark.parametrize(("name", "seed"), _cases())
-def test_fusion3d_holds_across_the_matrix(request, tmp_path_factory, name, seed):
-    _skip_unless_asked(request, seed)
+@pytest.mark.parametrize(("name", "seed"), _cases("fusion3d"))
+def test_fusion3d_holds_across_the_matrix(tmp_path_factory, name, seed):
     run = _run(tmp_path_factory, "fusion3d", name, seed)
     world, state = run["world"], run["state"]
     report = _report("fusion3d", name, seed, run)
@@ -166,15 +165,14 @@ def test_the_matrix_worlds_carry_their_conditions(tmp_path_factory):
 NDT_START_TRANSIENT = {"upside_down_imu": "registrations refused with d^2 up to 4,300 until 2.7 s after its start"}
 
 
-@pytest.mark.parametrize(("name", "seed"), _cases())
-def test_fusion3d_is_consistent_across_the_matrix(request, tmp_path_factory, name, seed):
+@pytest.mark.parametrize(("name", "seed"), _cases("fusion3d"))
+def test_fusion3d_is_consistent_across_the_matrix(tmp_path_factory, name, seed):
     """Issue 17 item 2, from the replays the accuracy test runs (no extra replay): the GNSS fixes' mean NIS within
     its chi-square 95 % band (Bar-Shalom et al. 2001 sec. 5.4.2, N fixes of 3 dof); the pose's mean NEES against the
     truth (over its effective samples) and the registrations' mean NIS not above theirs. Their lower sides do not
     hold with the defaults (seed 0: NEES 0.12-1.07 per dof, NDT NIS 0.15-0.62): the default IMU noise densities are
     a real IMU's, 14x simulate3d's per sqrt(Hz), so the filter is cautious between corrections, and a registration's
     error is mostly a bias shared with the ones before it (`ndt_independent_points`' doc, docs/backends.md)."""
-    _skip_unless_asked(request, seed)
     run = _run(tmp_path_factory, "fusion3d", name, seed)
     numbers = _consistency(name, run)
     report = f"fusion3d {name} seed {seed}: " + "; ".join(

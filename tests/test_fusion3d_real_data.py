@@ -154,6 +154,7 @@ def kitti_errors(log, track: Track) -> dict[str, float]:
     }
 
 
+@pytest.mark.slow  # the KITTI drive's conversion and replays; the Husky bag stays in the default suite
 def test_kitti_log_holds_what_the_converter_says(kitti):
     log, _ = kitti
     # 470 fixes at 1 Hz, 10 of them in the 10 s window; 46,968 IMU rows (the data's README).
@@ -164,6 +165,7 @@ def test_kitti_log_holds_what_the_converter_says(kitti):
     assert not np.isin(gnss_stamps, log.withheld_stamps).any()
 
 
+@pytest.mark.slow  # the KITTI drive's conversion and replays; the Husky bag stays in the default suite
 def test_kitti_drift_over_withheld_gps_and_error_with_it(kitti):
     log, track = kitti
     errors = kitti_errors(log, track)
@@ -215,6 +217,7 @@ def turn_heading_jumps(folder) -> np.ndarray:
     return np.array(rows)
 
 
+@pytest.mark.slow  # the KITTI drive's conversion and replays; the Husky bag stays in the default suite
 def test_kitti_gyro_misses_the_course_in_three_turns(shared_data):
     """The cause of the drift, in the data (README "fusion3d on real data"): the gyro is good to 0.025 rad over 19 of
     the 22 turns, but misses the GPS course by 0.13-0.21 rad over three, the first of them at ~218-222 s, 10 s
@@ -269,6 +272,7 @@ def strapdown_fit(data, start: float, end: float, gap_end: float) -> tuple[float
     return rms, g[after], errors
 
 
+@pytest.mark.slow  # the KITTI drive's conversion and replays; the Husky bag stays in the default suite
 def test_kitti_an_imu_only_strapdown_bridges_the_gap_from_a_right_start(shared_data):
     """The independent check of the gap: started right, the IMU alone dead-reckons the 10 s to a few metres; started
     from a fit across the turn at ~218-222 s that the gyro misses by 0.13 rad, it cannot match the fixes before the

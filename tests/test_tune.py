@@ -138,6 +138,7 @@ def test_report_is_offline_with_the_pareto_front():
 # --- Optuna -----------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # two full studies; the workers' and storages' tests keep tune in the default suite
 def test_seeded_run_is_reproducible_and_two_objectives_give_a_front(world, tmp_path):
     pytest.importorskip("optuna")
     space = ["--space", "sigma_hit", "z_hit", "--trials", "4", "--seed", "7", "--no-evaluate"]
@@ -156,6 +157,7 @@ def test_seeded_run_is_reproducible_and_two_objectives_give_a_front(world, tmp_p
     assert "Pareto front" in page and "<script" not in page
 
 
+@pytest.mark.slow  # two full studies; the workers' and storages' tests keep tune in the default suite
 def test_bad_base_is_recovered(world, tmp_path, capsys):
     """sigma_hit = 5.0 m (the spec's top, 25x the default: every beam looks likely): measured position rmse 0.079 m
     on this world against 0.015 m with the defaults (an update at every scan; 0.160 / 0.017 m with nav2's gate) (0.42 / 0.023 m on the world before simulate2d's clutter).

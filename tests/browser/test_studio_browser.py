@@ -76,6 +76,7 @@ def near(image: np.ndarray, rgb, tolerance: int = 12) -> float:
     return float(np.mean(np.all(np.abs(image.astype(int) - np.asarray(rgb)) <= tolerance, axis=-1)))
 
 
+@pytest.mark.slow  # three pages, each settled and screenshot: CI's second stage
 def test_before_a_pose_the_raw_scan_the_layers_and_the_legend_are_laser2d_s(viewer, served, tmp_path):
     """Paused at 0.3 s, before the log's /initialpose (0.5 s): the scan is drawn grey at the odometry pose, the Layers
     folder offers the planar layers and no 3D or B one, and the legend (open, first) explains what is on screen."""
@@ -160,6 +161,7 @@ def test_the_default_view_is_top_down_on_the_whole_map(viewer, served, tmp_path)
     assert abs((cols[0] + cols[-1]) / 2 - free.shape[1] / 2) < 0.1 * free.shape[1], (cols[0], cols[-1])
 
 
+@pytest.mark.slow  # two browsers over seconds of replay: CI's second stage
 def test_play_advances_time_and_every_browser_sees_the_same(viewer, chromium, served, tmp_path):
     _, studio, url, _ = served
     page = viewer.page
@@ -247,6 +249,7 @@ def test_click_to_seed_reseeds_the_filter_where_the_user_clicked(viewer, served,
     assert "seeded at" in panel(studio, "Initial pose").status.content
 
 
+@pytest.mark.slow  # click-to-seed's drag variant: CI's second stage
 def test_shift_drag_on_the_map_reseeds_from_the_press_towards_the_release(viewer, served, tmp_path):
     _, studio, _, _ = served
     page, client = viewer.page, viewer.client
