@@ -57,7 +57,7 @@ def decode_pose(schema_text: str, data: bytes):
 
 
 def test_the_studio_runs_live_pauses_only_its_view_and_a_seed_reaches_the_robot(tmp_path):
-    served = write_slice(ROOT / "maps/sample/drive.mcap", tmp_path / "slice.mcap", 3.0)
+    served = write_slice(ROOT / "maps/sample/drive.mcap", tmp_path / "slice.mcap", 6.0)
     robot = SliceServer(served)
     args = build_parser().parse_args(["--connect", robot.url, "--map", MAP, "--publish"])
     source = source_from_args(args)
@@ -79,6 +79,10 @@ def test_the_studio_runs_live_pauses_only_its_view_and_a_seed_reaches_the_robot(
         event = studio.post_initial_pose(pose, covariance).result(10)
         assert event.kind == "initial_pose"
         wait_until(lambda: any(t == "/initialpose" for t, _, _ in robot.received), timeout=10, what="/initialpose")
+        # a parameter changed in the page reaches the live estimator from its next update
+        studio.set_param("sigma_hit", 0.35)
+        applied = lambda: studio.controller.call(lambda s: s.estimator.params.sigma_hit)  # noqa: E731
+        wait_until(lambda: applied() == 0.35, timeout=30, what="sigma_hit 0.35 in the live estimator")
     finally:
         studio.close()
         server.stop()
