@@ -2,8 +2,10 @@
 
 Modules, one idea each: params (the tuning surface, laser2d's MCL names plus the NDT and cloud ones), ground (the
 ground grid: z, roll, pitch under a particle; random poses on it), scan (a cloud into the base frame, cropped,
-downsampled, drawn, deskewed), sensor (the NDT score of the scan at each particle), estimate (full pose, 6 x 6
-covariance, drawables), localizer (the filter loop, a `prism_loc.backend.Estimator`). The particle-filter stages
+downsampled, drawn, deskewed), sensor (the NDT score of the scan at each particle), filter_state (what a snapshot
+copies, the counters), update (one measurement update over the shared MCL stages), estimate (full pose, 6 x 6
+covariance, the scored cloud), state_view (the EstimatorState, drawables and UpdateResult), localizer (the filter's
+flow, a `prism_loc.backend.Estimator`). The particle-filter stages
 and the MCL parameter declarations come from `prism_loc.mcl`, the NDT map and score from `prism_loc.ndt`; nothing
 here imports laser2d.
 """

@@ -4,7 +4,9 @@ One cloud update, composed from the shared stages of `prism_loc.mcl` as laser2d 
   TF (odom -> base, base <- sensor at the cloud's stamp) -> gate on odometry motion -> prepare the cloud (crop,
   downsample, draw, deskew; scan.py) -> propagate (odometry motion model) -> reweight (NDT score with z, roll,
   pitch from the ground grid; sensor.py) -> recovery averages -> resample every resample_interval updates (KLD,
-  random poses on the ground) -> estimate (heaviest cluster, lifted onto the ground) -> map -> odom.
+  random poses on the ground; update.py) -> estimate (heaviest cluster, lifted onto the ground) -> map -> odom
+  (estimate.py). The filter state is filter_state.py's, the EstimatorState is assembled in state_view.py; this
+  file is the flow: which input goes where, and when.
 The first cloud after an initial pose always updates, as nav2 does (its pf_init_ flag). Without a pose, global
 localization (`prism_loc.global3d.relocalization`) takes the clouds until it commits, then seeds the filter.
 """
@@ -13,8 +15,6 @@ from __future__ import annotations
 
 import copy
 import time
-from collections import deque
-from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -22,14 +22,11 @@ import numpy as np
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.cloud.raw_view import raw_cloud
 from prism_loc.errors import UserError
-from prism_loc.geometry import compose, quaternion_from_rpy
 from prism_loc.global3d.relocalization import CloudRelocalization
 from prism_loc.maps.pcd import PcdCloud
-from prism_loc.mcl.clustering import cluster_particles
-from prism_loc.mcl.filter import WAITING_MESSAGE, FilterState, map_to_odom, resample, restart, update_due
+from prism_loc.mcl.filter import WAITING_MESSAGE, restart, update_due
 from prism_loc.mcl.frames import OdometryTf
 from prism_loc.mcl.motion import make_motion_model
-from prism_loc.mcl.resample import effective_sample_size
 from prism_loc.mcl.seeding import (
     finite_pose,
     gaussian_particles,
@@ -38,33 +35,21 @@ from prism_loc.mcl.seeding import (
     planar_covariance,
 )
 from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
-from prism_loc.ndt import NdtVoxelMap, pose_matrix
-from prism_loc.ndt.voxel_map import ellipsoids_near
-from prism_loc.ndt3d.estimate import cloud_in_map, full_covariance
+from prism_loc.ndt import NdtVoxelMap
+from prism_loc.ndt3d.estimate import cloud_in_map, estimate
+from prism_loc.ndt3d.filter_state import Ndt3dFilter, new_counters
 from prism_loc.ndt3d.ground import GroundGrid, GroundSampler
 from prism_loc.ndt3d.params import GROUND_FIELDS, MAP_FIELDS, Ndt3dParams
 from prism_loc.ndt3d.scan import prepare_cloud, sweep_motion
 from prism_loc.ndt3d.sensor import NdtSensorModel
+from prism_loc.ndt3d.state_view import estimator_state, update_result
+from prism_loc.ndt3d.update import height_above_ground, measurement_update
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
 MIN_SCAN_POINTS = 10  # fewer points after preprocessing: no update (the score would say nothing)
-RATE_WINDOW = 10  # clouds over which input_rate_hz is measured
 # The global search's cloud: projected at reloc3d_grid_resolution (0.2 m), so a 0.1 m voxel filter keeps every
 # cell's evidence; the cap bounds a 128-ring cloud's cost (the search subsamples its projection to bbs_max_points).
 SEARCH_LEAF, SEARCH_MAX_POINTS = 0.1, 30_000  # m, points
-
-
-@dataclass
-class _Filter(FilterState):
-    """The shared filter state plus ndt3d's own: what snapshot() copies."""
-
-    position: np.ndarray | None = None  # (3,)
-    orientation: np.ndarray | None = None  # (4,)
-    roll_pitch: tuple[float, float] = (0.0, 0.0)  # rad, of the estimate on the ground
-    pose_covariance: np.ndarray | None = None  # (6, 6)
-    cloud: dict[str, np.ndarray] | None = None  # drawables["cloud"] of the last update
-    clock: float = float("nan")  # s, newest stamp of any input
-    cloud_stamps: deque = field(default_factory=lambda: deque(maxlen=RATE_WINDOW))
 
 
 class Ndt3dLocalizer:
@@ -94,9 +79,9 @@ class Ndt3dLocalizer:
         self._sensor = self._make_sensor(params)
         self._motion = make_motion_model(params)
         self._reloc = CloudRelocalization(params, self.map_points, self.ground, self.ndt_map)
-        self._f = _Filter()
+        self._f = Ndt3dFilter()
         self._raw_cloud: dict[str, Any] | None = None  # drawn before any pose; not filter state, not snapshotted
-        self._reset_counters()
+        self._f.counters = new_counters()
         if params.set_initial_pose:
             why = "initial pose (parameters initial_pose.x/y/yaw)"
             self._seed(None, initial_pose(params), initial_covariance(params), why)
@@ -126,7 +111,7 @@ class Ndt3dLocalizer:
         """Find the robot on the whole map from the next cloud on; the filter stops until the search commits."""
         self._reloc.start(float("nan") if stamp is None else float(stamp))
         f = self._f
-        self._f = _Filter(counters=f.counters, stamp=stamp, clock=f.clock, cloud_stamps=f.cloud_stamps)
+        self._f = Ndt3dFilter(counters=f.counters, stamp=stamp, clock=f.clock, cloud_stamps=f.cloud_stamps)
         self._f.message = "relocalization searching"
 
     @property
@@ -193,7 +178,7 @@ class Ndt3dLocalizer:
             max_points=p.scan_points,
             rng=self.rng,
             motion=motion,
-            above_ground=self._height_above_ground(odom_pose),
+            above_ground=height_above_ground(f, self._sensor, self.ground, odom_pose),
             ground_clearance=p.score_ground_clearance,
         )
         points = prepared.points
@@ -206,29 +191,12 @@ class Ndt3dLocalizer:
             )
             return None
 
-        if not first:
-            f.particles = self._motion.sample(f.particles, f.pf_odom_pose, odom_pose, self.rng)
-        zrp = self._sensor.z_roll_pitch(f.particles)
-        scores = self._sensor.scores(f.particles, points, zrp)
-        log_l = self._sensor.log_likelihood(scores)
-        prior = f.weights
-        log_w = np.log(prior) + log_l
-        f.weights = np.exp(log_w - log_w.max())
-        f.weights /= f.weights.sum()
-        # Recovery compares updates, whose point counts differ: the prior-weighted mean of each particle's
-        # per-point likelihood exp(t s / M) (a geometric mean over its points), bounded whatever M is.
-        w_avg = float(np.sum(prior * np.exp(log_l / len(points))))
-        f.recovery.update(w_avg, p.recovery_alpha_slow, p.recovery_alpha_fast)
-        ess = effective_sample_size(f.weights)
-        bins = None
-        if f.resample_every(p.resample_interval):
-            bins = resample(f, p, self.rng, self._sampler)
-            zrp = self._sensor.z_roll_pitch(f.particles)
-        f.pf_odom_pose = odom_pose
-        f.force_update = False
+        ess, bins, zrp = measurement_update(
+            f, p, self._sensor, self._motion, self._sampler, points, odom_pose, first, self.rng
+        )
         update_ms = (time.perf_counter() - start) * 1e3
 
-        self._estimate(bins, zrp, odom_pose)
+        estimate(f, self._sensor, bins, zrp, odom_pose)
         pose6 = np.concatenate([f.position, [*f.roll_pitch, f.pose[2]]])
         f.cloud = {"points": cloud_in_map(pose6, points), "values": self._sensor.point_values(pose6, points)}
         f.stamp = stamp
@@ -249,17 +217,7 @@ class Ndt3dLocalizer:
             last_update_stamp=stamp,
         )
         c["updates"] += 1
-        return UpdateResult(
-            stamp,
-            f.pose.copy(),
-            f.covariance.copy(),
-            len(f.particles),
-            ess,
-            update_ms,
-            position=f.position.copy(),
-            orientation=f.orientation.copy(),
-            pose_covariance=f.pose_covariance.copy(),
-        )
+        return update_result(f, stamp, ess, update_ms)
 
     # -- snapshots and state ------------------------------------------------------------------------------
 
@@ -289,60 +247,7 @@ class Ndt3dLocalizer:
         return None  # no 2D field: the NDT voxels are drawn as ellipsoids
 
     def state(self) -> EstimatorState:
-        f, c = self._f, self._f.counters
-        cov = f.covariance
-        nan = float("nan")
-        diagnostics = dict(c)
-        stamps = list(f.cloud_stamps)
-        span = stamps[-1] - stamps[0] if len(stamps) > 1 else 0.0
-        diagnostics.update(
-            particles=0 if f.particles is None else len(f.particles),
-            covariance_trace_xy=nan if cov is None else float(cov[0, 0] + cov[1, 1]),
-            covariance_yaw=nan if cov is None else float(cov[2, 2]),
-            input_rate_hz=(len(stamps) - 1) / span if span > 0.0 else nan,
-            seconds_since_last_input=f.clock - stamps[-1] if stamps else nan,
-            seconds_since_last_update=f.clock - c["last_update_stamp"],
-            w_slow=f.recovery.w_slow,
-            w_fast=f.recovery.w_fast,
-            ndt_voxels=len(self.ndt_map),
-            tf_rejected=self.tf.rejected,
-        )
-        message = f.message
-        if c["updates"] == 0:
-            built = f"ndt3d: NDT map built ({len(self.ndt_map)} voxels)"
-            message = f"{built}; {message}" if message else built
-        # the surface particles stand on (the studio's click-to-seed lands on it); holes hold their filled heights
-        g = self.ground
-        drawables: dict[str, Any] = {
-            "ground": {"origin": g.origin.copy(), "cell": g.cell_size, "heights": g.height.copy()}
-        }
-        if f.cloud is not None:
-            drawables["cloud"] = {k: v.copy() for k, v in f.cloud.items()}
-        if f.position is not None:
-            drawables["ellipsoids"] = ellipsoids_near(self.ndt_map, f.position)
-        if f.particles is None and self._raw_cloud is not None:
-            drawables["raw_cloud"] = dict(self._raw_cloud)  # new arrays per cloud, never changed
-
-        def copied(a):
-            return None if a is None else a.copy()
-
-        state = EstimatorState(
-            stamp=f.stamp,
-            initialized=f.particles is not None,
-            pose=copied(f.pose),
-            covariance=copied(cov),
-            position=copied(f.position),
-            orientation=copied(f.orientation),
-            pose_covariance=copied(f.pose_covariance),
-            map_to_odom=copied(f.map_to_odom),
-            particles=copied(f.particles),
-            weights=copied(f.weights),
-            scan_points=None,
-            level=f.level,
-            message=message,
-            diagnostics=diagnostics,
-            drawables=drawables,
-        )
+        state = estimator_state(self._f, self.ndt_map, self.ground, self.tf.rejected, self._raw_cloud)
         self._reloc.fill_state(state)
         return state
 
@@ -360,20 +265,6 @@ class Ndt3dLocalizer:
     def _make_sensor(self, p: Ndt3dParams) -> NdtSensorModel:
         return NdtSensorModel(self.ndt_map, self.ground, p.ndt_outlier_ratio, p.likelihood_temperature, p.base_height)
 
-    def _height_above_ground(self, odom_pose: np.ndarray):
-        """base-frame points (K, 3) -> (K,) m above the map's ground, the base at the pose odometry predicts
-        (the last estimate moved by the odometry since), standing on the ground there."""
-        f = self._f
-        pose = f.pose if f.map_to_odom is None else compose(f.map_to_odom, odom_pose)
-        z, roll, pitch = self._sensor.z_roll_pitch(np.asarray(pose, dtype=float)[None])[0]
-        m = pose_matrix(np.array([pose[0], pose[1], z, roll, pitch, pose[2]]))
-
-        def height(points: np.ndarray) -> np.ndarray:
-            in_map = points @ m[:3, :3].T + m[:3, 3]
-            return in_map[:, 2] - self.ground.height_at(in_map[:, :2])
-
-        return height
-
     def _tick(self, stamp: float) -> None:
         f = self._f
         f.clock = float(stamp) if not np.isfinite(f.clock) else max(f.clock, float(stamp))
@@ -388,22 +279,8 @@ class Ndt3dLocalizer:
             f.pf_odom_pose = self._frames.odom_pose_or_none(
                 p.odom_frame_id, self._base_frame()[0], stamp, p.transform_tolerance
             )
-        self._estimate(None, self._sensor.z_roll_pitch(particles), f.pf_odom_pose)
+        estimate(f, self._sensor, None, self._sensor.z_roll_pitch(particles), f.pf_odom_pose)
         f.level, f.message = "OK", f"{why}: {len(particles)} particles, waiting for a cloud"
-
-    def _estimate(self, bins: np.ndarray | None, zrp: np.ndarray, odom_pose: np.ndarray | None) -> None:
-        """Pose (heaviest cluster), its full pose on the ground, covariances and map -> odom."""
-        f = self._f
-        clusters = cluster_particles(f.particles, f.weights, bins)
-        f.pose, f.covariance = clusters.means[0], clusters.covariances[0]
-        z, roll, pitch = self._sensor.z_roll_pitch(f.pose[None])[0]
-        f.position = np.array([f.pose[0], f.pose[1], z])
-        f.roll_pitch = (float(roll), float(pitch))
-        f.orientation = quaternion_from_rpy(roll, pitch, f.pose[2])
-        mean6 = np.array([f.pose[0], f.pose[1], z, roll, pitch, f.pose[2]])
-        best = clusters.labels == 0
-        f.pose_covariance = full_covariance(f.particles[best], f.weights[best], zrp[best], mean6, f.covariance)
-        f.map_to_odom = map_to_odom(f.pose, odom_pose)
 
     def _relocalize(self, cloud: PointCloud, mount, odom_pose: np.ndarray, motion) -> bool:
         """Feed the cloud to the global search; True when it committed and the filter is seeded at its pose. The
@@ -421,27 +298,6 @@ class Ndt3dLocalizer:
         planar = np.array([committed[0, 3], committed[1, 3], np.arctan2(committed[1, 0], committed[0, 0])])
         self._seed(stamp, planar, initial_covariance(p), "relocalized")
         return True
-
-    def _reset_counters(self) -> None:
-        nan = float("nan")
-        self._f.counters = dict(
-            clouds_received=0,
-            updates=0,
-            gated_clouds=0,
-            tf_failures=0,
-            empty_clouds=0,
-            random_injected=0,
-            n_eff=nan,
-            update_ms=nan,
-            points_used=0,
-            points_received=0,
-            points_cropped=0,
-            ground_points_left_out=0,
-            ground_share=nan,
-            deskewed=0.0,
-            mean_point_score=nan,
-            last_update_stamp=nan,
-        )
 
     def _base_frame(self) -> tuple[str, str]:
         """The base frame to use, and a warning when it is not the configured one."""
