@@ -2,7 +2,9 @@
 
 Modules, one stage each (beluga's layout): params (the tuning surface), scan (beam selection, endpoint indexing),
 deskew, likelihood_field and beam_model (sensor models), models (the sensor model a parameter set names),
-map_checks, relocalize (laser2d's side of global relocalization), localizer (the filter loop). The
+map_checks, relocalize (laser2d's side of global relocalization), filter_state (what a snapshot copies, the
+counters), scan_input (a scan into the beams an update weighs, the status after it, the raw scan before a pose),
+update (propagate, reweight, recovery), localizer (the filter's flow). The
 sensor-independent stages (motion models, update / resample policies, recovery, KLD resampling, clustering,
 seeding, the filter state and its steps, odometry TF) and the declarations of the shared MCL parameters are
 `prism_loc.mcl`'s, shared with the other MCL backends.

@@ -7,14 +7,15 @@ One scan update, as beluga composes it (beluga/algorithm/amcl_core.hpp), from th
   cluster) -> map -> odom = estimate (-) odom pose.
 The first scan after an initial pose always updates, without motion, as nav2 does (its pf_init_ flag).
 Without an initial pose, global relocalization (relocalize.py) takes the scans until it commits to a pose;
-the filter is then seeded there and tracks from that scan on.
+the filter is then seeded there and tracks from that scan on. The beams and the status after an update come from
+scan_input.py, propagate / reweight / recovery from update.py, the state from filter_state.py; this file is the
+flow: which input goes where, and when.
 """
 
 from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -22,27 +23,20 @@ import numpy as np
 from prism_loc.backend import EstimatorState, UpdateResult
 from prism_loc.errors import UserError
 from prism_loc.geometry import compose, transform_points
-from prism_loc.laser2d.deskew import base_velocity, deskew_beams, usable_time_increment
-from prism_loc.laser2d.map_checks import coverage_problem, outside_fraction, pose_problem
+from prism_loc.laser2d.filter_state import Laser2dFilter, new_counters
+from prism_loc.laser2d.map_checks import pose_problem
 from prism_loc.laser2d.models import make_sensor_model
 from prism_loc.laser2d.params import NAV2_IGNORED_KEYS, SENSOR_FIELDS, Laser2dParams
 from prism_loc.laser2d.relocalize import LaserRelocalization
-from prism_loc.laser2d.scan import ScanBeams, laser_mount, select_beams
+from prism_loc.laser2d.scan import laser_mount
+from prism_loc.laser2d.scan_input import raw_scan, scan_beams, update_diagnosis
+from prism_loc.laser2d.update import measurement_update
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.mcl.clustering import cluster_particles
-from prism_loc.mcl.filter import (
-    WAITING_MESSAGE,
-    FilterState,
-    converged,
-    map_to_odom,
-    resample,
-    restart,
-    update_due,
-)
+from prism_loc.mcl.filter import WAITING_MESSAGE, converged, map_to_odom, resample, restart, update_due
 from prism_loc.mcl.frames import OdometryTf
 from prism_loc.mcl.motion import make_motion_model
 from prism_loc.mcl.recovery import FreeSpaceSampler
-from prism_loc.mcl.resample import effective_sample_size
 from prism_loc.mcl.seeding import (
     finite_pose,
     gaussian_particles,
@@ -52,17 +46,6 @@ from prism_loc.mcl.seeding import (
 )
 from prism_loc.messages import LaserScan, Odometry, PointCloud, Transform
 from prism_loc.tf_buffer import TfBuffer, TransformError
-
-LEVELS = ("OK", "WARN", "ERROR")  # in rising severity
-
-
-@dataclass
-class _Filter(FilterState):
-    """The shared filter state plus laser2d's own: what snapshot() copies."""
-
-    converged: bool = False  # nav2's pf->converged, after each resampling: beam skipping waits for it
-    scan_points: np.ndarray | None = None  # (M, 2) the last update's beam endpoints in the map frame
-    raw_scan: np.ndarray | None = None  # (M, 2) before any pose: the last scan's endpoints in the odom frame
 
 
 class Laser2dLocalizer:
@@ -87,8 +70,8 @@ class Laser2dLocalizer:
         self._motion = make_motion_model(params)
         self._sensor = make_sensor_model(params, grid)
         self._reloc = LaserRelocalization(params, grid)
-        self._f = _Filter()
-        self._reset_counters()
+        self._f = Laser2dFilter()
+        self._f.counters = new_counters()
         if params.set_initial_pose:
             why = "initial pose (parameters initial_pose.x/y/yaw)"
             self._seed(None, initial_pose(params), initial_covariance(params), why)
@@ -141,7 +124,7 @@ class Laser2dLocalizer:
             self._reinitialise(self._free_space(self.params.max_particles, self.rng), stamp, "global localization")
             return
         self._reloc.start(float("nan") if stamp is None else float(stamp))
-        self._f = _Filter(counters=self._f.counters, stamp=stamp, message="relocalization searching")
+        self._f = Laser2dFilter(counters=self._f.counters, stamp=stamp, message="relocalization searching")
 
     @property
     def tf(self) -> TfBuffer:
@@ -166,7 +149,7 @@ class Laser2dLocalizer:
             f = self._f
         if f.particles is None and not self._reloc.active:
             f.level, f.message = "OK", WAITING_MESSAGE
-            f.raw_scan = self._raw_scan(scan)
+            f.raw_scan = raw_scan(self.tf, p, self._base_frame()[0], scan)
             return None
         try:
             base, warning = self._base_frame()
@@ -185,26 +168,15 @@ class Laser2dLocalizer:
         if not update_due(f, odom_pose, p.update_min_d, p.update_min_a):
             c["gated_scans"] += 1
             return None
-        beams = self._beams(scan, p.max_beams, p.laser_model_type == "beam", base, laser_pose, mirrored, odom_pose)
+        keep_max = p.laser_model_type == "beam"
+        beams = scan_beams(self.tf, p, scan, p.max_beams, keep_max, base, laser_pose, mirrored, odom_pose)
         if len(beams.ranges) < 2:
             c["empty_scans"] += 1
             f.level, f.message = "WARN", f"scan at {scan.stamp:.3f} s has {len(beams.ranges)} valid returns: no update"
             return None
 
         start = time.perf_counter()
-        if not first:
-            f.particles = self._motion.sample(f.particles, f.pf_odom_pose, odom_pose, self.rng)
-        log_w = np.log(f.weights) + self._sensor.log_likelihood(compose(f.particles, laser_pose), beams, f.converged)
-        peak = log_w.max()
-        total = peak + np.log(np.sum(np.exp(log_w - peak))) if np.isfinite(peak) else peak  # log sum w_i p_i
-        if np.isfinite(total):
-            # nav2 averages the unnormalised weights w_i * p_i over the particles (pf_update_sensor).
-            f.recovery.update(float(np.exp(total - np.log(len(log_w)))), p.recovery_alpha_slow, p.recovery_alpha_fast)
-            f.weights = np.exp(log_w - total)
-        else:  # nav2's "Handle zero total": every particle equally (un)likely
-            c["zero_likelihood_updates"] += 1
-            f.weights = np.full(len(log_w), 1.0 / len(log_w))
-        ess = effective_sample_size(f.weights)
+        ess = measurement_update(f, p, self._motion, self._sensor, laser_pose, beams, odom_pose, first, self.rng)
         bins = self._resample() if f.resample_every(p.resample_interval) else None
         f.pf_odom_pose = odom_pose
         f.force_update = False
@@ -215,7 +187,7 @@ class Laser2dLocalizer:
         f.map_to_odom = map_to_odom(f.pose, odom_pose)
         f.scan_points = transform_points(compose(f.pose, laser_pose), beams.points())
         f.stamp = float(scan.stamp)
-        f.level, f.message = self._update_diagnosis(scan, warning)
+        f.level, f.message = update_diagnosis(f, self.grid, scan, warning)
         c.update(
             ess=ess,
             update_ms=update_ms,
@@ -294,63 +266,6 @@ class Laser2dLocalizer:
             self._f.level = "WARN"
             self._f.message = f"{why} {where}: {len(particles)} particles, waiting for a scan"
 
-    def _raw_scan(self, scan: LaserScan) -> np.ndarray | None:
-        """The scan's endpoints in the odom frame (None without its TF): drawn with map = odom before any pose, as
-        RViz does with no map -> odom, so the user sees the walls the robot sees and where to click the pose."""
-        p = self.params
-        try:
-            base, _ = self._base_frame()
-            odom_pose = self.tf.lookup_pose2d(p.odom_frame_id, base, scan.stamp, p.transform_tolerance)
-            laser_pose, mirrored = self._laser_pose(base, scan.frame_id, scan.stamp)
-        except TransformError:
-            return None
-        beams = self._beams(scan, len(scan.ranges), False, base, laser_pose, mirrored, odom_pose)
-        return transform_points(compose(odom_pose, laser_pose), beams.points())
-
-    def _beams(
-        self,
-        scan: LaserScan,
-        count: int,
-        keep_max_range: bool,
-        base: str,
-        laser_pose: np.ndarray,
-        mirrored: bool,
-        odom_pose: np.ndarray,
-    ) -> ScanBeams:
-        """`count` valid beams of the scan, in the laser frame, mirrored and deskewed as configured; `odom_pose`
-        odom -> base at the scan's stamp (looked up once per scan)."""
-        p = self.params
-        beams = select_beams(scan, count, p.laser_min_range, p.laser_max_range, keep_max_range)
-        if mirrored:  # an upside-down laser sweeps the other way (nav2 turns angle_min / increment into the base)
-            beams.bearings = -beams.bearings
-        time_increment, _ = usable_time_increment(scan)  # 0 for an absurd one: see _update_diagnosis
-        if p.deskew_scan and time_increment != 0.0:
-            velocity = base_velocity(
-                self.tf, p.odom_frame_id, base, scan.stamp, p.transform_tolerance, at_stamp=odom_pose
-            )
-            if velocity is not None:
-                beams = deskew_beams(beams, laser_pose, velocity, time_increment)
-        return beams
-
-    def _update_diagnosis(self, scan: LaserScan, base_warning: str) -> tuple[str, str]:
-        """(level, message) after an update: "tracking", or every way the update is suspect, the worst level first."""
-        f = self._f
-        problems = [("WARN", base_warning)] if base_warning else []
-        _, skew = usable_time_increment(scan)
-        if skew:
-            problems.append(("WARN", f"scan at {scan.stamp:.3f} s: {skew}"))
-        where = pose_problem(self.grid, f.pose)
-        if where and "outside" in where:  # unknown or occupied space can be a map's flaw, not the estimate's
-            problems.append(("WARN", f"estimate {where}"))
-        f.counters["outside_map_fraction"] = fraction = outside_fraction(self.grid, f.scan_points)
-        coverage = coverage_problem(self.grid, fraction)
-        if coverage[1]:
-            problems.append(coverage)
-        if not problems:
-            return "OK", "tracking"
-        problems.sort(key=lambda item: -LEVELS.index(item[0]))
-        return problems[0][0], "; ".join(text for _, text in problems)
-
     def _relocalize(
         self, scan: LaserScan, base: str, odom_pose: np.ndarray, laser_pose: np.ndarray, mirrored: bool
     ) -> bool:
@@ -358,7 +273,7 @@ class Laser2dLocalizer:
 
         The search gets every valid beam (it subsamples them itself to bbs_max_points), not max_beams.
         """
-        beams = self._beams(scan, len(scan.ranges), False, base, laser_pose, mirrored, odom_pose)
+        beams = scan_beams(self.tf, self.params, scan, len(scan.ranges), False, base, laser_pose, mirrored, odom_pose)
         status = self._reloc.add_scan(float(scan.stamp), beams, laser_pose, odom_pose)
         self._f.stamp = float(scan.stamp)
         if status != "committed":
@@ -367,26 +282,6 @@ class Laser2dLocalizer:
         # update below integrates no motion and weighs this very scan.
         self._seed(float(scan.stamp), self._reloc.committed_pose, initial_covariance(self.params), "relocalized")
         return True
-
-    def _reset_counters(self) -> None:
-        nan = float("nan")
-        self._f.counters = dict(
-            scans_received=0,
-            updates=0,
-            gated_scans=0,
-            tf_failures=0,
-            empty_scans=0,
-            zero_likelihood_updates=0,
-            random_injected=0,
-            ess=nan,
-            update_ms=nan,
-            clusters=0,
-            beams_used=0,
-            invalid_returns=0,
-            last_scan_stamp=nan,
-            last_update_stamp=nan,
-            outside_map_fraction=nan,  # of the last update's scan endpoints
-        )
 
     def _reinitialise(self, particles: np.ndarray, stamp: float | None, why: str) -> None:
         f, p = self._f, self.params
