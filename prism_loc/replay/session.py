@@ -9,7 +9,9 @@ Seeking rests on snapshots: every `snapshot_interval` s of log time the session 
 nothing later. `seek(t)` restores the latest snapshot S <= t and resumes with `Replay(start=S)`, whose
 contract is to yield exactly the messages of the full replay with stamp > S.
 
-Pure core: no viser, no threads; the app owns the thread and the lock.
+The read-only histories (`SessionHistories`, session_histories.py) and the status the session says
+(`SessionDiagnostics`, session_diagnostics.py) are mixins of their own; this file is the clock, the events and
+the seeks. Pure core: no viser, no threads; the app owns the thread and the lock.
 """
 
 from __future__ import annotations
@@ -22,27 +24,18 @@ from typing import Any
 
 import numpy as np
 
-from prism_loc.backend import EstimatorState, UpdateResult
+from prism_loc.backend import UpdateResult
 from prism_loc.backends import backend_spec
-from prism_loc.diagnostics import (
-    DiagnosticsParams,
-    DiagnosticStatus,
-    DiagnosticTimeline,
-    bounded_gap,
-    diagnose,
-    status_name,
-    tick_times,
-)
+from prism_loc.diagnostics import DiagnosticsParams, DiagnosticTimeline
 from prism_loc.errors import UserError
-from prism_loc.evaluation.history import PoseHistory, UpdateArrays
-from prism_loc.evaluation.trajectory import ScanTrajectory
 from prism_loc.io.log_reader import LogReader, open_log
 from prism_loc.io.replay import LogMessage, Replay, stamp_of
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.params import validate
 from prism_loc.replay.inputs import wire_inputs
 from prism_loc.replay.record import ReplayRecord
-from prism_loc.replay.session_diagnostics import note_skipped, session_view, skipped_messages
+from prism_loc.replay.session_diagnostics import SessionDiagnostics
+from prism_loc.replay.session_histories import SessionHistories
 from prism_loc.replay.snapshots import Snapshot, SnapshotStore
 from prism_loc.replay.timeline import Event, StepResult, events_through, timeline_stamp
 from prism_loc.replay.topics import OdometrySource
@@ -54,7 +47,7 @@ PROGRESS_EVERY = 200  # messages between progress callbacks in run_to_end
 REORDER_WINDOW = 0.5
 
 
-class Session:
+class Session(SessionHistories, SessionDiagnostics):
     """Drives `backend` over the log at `log_path` (see the module docstring for the timeline).
 
     Topics are found by type unless named in `topics` (role -> topic; roles in `replay.topics.ROLES`);
@@ -262,89 +255,7 @@ class Session:
         self.run_until(t)
         self._clock = t
 
-    # --- histories --------------------------------------------------------------------------------------
-    @property
-    def updates(self) -> list[UpdateResult]:
-        """Every filter update so far, in order (do not modify)."""
-        return self._record.updates.items()
-
-    def update_arrays(self) -> UpdateArrays:
-        return self._record.updates.arrays()
-
-    def odometry_path(self) -> np.ndarray:
-        """(K, 4) t, x, y, yaw: the odometry so far, placed in the map through the current map -> odom."""
-        return self._record.odometry_path()
-
-    def reference_path(self) -> np.ndarray:
-        """(K, 4) t, x, y, yaw of the reference topic so far (empty without one)."""
-        return self._record.reference_path()
-
-    def seed_stamps(self) -> np.ndarray:
-        """(K,) stamps (s) at which the filter was given a pose so far: the log's /initialpose or the user's seeds."""
-        return self._record.seeds.arrays()
-
-    def reference_poses(self) -> np.ndarray:
-        """(K, 8) t, x, y, z, qx, qy, qz, qw of the reference topic so far, its poses as given (empty without one)."""
-        return self._record.reference.path().full_rows()
-
-    def map_to_odom_at(self, t: float) -> np.ndarray | None:
-        return self._record.map_to_odom.latest_at(t)
-
-    def odom_at(self, t: float) -> np.ndarray | None:
-        """(3,) odom -> base at t, interpolated from the odometry (held outside its span); None without any."""
-        return self._record.odom.at(t)
-
-    def scan_trajectory(self) -> ScanTrajectory:
-        """The pose at every scan so far from the first filter update on, as the TF tree gives it (without
-        odom -> base_link: the estimates themselves, one per update); `ReplayRecord.scan_trajectory`."""
-        return self._record.scan_trajectory(has_odometry=bool(self.odometry.topic or self.odometry.parent))
-
-    def pose_at(self, t: float) -> np.ndarray | None:
-        """(3,) map -> base at t: the map -> odom published then (+) odometry at t; None before an estimate."""
-        return self._record.pose_at(t)
-
-    def state(self) -> EstimatorState:
-        """The estimator's state plus what only the session knows: messages the log reader skipped as unusable
-        make an OK a WARN, with their count and the first reason (`skipped_messages`)."""
-        return note_skipped(self._estimator.state(), self.skipped_messages())
-
-    def diagnostics(self, now: float | None = None) -> DiagnosticStatus:
-        """The seed's diagnostic status (`prism_loc.diagnostics`) at log time `now` (default: the replay clock), from
-        what has been processed so far; evaluate's /diagnostics calls it once per second of log time."""
-        zero_stamps = self._replay.dropped_zero_stamps
-        view = session_view(self.start, self._backend, self.grid, self.topics, self._record, zero_stamps)
-        now = self.time if now is None else float(now)
-        return diagnose(view, self.state(), now, self.diagnostics_params, status_name(self.backend))
-
-    def diagnostic_timeline(self) -> list[tuple[float, str]]:
-        """(tick s, level) at every start + k s the replay has passed, in time order (kept across seeks; ticks from
-        an inserted event on are dropped until replayed). At the end of the log, the ticks up to its end too."""
-        timeline = self._diagnostic_ticks
-        timeline.events_changed(self.events)
-        if self.done:
-            for k in bounded_gap(tick_times(self.start, self._cursor, self.end, timeline.period)):
-                if k not in timeline.ticks:
-                    timeline.record(k, self.diagnostics(timeline.time_of(k)))
-        return timeline.levels()
-
-    def skipped_messages(self) -> dict[str, Any]:
-        """What the log reader skipped as undecodable or unusable (LogReader.skipped): total `count`, `per_topic`
-        counts and the first reason per topic (`reasons`). Counted once per message however often it is read."""
-        return skipped_messages(self.reader)
-
-    @property
-    def replay_stats(self) -> dict[str, Any]:
-        """What the current Replay dropped (zero stamps per topic) and found late; since the last restart/seek."""
-        return {
-            "dropped_zero_stamps": dict(self._replay.dropped_zero_stamps),
-            "late": dict(self._replay.late),
-        }
-
     # --- internals --------------------------------------------------------------------------------------
-    @property
-    def _odom(self) -> PoseHistory:  # odom -> base_link so far (tests compare pose_at with it)
-        return self._record.odom
-
     def _open_replay(self, start: float | None) -> None:
         self._replay = Replay(self.reader, list(self._inputs.roles), start=start, reorder_window=self.reorder_window)
         self._iterator = iter(self._replay)
@@ -398,15 +309,6 @@ class Session:
     def _take_snapshot(self, stamp: float) -> Snapshot:
         lengths = self._record.lengths()
         return Snapshot(stamp, self._estimator.snapshot(), lengths, self._params_now, dict(self.counts))
-
-    def _diagnostic_tick(self, stamp: float) -> None:
-        """Every tick in (cursor, stamp]: its status sees every message stamped before it."""
-        timeline = self._diagnostic_ticks
-        ticks = tick_times(self.start, self._cursor, stamp, timeline.period)
-        if len(ticks):
-            timeline.events_changed(self.events)
-            for k in bounded_gap(ticks):
-                timeline.record(k, self.diagnostics(timeline.time_of(k)))
 
     def _maybe_snapshot(self) -> None:
         """Called when everything with stamp <= cursor is processed and the next item is later."""
