@@ -80,7 +80,7 @@ class Fusion3dLocalizer:
             self._r.datum_source = (
                 "first fix (datum_from_first_fix)" if params.datum_from_first_fix else FIRST_FIX_DATUM
             )
-        else:  # with a map an unset datum refuses every fix (add_gnss): the map's origin is not the first fix
+        else:  # with a map an unset datum refuses every fix (correct.usable_fix): the map's origin is not the first fix
             self._r.datum = Datum(params.datum_latitude, params.datum_longitude, params.datum_altitude)
         self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None
         self._raw_cloud: dict[str, Any] | None = None  # drawn before the start; not filter state, not snapshotted
