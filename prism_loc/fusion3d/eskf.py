@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
-from functools import lru_cache
 from types import ModuleType
 
 import numpy as np
@@ -32,35 +31,21 @@ import numpy as np
 from prism_loc.fusion3d.gate import GateResult, gate
 from prism_loc.fusion3d.so3 import box_plus, exp_matrix, exp_quaternion, right_jacobian, rotation_matrix, skew
 from prism_loc.geometry import quaternion_multiply
+from prism_loc.numba_switch import NumbaSwitch
 
 STANDARD_GRAVITY = 9.80665  # m/s^2 (CGPM 1901)
 ERROR_DIM = 15
 # Blocks of the error state (15,): dp, dv, dtheta, da_b, dw_b.
 DP, DV, DTH, DAB, DWB = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15))
 
-_numba_enabled = True  # the one switch, set by use_numba()
-
-
-def use_numba(enabled: bool) -> bool:
-    """Propagate batches with the numba kernel when numba is installed (True, the default) or with the numpy
-    reference (False). Returns the previous setting, so a caller can restore it."""
-    global _numba_enabled
-    previous, _numba_enabled = _numba_enabled, bool(enabled)
-    return previous
+_switch = NumbaSwitch("prism_loc.fusion3d.propagate_numba")
+# use_numba(True): batches propagated by the numba kernel (the default); False: by the numpy reference
+use_numba = _switch.use
 
 
 def propagation_kernel() -> ModuleType | None:
     """The `propagate_numba` module, or None when use_numba(False) is set or numba is not installed."""
-    return _load_kernel() if _numba_enabled else None
-
-
-@lru_cache(maxsize=1)
-def _load_kernel() -> ModuleType | None:
-    try:
-        from prism_loc.fusion3d import propagate_numba
-    except ImportError:
-        return None
-    return propagate_numba
+    return _switch.kernels()
 
 
 @dataclass

@@ -39,33 +39,19 @@ from scipy import ndimage
 
 from prism_loc.laser2d.scan import GridIndexer, ScanBeams, particle_blocks
 from prism_loc.maps.occupancy import OccupancyGrid
+from prism_loc.numba_switch import NumbaSwitch
 
-_numba_enabled = True  # the one switch, set by use_numba()
-
-
-def use_numba(enabled: bool) -> bool:
-    """Run the likelihood-field models on the numba kernels when numba is installed (True, the default) or force the
-    numpy reference (False). Returns the previous setting, so a caller can restore it."""
-    global _numba_enabled
-    previous, _numba_enabled = _numba_enabled, bool(enabled)
-    return previous
+_switch = NumbaSwitch("prism_loc.laser2d.likelihood_field_numba")
+# use_numba(True): the likelihood-field models on the numba kernels (the default); False: on the numpy reference
+use_numba = _switch.use
 
 
 def numba_kernels() -> ModuleType | None:
     """The `likelihood_field_numba` module, or None when use_numba(False) is set, numba is not installed, or this
     machine's numpy rounds complex products in a way the kernels do not mirror."""
-    if not _numba_enabled or _complex64_multiply_is_fused() is None:
+    if not _switch.enabled or _complex64_multiply_is_fused() is None:
         return None
-    return _load_kernels()
-
-
-@lru_cache(maxsize=1)
-def _load_kernels() -> ModuleType | None:
-    try:
-        from prism_loc.laser2d import likelihood_field_numba
-    except ImportError:
-        return None
-    return likelihood_field_numba
+    return _switch.kernels()
 
 
 @lru_cache(maxsize=1)

@@ -17,37 +17,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 from types import ModuleType
 
 import numpy as np
 
+from prism_loc.numba_switch import NumbaSwitch
 from prism_loc.relocalization.candidates import LeafTable, pick_candidates
 from prism_loc.relocalization.likelihood_pyramid import SCORE_MAX, LikelihoodPyramid
 
-_numba_enabled = True  # the one switch, set by use_numba()
-
-
-def use_numba(enabled: bool) -> bool:
-    """Sum the nodes' bounds with the numba kernel when numba is installed (True, the default) or force the numpy
-    reference (False). Returns the previous setting, so a caller can restore it."""
-    global _numba_enabled
-    previous, _numba_enabled = _numba_enabled, bool(enabled)
-    return previous
+_switch = NumbaSwitch("prism_loc.relocalization.bound_numba")
+# use_numba(True): the nodes' bounds summed by the numba kernel (the default); False: by the numpy reference
+use_numba = _switch.use
 
 
 def numba_kernels() -> ModuleType | None:
     """The `bound_numba` module, or None when use_numba(False) is set or numba is not installed."""
-    return _load_kernels() if _numba_enabled else None
-
-
-@lru_cache(maxsize=1)
-def _load_kernels() -> ModuleType | None:
-    try:
-        from prism_loc.relocalization import bound_numba
-    except ImportError:
-        return None
-    return bound_numba
+    return _switch.kernels()
 
 
 _THRESHOLD_STEP = 0.04  # mean per-point score the threshold falls per round: few rounds, few surplus leaves
