@@ -49,6 +49,9 @@ class EstimatorState:
     # "ellipsoids": {"means" (V, 3), "covariances" (V, 3, 3), "values" (V,)} e.g. NDT voxels near the robot;
     # "ground": {"origin" (2,) m, "cell" m, "heights" (H, W) m, row 0 at the origin, NaN unknown} the surface a
     # 3D backend puts its robot on (clicks to seed the pose land on it);
+    # "projection": {"origin" (2,) m, "resolution" m, "occupancy" (H, W) int8 (100 structure in the band, 0 ground
+    # the sensor may stand on, -1 unknown; row 0 at the origin), "band" (2,) m above the ground} the grid a 3D global
+    # search branches and bounds on (prism_loc.global3d.projection), once built;
     # "markers": {"points" (F, 3), "values" (F,) 1 accepted, 0 rejected} e.g. the recent GNSS fixes;
     # "track": {"points" (T, 3)} a measured path through such points, e.g. every GNSS fix, drawn as a polyline.
     # "raw_scan": {"points" (M, 2) odom frame} before any pose, the last scan's endpoints at the odometry pose;

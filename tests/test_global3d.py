@@ -11,33 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from room3d import room as _room
 
 from prism_loc.global3d.levelling import level_scan, rotation_between
 from prism_loc.global3d.params import Relocalization3dParams
 from prism_loc.global3d.projection import project_map, project_scan
+from prism_loc.ndt import NdtVoxelMap
 from prism_loc.ndt3d.ground import GroundGrid
 
 RIGHT_POSITION, RIGHT_YAW = 0.3, 0.05  # m, rad (issue 21)
-
-
-def _room(rng: np.random.Generator) -> np.ndarray:
-    """(N, 3) a 10 m x 8 m room: a floor at z = 0, 3 m walls, a pillar at (7, 2); 5 cm grid points, 1 mm noise."""
-    g = np.arange(0.0, 10.0, 0.05)
-    h = np.arange(0.0, 8.0, 0.05)
-    z = np.arange(0.0, 3.0, 0.05)
-    floor = np.stack(np.meshgrid(g, h), -1).reshape(-1, 2)
-    floor = np.column_stack([floor, np.zeros(len(floor))])
-    walls = [np.stack(np.meshgrid(g, z), -1).reshape(-1, 2)]
-    south = np.column_stack([walls[0][:, 0], np.zeros(len(walls[0])), walls[0][:, 1]])
-    north = south + [0.0, 8.0, 0.0]
-    wz = np.stack(np.meshgrid(h, z), -1).reshape(-1, 2)
-    west = np.column_stack([np.zeros(len(wz)), wz[:, 0], wz[:, 1]])
-    east = west + [10.0, 0.0, 0.0]
-    a = np.linspace(0.0, 2 * np.pi, 40, endpoint=False)
-    pillar = np.stack(np.meshgrid(a, z), -1).reshape(-1, 2)
-    pillar = np.column_stack([7.0 + 0.2 * np.cos(pillar[:, 0]), 2.0 + 0.2 * np.sin(pillar[:, 0]), pillar[:, 1]])
-    points = np.vstack([floor, south, north, west, east, pillar])
-    return points + rng.normal(0.0, 0.001, points.shape)
 
 
 def test_levelling_recovers_the_tilt_and_height_of_a_tilted_sensor():
@@ -79,6 +61,37 @@ def test_projection_marks_the_band_occupied_and_the_ground_free():
     assert project_scan(scan, 1.4, (0.5, 2.5)).tolist() == [[2.0, 0.0], [3.0, 0.0]]
 
 
+def test_the_projection_is_handed_over_once_built_as_a_copy_of_the_searched_grid():
+    """The studio draws the grid the search runs on (drawables["projection"]): absent before a search builds it,
+    then exactly project_map's cells, origin and resolution, and a copy (drawing cannot touch the search)."""
+    from prism_loc.backend import EstimatorState
+    from prism_loc.global3d.global_localizer import GlobalLocalizer3d
+
+    room = _room(np.random.default_rng(3))
+    ground = GroundGrid.build(room, 0.5)
+    params = Relocalization3dParams()
+    localizer = GlobalLocalizer3d(params, room, ground, NdtVoxelMap.build(room, 1.0))
+    before = EstimatorState()
+    localizer.fill_state(before)
+    assert "projection" not in before.drawables and before.relocalization == "searching"
+    localizer.start(0.0)
+    rng = np.random.default_rng(0)
+    scan = room[rng.choice(len(room), 4000, replace=False)] - [5.0, 4.0, 0.0]  # the sensor at (5, 4) on the floor
+    localizer.add_scan(0.1, scan, np.zeros(3), np.eye(4), rng)
+    state = EstimatorState()
+    localizer.fill_state(state)
+    drawn = state.drawables["projection"]
+    band = (params.reloc3d_band_low, params.reloc3d_band_high)
+    expected = project_map(room, ground, params.reloc3d_grid_resolution, band)
+    assert np.array_equal(drawn["occupancy"], expected.data) and drawn["occupancy"].dtype == np.int8
+    assert drawn["origin"].tolist() == expected.origin[:2].tolist() and drawn["resolution"] == 0.2
+    assert drawn["band"].tolist() == [0.5, 2.5]
+    drawn["occupancy"][:] = -1
+    assert np.array_equal(localizer.searcher.grid.data, expected.data)
+    # the search ran on that grid: a scan's worth of candidates, and the status past "searching"
+    assert state.relocalization == "pending: waiting for motion" and len(state.candidates) >= 1
+
+
 # --- the matrix world ---------------------------------------------------------------------------------------------
 
 pytest.importorskip("open3d")
@@ -88,7 +101,6 @@ from matrix3d_worlds import WORLDS  # noqa: E402
 
 from prism_loc.io.log_reader import open_log  # noqa: E402
 from prism_loc.maps.pcd import read_pcd  # noqa: E402
-from prism_loc.ndt import NdtVoxelMap  # noqa: E402
 from prism_loc.sim3d.simulate import simulate3d  # noqa: E402
 
 

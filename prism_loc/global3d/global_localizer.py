@@ -257,6 +257,14 @@ class GlobalLocalizer3d:
             "transforms": self.transforms,
             "posteriors": self.posteriors,
         }
+        if self._search is not None:  # built at a search's first scan; the grid is a copy, the state is the app's
+            grid, p = self._search.grid, self.params
+            state.drawables["projection"] = {
+                "origin": grid.origin[:2].copy(),
+                "resolution": grid.resolution,
+                "occupancy": grid.data.copy(),
+                "band": np.array([p.reloc3d_band_low, p.reloc3d_band_high]),
+            }
         if s.search is not None:
             state.diagnostics["reloc3d_tilt_rad"] = s.search.levelling.tilt
             state.diagnostics["reloc3d_projected_points"] = float(s.search.projected_points)
