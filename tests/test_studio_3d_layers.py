@@ -280,8 +280,49 @@ def test_the_3d_path_follows_the_history_z_and_a_planar_history_has_none(server)
     assert "path" not in layer._handles
 
 
+def test_the_search_projection_is_one_image_over_the_grid_just_above_the_median_ground(server, monkeypatch):
+    from app.studio.seed_layers import ProjectionLayer
+
+    sent = []
+    original = server.scene.add_image
+    monkeypatch.setattr(server.scene, "add_image", lambda *a, **k: sent.append((a, k)) or original(*a, **k))
+    occupancy = np.full((10, 20), -1, np.int8)  # 10 rows (y) x 20 columns (x) of 0.2 m: 4 m x 2 m
+    occupancy[0, :] = 100  # the row at the origin (the -y edge): a wall
+    occupancy[5, 3] = 0
+    grid = {"origin": np.array([-3.0, 1.0]), "resolution": 0.2, "occupancy": occupancy, "band": np.array([0.5, 2.5])}
+    heights = np.array([[0.4, 0.6, np.nan], [0.5, 9.0, 0.7]])  # median of the measured five: 0.6 m
+    ground = {"origin": np.zeros(2), "cell": 0.5, "heights": heights}
+    state = EstimatorState(drawables={"projection": grid, "ground": ground})
+    layer = ProjectionLayer(server)
+    layer.update(Frame(state=copy_state(state)))
+    (name, image, width, height), kwargs = sent[-1]
+    assert name == "/projection/image" and (width, height) == pytest.approx((4.0, 2.0))
+    np.testing.assert_allclose(kwargs["position"], [-1.0, 2.0, 0.65])  # the grid's centre, 5 cm over 0.6 m
+    assert image.shape == (10, 20, 4) and kwargs["format"] == "png"
+    assert tuple(image[0, 7]) == drawing.PROJECTION_STRUCTURE_RGBA  # row 0 stays row 0: viser's -y edge
+    assert tuple(image[5, 3]) == drawing.PROJECTION_FREE_RGBA and image[5, 4, 3] == 0  # unknown: transparent
+    layer.update(Frame(state=copy_state(state)))  # copied anew each frame, the same cells: not resent
+    assert len(sent) == 1
+    grid["occupancy"] = np.zeros((10, 20), np.int8)  # a rebuilt grid (e.g. a new band): resent
+    layer.update(Frame(state=copy_state(state)))
+    assert len(sent) == 2 and tuple(sent[-1][0][1][0, 0]) == drawing.PROJECTION_FREE_RGBA
+    layer.update(Frame(state=EstimatorState()))  # the search cancelled: its grid leaves the scene
+    assert "image" not in layer._handles
+
+
+def test_a_big_projection_keeps_one_cell_walls_when_shrunk_to_the_texture_limit():
+    occupancy = np.zeros((4100, 10), np.int8)
+    occupancy[4001, 5] = 100  # one wall cell in the last block of three rows
+    image, width, height = drawing.projection_image(occupancy, 0.2)
+    assert image.shape == (1367, 4, 4) and (width, height) == pytest.approx((2.4, 1367 * 3 * 0.2))
+    assert tuple(image[1333, 1]) == drawing.PROJECTION_STRUCTURE_RGBA and image[:, 0, 3].max() == 70
+
+
 def test_every_3d_layer_is_registered_once():
-    for cls in (MapCloudLayer, RawCloudLayer, ScoredCloudLayer, EllipsoidLayer, PoseAxesLayer, EstimatePath3dLayer):
+    from app.studio.seed_layers import Candidate3dLayer, ProjectionLayer
+
+    layers = (MapCloudLayer, RawCloudLayer, ScoredCloudLayer, EllipsoidLayer, PoseAxesLayer, EstimatePath3dLayer)
+    for cls in (*layers, Candidate3dLayer, ProjectionLayer):
         assert LAYERS.count(cls) == 1
     assert len({cls.key for cls in LAYERS}) == len(LAYERS)
 

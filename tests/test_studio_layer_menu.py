@@ -21,7 +21,16 @@ from prism_loc.backend import EstimatorState
 
 SAMPLE = Path(__file__).resolve().parents[1] / "maps" / "sample"
 PLANAR = {"map", "grid", "likelihood", "particles", "scan", "candidates"}
-CLOUD = {"map_cloud", "ellipsoids", "scored_cloud", "markers", "pose3d", "pose_covariance", "trajectory3d"}
+CLOUD = {
+    "map_cloud",
+    "ellipsoids",
+    "scored_cloud",
+    "markers",
+    "pose3d",
+    "pose_covariance",
+    "trajectory3d",
+    "projection",
+}
 GHOSTS = {"ab/particles", "ab/estimate", "ab/trajectories"}
 
 
@@ -78,6 +87,20 @@ def test_ndt3d_offers_its_cloud_voxels_and_particles_and_no_occupancy_layer():
     # no grid, no GNSS markers; its global localization's candidates are 6-DoF ones, not the planar arrows
     assert not offered & {"map", "grid", "likelihood", "markers", "candidates", "scan"}
     assert "candidates3d" in offered
+
+
+def test_the_search_projection_is_offered_and_explained_only_once_the_backend_hands_it_over():
+    idle = cloud_frame("ndt3d")
+    menu = offer()
+    assert "projection" not in keys(menu.update(idle))  # global localization declared, no grid built yet
+    grid = {"origin": np.zeros(2), "resolution": 0.2, "occupancy": np.zeros((3, 4), np.int8), "band": np.ones(2)}
+    searching = cloud_frame("ndt3d", projection=grid)
+    legend = legend_markdown(legend_rows(menu.update(searching), searching))
+    assert "projection" in keys(menu.offered)
+    assert "search projection: ground a candidate may stand on" in legend
+    assert "rgb(40,170,200)" in legend  # drawing.PROJECTION_FREE_RGBA's colour
+    assert "projection" in keys(menu.update(idle))  # offered once, kept for the session (sticky)
+    assert "search projection" not in legend_markdown(legend_rows(menu.offered, idle))  # nothing drawn: no row
 
 
 def test_fusion3d_offers_its_fixes_and_no_particles():

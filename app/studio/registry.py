@@ -33,7 +33,7 @@ from app.studio.robot_layers import (
     ScanLayer,
     TrajectoryLayer,
 )
-from app.studio.seed_layers import Candidate3dLayer, CandidateLayer, SeedLayer
+from app.studio.seed_layers import Candidate3dLayer, CandidateLayer, ProjectionLayer, SeedLayer
 from app.studio.seed_tool import GlobalLocalizationPanel, InitialPosePanel
 from app.studio.source_panel import ErrorBanner, SourcePanel
 from app.studio.tuning_panel import TuningPanel
@@ -45,6 +45,7 @@ LAYERS = (
     MapCloudLayer,
     MetricGridLayer,
     LikelihoodFieldLayer,
+    ProjectionLayer,  # a 3D global search's grid, just above the ground: under everything drawn on it
     EllipsoidLayer,
     TrajectoryLayer,
     GhostTrajectoryLayer,  # A/B: B's ghost, drawn from frame.b; nothing without a B

@@ -11,7 +11,7 @@ import numpy as np
 
 from app.studio import drawing, drawing3d
 from app.studio.frame import Frame
-from app.studio.layers import Layer
+from app.studio.layers import Layer, rgb
 from app.studio.robot_layers import Z_SCAN
 
 
@@ -176,3 +176,63 @@ class Candidate3dLayer(Layer):
             text = candidate_label(i, score, float(p))
             label = self.scene.add_label(f"/{self.key}/label_{i}", text, position=t[:3, 3] + [0, 0, self.LABEL_ABOVE_M])
             self._keep(f"label_{i}", label)
+
+
+class ProjectionLayer(Layer):
+    """A 3D search's projection (`drawables["projection"]`): the map's structure in the search's height band and
+    the ground it may put a candidate on, as one translucent image lying just above the ground, redrawn only when
+    the backend builds a new grid (a table parameter changed)."""
+
+    key = "projection"
+    label = "Global search projection"
+    ABOVE_GROUND_M = 0.05  # over the ground's median height: flat, so it sinks under a raised yard, floats on a pit
+    legend = (
+        ((rgb(drawing.PROJECTION_STRUCTURE_RGBA[:3]),), "search projection: structure in its height band"),
+        ((rgb(drawing.PROJECTION_FREE_RGBA[:3]),), "search projection: ground a candidate may stand on"),
+    )
+
+    def offered(self, frame: Frame) -> bool:
+        return "projection" in frame.state.drawables
+
+    def __init__(self, server: Any) -> None:
+        super().__init__(server)
+        self._shown: tuple | None = None
+
+    def update(self, frame: Frame) -> None:
+        drawn = frame.state.drawables.get("projection")
+        if drawn is None:
+            self._shown = None
+            self._drop("image")
+            return
+        origin = np.asarray(drawn["origin"], dtype=float).reshape(2)
+        occupancy, resolution = np.asarray(drawn["occupancy"]), float(drawn["resolution"])
+        z = ground_level(frame.state.drawables.get("ground")) + self.ABOVE_GROUND_M
+        if self._shown is not None and _same(self._shown, (origin, resolution, occupancy, z)):
+            return  # the grid is handed over every frame and changes only when rebuilt: resend only then
+        self._shown = (origin, resolution, occupancy, z)
+        image, width_m, height_m = drawing.projection_image(occupancy, resolution)
+        # viser lays an image's row 0 along its -y edge, as the grid's row 0 lies at its origin (drawing.py)
+        centre = (origin[0] + 0.5 * width_m, origin[1] + 0.5 * height_m, z)
+        handle = self.scene.add_image(
+            f"/{self.key}/image",
+            image,
+            width_m,
+            height_m,
+            format="png",
+            cast_shadow=False,
+            receive_shadow=False,
+            position=centre,
+        )
+        self._keep("image", handle)
+
+
+def ground_level(ground: dict | None) -> float:
+    """m, the median measured height of a `drawables["ground"]` (0 without one, or with nothing measured)."""
+    heights = None if ground is None else np.asarray(ground.get("heights"), dtype=float)
+    if heights is None or not np.isfinite(heights).any():
+        return 0.0
+    return float(np.nanmedian(heights))
+
+
+def _same(a: tuple, b: tuple) -> bool:
+    return all(np.shape(x) == np.shape(y) and np.array_equal(x, y) for x, y in zip(a, b, strict=True))
