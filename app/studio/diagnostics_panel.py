@@ -70,7 +70,8 @@ def on_common_times(t_a: np.ndarray, series_a: tuple, t_b: np.ndarray, series_b:
 
 
 def relocalization_rows(state) -> list[tuple[str, str]]:
-    """(label, value) rows of a global relocalization: its state, search time and scans (none when idle)."""
+    """(label, value) rows of a global relocalization: its state (searching, pending: waiting for motion, verifying
+    k/n counted scans, committed, ambiguous), search time, scans and candidates (none when idle)."""
     if not state.relocalization:
         return []
     d = state.diagnostics or {}
@@ -81,6 +82,12 @@ def relocalization_rows(state) -> list[tuple[str, str]]:
     if d.get("reloc_scans_used") is not None:
         used, skipped = int(d["reloc_scans_used"]), int(d.get("reloc_scans_skipped", 0))
         rows.append(("scans used / skipped", f"{used} / {skipped}"))
+    count = 0 if state.candidates is None else len(np.asarray(state.candidates).reshape(-1, 3))
+    posteriors = np.asarray(state.candidate_posteriors if state.candidate_posteriors is not None else ()).reshape(-1)
+    if count:  # how far verification has got: how many places are still in the running, and the best one's share
+        rows.append(
+            ("candidates", f"{count}, best p {posteriors.max():.2f}" if len(posteriors) == count else str(count))
+        )
     return rows
 
 

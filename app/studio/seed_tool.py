@@ -217,6 +217,30 @@ class InitialPosePanel(Panel):
             self._marker = None
 
 
+def relocalization_stage(status: str | None) -> str:
+    """What a global localization's status means for the user now, the same for laser2d's and the 3D search's
+    (`EstimatorState.relocalization`); "" when idle."""
+    if not status:
+        return ""
+    if status.startswith("verifying "):
+        counted, goal = status.removeprefix("verifying ").split("/")
+        return f"verifying the candidates: {counted} of {goal} moving scans counted"
+    return {
+        "searching": "searching the whole map at the next scan",
+        "pending: waiting for motion": "candidates found: move, the next scans tell them apart",
+        "committed": "committed: the best candidate is the pose",
+        "ambiguous": "ambiguous: no candidate dominates; set the pose, or drive on and press Localize globally again",
+    }.get(status, status)
+
+
+def progress_markdown(state) -> str:
+    """The panel's text: the stage in words, then the status, search time, scans and candidates as reported."""
+    rows = relocalization_rows(state)
+    if not rows:
+        return ""
+    return relocalization_stage(state.relocalization) + "\n\n" + " · ".join(f"**{k}** {v}" for k, v in rows)
+
+
 class GlobalLocalizationPanel(Panel):
     """One button: search the whole map for the pose (branch-and-bound + verification in the backend).
 
@@ -236,5 +260,6 @@ class GlobalLocalizationPanel(Panel):
         self.start.on_click(self.callback(lambda _e: studio.start_global_localization()))
 
     def update(self, frame) -> None:
-        rows = relocalization_rows(frame.state)
-        self.status.content = " · ".join(f"**{label}** {value}" for label, value in rows)
+        content = progress_markdown(frame.state)
+        if content != self.status.content:  # markdown resends on assignment
+            self.status.content = content
