@@ -114,6 +114,9 @@ class Estimator(Protocol):
       is waiting for an initial pose, or the TF at the scan's stamp is not available yet.
     - `snapshot()` returns an opaque, deep copy of all state (including the RNG) such that
       `restore(s)` then the same inputs give bit-identical results.
+    - Optional: `map_to_odom()` returns `state().map_to_odom` (a copy, or None) without building the rest of the
+      state; the session asks for it after every update (`published_map_to_odom`), a whole `state()` copies
+      particles and drawables. An estimator without it is asked for `state()`.
     """
 
     name: ClassVar[str]
@@ -142,3 +145,9 @@ class Estimator(Protocol):
         under the current parameters, for drawing; the same array object until the parameters change it.
         None when the model has no such field."""
         ...
+
+
+def published_map_to_odom(estimator: Any) -> np.ndarray | None:
+    """The map -> odom (3,) the estimator publishes now: its `map_to_odom()` if it has one, else its state's."""
+    cheap = getattr(estimator, "map_to_odom", None)
+    return cheap() if callable(cheap) else estimator.state().map_to_odom

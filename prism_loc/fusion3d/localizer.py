@@ -39,7 +39,12 @@ from prism_loc.fusion3d.relocalize import FusionRelocalization
 from prism_loc.fusion3d.run import Run, propagated
 from prism_loc.fusion3d.seeding import imu_noise, reseed
 from prism_loc.fusion3d.start import initializer_of, register_before_start, try_start, yaw_sweep
-from prism_loc.fusion3d.state_view import estimator_state, fusion_status_values, update_result
+from prism_loc.fusion3d.state_view import (
+    estimator_state,
+    fusion_status_values,
+    map_to_odom_of,
+    update_result,
+)
 from prism_loc.fusion3d.status import COUNTERS
 from prism_loc.geometry import quaternion_from_rpy
 from prism_loc.maps.pcd import PcdCloud
@@ -226,6 +231,11 @@ class Fusion3dLocalizer:
         self._r, self._pending_pose, self.params, reloc = copy.deepcopy(snapshot)
         self._reloc.restore(reloc)
         self._raw_cloud = None  # the replay from the snapshot brings the next one
+
+    def map_to_odom(self) -> np.ndarray | None:
+        """`state().map_to_odom` without the drawables and series (the session asks after every update)."""
+        propagated(self._r)
+        return map_to_odom_of(self._r, self.params, self.tf)
 
     def state(self) -> EstimatorState:
         propagated(self._r)

@@ -120,6 +120,14 @@ def run_drawables(r: Run, ndt: NdtCorrector | None, raw: dict[str, Any] | None) 
     return out
 
 
+def map_to_odom_of(r: Run, p: Fusion3dParams, tf: TfBuffer) -> np.ndarray | None:
+    """`estimator_state(...).map_to_odom` alone: None before the filter starts or without the odom TF."""
+    if r.filter is None:
+        return None
+    position, orientation, _ = base_pose(r.filter, r.mount)
+    return map_to_odom_at(r, p, tf, position, float(rpy_from_quaternion(orientation)[2]))
+
+
 def map_to_odom_at(r: Run, p: Fusion3dParams, tf: TfBuffer, position: np.ndarray, yaw: float) -> np.ndarray | None:
     """map -> odom (frames.map_to_odom) at the filter's time; None without the odom -> base_link TF."""
     return map_to_odom(tf, p.odom_frame_id, p.base_frame_id, r.stamp, position, yaw)

@@ -226,6 +226,10 @@ class Laser2dLocalizer:
         hit_field = getattr(self._sensor, "hit_field", None)
         return None if hit_field is None else hit_field()
 
+    def map_to_odom(self) -> np.ndarray | None:
+        """`state().map_to_odom` without copying the particles (the session asks after every update)."""
+        return None if self._f.map_to_odom is None else self._f.map_to_odom.copy()
+
     def state(self) -> EstimatorState:
         f, c = self._f, self._f.counters
         cov = f.covariance

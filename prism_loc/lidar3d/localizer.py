@@ -202,6 +202,12 @@ class Lidar3dLocalizer:
     def measurement_field(self) -> np.ndarray | None:
         return None  # no 2D field: the NDT voxels are drawn as ellipsoids
 
+    def map_to_odom(self) -> np.ndarray | None:
+        """`state().map_to_odom` without the drawables (the session asks after every update)."""
+        if self._t.pose is None:
+            return None
+        return self._map_to_odom(self._pose()[2])
+
     def state(self) -> EstimatorState:
         t = self._t
         g = self.ground

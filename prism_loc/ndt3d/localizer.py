@@ -246,6 +246,10 @@ class Ndt3dLocalizer:
     def measurement_field(self) -> np.ndarray | None:
         return None  # no 2D field: the NDT voxels are drawn as ellipsoids
 
+    def map_to_odom(self) -> np.ndarray | None:
+        """`state().map_to_odom` without copying the particles and drawables (the session asks after every update)."""
+        return None if self._f.map_to_odom is None else self._f.map_to_odom.copy()
+
     def state(self) -> EstimatorState:
         state = estimator_state(self._f, self.ndt_map, self.ground, self.tf.rejected, self._raw_cloud)
         self._reloc.fill_state(state)

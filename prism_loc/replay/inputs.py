@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from prism_loc.backend import UpdateResult
+from prism_loc.backend import UpdateResult, published_map_to_odom
 from prism_loc.backends import BackendSpec
 from prism_loc.errors import UserError
 from prism_loc.evaluation.reference import planar_pose_of, pose_of
@@ -70,7 +70,7 @@ class SessionInputs:
                     continue
                 covariance = np.asarray(msg.covariance, dtype=float).reshape(6, 6)[np.ix_(PLANAR, PLANAR)]
                 estimator.set_initial_pose(stamp, planar_pose_of(msg), covariance)
-                record.record_map_to_odom(stamp, estimator.state().map_to_odom)
+                record.record_map_to_odom(stamp, published_map_to_odom(estimator))
                 record.seeds.add(stamp)
             elif role == "reference":
                 record.reference.add(stamp, planar_pose_of(msg), *pose_of(msg))
@@ -89,7 +89,7 @@ class SessionInputs:
             if update is None:
                 counts["sensor messages without update"] += 1
             else:
-                record.record_update(update, estimator.state().map_to_odom)
+                record.record_update(update, published_map_to_odom(estimator))
         return update
 
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from prism_loc.backend import UpdateResult
+from prism_loc.backend import UpdateResult, published_map_to_odom
 from prism_loc.backends import backend_spec
 from prism_loc.diagnostics import DiagnosticsParams, DiagnosticTimeline
 from prism_loc.errors import UserError
@@ -292,7 +292,7 @@ class Session(SessionHistories, SessionDiagnostics):
         if event.kind == "initial_pose":
             pose, covariance = event.payload
             self._estimator.set_initial_pose(event.stamp, pose, covariance)
-            self._record.record_map_to_odom(event.stamp, self._estimator.state().map_to_odom)
+            self._record.record_map_to_odom(event.stamp, published_map_to_odom(self._estimator))
             self._record.seeds.add(event.stamp)
         elif event.kind == "params":
             self._estimator.set_params(event.payload)
