@@ -160,9 +160,11 @@ def test_the_matrix_worlds_carry_their_conditions(tmp_path_factory):
     assert wide.lidar.rings == 128 and wide.lidar.fov_deg == (-45.0, 45.0)
 
 
-# Worlds whose NDT NIS is above its band for a known reason, reported rather than hidden by a later NIS_FROM:
-# the upside-down IMU's start refuses its registrations from 1.0 to 2.7 s with d^2 up to 4,300 (seed 0).
-NDT_START_TRANSIENT = {"upside_down_imu": "registrations refused with d^2 up to 4,300 until 2.7 s after its start"}
+# Worlds whose NDT NIS is above its band for a known reason, reported rather than hidden by a later NIS_FROM: the
+# upside-down IMU's 0.3 m lever arm turning into the 0.33 rad/s corner at 14.0 s steps its velocity by 0.1 m/s, which
+# simulate3d's IMU (prism_loc/sim3d/sensors.py, acceleration over DIFF_STEP = 1 ms) reads as one 100 m/s^2 sample,
+# 0.5 m/s once integrated over its 5 ms: registrations refused from 14.0 to 14.9 s with d^2 up to 405 (seeds 0-2).
+NDT_TRANSIENT = {"upside_down_imu": "a 100 m/s^2 IMU sample at 14.0 s: registrations refused to 14.9 s, d^2 <= 405"}
 
 
 @pytest.mark.parametrize(("name", "seed"), _cases("fusion3d"))
@@ -183,6 +185,6 @@ def test_fusion3d_is_consistent_across_the_matrix(tmp_path_factory, name, seed):
     mean, (low, high), _ = numbers["gnss"]
     assert low <= mean <= high, report
     assert numbers["nees"][0] <= numbers["nees"][1][1], report
-    if name in NDT_START_TRANSIENT and numbers["ndt"][0] > numbers["ndt"][1][1]:
-        pytest.xfail(f"{name}: {NDT_START_TRANSIENT[name]} ({report})")
+    if name in NDT_TRANSIENT and numbers["ndt"][0] > numbers["ndt"][1][1]:
+        pytest.xfail(f"{name}: {NDT_TRANSIENT[name]} ({report})")
     assert numbers["ndt"][0] <= numbers["ndt"][1][1], report

@@ -94,6 +94,25 @@ def test_caller_yaw_wins_over_the_track_and_needs_a_fix_for_position():
     assert np.allclose(result.position, [3.0, 4.0, 5.0])
 
 
+def test_a_given_yaw_refined_by_its_registrations_is_kept_when_a_fix_gives_the_position():
+    """The pre-start registrations from a given pose 0.1 rad off found the yaw; a fix then gives the position. The
+    start takes the registrations' yaw, not the given one (a first registration in the filter from 0.1 rad off
+    stopped in a local optimum 0.0075 rad from it on the matrix's upside_down_imu world), and the fix's position."""
+    init = Initializer(np.array([0.0, 0.0, 0.0, 1.0]))
+    init.set_initial_pose(np.array([1.0, 2.0, 0.0]), quaternion_from_rpy(0.0, 0.0, 0.6))
+    for k in range(201):  # 1 s at rest, 200 Hz
+        init.add_imu(k * 0.005, UP, np.zeros(3))
+    found = np.eye(4)
+    found[:3, :3] = rotation_matrix(quaternion_from_rpy(0.0, 0.0, 0.5))
+    found[:3, 3] = [1.2, 2.1, 0.0]
+    init.add_registration(1.0, found, np.eye(6) * 1e-4)
+    init.add_fix(GnssPosition(1.0, "gnss", np.array([1.25, 2.05, 0.3]), np.eye(3) * 4e-4, 2, True))
+    result = init.result()
+    assert result.yaw_source == "initial_pose" and result.position_source == "gnss"
+    assert rpy_from_quaternion(result.orientation)[2] == pytest.approx(0.5, abs=1e-12)  # the gyro turned 0 since
+    assert np.allclose(result.position, [1.25, 2.05, 0.3])  # no lever arm: the fix itself
+
+
 # -- parameters -----------------------------------------------------------------------------------------------------
 
 

@@ -16,7 +16,8 @@ the best source available.
 - Velocity: the fixes' least-squares velocity (fix_motion.fix_velocity) with its covariance, whatever the yaw source
   (the antenna's; its lever-arm term w x R l is 0.02 m/s at 0.085 rad/s and 0.2 m, within the fit's noise); without
   two fixes the registrations' (base_link's, the same fit); zero with initial_velocity_std without either.
-- Yaw, in order: a given initial pose (`set_initial_pose`); else a yaw the caller supplies (`set_yaw`, e.g. an NDT
+- Yaw, in order: a given initial pose (`set_initial_pose`), refined by the registrations from it
+  (`add_registration`, fixes or not; the latest one's yaw carried to now by the gyro); else a yaw the caller supplies (`set_yaw`, e.g. an NDT
   yaw sweep); else the GNSS track once the antenna has moved `yaw_track_min_distance` m: the chord's heading, which
   is base_link's heading for a forward drive (x forward) without side slip. The chord is restarted when the gyro says
   the body turned more than `yaw_track_max_turn` rad along it; for a constant-rate arc the chord's heading is the
@@ -262,10 +263,16 @@ class Initializer:
         q = quaternion_multiply(quaternion_from_rpy(0.0, 0.0, yaw - self._gyro_yaw()), self._q_base)
         q = q / np.linalg.norm(q)
         position_covariance = None
-        if self._given is not None and not self._fixes and self._last_registration is not None:
-            yaw, position = self._registered_pose()
+        registered = None
+        if self._given is not None and self._last_registration is not None:
+            # The given yaw refined by the registrations from it, with or without fixes: a yaw 0.1 rad off left to
+            # the filter's first registration stopped in a local optimum 0.0075 rad from it (upside_down_imu of
+            # tests/test_3d_matrix.py), was fused as converged, and the true yaw was refused for 2 s after.
+            yaw, registered = self._registered_pose()
             q = quaternion_multiply(quaternion_from_rpy(0.0, 0.0, yaw - self._gyro_yaw()), self._q_base)
-            q, position_source = q / np.linalg.norm(q), "ndt_registration"
+            q = q / np.linalg.norm(q)
+        if registered is not None and not self._fixes:
+            position, position_source = registered, "ndt_registration"
         elif self._given is not None and not self._fixes:  # a planar pose (z = 0): a fix, when there is one, is better
             position, position_source = self._given[0].copy(), "initial_pose"
         else:
