@@ -92,6 +92,40 @@ def test_the_projection_is_handed_over_once_built_as_a_copy_of_the_searched_grid
     assert state.relocalization == "pending: waiting for motion" and len(state.candidates) >= 1
 
 
+def test_the_scan_searched_with_is_handed_over_once_and_lies_on_the_map_at_the_best_candidate():
+    """drawables["candidates3d"]["scan"]: the last scan in the base frame, every n-th point up to DRAWN_SCAN_POINTS,
+    a copy; put at the best candidate's transform (as the studio puts it) it lies on the room's surfaces."""
+    from scipy.spatial import cKDTree
+
+    from prism_loc.backend import EstimatorState
+    from prism_loc.global3d.global_localizer import DRAWN_SCAN_POINTS, GlobalLocalizer3d
+
+    room = _room(np.random.default_rng(3))
+    localizer = GlobalLocalizer3d(
+        Relocalization3dParams(), room, GroundGrid.build(room, 0.5), NdtVoxelMap.build(room, 1.0)
+    )
+    localizer.start(0.0)
+    idle = EstimatorState()
+    localizer.fill_state(idle)
+    assert "scan" not in idle.drawables["candidates3d"]  # no scan yet, no hypotheses: nothing to draw at them
+    rng = np.random.default_rng(0)
+    scan = room[rng.choice(len(room), 4500, replace=False)] - [5.0, 4.0, 0.0]  # the sensor at (5, 4) on the floor
+    localizer.add_scan(0.1, scan, np.zeros(3), np.eye(4), rng)
+    state = EstimatorState()
+    localizer.fill_state(state)
+    drawn = state.drawables["candidates3d"]
+    assert drawn["scan"].dtype == np.float32 and drawn["scan"].shape == (1500, 3) <= (DRAWN_SCAN_POINTS, 3)
+    np.testing.assert_array_equal(drawn["scan"], scan[::3].astype(np.float32))
+    transforms, posteriors = drawn["transforms"], drawn["posteriors"]
+    best = int(np.argmax(posteriors))
+    on_map = cKDTree(room).query(drawn["scan"] @ transforms[best, :3, :3].T + transforms[best, :3, 3])[0]
+    assert np.median(on_map) < 0.03 and np.allclose(transforms[best, :2, 3], [5.0, 4.0], atol=0.3)
+    drawn["scan"][:] = 0.0
+    again = EstimatorState()
+    localizer.fill_state(again)
+    np.testing.assert_array_equal(again.drawables["candidates3d"]["scan"], scan[::3].astype(np.float32))
+
+
 # --- the matrix world ---------------------------------------------------------------------------------------------
 
 pytest.importorskip("open3d")

@@ -41,6 +41,7 @@ if TYPE_CHECKING:  # the ground grid is ndt3d's, which imports this package: no 
     from prism_loc.ndt3d.ground import GroundGrid
 
 MIN_SCAN_POINTS = 30  # fewer points: no search and no evidence (six unknowns)
+DRAWN_SCAN_POINTS = 2000  # at most, of the last scan handed to the studio to draw at each candidate (K copies)
 # Changing one of these rebuilds the projection and the search's tables; the others are read at each scan.
 TABLE_FIELDS = ("bbs_depth", "bbs_likelihood_std", "bbs_require_free", "reloc3d_grid_resolution",
                 "reloc3d_band_low", "reloc3d_band_high")  # fmt: skip
@@ -64,11 +65,19 @@ class _State:
     committed_stamp: float | None = None
     scans_used: int = 0
     skipped: Counter = field(default_factory=Counter)
+    scan: np.ndarray | None = None  # (<= DRAWN_SCAN_POINTS, 3) float32, the last scan in the base frame, for drawing
 
 
 def planar(transform: np.ndarray) -> np.ndarray:
     """(3,) x, y, yaw of one (4, 4) transform."""
     return planar_of(transform)[0]
+
+
+def drawn_scan(points_base: np.ndarray) -> np.ndarray:
+    """(<= DRAWN_SCAN_POINTS, 3) float32: every n-th point of a scan, enough to see a candidate's fit by eye (a
+    stride, not a draw, so drawing takes nothing from the generator the search's numbers come from)."""
+    points = np.asarray(points_base, dtype=np.float32).reshape(-1, 3)
+    return points[:: max(1, -(-len(points) // DRAWN_SCAN_POINTS))].copy()
 
 
 class GlobalLocalizer3d:
@@ -114,6 +123,7 @@ class GlobalLocalizer3d:
         base frame, and the base's pose (4, 4) in the odometry frame at the stamp (None: no odometry, the
         hypotheses move at constant velocity); returns the status."""
         s = self._s
+        s.scan = drawn_scan(points_base)  # the hypotheses are moved to this scan's stamp below, whatever happens
         if s.status in ("committed", "ambiguous") or len(points_base) < MIN_SCAN_POINTS or s.transforms is None:
             self._follow_odometry(odom)
         if s.status in ("committed", "ambiguous"):
@@ -257,6 +267,8 @@ class GlobalLocalizer3d:
             "transforms": self.transforms,
             "posteriors": self.posteriors,
         }
+        if s.scan is not None and s.transforms is not None:  # the scan once: the studio puts it at each transform
+            state.drawables["candidates3d"]["scan"] = s.scan.copy()
         if self._search is not None:  # built at a search's first scan; the grid is a copy, the state is the app's
             grid, p = self._search.grid, self.params
             state.drawables["projection"] = {
