@@ -437,3 +437,44 @@ def test_3d_candidates_are_axes_at_their_full_pose_sized_and_labelled_by_posteri
     state.drawables["candidates3d"] = {"transforms": np.zeros((0, 4, 4)), "posteriors": np.zeros(0)}
     layer.update(Frame(state=state))
     assert not layer._handles and not layer.shows(Frame(state=state))
+
+
+def test_each_candidates_scan_is_a_cloud_at_its_pose_in_its_colour_larger_the_likelier(server, calls):
+    from app.studio.seed_layers import Candidate3dLayer, CandidateScanLayer
+
+    rotation = Rotation.from_euler("xyz", [0.02, 0.04, -2.0])
+    transforms = np.tile(np.eye(4), (3, 1, 1))
+    transforms[1, :3, :3], transforms[1, :3, 3] = rotation.as_matrix(), [12.5, -3.25, 0.75]
+    transforms[2, :3, 3] = [-40.0, 7.0, 0.0]
+    scan = np.random.default_rng(4).uniform(-20.0, 20.0, (700, 3)).astype(np.float32)
+    posteriors = np.array([0.1, 0.85, 0.05])
+    drawn = {"transforms": transforms, "posteriors": posteriors, "scan": scan}
+    frame = Frame(state=EstimatorState(drawables={"candidates3d": drawn}))
+    layer = CandidateScanLayer(server)
+    assert layer.offered(frame) and layer.shows(frame)
+    layer.update(frame)
+    assert calls["add_point_cloud"] == 3
+    clouds = [layer._handles[f"scan_{i}"] for i in range(3)]
+    np.testing.assert_array_equal(clouds[1].points, scan)  # the base-frame scan once; the scene places it
+    np.testing.assert_allclose(clouds[1].position, [12.5, -3.25, 0.75])
+    x, y, z, w = rotation.as_quat()
+    np.testing.assert_allclose(clouds[1].wxyz, [w, x, y, z], atol=1e-9)
+    sizes = [c.point_size for c in clouds]
+    assert int(np.argmax(sizes)) == 1 and sizes[1] == pytest.approx(0.03 + 0.12 * 0.85)
+    axes = Candidate3dLayer(server)
+    axes.update(frame)
+    for i, cloud in enumerate(clouds):  # a scan's colour is its candidate's axes origin's, a palette entry each
+        assert tuple(np.asarray(cloud.colors).reshape(-1, 3)[0]) == drawing.CANDIDATE_PALETTE[i]
+        assert tuple(axes._handles[f"axes_{i}"].origin_color) == drawing.CANDIDATE_PALETTE[i]
+    assert len(set(drawing.CANDIDATE_PALETTE[:3])) == 3
+    assert layer.legend_rows(frame) == ((drawing.CANDIDATE_PALETTE[:3], CandidateScanLayer.LEGEND_TEXT),)
+    layer.update(Frame(state=EstimatorState(drawables={"candidates3d": dict(drawn)})))
+    assert calls["add_point_cloud"] == 3  # the same scan and hypotheses: nothing resent
+    moved = {**drawn, "scan": scan[:100]}
+    layer.update(Frame(state=EstimatorState(drawables={"candidates3d": moved})))
+    assert calls["add_point_cloud"] == 6 and layer._handles["scan_0"].points.shape == (100, 3)
+    without = Frame(
+        state=EstimatorState(drawables={"candidates3d": {"transforms": transforms, "posteriors": posteriors}})
+    )
+    layer.update(without)
+    assert not layer._handles and not layer.offered(without) and layer.legend_rows(without) == ()

@@ -30,6 +30,7 @@ CLOUD = {
     "pose_covariance",
     "trajectory3d",
     "projection",
+    "candidate_scans",
 }
 GHOSTS = {"ab/particles", "ab/estimate", "ab/trajectories"}
 
@@ -101,6 +102,19 @@ def test_the_search_projection_is_offered_and_explained_only_once_the_backend_ha
     assert "rgb(40,170,200)" in legend  # drawing.PROJECTION_FREE_RGBA's colour
     assert "projection" in keys(menu.update(idle))  # offered once, kept for the session (sticky)
     assert "search projection" not in legend_markdown(legend_rows(menu.offered, idle))  # nothing drawn: no row
+
+
+def test_the_candidates_scans_are_offered_and_explained_only_once_the_backend_hands_a_scan_over():
+    menu = offer()
+    candidates = {"transforms": np.tile(np.eye(4), (2, 1, 1)), "posteriors": np.array([0.7, 0.3])}
+    axes_only = cloud_frame("ndt3d", candidates3d=candidates)
+    assert "candidate_scans" not in keys(menu.update(axes_only))  # candidates, but no scan handed over
+    searching = cloud_frame("ndt3d", candidates3d={**candidates, "scan": np.ones((50, 3), np.float32)})
+    legend = legend_markdown(legend_rows(menu.update(searching), searching))
+    assert "candidate_scans" in keys(menu.offered)
+    assert "candidate scans by rank" in legend
+    assert "rgb(230,25,75)" in legend and "rgb(60,180,75)" in legend  # the palette's first two, one per candidate
+    assert "rgb(0,130,200)" not in legend  # no third candidate, no third swatch
 
 
 def test_fusion3d_offers_its_fixes_and_no_particles():

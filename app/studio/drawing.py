@@ -170,6 +170,16 @@ PROJECTION_STRUCTURE_RGBA = (235, 110, 20, 230)
 PROJECTION_FREE_RGBA = (40, 170, 200, 70)
 
 
+# A 3D search's candidates, one colour each by rank (the k-th takes the k-th modulo the palette), shared by the
+# candidate's axes origin and its scan so the two read as one; none of them the map cloud's or the scan's colours.
+CANDIDATE_PALETTE = ((230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240))
+
+
+def candidate_color(index: int) -> tuple[int, int, int]:
+    """The palette colour of the candidate of this rank (0-based)."""
+    return CANDIDATE_PALETTE[index % len(CANDIDATE_PALETTE)]
+
+
 def projection_image(
     occupancy: np.ndarray, resolution: float, max_px: int = MAX_TEXTURE_PX
 ) -> tuple[np.ndarray, float, float]:

@@ -33,7 +33,13 @@ from app.studio.robot_layers import (
     ScanLayer,
     TrajectoryLayer,
 )
-from app.studio.seed_layers import Candidate3dLayer, CandidateLayer, ProjectionLayer, SeedLayer
+from app.studio.seed_layers import (
+    Candidate3dLayer,
+    CandidateLayer,
+    CandidateScanLayer,
+    ProjectionLayer,
+    SeedLayer,
+)
 from app.studio.seed_tool import GlobalLocalizationPanel, InitialPosePanel
 from app.studio.source_panel import ErrorBanner, SourcePanel
 from app.studio.tuning_panel import TuningPanel
@@ -63,6 +69,7 @@ LAYERS = (
     SeedLayer,
     CandidateLayer,
     Candidate3dLayer,
+    CandidateScanLayer,
 )
 
 # Folders in the side panel, top to bottom (the Layers folder, built from LAYERS, comes last).

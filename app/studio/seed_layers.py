@@ -134,7 +134,8 @@ def _per_candidate(values: np.ndarray | None, candidates: np.ndarray | None) -> 
 
 class Candidate3dLayer(Layer):
     """A 3D search's candidates (`drawables["candidates3d"]`: map <- base (K, 4, 4) and posteriors) as axes at
-    their full 6-DoF pose, sized by posterior, labelled with rank, fit and posterior."""
+    their full 6-DoF pose, sized by posterior, labelled with rank, fit and posterior; each origin in the
+    candidate's palette colour (`drawing.candidate_color`), the colour of its scan in CandidateScanLayer."""
 
     key = "candidates3d"
     label = "Relocalization candidates, 6-DoF"
@@ -170,12 +171,66 @@ class Candidate3dLayer(Layer):
         for i, (t, q, p) in enumerate(zip(transforms, wxyz, posteriors, strict=True)):
             size = low + (high - low) * float(p)
             axes = self.scene.add_frame(f"/{self.key}/axes_{i}", axes_length=size, axes_radius=0.04 + 0.04 * float(p),
-                                        origin_radius=0.08, wxyz=q, position=t[:3, 3])  # fmt: skip
+                                        origin_radius=0.08 + 0.12 * float(p), origin_color=drawing.candidate_color(i),
+                                        wxyz=q, position=t[:3, 3])  # fmt: skip
             self._keep(f"axes_{i}", axes)
             score = None if scores is None or len(scores) != len(transforms) else scores[i]
             text = candidate_label(i, score, float(p))
             label = self.scene.add_label(f"/{self.key}/label_{i}", text, position=t[:3, 3] + [0, 0, self.LABEL_ABOVE_M])
             self._keep(f"label_{i}", label)
+
+
+class CandidateScanLayer(Layer):
+    """A 3D search's last scan (`drawables["candidates3d"]["scan"]`, base frame) put at each candidate's pose, one
+    point cloud per candidate in its palette colour, the points larger the higher its posterior: the true pose is
+    the one whose scan lies on the map. Offered only when the backend hands a scan over."""
+
+    key = "candidate_scans"
+    label = "Relocalization candidates' scans"
+    POINT_M = (0.03, 0.15)  # m: the points' size at posterior 0 and 1
+    LEGEND_TEXT = "candidate scans by rank 1, 2, ... (the colour of their axes' origin)"
+
+    def offered(self, frame: Frame) -> bool:
+        return "scan" in frame.state.drawables.get("candidates3d", {})
+
+    def shows(self, frame: Frame) -> bool:
+        drawn = frame.state.drawables.get("candidates3d", {})
+        return "scan" in drawn and len(drawn.get("transforms", ())) > 0
+
+    def legend_rows(self, frame: Frame) -> tuple:
+        """One row, a swatch per candidate drawn (the palette's first K colours)."""
+        if not (self.visible and self.shows(frame)):
+            return ()
+        count = len(frame.state.drawables["candidates3d"]["transforms"])
+        return ((tuple(drawing.candidate_color(i) for i in range(count)), self.LEGEND_TEXT),)
+
+    def __init__(self, server: Any) -> None:
+        super().__init__(server)
+        self._shown: bytes | None = None
+
+    def update(self, frame: Frame) -> None:
+        drawn = frame.state.drawables.get("candidates3d", {})
+        scan = np.asarray(drawn.get("scan", np.zeros((0, 3))), np.float32).reshape(-1, 3)
+        transforms = np.asarray(drawn.get("transforms", np.zeros((0, 4, 4))), float).reshape(-1, 4, 4)
+        posteriors = np.asarray(drawn.get("posteriors", ()), float).reshape(-1)
+        if len(posteriors) != len(transforms):
+            posteriors = np.full(len(transforms), 1.0 / max(len(transforms), 1))
+        if not len(scan):
+            transforms, posteriors = transforms[:0], posteriors[:0]
+        key = b"".join(a.tobytes() for a in (scan, transforms, posteriors))
+        if key == self._shown:
+            return  # a new scan (and moved hypotheses) at each scan the search sees, not every frame
+        self._shown = key
+        for name in list(self._handles):
+            self._drop(name)
+        low, high = self.POINT_M
+        wxyz = drawing3d.wxyz_from_matrices(transforms[:, :3, :3])
+        for i, (t, q, p) in enumerate(zip(transforms, wxyz, posteriors, strict=True)):
+            # the scene puts the base-frame scan at the candidate's pose: one copy of the points, K placements
+            cloud = self.scene.add_point_cloud(f"/{self.key}/scan_{i}", scan, drawing.candidate_color(i),
+                                               point_size=low + (high - low) * float(p), precision="float32", wxyz=q,
+                                               position=t[:3, 3])  # fmt: skip
+            self._keep(f"scan_{i}", cloud)
 
 
 class ProjectionLayer(Layer):
