@@ -52,6 +52,8 @@ class EstimatorState:
     # "projection": {"origin" (2,) m, "resolution" m, "occupancy" (H, W) int8 (100 structure in the band, 0 ground
     # the sensor may stand on, -1 unknown; row 0 at the origin), "band" (2,) m above the ground} the grid a 3D global
     # search branches and bounds on (prism_loc.global3d.projection), once built;
+    # "candidates3d": {"transforms" (K, 4, 4) map <- base, "posteriors" (K,), "scan" (S, 3) float32 base frame, once
+    # there are hypotheses} a 3D global search's hypotheses and the last scan it saw, S <= 2000 (every n-th point);
     # "markers": {"points" (F, 3), "values" (F,) 1 accepted, 0 rejected} e.g. the recent GNSS fixes;
     # "track": {"points" (T, 3)} a measured path through such points, e.g. every GNSS fix, drawn as a polyline.
     # "raw_scan": {"points" (M, 2) odom frame} before any pose, the last scan's endpoints at the odometry pose;
