@@ -76,8 +76,8 @@ def planar(transform: np.ndarray) -> np.ndarray:
 def drawn_scan(points_base: np.ndarray) -> np.ndarray:
     """(<= DRAWN_SCAN_POINTS, 3) float32: every n-th point of a scan, enough to see a candidate's fit by eye (a
     stride, not a draw, so drawing takes nothing from the generator the search's numbers come from)."""
-    points = np.asarray(points_base, dtype=np.float32).reshape(-1, 3)
-    return points[:: max(1, -(-len(points) // DRAWN_SCAN_POINTS))].copy()
+    points = np.asarray(points_base).reshape(-1, 3)
+    return points[:: max(1, -(-len(points) // DRAWN_SCAN_POINTS))].astype(np.float32)  # stride first: a 128-ring cloud
 
 
 class GlobalLocalizer3d:
