@@ -8,7 +8,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -70,7 +69,11 @@ def test_the_studio_runs_live_pauses_only_its_view_and_a_seed_reaches_the_robot(
         assert studio.controller.playing and studio.controller.live
         # Pause: the frames stop, the estimator goes on with what arrives
         studio.controller.playing = False
-        time.sleep(0.3)  # the frame the pause itself asks for
+        # the frame the pause itself asks for: drawn once the renderer shows a paused frame (not after a fixed time)
+        wait_until(lambda: not studio.renderer.last_frame.playing, timeout=30, what="the paused frame")
+        # one more update first: the paused frame's count is taken after its publication has been counted
+        paused_at = len(session.updates)
+        wait_until(lambda: len(session.updates) > paused_at, timeout=30, what="an update while paused")
         frames, updates = studio.controller.frames_published, len(session.updates)
         wait_until(lambda: len(session.updates) >= updates + 3, timeout=30, what="updates while paused")
         assert studio.controller.frames_published == frames
