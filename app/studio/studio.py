@@ -60,25 +60,7 @@ class Source:
 def open_source(source: Source, params: Any = None) -> Any:
     """The Session of `source` (a UserError naming the file or field when it cannot open); `params`: these
     parameters instead of the source's file or the defaults. Live: a LiveSession connected to `source.connect`."""
-    if source.connect:
-        from prism_loc.live.session import open_live
-
-        return open_live(
-            source.connect,
-            map_path=source.map_path,
-            backend=source.backend,
-            params=params,
-            params_path=source.params_path,
-            seed=source.seed,
-            topics=dict(source.topics) or None,
-            record_to=source.record_to,
-            publish=source.publish,
-            max_map_cells=source.max_map_cells,
-        )
-    from prism_loc.replay.open_session import open_session
-
-    return open_session(
-        source.log_path,
+    common = dict(
         map_path=source.map_path,
         backend=source.backend,
         params=params,
@@ -87,6 +69,13 @@ def open_source(source: Source, params: Any = None) -> Any:
         topics=dict(source.topics) or None,
         max_map_cells=source.max_map_cells,
     )
+    if source.connect:
+        from prism_loc.live.session import open_live
+
+        return open_live(source.connect, record_to=source.record_to, publish=source.publish, **common)
+    from prism_loc.replay.open_session import open_session
+
+    return open_session(source.log_path, **common)
 
 
 class Studio:
