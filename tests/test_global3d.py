@@ -22,6 +22,19 @@ from prism_loc.ndt3d.ground import GroundGrid
 RIGHT_POSITION, RIGHT_YAW = 0.3, 0.05  # m, rad (issue 21)
 
 
+def _committed(session):
+    """(metrics, relocalization) after the run, the search committed to the right pose (issue 21's 0.3 m / 0.05 rad;
+    metrics from 0.5 s after the commit)."""
+    from prism_loc.evaluation.session_metrics import session_metrics
+
+    metrics = session_metrics(session, settle_time=0.5)
+    reloc = metrics["relocalization"]
+    check = reloc["commit_check"]
+    assert reloc["state"] == "committed" and check["right"] is True, reloc
+    assert check["position_error_m"] < RIGHT_POSITION and check["yaw_error_rad"] < RIGHT_YAW, check
+    return metrics, reloc
+
+
 def test_levelling_recovers_the_tilt_and_height_of_a_tilted_sensor():
     rng = np.random.default_rng(3)
     room = _room(rng)
@@ -177,16 +190,11 @@ def test_one_scan_finds_the_right_pose_first_on_flat_ground_and_on_the_ramp(worl
 
 
 def test_ndt3d_starts_without_a_pose_and_commits_the_right_one(world):
-    from prism_loc.evaluation.session_metrics import session_metrics
     from prism_loc.replay.open_session import open_session
 
     session = open_session(world.log_path, map_path=world.map_path, backend="ndt3d", seed=0, global_localization=True)
     session.run_to_end()
-    metrics = session_metrics(session, settle_time=0.5)
-    reloc = metrics["relocalization"]
-    assert reloc["state"] == "committed" and reloc["commit_check"]["right"] is True
-    assert reloc["commit_check"]["position_error_m"] < RIGHT_POSITION
-    assert reloc["commit_check"]["yaw_error_rad"] < RIGHT_YAW
+    metrics, reloc = _committed(session)
     # The drive stands 1 s, then starts: 4 counted scans 0.5 m apart after the search scan, within 10 s of motion.
     assert 1.0 < reloc["commit_time_s"] < 6.0
     assert reloc["scans_used"] == 5  # the search scan and bbs_verify_scans counted ones
@@ -202,16 +210,11 @@ def test_ndt3d_starts_without_a_pose_and_commits_the_right_one(world):
 def test_lidar3d_starts_without_a_pose_its_hypotheses_at_constant_velocity(world):
     """LiDAR alone: no odometry carries the hypotheses, each is predicted at its own constant velocity and
     registered on every cloud; the best one's motion opens the motion gate."""
-    from prism_loc.evaluation.session_metrics import session_metrics
     from prism_loc.replay.open_session import open_session
 
     session = open_session(world.log_path, map_path=world.map_path, backend="lidar3d", seed=0, global_localization=True)
     session.run_to_end()
-    metrics = session_metrics(session, settle_time=0.5)
-    reloc = metrics["relocalization"]
-    assert reloc["state"] == "committed" and reloc["commit_check"]["right"] is True
-    assert reloc["commit_check"]["position_error_m"] < RIGHT_POSITION
-    assert reloc["commit_check"]["yaw_error_rad"] < RIGHT_YAW
+    metrics, reloc = _committed(session)
     # standing still for 1 s opens no gate: the same 4 counted scans 0.5 m apart as with ndt3d's odometry
     assert 1.0 < reloc["commit_time_s"] < 6.0
     assert reloc["scans_used"] == 5 and set(reloc["skipped_reasons"]) == {"waiting for motion"}
@@ -225,17 +228,13 @@ def test_lidar3d_starts_without_a_pose_its_hypotheses_at_constant_velocity(world
 def test_lidar3d_lost_after_a_wrong_seed_searches_again_and_recovers(world):
     """A seed 5 m and 1.5 rad off: max_refused_scans (3) refused clouds say lost, and with
     global_localization_at_start the whole map is searched again from that cloud on."""
-    from prism_loc.evaluation.session_metrics import session_metrics
     from prism_loc.replay.open_session import open_session
 
     session = open_session(world.log_path, map_path=world.map_path, backend="lidar3d", seed=0, global_localization=True)
     session.post_initial_pose(np.array([5.0, -2.0, 1.5]), np.diag([0.1, 0.1, 0.05]), stamp=session.start + 0.5)
     session.run_to_end()
-    metrics = session_metrics(session, settle_time=0.5)
-    reloc = metrics["relocalization"]
+    metrics, reloc = _committed(session)
     assert reloc["started_stamp"] - session.start == pytest.approx(0.8, abs=0.01)  # clouds at 0.6, 0.7, 0.8 s refused
-    assert reloc["state"] == "committed" and reloc["commit_check"]["right"] is True
-    assert reloc["commit_check"]["position_error_m"] < RIGHT_POSITION
     assert metrics["translation_error_m"]["after_settle"]["max"] < 0.02
 
 
@@ -258,14 +257,11 @@ def _fusion3d(world, *overrides: str):
 
 
 def test_fusion3d_without_gnss_starts_from_the_search(world_without_gnss):
-    from prism_loc.evaluation.session_metrics import session_metrics
 
     session = _fusion3d(world_without_gnss)
     session.run_to_end()
-    metrics = session_metrics(session, settle_time=0.5)
-    reloc = metrics["relocalization"]
-    assert reloc["state"] == "committed" and reloc["commit_check"]["right"] is True
-    assert reloc["commit_check"]["position_error_m"] < RIGHT_POSITION and 1.0 < reloc["commit_time_s"] < 6.0
+    metrics, reloc = _committed(session)
+    assert 1.0 < reloc["commit_time_s"] < 6.0
     values = session.diagnostics().values
     assert values["yaw_source"] == "initial_pose"  # the commit is the initializer's pose; roll, pitch from gravity
     assert metrics["translation_error_m"]["after_settle"]["max"] < 0.02
@@ -274,16 +270,12 @@ def test_fusion3d_without_gnss_starts_from_the_search(world_without_gnss):
 def test_fusion3d_lost_without_gnss_searches_again(world_without_gnss):
     """A seed 5 m / 1.5 rad off at 4 s: every registration refused, no fix, for global_localization_lost_time
     (1 s here): the map is searched again and the commit re-seeds the running filter."""
-    from prism_loc.evaluation.session_metrics import session_metrics
 
     session = _fusion3d(world_without_gnss, "global_localization_lost_time=1.0")
     session.post_initial_pose(np.array([5.0, -2.0, 1.5]), np.diag([0.1, 0.1, 0.05]), stamp=session.start + 4.0)
     session.run_to_end()
-    metrics = session_metrics(session, settle_time=0.5)
-    reloc = metrics["relocalization"]
+    metrics, reloc = _committed(session)
     assert 5.0 <= reloc["started_stamp"] - session.start <= 5.3  # 1 s after the wrong seed's last correction
-    assert reloc["state"] == "committed" and reloc["commit_check"]["right"] is True
-    assert reloc["commit_check"]["position_error_m"] < RIGHT_POSITION
     assert session.diagnostics().values["yaw_source"] == "global localization"
     assert metrics["translation_error_m"]["after_settle"]["max"] < 0.02
 
