@@ -193,6 +193,9 @@ def test_journal_storage_two_local_processes(world, tmp_path):
     assert sorted(numbers) == list(range(6))
     assert len({t.user_attrs["worker"] for t in study.trials}) == 2
     assert len({t.params["sigma_hit"] for t in study.trials}) == 6  # per-trial seeds: no duplicated proposals
+    # both workers start on an empty study: one base trial (number 0, the default), not one per worker
+    assert [t.number for t in study.trials if t.user_attrs.get("base")] == [0]
+    assert study.trials[0].params["sigma_hit"] == Laser2dParams().sigma_hit
 
 
 def _free_port() -> int:

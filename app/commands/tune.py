@@ -90,9 +90,12 @@ def _optuna() -> Any:
     return optuna
 
 
-def trial_seeded_sampler(optuna: Any, seed: int, multi: bool) -> Any:
+def trial_seeded_sampler(optuna: Any, seed: int, multi: bool, first: dict[str, Any]) -> Any:
     """TPE, re-seeded before every trial from (seed, trial number): reproducible on one worker, distinct across
-    workers of one study. constant_liar keeps parallel workers from crowding around one running trial."""
+    workers of one study. constant_liar keeps parallel workers from crowding around one running trial.
+
+    Trial 0 proposes `first` (the base set). Keyed on the number the storage hands out atomically, so workers
+    starting together cannot both make a base trial, as a check for "no trials yet, enqueue it" lets them."""
     import numpy as np
 
     class TrialSeeded(optuna.samplers.BaseSampler):
@@ -112,9 +115,13 @@ def trial_seeded_sampler(optuna: Any, seed: int, multi: bool) -> Any:
             return self._inner.infer_relative_search_space(study, trial)
 
         def sample_relative(self, study: Any, trial: Any, search_space: Any) -> Any:
+            if trial.number == 0:
+                return {}
             return self._inner.sample_relative(study, trial, search_space)
 
         def sample_independent(self, study: Any, trial: Any, name: str, distribution: Any) -> Any:
+            if trial.number == 0 and name in first:
+                return first[name]
             return self._inner.sample_independent(study, trial, name, distribution)
 
         def after_trial(self, study: Any, trial: Any, state: Any, values: Any) -> None:
@@ -153,6 +160,10 @@ def postgres_driver(url: str) -> str:
         return url
     except ImportError:
         return f"postgresql+psycopg2{sep}{rest}"
+
+
+def base_values(base: Any, dims: tuple[Dimension, ...]) -> dict[str, Any]:
+    return {d.name: getattr(base, d.name) for d in dims}
 
 
 def suggest(trial: Any, dims: tuple[Dimension, ...]) -> dict[str, Any]:
@@ -214,9 +225,8 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Runs, list[int], l
         "logs": [Path(log).name for log in args.log],
     }
     storage, where = open_storage(optuna, args.storage, out)
-    study = open_study(
-        optuna, storage, args.study, config, trial_seeded_sampler(optuna, args.seed, len(objectives) > 1)
-    )
+    sampler = trial_seeded_sampler(optuna, args.seed, len(objectives) > 1, base_values(base, dims))
+    study = open_study(optuna, storage, args.study, config, sampler)
     return optuna, study, dims, runs, seeds, objectives, where
 
 
@@ -225,9 +235,6 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--seeds: expected >= 1, --trials >= 0 and --workers >= 1")
     optuna, study, dims, runs, seeds, objectives, where = prepare(args)
     out, base = Path(args.out), runs.base
-    if not study.trials and args.trials > 0:
-        # trial 0 is the base set itself: the best is never worse than where the user started
-        study.enqueue_trial({d.name: getattr(base, d.name) for d in dims}, user_attrs={"base": True})
     print(f"study {args.study} in {where}: {len(study.trials)} trials so far", file=sys.stderr)
     for d in dims:
         print(f"  {d.describe()}", file=sys.stderr)
@@ -289,6 +296,8 @@ def optimise(optuna: Any, study: Any, args: argparse.Namespace, dims, base, runs
                     break
                 trial = study.ask()
                 trial.set_user_attr("worker", worker)
+                if trial.number == 0:  # the base set itself: the best is never worse than where the user started
+                    trial.set_user_attr("base", True)
                 values = suggest(trial, dims)
                 try:
                     params = apply(base, values)
