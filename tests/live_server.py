@@ -12,6 +12,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from mcap.reader import make_reader
@@ -74,18 +75,30 @@ class SliceServer:
         self.client_schemas: dict[str, bytes] = {}  # topic -> the schema a client advertised it with
         self._first_subscription = threading.Event()
         self.sent = 0
-        self.server = foxglove.start_server(
-            host="127.0.0.1",
-            port=port,
-            context=self.context,
-            capabilities=[Capability.ClientPublish] if client_publish else [],
-            supported_encodings=["cdr"],
-            server_listener=self,
-        )
+        self.server = self._start(port, [Capability.ClientPublish] if client_publish else [])
         self.url = f"ws://127.0.0.1:{self.server.port}"
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, daemon=True)
         self._thread.start()
+
+    def _start(self, port: int, capabilities: list) -> Any:
+        """A restart on a given port retries its bind for up to 10 s: the stopped server's runtime releases the port
+        after `stop()` returns, later on a loaded machine (CI saw "Address already in use")."""
+        deadline = time.monotonic() + 10.0
+        while True:
+            try:
+                return foxglove.start_server(
+                    host="127.0.0.1",
+                    port=port,
+                    context=self.context,
+                    capabilities=capabilities,
+                    supported_encodings=["cdr"],
+                    server_listener=self,
+                )
+            except RuntimeError as exc:
+                if port == 0 or "Address already in use" not in str(exc) or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
 
     # the ServerListener protocol (foxglove.websocket.ServerListener)
     def on_subscribe(self, client, channel) -> None:
