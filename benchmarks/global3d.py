@@ -1,18 +1,21 @@
 """3D global localization (issue 21): the matrix worlds started with no pose, the real handheld scans, the search's
 time on a 100 m x 100 m map, and FPFH + RANSAC (open3d) beside it on the same scans.
 
-Run on demand: `python benchmarks/global3d.py [--matrix] [--seeds 0 1 2] [--balm] [--large] [--fpfh N]`
+Run on demand: `python benchmarks/global3d.py [--matrix [--backend B]] [--seeds 0 1 2] [--balm] [--large] [--fpfh N]`
 (no option: all but FPFH). Run it with NUMBA_NUM_THREADS=1 on the shared 2-core machine: the NDT kernel's threads
 cost 5-10x more than they give at a load of 10 (measured: one 400-point registration 2.1 s with 2 threads, 0.2 s
 with one).
 
 - matrix: every world of `tests/matrix3d_worlds.py` replayed by ndt3d (or `--backend lidar3d`) with
-  `global_localization=True` (no /initialpose, no GNSS: neither reads it), as `evaluate --global`. A commit is right within 0.3 m / 0.05 rad of
-  the truth at its stamp (issue 21); "motion s" is the commit's stamp less the first truth motion (> 5 cm).
+  `global_localization=True` (no /initialpose, no GNSS: neither reads it), as `evaluate --global`; `--backend
+  fusion3d` replays the same worlds simulated with an outage over the whole drive (no fix at all). A commit is
+  right within 0.3 m / 0.05 rad of the truth at its stamp (issue 21); "motion s" is the commit's stamp less the
+  first truth motion (> 5 cm).
 - balm: each of the 24 handheld scans of `../shared/data/balm-handheld-os0` searched alone over its map; a hit is
   a candidate within 0.5 m / 5 deg of the FAST-LIO2 reference, "rank" the first hit's (issue 21: >= 90 % in the top 5).
-- large: the nine matrix maps tiled 3 x 3 (120 m x 96 m), one scan of each searched over the whole: the time of
-  the 2D search alone and with the NDT refinement (issue 21: <= 1 s), and whether rank 0 is right.
+- large: one scan of each matrix world searched over its own 40 m x 32 m map and over the nine maps, each cut to 33
+  m x 32 m, tiled 3 x 3 into 100 m x 100 m: wall and CPU s of the whole search, of the 2D search alone, its nodes
+  (issue 21: <= 1 s on 100 m x 100 m), and whether rank 0 is right.
 - fpfh N: FPFH features + RANSAC (open3d's pipelines.registration, hdl_global_localization's other front end) on N
   scans of three matrix worlds and of BALM, 0.4 m voxels as last session's probe; right as above.
 """
@@ -31,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from matrix3d_worlds import WORLDS  # noqa: E402
+from matrix3d_worlds import DATUM, WORLDS  # noqa: E402
 
 from prism_loc.geometry import quaternion_to_matrix  # noqa: E402
 from prism_loc.global3d.params import Relocalization3dParams  # noqa: E402
@@ -45,15 +48,21 @@ CACHE = Path("/tmp/prism_loc_global3d_worlds")  # the matrix worlds, built once 
 BALM = ROOT.parent / "shared" / "data" / "balm-handheld-os0"
 RIGHT_M, RIGHT_RAD = 0.3, 0.05  # issue 21, simulated worlds
 BALM_M, BALM_RAD = 0.5, np.deg2rad(5.0)  # issue 21, the handheld scans
+TILE_X, TILE_Y = 100.0 / 3.0, 34.0  # m, the 100 m x 100 m tiling's step (each matrix map is 40 m x 32 m)
 
 
-def world(name: str):
+def world(name: str, gnss: bool = True):
+    """The matrix world, simulated once into CACHE; `gnss=False`: the same with an outage over the whole drive
+    (fusion3d reads every fix it is given, so "no GNSS" is a log without one, as tests/test_global3d.py's)."""
     from prism_loc.sim3d.simulate import simulate3d
 
-    out = CACHE / name
+    out = CACHE / (name if gnss else f"{name}_no_gnss")
     if not (out / "world.pkl").exists():
         out.mkdir(parents=True, exist_ok=True)
-        (out / "world.pkl").write_bytes(pickle.dumps(simulate3d(out, **WORLDS[name].kwargs())))
+        kwargs = WORLDS[name].kwargs()
+        if not gnss:
+            kwargs.update(gnss_outage=(0.0, kwargs["duration"] + 1.0), gnss_jump=None)
+        (out / "world.pkl").write_bytes(pickle.dumps(simulate3d(out, **kwargs)))
     return pickle.loads((out / "world.pkl").read_bytes())
 
 
@@ -82,7 +91,7 @@ def matrix(seeds: list[int], backend: str = "ndt3d") -> None:
           f"{'used':>4} {'skip':>4} {'search s':>8} {'cpu s':>6} {'after m':>7}")  # fmt: skip
     rows = []
     for name in WORLDS:
-        w = world(name)
+        w = world(name, gnss=backend != "fusion3d")
         stamps = [m.msg.stamp for m in open_log(w.log_path).messages(["/ground_truth"])]
         positions = w.pose_at(np.array(stamps))[0]
         moved = np.flatnonzero(np.linalg.norm(positions - positions[0], axis=1) > 0.05)
@@ -90,7 +99,7 @@ def matrix(seeds: list[int], backend: str = "ndt3d") -> None:
         for seed in seeds:
             begin = time.process_time()
             session = open_session(w.log_path, map_path=w.map_path, backend=backend, seed=seed,
-                                   global_localization=True)  # fmt: skip
+                                   global_localization=True, overrides=DATUM if backend == "fusion3d" else ())  # fmt: skip
             session.run_to_end()
             metrics = session_metrics(session, settle_time=1.0)
             r = metrics["relocalization"]
@@ -153,36 +162,59 @@ def balm() -> None:
           f"{np.count_nonzero(ranks == 0)}")  # fmt: skip
 
 
-def large() -> None:
-    names = list(WORLDS)
+def tiled_map(names: list[str]) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The matrix maps (40 m x 32 m each) cut to |x| < 16.7 m and tiled 3 x 3 at 33.3 m x 34 m: 100 m x 100 m."""
     tiles, offsets = [], []
     for k, name in enumerate(names):
-        offset = np.array([40.0 * (k % 3), 32.0 * (k // 3), 0.0])
-        tiles.append(read_pcd(world(name).map_path).xyz.astype(float) + offset)
+        offset = np.array([TILE_X * (k % 3), TILE_Y * (k // 3), 0.0])
+        xyz = read_pcd(world(name).map_path).xyz.astype(float)
+        tiles.append(xyz[np.abs(xyz[:, 0]) < TILE_X / 2] + offset)
         offsets.append(offset)
-    points = np.vstack(tiles)
-    begin = time.perf_counter()
-    search = GlobalSearch3d(
-        Relocalization3dParams(), points, GroundGrid.build(points, 0.5), NdtVoxelMap.build(points, 1.0)
-    )
-    span = points[:, :2].max(axis=0) - points[:, :2].min(axis=0)
-    print(f"tiled map {span[0]:.0f} m x {span[1]:.0f} m, {len(points):,} points; projection {search.grid.width} x "
-          f"{search.grid.height} cells at {search.grid.resolution} m, built in {time.perf_counter() - begin:.1f} s")  # fmt: skip
-    print(f"{'world':<16} {'right':>5} {'err m':>6} {'bbs s':>6} {'total s':>7} {'cpu s':>6} {'yaws':>5}")
-    rng = np.random.default_rng(0)
-    for name, offset in zip(names, offsets, strict=True):
+    return np.vstack(tiles), offsets
+
+
+def large() -> None:
+    """One scan (the 50th) of each matrix world searched over its own 40 m x 32 m map and over the 100 m x 100 m
+    tiling: the whole search's wall and CPU time (levelling, projection, branch and bound, NDT refinement)."""
+    names = list(WORLDS)
+    print(f"{'map':<11} {'scan':<16} {'right':>5} {'err m':>6} {'wall s':>6} {'cpu s':>6} {'bbs s':>6} {'nodes':>9} "
+          f"{'yaws':>5}")  # fmt: skip
+    tiled, offsets = tiled_map(names)
+    maps = [(name, "40 x 32", read_pcd(world(name).map_path).xyz.astype(float), np.zeros(3)) for name in names]
+    maps += [(name, "100 x 100", tiled, offset) for name, offset in zip(names, offsets, strict=True)]
+    built: dict[int, GlobalSearch3d] = {}
+    summary: dict[str, list] = {}
+    for name, label, points, offset in maps:
+        if id(points) not in built:
+            begin = time.perf_counter()
+            built.clear()
+            built[id(points)] = GlobalSearch3d(
+                Relocalization3dParams(), points, GroundGrid.build(points, 0.5), NdtVoxelMap.build(points, 1.0)
+            )
+            if label != "40 x 32":
+                grid = built[id(points)].grid
+                print(f"{label} m map: {len(points):,} points, {grid.width} x {grid.height} cells, built in "
+                      f"{time.perf_counter() - begin:.1f} s")  # fmt: skip
+        search = built[id(points)]
         w = world(name)
         cloud = next(m.msg for i, m in enumerate(open_log(w.log_path).messages(["/points"])) if i == 50)
         scan, sensor = base_scan(w, cloud)
-        begin = time.process_time()
-        found = search.search(scan, sensor, rng)
-        cpu = time.process_time() - begin
+        wall, cpu = time.perf_counter(), time.process_time()
+        found = search.search(scan, sensor, np.random.default_rng(0))
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
         truth = truth_planar(w, cloud.stamp) + [offset[0], offset[1], 0.0]
         best = found.planar[0]
         err = float(np.hypot(*(best[:2] - truth[:2])))
         right = err < RIGHT_M and yaw_error(best[2], truth[2]) < RIGHT_RAD
-        print(f"{name:<16} {str(right):>5} {err:>6.3f} {found.match.search_time_s:>6.2f} "
-              f"{found.search_time_s:>7.2f} {cpu:>6.2f} {found.match.yaw_count:>5}", flush=True)  # fmt: skip
+        summary.setdefault(label, []).append((wall, cpu, found.match.nodes_evaluated, right))
+        print(f"{label:<11} {name:<16} {str(right):>5} {err:>6.3f} {wall:>6.2f} {cpu:>6.2f} "
+              f"{found.match.search_time_s:>6.2f} {found.match.nodes_evaluated:>9,} {found.match.yaw_count:>5}",
+              flush=True)  # fmt: skip
+    for label, rows in summary.items():
+        wall, cpu, nodes, right = (np.array(c) for c in zip(*rows, strict=True))
+        print(f"{label} m: wall median {np.median(wall):.2f} max {wall.max():.2f} s, CPU median {np.median(cpu):.2f} "
+              f"max {cpu.max():.2f} s, nodes median {np.median(nodes) / 1e6:.2f} M, right at rank 0 {right.sum()} of "
+              f"{len(right)}")  # fmt: skip
 
 
 def fpfh_ransac(source: np.ndarray, target_down, target_fpfh, voxel: float):
@@ -248,7 +280,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--matrix", action="store_true")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--backend", default="ndt3d", choices=("ndt3d", "lidar3d"), help="of the matrix rows")
+    parser.add_argument(
+        "--backend", default="ndt3d", choices=("ndt3d", "lidar3d", "fusion3d"), help="of the matrix rows"
+    )
     parser.add_argument("--balm", action="store_true")
     parser.add_argument("--large", action="store_true")
     parser.add_argument("--fpfh", type=int, default=0, help="scans per data set for FPFH + RANSAC (0: none)")

@@ -69,9 +69,14 @@ def test_projection_marks_the_band_occupied_and_the_ground_free():
     at = grid.world_to_cell(np.array([[7.0, 2.15], [5.0, 0.02], [5.0, 4.0], [-1.0, 4.0]]))
     values = grid.data[at[:, 0], at[:, 1]]
     assert values.tolist() == [100, 100, 0, -1]  # the pillar, the south wall, the floor, outside the walls
-    # The scan: only what lies in the band above its floor, as x, y.
-    scan = np.array([[1.0, 0.0, -1.3], [2.0, 0.0, -0.5], [3.0, 0.0, 0.9], [4.0, 0.0, 1.2]])  # floor 1.4 m below
-    assert project_scan(scan, 1.4, (0.5, 2.5)).tolist() == [[2.0, 0.0], [3.0, 0.0]]
+    # The scan: only what lies in the band above its local floor (the lowest point of its 0.5 m cell), as x, y.
+    # Cell x in [1, 1.5): floor 1.4 m below the sensor, a wall 0.9 and 2.6 m above it. Cell x in [5, 5.5): a yard
+    # 1.2 m higher, its ground (in the band above the sensor's floor plane: the old cut projected it as a wall) and
+    # a wall 0.7 m above it.
+    scan = np.array(
+        [[1.1, 0.0, -1.4], [1.2, 0.0, -0.5], [1.3, 0.0, 1.2], [5.1, 0.0, -0.2], [5.3, 0.0, -0.19], [5.2, 0.0, 0.5]]
+    )
+    assert project_scan(scan, (0.5, 2.5)).tolist() == [[1.2, 0.0], [5.2, 0.0]]
 
 
 def test_the_projection_is_handed_over_once_built_as_a_copy_of_the_searched_grid():

@@ -3,9 +3,12 @@
 
 Why the defaults differ from laser2d's: the search grid is a projection at `reloc3d_grid_resolution` (0.2 m, not a
 0.05 m Nav2 map), so the scan voxel and the likelihood field widen with it; a projected 3D scan is less exact than
-a 2D one (the band slices walls at slightly different heights on a slope), so candidates need less of the best
-score and more of them go to the NDT refinement, which decides; 3D scans tell more per scan, so fewer counted scans
+a 2D one (the band slices walls at slightly different heights on a slope), so a lower floor (`bbs_min_score`) and
+more candidates go to the NDT refinement, which decides; 3D scans tell more per scan, so fewer counted scans
 commit, with more motion between them (0.5 m: two counted scans see the structure from places that differ).
+`bbs_min_score_ratio` is laser2d's 0.8 (it was 0.6 while the scan's band was cut above one floor plane and the
+truth scored 0.34-0.96; above the scan's local floor it scores 0.73-0.99, and 0.8 ends a 100 m x 100 m search
+after 1.1 million nodes instead of 3.5: `benchmarks/global3d.py --large`).
 """
 
 from __future__ import annotations
@@ -26,7 +29,6 @@ class Relocalization3dParams(GlobalSearchParams):
     bbs_likelihood_std: float = P.with_default(_BASE, "bbs_likelihood_std", 0.3)
     bbs_top_k: int = P.with_default(_BASE, "bbs_top_k", 10)
     bbs_min_score: float = P.with_default(_BASE, "bbs_min_score", 0.3)
-    bbs_min_score_ratio: float = P.with_default(_BASE, "bbs_min_score_ratio", 0.6)
     bbs_verify_scans: int = P.with_default(_BASE, "bbs_verify_scans", 4)
     bbs_verify_max_scans: int = P.with_default(_BASE, "bbs_verify_max_scans", 30)
     bbs_verify_min_translation: float = P.with_default(_BASE, "bbs_verify_min_translation", 0.5)

@@ -3,9 +3,14 @@
 After hdl_global_localization's BBS front end (Koide et al.; the map's points in a height slab, projected onto an
 occupancy grid) with one change: the band is measured above the ground, not in the map's z. The map's band is
 taken above the ground grid under each point (`prism_loc.ndt3d.ground.GroundGrid`, the surface ndt3d stands its
-particles on), so a ramp or a raised yard keeps its walls in the band; the scan's above its own floor plane
-(`levelling.py`), which for a sensor on the ground is the ground under it. Walls, pillars and trunks cross the band
-wherever it sits; the ground, kerbs and ceilings do not, so they cannot make a place look like another.
+particles on), so a ramp or a raised yard keeps its walls in the band; the scan's the same way, above the scan's
+own lowest points in each `SCAN_FLOOR_CELL` cell of the levelled scan (its local floor), not above one floor plane:
+from the foot of a ramp the plane of the floor under the sensor runs under the raised yard, whose ground then lies
+in the band and projects as a wall the map does not have, and on the ramp it runs into the yard's walls above their
+band. Measured on scan 50 of the nine matrix worlds at the true pose: the mean per-point score of the projected scan
+0.34-0.96 (median 0.48) above the floor plane, 0.77-0.99 (median 0.95) above the local floor. Walls, pillars and
+trunks cross the band wherever it sits; the ground, kerbs and ceilings do not, so they cannot make a place look
+like another.
 
 Cells: occupied where `min_points` map points fall in the band (one stray point is not a wall); free where the
 ground grid measured ground and nothing is in the band (the search only puts the sensor there, as laser2d's puts
@@ -24,6 +29,8 @@ from prism_loc.maps.occupancy import OccupancyGrid
 if TYPE_CHECKING:  # the ground grid is ndt3d's, which imports this package: no import at run time
     from prism_loc.ndt3d.ground import GroundGrid
 
+SCAN_FLOOR_CELL = 0.5  # m, as the map's ground grid (ground_cell_size): a wall's cell holds the floor at its foot
+SCAN_FLOOR_PERCENTILE = 5.0  # % lowest z of a cell taken as its floor, as GroundGrid (not one stray return)
 MARGIN = 2.0  # m of unknown cells around the map's footprint, so a scan reaching past the last wall still fits
 
 
@@ -60,9 +67,27 @@ def project_map(
     return OccupancyGrid(data=data, resolution=float(resolution), origin=np.array([origin[0], origin[1], 0.0]))
 
 
-def project_scan(levelled: np.ndarray, sensor_height: float, band: tuple[float, float]) -> np.ndarray:
-    """(K, 2) x, y of levelled scan points (M, 3) (sensor at the origin, z up) within `band` above the floor,
-    which lies `sensor_height` m below the sensor."""
+def local_floor(points: np.ndarray, cell: float = SCAN_FLOOR_CELL) -> np.ndarray:
+    """(M,) m, the floor's z under each of the points (M, 3): the SCAN_FLOOR_PERCENTILE-th lowest z of its `cell`
+    m x-y cell. A cell the scan saw no floor in (a wall's face above the lowest ring) takes its lowest hit: the band
+    then starts higher up the wall, which crosses it all the same."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(pts) == 0:
+        return np.zeros(0)
+    ij = np.floor(pts[:, :2] / cell).astype(np.int64)
+    _, key = np.unique(ij, axis=0, return_inverse=True)
+    key = key.ravel()
+    order = np.lexsort((pts[:, 2], key))  # by cell, then z
+    counts = np.bincount(key)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    pick = starts + np.floor(SCAN_FLOOR_PERCENTILE / 100.0 * (counts - 1)).astype(np.int64)
+    return pts[order[pick], 2][key]
+
+
+def project_scan(levelled: np.ndarray, band: tuple[float, float]) -> np.ndarray:
+    """(K, 2) x, y of levelled scan points (M, 3) (sensor at the origin, z up) within `band` above the scan's local
+    floor (`local_floor`)."""
     pts = np.asarray(levelled, dtype=float).reshape(-1, 3)
-    above = pts[:, 2] + sensor_height
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    above = pts[:, 2] - local_floor(pts)
     return pts[(above >= band[0]) & (above < band[1]), :2]

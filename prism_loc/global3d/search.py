@@ -97,7 +97,7 @@ class GlobalSearch3d:
         offset = np.asarray(sensor_offset, dtype=float).reshape(3)
         levelling = level_scan(pts - offset, rng, fallback_height=float(offset[2]))
         levelled = levelling.level(pts - offset)
-        flat = project_scan(levelled, levelling.height, (p.reloc3d_band_low, p.reloc3d_band_high))
+        flat = project_scan(levelled, (p.reloc3d_band_low, p.reloc3d_band_high))
         empty = np.zeros((0, 4, 4))
         if len(flat) < MIN_PROJECTED_POINTS:
             took = time.perf_counter() - start
