@@ -280,42 +280,45 @@ def test_the_3d_path_follows_the_history_z_and_a_planar_history_has_none(server)
     assert "path" not in layer._handles
 
 
-def test_the_search_projection_is_one_image_over_the_grid_just_above_the_median_ground(server, monkeypatch):
+def test_the_search_projection_is_its_structure_cells_laid_on_the_ground_under_each(server, monkeypatch):
     from app.studio.seed_layers import ProjectionLayer
 
     sent = []
-    original = server.scene.add_image
-    monkeypatch.setattr(server.scene, "add_image", lambda *a, **k: sent.append((a, k)) or original(*a, **k))
-    occupancy = np.full((10, 20), -1, np.int8)  # 10 rows (y) x 20 columns (x) of 0.2 m: 4 m x 2 m
-    occupancy[0, :] = 100  # the row at the origin (the -y edge): a wall
-    occupancy[5, 3] = 0
+    original = server.scene.add_point_cloud
+    monkeypatch.setattr(server.scene, "add_point_cloud", lambda *a, **k: sent.append((a, k)) or original(*a, **k))
+    occupancy = np.full((10, 20), -1, np.int8)  # 10 rows (y) x 20 columns (x) of 0.2 m from (-3, 1)
+    occupancy[0, 11] = occupancy[0, 12] = 100  # two wall cells in the row at the origin: centres x -0.7, -0.5
+    occupancy[4, 14] = 100  # centre (-0.1, 1.9)
+    occupancy[5, 3] = 0  # ground a candidate may stand on: not drawn
     grid = {"origin": np.array([-3.0, 1.0]), "resolution": 0.2, "occupancy": occupancy, "band": np.array([0.5, 2.5])}
-    heights = np.array([[0.4, 0.6, np.nan], [0.5, 9.0, 0.7]])  # median of the measured five: 0.6 m
-    ground = {"origin": np.zeros(2), "cell": 0.5, "heights": heights}
+    # 0.5 m ground cells from (-1, 1): (-0.7, 1.1) in cell (0, 0), (-0.5, 1.1) in (0, 1), (-0.1, 1.9) in (1, 1);
+    # unknown (NaN) ground counts as 0 m
+    heights = np.array([[0.4, np.nan, 5.0], [0.5, 9.0, 0.7]])
+    ground = {"origin": np.array([-1.0, 1.0]), "cell": 0.5, "heights": heights}
     state = EstimatorState(drawables={"projection": grid, "ground": ground})
     layer = ProjectionLayer(server)
     layer.update(Frame(state=copy_state(state)))
-    (name, image, width, height), kwargs = sent[-1]
-    assert name == "/projection/image" and (width, height) == pytest.approx((4.0, 2.0))
-    np.testing.assert_allclose(kwargs["position"], [-1.0, 2.0, 0.65])  # the grid's centre, 5 cm over 0.6 m
-    assert image.shape == (10, 20, 4) and kwargs["format"] == "png"
-    assert tuple(image[0, 7]) == drawing.PROJECTION_STRUCTURE_RGBA  # row 0 stays row 0: viser's -y edge
-    assert tuple(image[5, 3]) == drawing.PROJECTION_FREE_RGBA and image[5, 4, 3] == 0  # unknown: transparent
-    layer.update(Frame(state=copy_state(state)))  # copied anew each frame, the same cells: not resent
+    (name, points, colors), kwargs = sent[-1]
+    assert name == "/projection/structure" and colors == drawing.PROJECTION_RGB and points.dtype == np.float32
+    np.testing.assert_allclose(points, [[-0.7, 1.1, 0.45], [-0.5, 1.1, 0.05], [-0.1, 1.9, 9.05]], atol=1e-6)
+    assert kwargs["point_size"] == 0.2 and kwargs["point_shape"] == "square"
+    layer.update(Frame(state=copy_state(state)))  # copied anew each frame, the same cells and ground: not resent
     assert len(sent) == 1
-    grid["occupancy"] = np.zeros((10, 20), np.int8)  # a rebuilt grid (e.g. a new band): resent
+    heights[1, 1] = 3.0  # the backend's ground rebuilt: the cell over it follows
     layer.update(Frame(state=copy_state(state)))
-    assert len(sent) == 2 and tuple(sent[-1][0][1][0, 0]) == drawing.PROJECTION_FREE_RGBA
+    assert len(sent) == 2 and sent[-1][0][1][2, 2] == pytest.approx(3.05)
+    grid["occupancy"] = np.zeros((10, 20), np.int8)  # a rebuilt grid with no structure: resent, empty
+    layer.update(Frame(state=copy_state(state)))
+    assert len(sent) == 3 and sent[-1][0][1].shape == (0, 3)
     layer.update(Frame(state=EstimatorState()))  # the search cancelled: its grid leaves the scene
-    assert "image" not in layer._handles
+    assert "structure" not in layer._handles
 
 
-def test_a_big_projection_keeps_one_cell_walls_when_shrunk_to_the_texture_limit():
-    occupancy = np.zeros((4100, 10), np.int8)
-    occupancy[4001, 5] = 100  # one wall cell in the last block of three rows
-    image, width, height = drawing.projection_image(occupancy, 0.2)
-    assert image.shape == (1367, 4, 4) and (width, height) == pytest.approx((2.4, 1367 * 3 * 0.2))
-    assert tuple(image[1333, 1]) == drawing.PROJECTION_STRUCTURE_RGBA and image[:, 0, 3].max() == 70
+def test_the_projection_without_a_ground_field_lies_on_z_zero():
+    occupancy = np.zeros((2, 3), np.int8)
+    occupancy[1, 2] = 100
+    points = drawing3d.projection_structure(occupancy, np.array([1.0, 2.0]), 0.5, None, 0.05)
+    np.testing.assert_allclose(points, [[2.25, 2.75, 0.05]])
 
 
 def test_every_3d_layer_is_registered_once():

@@ -98,8 +98,9 @@ def test_the_search_projection_is_offered_and_explained_only_once_the_backend_ha
     searching = cloud_frame("ndt3d", projection=grid)
     legend = legend_markdown(legend_rows(menu.update(searching), searching))
     assert "projection" in keys(menu.offered)
-    assert "search projection: ground a candidate may stand on" in legend
-    assert "rgb(40,170,200)" in legend  # drawing.PROJECTION_FREE_RGBA's colour
+    assert "search projection: structure in its height band, on the ground" in legend
+    assert "rgb(235,110,20)" in legend  # drawing.PROJECTION_RGB
+    assert "ground a candidate may stand on" not in legend  # not drawn: it hid the map's height colours
     assert "projection" in keys(menu.update(idle))  # offered once, kept for the session (sticky)
     assert "search projection" not in legend_markdown(legend_rows(menu.offered, idle))  # nothing drawn: no row
 

@@ -164,10 +164,8 @@ def likelihood_image(
     return np.ascontiguousarray(rgba), *size_m
 
 
-# A 3D global search's projection (RGBA): its structure orange and nearly opaque, the ground it may stand a
-# candidate on a faint teal, unknown transparent, so the map cloud stays readable through the plane.
-PROJECTION_STRUCTURE_RGBA = (235, 110, 20, 230)
-PROJECTION_FREE_RGBA = (40, 170, 200, 70)
+# A 3D global search's projection: its structure orange (no other layer's colour), drawn alone on the ground.
+PROJECTION_RGB = (235, 110, 20)
 
 
 # A 3D search's candidates, one colour each by rank (the k-th takes the k-th modulo the palette), shared by the
@@ -178,18 +176,6 @@ CANDIDATE_PALETTE = ((230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48)
 def candidate_color(index: int) -> tuple[int, int, int]:
     """The palette colour of the candidate of this rank (0-based)."""
     return CANDIDATE_PALETTE[index % len(CANDIDATE_PALETTE)]
-
-
-def projection_image(
-    occupancy: np.ndarray, resolution: float, max_px: int = MAX_TEXTURE_PX
-) -> tuple[np.ndarray, float, float]:
-    """RGBA image of a search projection's (H, W) int8 cells (100 structure, 0 free, -1 unknown; row 0 at the
-    origin, like the grid) and its size in metres; blocks keep their maximum, as the map's texture does."""
-    data, factor = downsample_occupancy(np.asarray(occupancy, dtype=np.int8), max_px)
-    rgba = np.zeros((*data.shape, 4), dtype=np.uint8)
-    rgba[data == 0] = PROJECTION_FREE_RGBA
-    rgba[data > 0] = PROJECTION_STRUCTURE_RGBA
-    return np.ascontiguousarray(rgba), data.shape[1] * factor * resolution, data.shape[0] * factor * resolution
 
 
 def ray_ground_point(origin: np.ndarray, direction: np.ndarray) -> np.ndarray | None:

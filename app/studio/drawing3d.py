@@ -139,6 +139,18 @@ def ground_height(ground: dict, xy: np.ndarray) -> np.ndarray:
     return np.nan_to_num(heights[rows, cols], nan=0.0)
 
 
+def projection_structure(
+    occupancy: np.ndarray, origin: np.ndarray, resolution: float, ground: dict | None, lift: float
+) -> np.ndarray:
+    """(N, 3) float32 centres of a search projection's structure cells (value > 0 of (H, W) int8, row 0 at the
+    `origin` (2,) m, `resolution` m cells) at the height of the ground field under each (`ground_height`; z = 0
+    without one) plus `lift` m: on the ground's shape, so a raised yard's walls lie on the yard."""
+    rows, cols = np.nonzero(np.asarray(occupancy) > 0)
+    xy = np.asarray(origin, dtype=np.float64).reshape(2) + (np.column_stack([cols, rows]) + 0.5) * resolution
+    z = ground_height(ground, xy) if ground is not None and len(xy) else np.zeros(len(xy))
+    return np.column_stack([xy, z + lift]).astype(np.float32)
+
+
 def ray_surface_point(origin: np.ndarray, direction: np.ndarray, ground: dict | None) -> np.ndarray | None:
     """(3,) point where a click's ray meets the ground: z = 0 without a ground field, else the field's surface
     (the 3D map's ground under the click, so a seed on a raised yard lands on the yard). None if it points up."""

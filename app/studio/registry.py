@@ -51,7 +51,7 @@ LAYERS = (
     MapCloudLayer,
     MetricGridLayer,
     LikelihoodFieldLayer,
-    ProjectionLayer,  # a 3D global search's grid, just above the ground: under everything drawn on it
+    ProjectionLayer,  # a 3D global search's structure cells, on the ground: under everything drawn on it
     EllipsoidLayer,
     TrajectoryLayer,
     GhostTrajectoryLayer,  # A/B: B's ghost, drawn from frame.b; nothing without a B

@@ -234,17 +234,16 @@ class CandidateScanLayer(Layer):
 
 
 class ProjectionLayer(Layer):
-    """A 3D search's projection (`drawables["projection"]`): the map's structure in the search's height band and
-    the ground it may put a candidate on, as one translucent image lying just above the ground, redrawn only when
-    the backend builds a new grid (a table parameter changed)."""
+    """A 3D search's projection (`drawables["projection"]`): the map's structure in the search's height band, one
+    orange square per cell laid on the ground's shape (`drawables["ground"]`'s height under each cell), redrawn
+    only when the backend builds a new grid (a table parameter changed) or the ground changes. The ground the
+    search may put a candidate on is not drawn: a sheet over the whole map hid the map cloud's height colours,
+    and a flat one sank under a raised yard and floated over a pit."""
 
     key = "projection"
     label = "Global search projection"
-    ABOVE_GROUND_M = 0.05  # over the ground's median height: flat, so it sinks under a raised yard, floats on a pit
-    legend = (
-        ((rgb(drawing.PROJECTION_STRUCTURE_RGBA[:3]),), "search projection: structure in its height band"),
-        ((rgb(drawing.PROJECTION_FREE_RGBA[:3]),), "search projection: ground a candidate may stand on"),
-    )
+    ABOVE_GROUND_M = 0.05  # over the ground under each cell: on it, not in it
+    legend = (((rgb(drawing.PROJECTION_RGB),), "search projection: structure in its height band, on the ground"),)
 
     def offered(self, frame: Frame) -> bool:
         return "projection" in frame.state.drawables
@@ -257,37 +256,25 @@ class ProjectionLayer(Layer):
         drawn = frame.state.drawables.get("projection")
         if drawn is None:
             self._shown = None
-            self._drop("image")
+            self._drop("structure")
             return
         origin = np.asarray(drawn["origin"], dtype=float).reshape(2)
         occupancy, resolution = np.asarray(drawn["occupancy"]), float(drawn["resolution"])
-        z = ground_level(frame.state.drawables.get("ground")) + self.ABOVE_GROUND_M
-        if self._shown is not None and _same(self._shown, (origin, resolution, occupancy, z)):
+        ground = frame.state.drawables.get("ground")
+        surface = () if ground is None else (ground["origin"], np.asarray(ground["cell"]), ground["heights"])
+        key = drawing3d.content_key(origin, np.asarray(resolution), occupancy, *surface)
+        if key == self._shown:
             return  # the grid is handed over every frame and changes only when rebuilt: resend only then
-        self._shown = (origin, resolution, occupancy, z)
-        image, width_m, height_m = drawing.projection_image(occupancy, resolution)
-        # viser lays an image's row 0 along its -y edge, as the grid's row 0 lies at its origin (drawing.py)
-        centre = (origin[0] + 0.5 * width_m, origin[1] + 0.5 * height_m, z)
-        handle = self.scene.add_image(
-            f"/{self.key}/image",
-            image,
-            width_m,
-            height_m,
-            format="png",
-            cast_shadow=False,
-            receive_shadow=False,
-            position=centre,
+        self._shown = key
+        points = drawing3d.projection_structure(occupancy, origin, resolution, ground, self.ABOVE_GROUND_M)
+        points = points[drawing3d.display_subsample(points)]
+        handle = self.scene.add_point_cloud(
+            f"/{self.key}/structure",
+            points,
+            drawing.PROJECTION_RGB,
+            point_size=resolution,  # squares of one cell: walls read as lines, as in the grid
+            point_shape="square",
+            point_shading="flat",
+            precision="float32",
         )
-        self._keep("image", handle)
-
-
-def ground_level(ground: dict | None) -> float:
-    """m, the median measured height of a `drawables["ground"]` (0 without one, or with nothing measured)."""
-    heights = None if ground is None else np.asarray(ground.get("heights"), dtype=float)
-    if heights is None or not np.isfinite(heights).any():
-        return 0.0
-    return float(np.nanmedian(heights))
-
-
-def _same(a: tuple, b: tuple) -> bool:
-    return all(np.shape(x) == np.shape(y) and np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+        self._keep("structure", handle)
