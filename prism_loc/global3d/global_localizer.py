@@ -14,10 +14,14 @@ odometry of the motion gate. A counted scan adds its NDT score to each hypothesi
 
     l_k = sum over points of the point's score / (-d1)    (Magnusson 2009 eq. 6.10 in units of a perfect point)
 
-posterior = softmax(sum_k l / bbs_verify_temperature); the temperature tempers the evidence of neighbouring points
-that see the same surface. The motion gate (`prism_loc.relocalization.verify.moved_enough`, laser2d's) counts a scan
-only after bbs_verify_min_translation or bbs_verify_min_rotation of motion since the last counted one, so standing
-still between twins cannot decide them. The randomness (RANSAC of the levelling, the draw of NDT points) comes from
+posterior = softmax(L / bbs_verify_temperature) with L <- reloc3d_evidence_memory * L + l at each counted scan; the
+temperature tempers the evidence of neighbouring points that see the same surface, the memory that of scans of
+the same place: each place's NDT voxels hold their own survey noise, so one of two identical buildings fits the
+same scan 0.3-1 % better on every scan (3-4 of 400 points' worth), and summed in full that bias alone took one
+twin to a posterior of 0.61-0.86 in 8 scans that could not tell them apart (tests/test_global3d_twins.py). The
+motion gate (`prism_loc.relocalization.verify.moved_enough`, laser2d's) counts a scan only after
+bbs_verify_min_translation or bbs_verify_min_rotation of motion since the last counted one, so standing still
+between twins cannot decide them. The randomness (RANSAC of the levelling, the draw of NDT points) comes from
 the generator passed in: the same scans and seed give the same numbers.
 """
 
@@ -146,7 +150,8 @@ class GlobalLocalizer3d:
             s.transforms, s.fits, n = self._refine(points_base, s.transforms, rng)
         else:
             n = self._tracked_points
-        s.log_likelihood = s.log_likelihood + s.fits * n  # the sum of eq. 6.10 over the points / -d1
+        # the sum of eq. 6.10 over the points / -d1, the older scans' discounted (see reloc3d_evidence_memory)
+        s.log_likelihood = self.params.reloc3d_evidence_memory * s.log_likelihood + s.fits * n
         s.odom_at_count = s.odom.copy()
         s.counted += 1
         s.scans_used += 1

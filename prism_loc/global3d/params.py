@@ -78,6 +78,15 @@ class Relocalization3dParams(GlobalSearchParams):
         high=100,
         step=1,
     )
+    reloc3d_evidence_memory: float = P.param(
+        0.5,
+        doc="share of the hypotheses' summed evidence a counted scan keeps before adding its own (1: every scan "
+        "summed, as laser2d; lower: a place's own map error, repeated in every scan of it, cannot pile up)",
+        group=_GROUP,
+        low=0.0,
+        high=1.0,
+        step=0.05,
+    )
     reloc3d_min_fit: float = P.param(
         0.35,
         doc="NDT score per point (over the best a point can score) a hypothesis needs to be committed: a lone "
