@@ -114,14 +114,15 @@ def matrix(seeds: list[int], backend: str = "ndt3d") -> None:
                 motion = r["commit_stamp"] - motion_start
             right = committed and err_m < RIGHT_M and err_rad < RIGHT_RAD and motion <= 10.0
             after = (metrics["translation_error_m"].get("after_settle") or {}).get("max", float("nan"))
-            rows.append((committed, right))
+            rows.append((committed and not (err_m < RIGHT_M and err_rad < RIGHT_RAD), right))
             print(f"{name:<16} {seed:>4} {r['state']:<10} {str(right):>5} {motion:>8.1f} {err_m:>6.3f} {err_rad:>7.4f} "
                   f"{r['scans_used']:>4} {r['scans_skipped']:>4} {r['search_time_s']:>8.2f} {cpu:>6.1f} "
                   f"{after:>7.3f}", flush=True)  # fmt: skip
     right = sum(ok for _, ok in rows)
-    wrong = sum(c and not ok for c, ok in rows)
+    wrong = sum(bad for bad, _ in rows)  # committed off the truth; a right pose after 10 s is late, not wrong
     print(
         f"right commits within 10 s of motion: {right} of {len(rows)} ({100 * right / len(rows):.0f} %); wrong: {wrong}"
+        " (the state is the last search's: a loss and a new search replace an earlier commit)"
     )
 
 

@@ -113,6 +113,23 @@ def test_a_given_yaw_refined_by_its_registrations_is_kept_when_a_fix_gives_the_p
     assert np.allclose(result.position, [1.25, 2.05, 0.3])  # no lever arm: the fix itself
 
 
+def test_a_given_velocity_starts_the_filter_moving_unless_fixes_measure_one():
+    """A global search's commit gives the pose and its hypothesis's constant velocity: the start takes that velocity
+    (with initial_velocity_std: velocity_std None) instead of zero; fixes, when two arrive, measure it instead."""
+    init = Initializer(np.array([0.0, 0.0, 0.0, 1.0]))
+    init.set_initial_pose(np.array([1.0, 2.0, 0.0]), quaternion_from_rpy(0.0, 0.0, 0.6))
+    for k in range(201):  # 1 s at rest, 200 Hz
+        init.add_imu(k * 0.005, UP, np.zeros(3))
+    assert np.array_equal(init.result().velocity, np.zeros(3))  # nothing given: the zero guess
+    init.set_initial_velocity(np.array([2.4, 1.8, 0.1]))
+    result = init.result()
+    assert result.velocity.tolist() == [2.4, 1.8, 0.1] and result.velocity_std is None
+    for t, east in ((1.0, 0.0), (1.5, 0.5), (2.0, 1.0)):  # fixes 1 m/s east
+        init.add_fix(GnssPosition(t, "gnss", np.array([east, 0.0, 0.0]), np.eye(3) * 1e-4, 2, True))
+    result = init.result()
+    assert result.velocity == pytest.approx([1.0, 0.0, 0.0], abs=1e-6) and result.velocity_std is not None
+
+
 # -- parameters -----------------------------------------------------------------------------------------------------
 
 

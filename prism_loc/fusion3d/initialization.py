@@ -15,7 +15,8 @@ the best source available.
 - Gyro bias: the mean body rate over a still window (the earth's rate, 7.3e-5 rad/s, is left in it).
 - Velocity: the fixes' least-squares velocity (fix_motion.fix_velocity) with its covariance, whatever the yaw source
   (the antenna's; its lever-arm term w x R l is 0.02 m/s at 0.085 rad/s and 0.2 m, within the fit's noise); without
-  two fixes the registrations' (base_link's, the same fit); zero with initial_velocity_std without either.
+  two fixes the registrations' (base_link's, the same fit); without either a given one (`set_initial_velocity`),
+  else zero, with initial_velocity_std.
 - Yaw, in order: a given initial pose (`set_initial_pose`), refined by the registrations from it
   (`add_registration`, fixes or not; the latest one's yaw carried to now by the gyro); else a yaw the caller supplies (`set_yaw`, e.g. an NDT
   yaw sweep); else the GNSS track once the antenna has moved `yaw_track_min_distance` m: the chord's heading, which
@@ -112,6 +113,7 @@ class Initializer:
         self._q_base: np.ndarray | None = None  # world' <- base with an arbitrary yaw, carried by the gyro
         self._imu_stamp: float | None = None
         self._given: tuple[np.ndarray, float] | None = None  # (position, yaw)
+        self._given_velocity: np.ndarray | None = None  # (3,) m/s, world (set_initial_velocity)
         self._caller_yaw: tuple[float, str] | None = None
         self._fixes: list[tuple[float, np.ndarray, float]] = []  # (stamp, antenna ENU, gyro yaw then) along a chord
         self._fix_covariances: list[np.ndarray] = []  # (3, 3) m^2 of each fix of the chord
@@ -227,6 +229,11 @@ class Initializer:
         yaw = float(rpy_from_quaternion(orientation)[2])
         self._given = (np.asarray(position, dtype=float), yaw)
 
+    def set_initial_velocity(self, velocity: np.ndarray | None) -> None:
+        """A given base_link velocity (3,) m/s in the world (e.g. a global search's committed hypothesis's), used
+        when neither fixes nor registrations give one (with initial_velocity_std, as the zero guess)."""
+        self._given_velocity = None if velocity is None else np.asarray(velocity, dtype=float).reshape(3).copy()
+
     def set_yaw(self, yaw: float, source: str) -> None:
         """A yaw (rad, base_link in the world) found by the caller, e.g. "ndt_yaw_sweep"."""
         self._caller_yaw = (float(yaw), source)
@@ -281,6 +288,8 @@ class Initializer:
         from_track = yaw_source == "gnss_track"
         fit = self._fix_velocity()
         velocity, velocity_std = (np.zeros(3), None) if fit is None else (fit[0], float(np.sqrt(fit[1][0, 0])))
+        if fit is None and self._given_velocity is not None:
+            velocity = self._given_velocity.copy()
         return InitialState(
             stamp=float(self._imu_stamp),
             position=position,

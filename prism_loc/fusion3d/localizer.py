@@ -265,8 +265,9 @@ class Fusion3dLocalizer:
         x, y, yaw = float(committed[0, 3]), float(committed[1, 3]), float(np.arctan2(committed[1, 0], committed[0, 0]))
         if r.filter is None:
             self._pending_pose = (committed[:3, 3].copy(), quaternion_from_rpy(0.0, 0.0, yaw))
-            if r.initializer is not None:  # else the first IMU sample's initializer takes it
+            if r.initializer is not None:  # else the first IMU sample's initializer takes it (at rest: no velocity)
                 r.initializer.set_initial_pose(*self._pending_pose)
+                r.initializer.set_initial_velocity(self._reloc.committed_velocity)
                 self._try_start(r.initializer)
             return
         self._reseed(x, y, yaw)

@@ -9,8 +9,10 @@ is the fix's and the NDT yaw sweep there is faster than a search of the map), an
 from running. The hypotheses move at constant velocity (lidar3d's chaining): before the filter starts there is no
 other motion, and after a loss the filter's own is the one that is lost.
 
-A commit before the start is the initializer's initial pose (position and yaw; roll and pitch from gravity); after
-it, the running filter is re-seeded there (`seeding.reseed`), as a click would.
+A commit before the start is the initializer's initial pose (position and yaw; roll and pitch from gravity) and
+velocity (the committed hypothesis's constant velocity: a start at 3 m/s from zero velocity left the filter
+behind, its registrations refused, and lost it a second later on the matrix's fast_turns); after it, the running
+filter is re-seeded there (`seeding.reseed`), as a click would.
 """
 
 from __future__ import annotations
@@ -88,6 +90,11 @@ class FusionRelocalization:
                                  min_height=-np.inf, max_height=np.inf, leaf_size=SEARCH_LEAF,
                                  max_points=SEARCH_MAX_POINTS, rng=rng, motion=None)  # fmt: skip
         return self.reloc.add_cloud(float(cloud.stamp), prepared.points, np.asarray(mount[0]), None, rng)
+
+    @property
+    def committed_velocity(self) -> np.ndarray | None:
+        """(3,) m/s, map frame: the committed hypothesis's constant velocity (None before a commit)."""
+        return None if self.reloc is None else self.reloc.search.committed_velocity
 
     @property
     def status(self) -> str:

@@ -246,6 +246,16 @@ class GlobalLocalizer3d:
         return None if s.committed_index is None else s.transforms[s.committed_index].copy()
 
     @property
+    def committed_velocity(self) -> np.ndarray | None:
+        """(3,) m/s in the map frame: the committed hypothesis's constant velocity, estimated only without odometry
+        (`_track`: the twist between its last two registrations); None before a commit."""
+        s = self._s
+        if s.committed_index is None:
+            return None
+        k = s.committed_index
+        return s.transforms[k, :3, :3] @ s.twists[k, :3]
+
+    @property
     def committed_stamp(self) -> float | None:
         return self._s.committed_stamp
 
