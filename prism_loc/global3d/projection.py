@@ -75,7 +75,9 @@ def local_floor(points: np.ndarray, cell: float = SCAN_FLOOR_CELL) -> np.ndarray
     if len(pts) == 0:
         return np.zeros(0)
     ij = np.floor(pts[:, :2] / cell).astype(np.int64)
-    _, key = np.unique(ij, axis=0, return_inverse=True)
+    ij -= ij.min(axis=0)
+    # one integer per cell (np.unique over rows sorts a void view: 20x slower on a 90,000-point OS0 scan)
+    _, key = np.unique(ij[:, 1] * (int(ij[:, 0].max()) + 1) + ij[:, 0], return_inverse=True)
     key = key.ravel()
     order = np.lexsort((pts[:, 2], key))  # by cell, then z
     counts = np.bincount(key)
