@@ -47,7 +47,8 @@ def _world(rng: np.random.Generator) -> np.ndarray:
     return world + rng.normal(0.0, 0.005, world.shape)
 
 
-@pytest.mark.parametrize("seed", [0, 2, 5])  # 2 and 5: the twins' fits differed most before the evidence memory
+# 2 and 5: the twins' fits differed most before the evidence memory (~7 s each: in the slow stage)
+@pytest.mark.parametrize("seed", [0, pytest.param(2, marks=pytest.mark.slow), pytest.param(5, marks=pytest.mark.slow)])
 def test_two_identical_buildings_stay_undecided_until_the_drive_sees_what_differs(seed):
     rng = np.random.default_rng(seed)
     world = _world(rng)
