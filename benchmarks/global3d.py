@@ -1,7 +1,8 @@
 """3D global localization (issue 21): the matrix worlds started with no pose, the real handheld scans, the search's
 time on a 100 m x 100 m map, and FPFH + RANSAC (open3d) beside it on the same scans.
 
-Run on demand: `python benchmarks/global3d.py [--matrix [--backend B]] [--seeds 0 1 2] [--balm] [--large] [--fpfh N]`
+Run on demand: `python benchmarks/global3d.py [--matrix [--backend B]] [--seeds 0 1 2] [--balm] [--large [--profile]]
+[--fpfh N]`
 (no option: all but FPFH). Run it with NUMBA_NUM_THREADS=1 on the shared 2-core machine: the NDT kernel's threads
 cost 5-10x more than they give at a load of 10 (measured: one 400-point registration 2.1 s with 2 threads, 0.2 s
 with one).
@@ -174,9 +175,15 @@ def tiled_map(names: list[str]) -> tuple[np.ndarray, list[np.ndarray]]:
     return np.vstack(tiles), offsets
 
 
-def large() -> None:
+def large(profile: bool = False) -> None:
     """One scan (the 50th) of each matrix world searched over its own 40 m x 32 m map and over the 100 m x 100 m
-    tiling: the whole search's wall and CPU time (levelling, projection, branch and bound, NDT refinement)."""
+    tiling: the whole search's wall and CPU time (levelling, projection, branch and bound, NDT refinement).
+    `profile`: cProfile over the 100 m x 100 m searches, its top entries by cumulative time printed at the end
+    (where the time goes: the tree's bounds, its node bookkeeping, the NDT refinement, levelling and projection)."""
+    import cProfile
+    import pstats
+
+    profiler = cProfile.Profile() if profile else None
     names = list(WORLDS)
     print(f"{'map':<11} {'scan':<16} {'right':>5} {'err m':>6} {'wall s':>6} {'cpu s':>6} {'bbs s':>6} {'nodes':>9} "
           f"{'yaws':>5}")  # fmt: skip
@@ -200,8 +207,13 @@ def large() -> None:
         w = world(name)
         cloud = next(m.msg for i, m in enumerate(open_log(w.log_path).messages(["/points"])) if i == 50)
         scan, sensor = base_scan(w, cloud)
+        timed = profiler is not None and label == "100 x 100"
         wall, cpu = time.perf_counter(), time.process_time()
+        if timed:
+            profiler.enable()
         found = search.search(scan, sensor, np.random.default_rng(0))
+        if timed:
+            profiler.disable()
         wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
         truth = truth_planar(w, cloud.stamp) + [offset[0], offset[1], 0.0]
         best = found.planar[0]
@@ -216,6 +228,8 @@ def large() -> None:
         print(f"{label} m: wall median {np.median(wall):.2f} max {wall.max():.2f} s, CPU median {np.median(cpu):.2f} "
               f"max {cpu.max():.2f} s, nodes median {np.median(nodes) / 1e6:.2f} M, right at rank 0 {right.sum()} of "
               f"{len(right)}")  # fmt: skip
+    if profiler is not None:
+        pstats.Stats(profiler).sort_stats("cumulative").print_stats(16)
 
 
 def fpfh_ransac(source: np.ndarray, target_down, target_fpfh, voxel: float):
@@ -286,6 +300,7 @@ def main() -> None:
     )
     parser.add_argument("--balm", action="store_true")
     parser.add_argument("--large", action="store_true")
+    parser.add_argument("--profile", action="store_true", help="with --large: cProfile the 100 m x 100 m searches")
     parser.add_argument("--fpfh", type=int, default=0, help="scans per data set for FPFH + RANSAC (0: none)")
     args = parser.parse_args()
     everything = not (args.matrix or args.balm or args.large or args.fpfh)
@@ -294,7 +309,7 @@ def main() -> None:
     if args.balm or everything:
         balm()
     if args.large or everything:
-        large()
+        large(args.profile)
     if args.fpfh:
         fpfh(args.fpfh)
 
