@@ -7,6 +7,7 @@ at t = 6 s).
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -21,8 +22,9 @@ from app.entry import main
 from prism_loc.errors import UserError
 from prism_loc.io.log_reader import open_log
 from prism_loc.sim3d.lidar import SpinningLidar, raycasting_scene
+from prism_loc.sim3d.path import DrivePlan
 from prism_loc.sim3d.scenario import Scenario3d
-from prism_loc.sim3d.sensors import GRAVITY
+from prism_loc.sim3d.sensors import GRAVITY, ImuModel, averaged_imu, frame_pose, frame_velocity, simulate_imu, true_imu
 from prism_loc.sim3d.simulate import simulate3d
 from prism_loc.sim3d.world import ground_gradient, ground_height
 
@@ -291,6 +293,51 @@ def test_options_shape_the_world_the_lidar_and_the_odometry(options_world):
     assert excess[-1] == pytest.approx(0.04, abs=0.03)
 
 
+def _corner_imu_frame():
+    """The upside-down IMU of the 3D matrix (0.3 m ahead, 0.2 m below base_link) on the default drive at 1 m/s: its
+    first corner begins at 14.0 s, where the yaw rate steps from 0 to 1/3 rad/s and the lever arm's velocity w x l by
+    0.1 m/s at once."""
+    plan = DrivePlan(speed=1.0)
+    rotation = Rotation.from_euler("xyz", [180.0, 0.0, 90.0], degrees=True).as_matrix()
+    return plan, frame_pose(plan.pose, np.array([0.3, 0.1, -0.2]), rotation)
+
+
+def test_the_averaged_imu_integrates_to_the_velocity_change_and_has_no_corner_spike():
+    plan, pose = _corner_imu_frame()
+    t = np.arange(2600, 3001) / 200.0  # 13 .. 15 s at 200 Hz, across the corner's start
+    period = 1.0 / 200.0
+    _, ideal = true_imu(pose, t)
+    omega, force = averaged_imu(pose, t, period)
+    _, rotation = pose(t)
+    world = np.einsum("kij,kj->ki", rotation, force) - [0.0, 0.0, GRAVITY]  # a = R f + g
+    # each sample is the velocity change over its period, the periods tile [t0 - T/2, t_end + T/2]: the sum telescopes
+    change = frame_velocity(pose, t[-1:] + period / 2) - frame_velocity(pose, t[:1] - period / 2)
+    np.testing.assert_allclose(world.sum(axis=0) * period, change[0], atol=1e-6)
+    # the ideal IMU's 1 ms second difference reads the 0.1 m/s step as ~100 m/s^2; averaged it is 0.1 / 5 ms = 20
+    assert np.abs(ideal).max() > 60.0 and np.abs(force - force.mean(axis=0)).max() < 25.0
+    # the mean rate over the period: 1/3 rad/s in the corner, about the imu's z (upside down: -z up)
+    np.testing.assert_allclose(omega[-1], [0.0, 0.0, -1.0 / 3.0], atol=1e-6)
+
+
+def test_vibration_ramps_in_with_speed_to_its_density():
+    model = ImuModel(averaged=True, accel_vibration_density=0.02, gyro_vibration_density=0.002)
+    gyro, accel = model.per_sample_std(np.array([0.0, 0.5, 1.0, 3.0]))
+    # rest: the base noise alone; 1 m/s and faster: hypot(base, density sqrt(200 Hz)) = hypot(0.02, 0.283)
+    np.testing.assert_allclose(accel, np.hypot(0.02, np.array([0.0, 0.01, 0.02, 0.02]) * np.sqrt(200.0)), rtol=1e-12)
+    np.testing.assert_allclose(gyro, np.hypot(0.002, np.array([0.0, 0.001, 0.002, 0.002]) * np.sqrt(200.0)), rtol=1e-12)
+    plan = DrivePlan(speed=1.0)  # 1 s at rest, a 1 s start, then 1 m/s
+    pose = frame_pose(plan.pose, np.zeros(3), np.eye(3))
+    t = np.arange(1201) / 200.0
+    quiet = ImuModel(averaged=True, gyro_bias=(0.0, 0.0, 0.0), accel_bias=(0.0, 0.0, 0.0))
+    rng = np.random.default_rng(1)
+    base = simulate_imu(pose, t, quiet, np.random.default_rng(1))
+    shaking = simulate_imu(pose, t, dataclasses.replace(quiet, accel_vibration_density=0.02), rng)
+    extra = shaking.linear_acceleration - base.linear_acceleration  # the same base draws, then the vibration's
+    assert np.all(extra[t < 1.0] == 0.0)  # at rest it does not shake
+    # 2 .. 6 s at 1 m/s: sqrt(0.283^2 + 0.02^2 - 0.02^2) = 0.283 per sample, 2400 draws: 1.5 % std
+    assert np.std(extra[t >= 2.0]) == pytest.approx(0.02 * np.sqrt(200.0), rel=0.05)
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
@@ -301,6 +348,8 @@ def test_options_shape_the_world_the_lidar_and_the_odometry(options_world):
         (["--speed", "9"], "speed: expected 0.1 to 5 m/s, got 9.0"),
         (["--fov", "30:-30"], "--fov '30:-30': expected LOW < HIGH"),
         (["--accel-bias", "2:0:0"], "accel_bias: expected three values within"),
+        (["--accel-vibration", "2"], "accel_vibration_density: expected 0 to 1 m/s"),
+        (["--vibration-full-speed", "0"], "vibration_full_speed: expected 0.1 to 5 m/s"),
     ],
 )
 def test_bad_options_are_user_errors(tmp_path, argv, message):

@@ -47,6 +47,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="no buildings, pillars or trees east of x = X m: a sparse open area")  # fmt: skip
     parser.add_argument("--gnss-rate", type=float, default=5.0, metavar="HZ", help="GNSS fixes per second (default 5)")
     parser.add_argument("--no-initial-pose", action="store_true", help="leave /initialpose out of the log")
+    parser.add_argument("--imu-averaged", action="store_true",
+                        help="IMU rate and acceleration averaged over the sample period, as a real IMU's (default: "
+                        "the value at the stamp)")  # fmt: skip
+    parser.add_argument("--accel-vibration", type=float, default=0.0, metavar="M/S^2/SQRT(HZ)",
+                        help="white accelerometer noise density from vibration at full speed (default 0; a real "
+                        "IMU, fusion3d's default: 0.02)")  # fmt: skip
+    parser.add_argument("--gyro-vibration", type=float, default=0.0, metavar="RAD/S/SQRT(HZ)",
+                        help="white gyro noise density from vibration at full speed (default 0; fusion3d's default: "
+                        "0.002)")  # fmt: skip
+    parser.add_argument("--vibration-full-speed", type=float, default=1.0, metavar="M/S",
+                        help="speed at which the vibration reaches its density, ramping in from 0 at rest "
+                        "(default 1)")  # fmt: skip
 
 
 def _numbers(text: str | None, option: str, count: int, example: str) -> tuple[float, ...] | None:
@@ -89,6 +101,10 @@ def run(args: argparse.Namespace) -> int:
         open_east_of=args.open_east_of,
         gnss_rate_hz=args.gnss_rate,
         initial_pose=not args.no_initial_pose,
+        imu_averaged=args.imu_averaged,
+        accel_vibration_density=args.accel_vibration,
+        gyro_vibration_density=args.gyro_vibration,
+        vibration_full_speed=args.vibration_full_speed,
     )
     progress = stage_progress()
 

@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from prism_loc.errors import UserError
 from prism_loc.sim3d.recording import Mount
+from prism_loc.sim3d.sensors import ImuModel
 from prism_loc.sim3d.world import RAMP_LENGTH, YARD_HEIGHT, Ground
 
 IMU_MOUNT = Mount("imu", np.array([0.05, -0.02, 0.25]), Rotation.from_euler("z", np.pi / 2).as_matrix())
@@ -34,6 +35,12 @@ class Scenario3d:
     open_east_of: float | None = None  # m: no buildings, pillars or trees east of this x (a sparse open area)
     gnss_rate_hz: float = 5.0  # Hz
     initial_pose: bool = True  # False: no /initialpose in the log
+    # A realistic IMU (sensors.py's module docstring): means over the sample period, and white vibration noise of
+    # these densities at or above vibration_full_speed, ramping in linearly with speed from 0 at rest.
+    imu_averaged: bool = False
+    accel_vibration_density: float = 0.0  # m/s^2/sqrt(Hz); fusion3d's default accel_noise_density is 0.02
+    gyro_vibration_density: float = 0.0  # rad/s/sqrt(Hz); fusion3d's default gyro_noise_density is 0.002
+    vibration_full_speed: float = 1.0  # m/s
 
     def check(self) -> None:
         def bad(name: str, expected: str) -> UserError:
@@ -61,6 +68,22 @@ class Scenario3d:
             raise bad("open_east_of", "-20 to 20 m (the world's x extent)")
         if not 0.2 <= self.gnss_rate_hz <= 20.0:
             raise bad("gnss_rate_hz", "0.2 to 20 Hz")
+        if not 0.0 <= self.accel_vibration_density <= 1.0:
+            raise bad("accel_vibration_density", "0 to 1 m/s^2/sqrt(Hz)")
+        if not 0.0 <= self.gyro_vibration_density <= 0.1:
+            raise bad("gyro_vibration_density", "0 to 0.1 rad/s/sqrt(Hz)")
+        if not 0.1 <= self.vibration_full_speed <= 5.0:
+            raise bad("vibration_full_speed", "0.1 to 5 m/s")
+
+    def imu_model(self) -> ImuModel:
+        return ImuModel(
+            gyro_bias=self.gyro_bias,
+            accel_bias=self.accel_bias,
+            averaged=self.imu_averaged,
+            accel_vibration_density=self.accel_vibration_density,
+            gyro_vibration_density=self.gyro_vibration_density,
+            vibration_full_speed=self.vibration_full_speed,
+        )
 
     def ground(self) -> Ground:
         return Ground(ramp_length=self.ramp_length, yard_height=self.yard_height)

@@ -6,6 +6,20 @@ constant bias drawn once per world and white noise per sample. At rest on flat g
 +9.80665 m/s^2 along the imu frame's axis that points up. Derivatives are central differences over
 `DIFF_STEP` of the exact trajectory (positions ~ 30 m: rounding ~ 1e-15 * 30 / 1e-6 = 3e-8 m/s^2).
 
+A realistic IMU (`ImuModel.averaged`, the vibration densities; all off by default, so the bundled sample keeps its
+bytes): a real IMU reports the mean over its sample period, not the value at an instant, so
+- `averaged`: the acceleration is the velocity change over the period centred on the stamp, divided by the period,
+  and the rate the rotation over it (the rotation vector of R(t - T/2)^T R(t + T/2), over T). The ideal one's 1 ms
+  second difference turns the lever arm's velocity step where a corner begins (its yaw rate steps: w x l jumps) into
+  one ~100 m/s^2 sample, 0.5 m/s once integrated over 5 ms; averaged, the same step is one sample whose integral is
+  the step. Centred, so that the filter's trapezoid over [t_k-1, t_k] (fusion3d localizer.add_imu) is centred on its
+  interval: no half-sample lag.
+- vibration: white noise of density `accel_vibration_density` (m/s^2/sqrt(Hz)) and `gyro_vibration_density`
+  (rad/s/sqrt(Hz)) at or above `vibration_full_speed` m/s, scaled linearly with the imu frame's speed below it (a
+  vehicle at rest does not shake); per sample std = density sqrt(rate) (Kalibr's discrete-time noise), added in
+  quadrature to the base per-sample noise. At the densities fusion3d assumes by default (0.02, 0.002: a real IMU's),
+  200 Hz samples spread 0.28 m/s^2 and 0.028 rad/s, beyond the still test's 0.05 and 0.01.
+
 GNSS (sensor_msgs/NavSatFix): the antenna's true position in map (= ENU at the datum) converted to WGS84
 with pymap3d.enu2geodetic, with white noise; status 2 (GBAS: RTK fixed) and a diagonal covariance.
 
@@ -38,6 +52,24 @@ class ImuModel:
     # Given biases (3,) replace the drawn ones; the draw still happens, so the noise that follows is the same.
     gyro_bias: tuple[float, float, float] | None = None  # rad/s
     accel_bias: tuple[float, float, float] | None = None  # m/s^2
+    averaged: bool = False  # True: rate and acceleration averaged over the sample period (see the module docstring)
+    accel_vibration_density: float = 0.0  # m/s^2/sqrt(Hz) at vibration_full_speed and above
+    gyro_vibration_density: float = 0.0  # rad/s/sqrt(Hz)
+    vibration_full_speed: float = (
+        1.0  # m/s: the vibration's density ramps linearly from 0 at rest to its full value here
+    )
+
+    @property
+    def vibrates(self) -> bool:
+        return self.accel_vibration_density > 0.0 or self.gyro_vibration_density > 0.0
+
+    def per_sample_std(self, speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(gyro (K,) rad/s, accel (K,) m/s^2) white noise std per sample at the imu frame's speeds (K,) m/s."""
+        share = np.clip(np.asarray(speed, dtype=float) / self.vibration_full_speed, 0.0, 1.0)
+        rate = np.sqrt(self.rate_hz)
+        gyro = np.hypot(self.gyro_noise_std, share * self.gyro_vibration_density * rate)
+        accel = np.hypot(self.accel_noise_std, share * self.accel_vibration_density * rate)
+        return gyro, accel
 
 
 @dataclass(frozen=True)
@@ -58,6 +90,25 @@ def frame_pose(body_pose: Pose, translation: np.ndarray, rotation: np.ndarray) -
         return p + r @ translation, r @ rotation
 
     return pose
+
+
+def frame_velocity(pose: Pose, t: np.ndarray) -> np.ndarray:
+    """(K, 3) m/s of the frame `pose`'s origin at t, in the world: a central difference over DIFF_STEP."""
+    return (pose(t + DIFF_STEP)[0] - pose(t - DIFF_STEP)[0]) / (2.0 * DIFF_STEP)
+
+
+def averaged_imu(pose: Pose, t: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """(angular velocity (K, 3) rad/s, specific force (K, 3) m/s^2) of the frame `pose`, each the mean over the
+    `period` s centred on t, in the frame at t (see the module docstring)."""
+    half = 0.5 * period
+    acceleration = (frame_velocity(pose, t + half) - frame_velocity(pose, t - half)) / period
+    _, r_before = pose(t - half)
+    _, r_zero = pose(t)
+    _, r_after = pose(t + half)
+    turn = Rotation.from_matrix(np.einsum("kji,kjl->kil", r_before, r_after)).as_rotvec() / period
+    omega = np.einsum("kij,kj->ki", np.einsum("kji,kjl->kil", r_zero, r_before), turn)  # frame t-T/2 -> frame t
+    force = np.einsum("kji,kj->ki", r_zero, acceleration + np.array([0.0, 0.0, GRAVITY]))
+    return omega, force
 
 
 def true_imu(pose: Pose, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,9 +143,15 @@ def simulate_imu(pose: Pose, t: np.ndarray, model: ImuModel, rng: np.random.Gene
         gyro_bias = np.array(model.gyro_bias, dtype=float)
     if model.accel_bias is not None:
         accel_bias = np.array(model.accel_bias, dtype=float)
-    omega, force = true_imu(pose, t)
+    omega, force = averaged_imu(pose, t, 1.0 / model.rate_hz) if model.averaged else true_imu(pose, t)
     omega = omega + gyro_bias + model.gyro_noise_std * rng.standard_normal(omega.shape)
     force = force + accel_bias + model.accel_noise_std * rng.standard_normal(force.shape)
+    if model.vibrates:  # drawn after the base noise, so that without vibration the samples are what they were
+        gyro_std, accel_std = model.per_sample_std(np.linalg.norm(frame_velocity(pose, t), axis=1))
+        extra_gyro = np.sqrt(np.maximum(gyro_std**2 - model.gyro_noise_std**2, 0.0))
+        extra_accel = np.sqrt(np.maximum(accel_std**2 - model.accel_noise_std**2, 0.0))
+        omega = omega + extra_gyro[:, None] * rng.standard_normal(omega.shape)
+        force = force + extra_accel[:, None] * rng.standard_normal(force.shape)
     return ImuSamples(t, omega, force, gyro_bias, accel_bias)
 
 

@@ -174,7 +174,7 @@ def simulate3d(
         if progress is not None:
             progress("ray casting", k + 1, count)
 
-    imu_model = ImuModel(gyro_bias=scenario.gyro_bias, accel_bias=scenario.accel_bias)
+    imu_model = scenario.imu_model()
     gnss_model = GnssModel(rate_hz=scenario.gnss_rate_hz)
     imu_t = np.arange(int(np.floor(duration * imu_model.rate_hz + 1e-9)) + 1) / imu_model.rate_hz
     imu = simulate_imu(frame_pose(plan.pose, imu_mount.translation, imu_mount.rotation), imu_t, imu_model, imu_rng)
@@ -224,8 +224,8 @@ def simulate3d(
         imu_times=imu.t,
         imu_angular_velocity=imu.angular_velocity,
         imu_linear_acceleration=imu.linear_acceleration,
-        imu_gyro_var=imu_model.gyro_noise_std**2,
-        imu_accel_var=imu_model.accel_noise_std**2,
+        imu_gyro_var=float(imu_model.per_sample_std(np.array([imu_model.vibration_full_speed]))[0][0] ** 2),
+        imu_accel_var=float(imu_model.per_sample_std(np.array([imu_model.vibration_full_speed]))[1][0] ** 2),
         gnss_times=gnss.t,
         gnss_geodetic=gnss.geodetic,
         gnss_variance=np.array(
