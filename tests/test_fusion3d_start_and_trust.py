@@ -94,6 +94,50 @@ def test_a_steady_turn_is_not_still_gives_no_gyro_bias_and_level_attitude_and_th
     assert np.linalg.norm(start.velocity - truth) < 3.0 * np.sqrt(3.0) * start.velocity_std
 
 
+def _vibrating_drive(init: Initializer, speed: float, duration: float, fixes: bool = True) -> None:
+    """A level base_link (IMU = base_link) driving east at `speed` m/s from t = 0 with a vibrating IMU: white noise
+    at fusion3d's default densities (a real IMU's, 0.02 m/s^2/sqrt(Hz) and 0.002 rad/s/sqrt(Hz)) at 200 Hz, 0.28 m/s^2
+    and 0.028 rad/s per sample, 5.7x and 2.8x the still test's limits; 5 Hz fixes 2 cm apart from the truth."""
+    rng = np.random.default_rng(11)
+    accel_std, gyro_std = 0.02 * np.sqrt(200.0), 0.002 * np.sqrt(200.0)
+    for k in range(int(duration * 200) + 1):
+        t = k * 0.005
+        init.add_imu(t, np.array([0.0, 0.0, G]) + rng.normal(0.0, accel_std, 3), rng.normal(0.0, gyro_std, 3))
+        if fixes and k % 40 == 0:
+            truth = np.array([speed * t, 0.0, 0.0])
+            init.add_fix(GnssPosition(t, "gnss", truth + rng.normal(0.0, 0.02, 3), np.eye(3) * 4e-4, 2, True))
+
+
+def test_a_vibrating_drive_starts_from_the_fixes_motion_without_a_still_window():
+    """Vibration fails the still test at every window; the fixes' motion starts the attitude anyway (roll and pitch
+    from the window's mean force, no gyro bias), where before it waited until the vehicle stopped."""
+    init = Initializer(np.array([0.0, 0.0, 0.0, 1.0]), StillSettings(window=1.0))
+    init.set_yaw(0.0, "test")
+    _vibrating_drive(init, speed=1.5, duration=0.8)  # not yet a full window (0.9 s)
+    assert init.result() is None and "stand still for 1 s, or for GNSS fixes that show motion" in init.waiting_for()
+    _vibrating_drive(init, speed=1.5, duration=1.2)
+    start = init.result()
+    assert start is not None and start.moving and np.array_equal(start.gyro_bias, np.zeros(3))
+    # the mean of 180-200 samples of 0.28 m/s^2: 0.02 m/s^2 per axis, 0.002 rad of roll or pitch; within 4 of it
+    roll, pitch, _ = rpy_from_quaternion(start.orientation)
+    assert abs(roll) < 0.008 and abs(pitch) < 0.008, (roll, pitch)
+    assert np.linalg.norm(start.velocity - [1.5, 0.0, 0.0]) < 3.0 * np.sqrt(3.0) * start.velocity_std
+
+
+def test_a_vibrating_imu_without_fixes_waits_and_says_so_as_a_warning():
+    """Without fixes (or registrations) a shaking IMU is not known to move: no start, and the status is WARN with
+    what it waits for (it was OK while waiting), also as the diagnostics value `waiting_for`."""
+    loc = Fusion3dLocalizer(P.replace(Fusion3dParams(), imu_frame_id="imu"))
+    rng = np.random.default_rng(5)
+    for t in np.arange(0.0, 3.0, 0.005):
+        accel = np.array([0.0, 0.0, G]) + rng.normal(0.0, 0.28, 3)
+        loc.add_imu(Imu(float(t), "imu", np.array([0, 0, 0, 1.0]), rng.normal(0.0, 0.028, 3), accel))
+    state = loc.state()
+    assert not state.initialized and state.level == "WARN"
+    expected = "waiting for the IMU to stand still for 1 s, or for GNSS fixes that show motion (roll, pitch)"
+    assert state.message == expected and state.diagnostics["waiting_for"] == expected
+
+
 def test_rest_keeps_the_still_window_s_gyro_bias():
     init = Initializer(np.array([0.0, 0.0, 0.0, 1.0]), StillSettings(window=1.0))
     init.set_yaw(0.0, "test")

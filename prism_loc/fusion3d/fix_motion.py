@@ -20,6 +20,9 @@ bias of 16 sigma). The fixes can: their least-squares velocity over the still wi
   (x forward, no side slip: the GNSS track's yaw assumes the same) v = (speed, 0, 0), so f - w x v is the specific
   force of rest, whose direction gives roll and pitch (initialization.roll_pitch_from_gravity). An along-track
   acceleration a_t is left in it: a pitch error of a_t / g (0.01 rad at 0.1 m/s^2, within initial_roll_pitch_std).
+  Not taken out with the fixes' own acceleration: a quadratic through the 6 RTK fixes (2 cm) of a 1 s window has an
+  acceleration std of 0.16 m/s^2 (2 sigma (A^T A)^-1_00^1/2), a pitch error of 0.017 rad, more than it would remove
+  below 0.16 m/s^2.
 """
 
 from __future__ import annotations

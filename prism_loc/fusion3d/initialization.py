@@ -5,9 +5,13 @@ the best source available.
   `still_accel_std_max` (m/s^2) and `still_gyro_std_max` (rad/s), and the fixes of those seconds did not move
   (fix_motion.moved) nor did NDT's registrations of the clouds of those seconds (`add_registration`, for a start
   without GNSS: from a given pose, each cloud registered from the last one's result): a steady drive spreads the
-  IMU's samples as little as rest does. Such a steady window in motion
-  still gives roll and pitch, from the specific force less the centripetal term (fix_motion.gravity_in_motion), but
-  no gyro bias: its mean rate is the turn (the bias starts at 0, initial_gyro_bias_std).
+  IMU's samples as little as rest does.
+- Start in motion: a window whose fixes (or registrations) moved starts the attitude whatever the IMU's spread: a
+  vehicle that drives shakes its IMU (0.28 m/s^2 per 200 Hz sample at fusion3d's default, a real IMU's, 0.02
+  m/s^2/sqrt(Hz), beyond still_accel_std_max), so waiting for stillness would wait until it stops. Roll and pitch come
+  from the window's mean specific force less the centripetal term of the fixes' motion
+  (fix_motion.gravity_in_motion: the mean of 200 samples of 0.28 m/s^2 is 0.02 m/s^2, 2 mrad), and no gyro bias
+  is taken: its mean rate is the turn, not a bias (the bias starts at 0 with initial_gyro_bias_std).
 - Roll and pitch from gravity: at rest the accelerometer reads the specific force f = R^T (a - g) = R^T [0, 0, g]
   (body frame), the world's up seen from the body. Rotated into base_link by the IMU mount (exact at rest: no
   lever-arm terms without motion), f_base = g [-sin(pitch), sin(roll) cos(pitch), cos(roll) cos(pitch)] for
@@ -36,7 +40,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prism_loc.fusion3d.fix_motion import VELOCITY_WINDOW, fix_velocity, gravity_in_motion, mean_velocity, moved
+from prism_loc.fusion3d.fix_motion import (
+    VELOCITY_WINDOW,
+    fix_velocity,
+    gravity_in_motion,
+    mean_velocity,
+    moved,
+)
 from prism_loc.fusion3d.gnss import GnssPosition
 from prism_loc.fusion3d.so3 import exp_quaternion
 from prism_loc.geometry import (
@@ -143,9 +153,6 @@ class Initializer:
         acc = np.array([s[1] for s in self._window])
         gyr = np.array([s[2] for s in self._window])
         steady, mean_accel, mean_gyro = still_statistics(acc, gyr, self.still)
-        if not steady:
-            return
-        force = quaternion_rotate(self.q_bi, mean_accel)
         velocity = None
         for track in (self._recent, self._registered):  # the fixes', else the registrations' displacement
             rows = [f for f in track if f[0] >= self._window[0][0]]  # those of the window
@@ -153,7 +160,10 @@ class Initializer:
             if moved(velocity):
                 break
         self.moving = moved(velocity)
-        if self.moving:  # a steady drive: its mean rate is the turn, not a bias
+        if not (steady or self.moving):
+            return
+        force = quaternion_rotate(self.q_bi, mean_accel)
+        if self.moving:  # a drive, steady or shaking: its mean rate is the turn, not a bias
             self.gyro_bias = np.zeros(3)
             force = gravity_in_motion(
                 force, quaternion_rotate(self.q_bi, mean_gyro), float(np.linalg.norm(velocity[0]))
@@ -240,7 +250,10 @@ class Initializer:
     def waiting_for(self) -> str:
         """What is missing, for the status line; "" when `result()` has a state."""
         if self._q_base is None:
-            return f"waiting for the IMU to stand still for {self.still.window:g} s (roll, pitch, gyro bias)"
+            return (
+                f"waiting for the IMU to stand still for {self.still.window:g} s, or for GNSS fixes that show motion "
+                "(roll, pitch)"
+            )
         if self._given is None and self._caller_yaw is None and self._track_yaw is None:
             return (
                 "waiting for yaw: give an initial pose, or drive straight for "

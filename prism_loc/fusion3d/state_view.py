@@ -30,10 +30,11 @@ def estimator_state(
     if r.filter is None:
         waiting = r.initializer.waiting_for() if r.initializer is not None else "waiting for IMU samples"
         diagnostics.update(values_of(r, p, 0.0, False))
+        diagnostics["waiting_for"] = waiting  # never OK while waiting: no pose is published yet
         return EstimatorState(
             stamp=r.stamp,
             initialized=False,
-            level="ERROR" if r.datum_error else "OK",
+            level="ERROR" if r.datum_error else "WARN",
             message=r.datum_error or waiting,
             diagnostics=diagnostics,
             drawables=drawables,
