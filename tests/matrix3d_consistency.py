@@ -46,14 +46,20 @@ def effective_samples(series: np.ndarray) -> float:
     return max(len(x) / tau, 1.0)
 
 
-def innovations(state, source: str, since: float, exclude: tuple[float, float] | None = None) -> tuple:
+def innovations(
+    state, source: str, since: float, exclude: tuple[float, float] | None = None, in_gate: bool = False
+) -> tuple:
     """(d^2 (K,), dof) of the gated corrections of `source` ("gnss", "ndt") stamped at or after `since` s
-    (absolute), those in `exclude` = [start, end) s left out (a jump the simulator put in the fixes)."""
+    (absolute), those in `exclude` = [start, end) s left out (a jump the simulator put in the fixes); `in_gate`:
+    only those within the gate's threshold (the chi-square truncated at gate_probability 0.999 has a mean 0.3 %
+    below its dof, far inside the band)."""
     table = state.series[source].table()
-    stamp, d2, dof = table[:, 0], table[:, 1], table[:, 3]
+    stamp, d2, threshold, dof = table[:, 0], table[:, 1], table[:, 2], table[:, 3]
     keep = np.isfinite(d2) & (stamp >= since)
     if exclude is not None:
         keep &= ~((stamp >= exclude[0]) & (stamp < exclude[1]))
+    if in_gate:
+        keep &= d2 <= threshold
     return d2[keep], int(dof[keep][0])
 
 

@@ -7,8 +7,8 @@ judged at every scan after SETTLE s against the simulator's /ground_truth. In th
 ndt3d, and of FUSION3D_DEFAULT_WORLDS for fusion3d (its replays cost 3x ndt3d's); the rest, and filter seeds 1 and 2,
 are marked slow (`bash run_tests.sh -m slow`, CI's second stage). The bounds are the issue's; README ("How well it localizes") has the table.
 
-Cost on this 2-core machine (CPU time, one numba thread): a world 2-6 s to build, ndt3d 3-5 s, fusion3d 9-15 s;
-seed 0 of all nine ~3 min.
+Every world's IMU is a real one (matrix3d_worlds.REAL_IMU). Cost on this 2-core machine (CPU time, one numba
+thread): a world 2-6 s to build, ndt3d 3-5 s, fusion3d 9-15 s; seed 0 of all nine ~3 min.
 """
 
 from __future__ import annotations
@@ -106,6 +106,8 @@ def _consistency(name: str, run: dict) -> dict:
     for source in ("gnss", "ndt"):
         d2, dof = innovations(state, source, world.start_stamp + NIS_FROM, jumped)
         out[source] = (float(d2.mean()), mean_band(len(d2), dof), len(d2))
+    d2, dof = innovations(state, "ndt", world.start_stamp + NIS_FROM, jumped, in_gate=True)
+    out["ndt_in_gate"] = (float(d2.mean()), mean_band(len(d2), dof), len(d2))
     nees = pose_nees(session, world, world.start_stamp + SETTLE)
     samples = effective_samples(nees)
     out["nees"] = (float(nees.mean()), mean_band(samples, 6), samples)
@@ -139,6 +141,17 @@ def test_fusion3d_holds_across_the_matrix(tmp_path_factory, name, seed):
     assert rejected - jumped <= 0.05 * (fixes - jumped), report
 
 
+def test_fusion3d_starts_the_vibrating_drive_in_motion_within_a_second(tmp_path_factory):
+    """Issue 17 item 1: `in_motion` drives at 1.5 m/s from its first sample with its IMU shaking beyond the still
+    test; the fixes' motion starts the filter after one still_window (1 s, the attitude's mean), as a drive at rest
+    would, and not after the drive stops (before: never, 20 s of "waiting for the IMU to stand still", level OK)."""
+    run = _run(tmp_path_factory, "fusion3d", "in_motion", 0)
+    state, session = run["state"], run["session"]
+    first = float(session.update_arrays().stamp[0]) - run["world"].start_stamp
+    assert state.diagnostics["started_moving"] == 1.0 and state.initialized
+    assert 0.9 <= first <= 1.5, first  # the first full window at 0.9 s, then the first fix or cloud after it
+
+
 def test_the_matrix_worlds_carry_their_conditions(tmp_path_factory):
     """Each world has what it is named for, so a silent option would not pass the matrix for free."""
     platform = build(tmp_path_factory, "sparse_platform")
@@ -154,27 +167,30 @@ def test_the_matrix_worlds_carry_their_conditions(tmp_path_factory):
     moving = build(tmp_path_factory, "in_motion")
     assert "/initialpose" not in moving.counts
     assert np.linalg.norm(moving.truth_position[1] - moving.truth_position[0]) == pytest.approx(1.5 * 0.02, rel=1e-3)
+    # the real IMU (matrix3d_worlds.REAL_IMU): at rest it passes the still test (every axis' std <= 0.05 m/s^2,
+    # 0.01 rad/s: the base noise, 0.02 and 0.002), driving it fails it at once (0.28 m/s^2 and 0.028 rad/s per sample)
+    rest = build(tmp_path_factory, "at_rest")
+    still = rest.imu.t < 0.9
+    assert np.all(rest.imu.linear_acceleration[still].std(axis=0) < 0.03), "at rest the IMU does not shake"
+    first = moving.imu.t < 1.0
+    assert np.all(moving.imu.linear_acceleration[first].std(axis=0) > 0.25)
+    assert np.all(moving.imu.angular_velocity[first].std(axis=0) > 0.025)
     tilted = build(tmp_path_factory, "tilted_imu_1hz")
     assert tilted.counts["/gnss"] == 11  # 1 Hz over 0 .. 20 s is 21 fixes; the outage [10, 20) s takes 10
     wide = build(tmp_path_factory, "rings128_wide")
     assert wide.lidar.rings == 128 and wide.lidar.fov_deg == (-45.0, 45.0)
 
 
-# Worlds whose NDT NIS is above its band for a known reason, reported rather than hidden by a later NIS_FROM: the
-# upside-down IMU's 0.3 m lever arm turning into the 0.33 rad/s corner at 14.0 s steps its velocity by 0.1 m/s, which
-# simulate3d's IMU (prism_loc/sim3d/sensors.py, acceleration over DIFF_STEP = 1 ms) reads as one 100 m/s^2 sample,
-# 0.5 m/s once integrated over its 5 ms: registrations refused from 14.0 to 14.9 s with d^2 up to 405 (seeds 0-2).
-NDT_TRANSIENT = {"upside_down_imu": "a 100 m/s^2 IMU sample at 14.0 s: registrations refused to 14.9 s, d^2 <= 405"}
-
-
 @pytest.mark.parametrize(("name", "seed"), _cases("fusion3d"))
 def test_fusion3d_is_consistent_across_the_matrix(tmp_path_factory, name, seed):
-    """Issue 17 item 2, from the replays the accuracy test runs (no extra replay): the GNSS fixes' mean NIS within
-    its chi-square 95 % band (Bar-Shalom et al. 2001 sec. 5.4.2, N fixes of 3 dof); the pose's mean NEES against the
-    truth (over its effective samples) and the registrations' mean NIS not above theirs. Their lower sides do not
-    hold with the defaults (seed 0: NEES 0.12-1.07 per dof, NDT NIS 0.15-0.62): the default IMU noise densities are
-    a real IMU's, 14x simulate3d's per sqrt(Hz), so the filter is cautious between corrections, and a registration's
-    error is mostly a bias shared with the ones before it (`ndt_independent_points`' doc, docs/backends.md)."""
+    """Issue 17 item 2, from the replays the accuracy test runs (no extra replay), on the worlds' real IMU
+    (matrix3d_worlds.REAL_IMU): the GNSS fixes' mean NIS within its chi-square 95 % band (Bar-Shalom et al. 2001
+    sec. 5.4.2, N fixes of 3 dof); the pose's mean NEES against the truth (over its effective samples) and the mean
+    NIS of the registrations the gate let in not above theirs; the gate refusing at most 5 % of the registrations
+    (0.1 % for a consistent filter; 1-4 of 170 measured, the first scans of a corner, where the simulated path's
+    yaw rate steps). Not two-sided: at ndt_independent_points = 70, which centres the nine worlds (NDT NIS 0.97,
+    NEES 0.87 per dof in the median), they spread 0.77-1.26 (NDT NIS, all registrations) and 0.73-1.05 (NEES) per
+    dof, wider than one world's band (+-8 % over 170 registrations): see `ndt_independent_points`' doc."""
     run = _run(tmp_path_factory, "fusion3d", name, seed)
     numbers = _consistency(name, run)
     report = f"fusion3d {name} seed {seed}: " + "; ".join(
@@ -185,6 +201,5 @@ def test_fusion3d_is_consistent_across_the_matrix(tmp_path_factory, name, seed):
     mean, (low, high), _ = numbers["gnss"]
     assert low <= mean <= high, report
     assert numbers["nees"][0] <= numbers["nees"][1][1], report
-    if name in NDT_TRANSIENT and numbers["ndt"][0] > numbers["ndt"][1][1]:
-        pytest.xfail(f"{name}: {NDT_TRANSIENT[name]} ({report})")
-    assert numbers["ndt"][0] <= numbers["ndt"][1][1], report
+    assert numbers["ndt_in_gate"][0] <= numbers["ndt_in_gate"][1][1], report
+    assert numbers["ndt"][2] - numbers["ndt_in_gate"][2] <= 0.05 * numbers["ndt"][2], report

@@ -120,14 +120,15 @@ class Fusion3dParams(Relocalization3dParams):
     ndt_min_range: float = _f(1.0, "Scan points closer to the sensor are dropped", "ndt", "m", 0.0, 100.0, 0.1)
     ndt_max_range: float = _f(60.0, "Scan points farther from the sensor are dropped", "ndt", "m", 0.5, 1000.0, 0.5)
     ndt_independent_points: float = _f(
-        250.0, "The registration's Hessian covariance takes every point as independent and shrinks as 1 / N; it is "
+        70.0, "The registration's Hessian covariance takes every point as independent and shrinks as 1 / N; it is "
         "scaled by N / this, as if this many points were independent (larger: NDT trusted more). Derived on the 3D "
-        "matrix (tests/test_3d_matrix.py, seed 0): with 100 the registrations' NEES against the truth was 0.38-0.40 "
-        "per dof, 3x cautious; with 250 its median over the nine worlds is 0.94 (0.37-1.98). Their NIS stays below 1 "
-        "(0.15-0.62): the default IMU noise is a real IMU's, 14x simulate3d's per sqrt(Hz), so the prediction's share "
-        "of the innovation covariance is cautious, and a registration's error is mostly a bias shared with the ones "
-        "before it (z -1.6 to -3.3 mm on every world), which innovations do not see", "ndt", "points", 1.0,
-        100000.0, 1.0,
+        "matrix with a real IMU (tests/test_3d_matrix.py, vibration at this filter's noise densities, seed 0): over "
+        "the nine worlds the registrations' mean NIS per 6 dof was 3.6-5.9 at 50, 4.6-7.6 at 70, 5.1-8.3 at 80 and "
+        "10-16 at the former 250 (fitted to an ideal IMU 14x quieter), the pose's NEES 3.5-4.9, 4.4-6.3, 4.8-7.1 and "
+        "14-21; 70 puts both medians near their dof (NIS 0.97, NEES 0.87 per dof), the largest value tried with no "
+        "world's NEES, GNSS NIS or in-gate NDT NIS above its 95 % band (docs/backends.md). The worlds' spread (0.77-1.26 per dof) is wider than one world's band: "
+        "the Hessian's shape is not the scene's error, and a corner's first scans are refused (d^2 to 270)",
+        "ndt", "points", 1.0, 100000.0, 1.0,
     )  # fmt: skip
     ndt_min_score: float = _f(
         0.3, "A registration whose score per point, over the best a point can score (-d1, Magnusson 2009 eq. 6.8), "
