@@ -55,21 +55,22 @@ class ImuModel:
     averaged: bool = False  # True: rate and acceleration averaged over the sample period (see the module docstring)
     accel_vibration_density: float = 0.0  # m/s^2/sqrt(Hz) at vibration_full_speed and above
     gyro_vibration_density: float = 0.0  # rad/s/sqrt(Hz)
-    vibration_full_speed: float = (
-        1.0  # m/s: the vibration's density ramps linearly from 0 at rest to its full value here
-    )
+    vibration_full_speed: float = 1.0  # m/s: the densities ramp in linearly from 0 at rest to their full value here
 
     @property
     def vibrates(self) -> bool:
         return self.accel_vibration_density > 0.0 or self.gyro_vibration_density > 0.0
 
+    def vibration_std(self, speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(gyro (K,) rad/s, accel (K,) m/s^2) std per sample of the vibration alone at the imu frame's speeds (K,)
+        m/s: density sqrt(rate), scaled by the speed's share of vibration_full_speed."""
+        share = np.clip(np.asarray(speed, dtype=float) / self.vibration_full_speed, 0.0, 1.0) * np.sqrt(self.rate_hz)
+        return share * self.gyro_vibration_density, share * self.accel_vibration_density
+
     def per_sample_std(self, speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(gyro (K,) rad/s, accel (K,) m/s^2) white noise std per sample at the imu frame's speeds (K,) m/s."""
-        share = np.clip(np.asarray(speed, dtype=float) / self.vibration_full_speed, 0.0, 1.0)
-        rate = np.sqrt(self.rate_hz)
-        gyro = np.hypot(self.gyro_noise_std, share * self.gyro_vibration_density * rate)
-        accel = np.hypot(self.accel_noise_std, share * self.accel_vibration_density * rate)
-        return gyro, accel
+        """(gyro (K,) rad/s, accel (K,) m/s^2) white noise std per sample, base and vibration, at speeds (K,) m/s."""
+        gyro, accel = self.vibration_std(speed)
+        return np.hypot(self.gyro_noise_std, gyro), np.hypot(self.accel_noise_std, accel)
 
 
 @dataclass(frozen=True)
@@ -147,11 +148,9 @@ def simulate_imu(pose: Pose, t: np.ndarray, model: ImuModel, rng: np.random.Gene
     omega = omega + gyro_bias + model.gyro_noise_std * rng.standard_normal(omega.shape)
     force = force + accel_bias + model.accel_noise_std * rng.standard_normal(force.shape)
     if model.vibrates:  # drawn after the base noise, so that without vibration the samples are what they were
-        gyro_std, accel_std = model.per_sample_std(np.linalg.norm(frame_velocity(pose, t), axis=1))
-        extra_gyro = np.sqrt(np.maximum(gyro_std**2 - model.gyro_noise_std**2, 0.0))
-        extra_accel = np.sqrt(np.maximum(accel_std**2 - model.accel_noise_std**2, 0.0))
-        omega = omega + extra_gyro[:, None] * rng.standard_normal(omega.shape)
-        force = force + extra_accel[:, None] * rng.standard_normal(force.shape)
+        gyro_std, accel_std = model.vibration_std(np.linalg.norm(frame_velocity(pose, t), axis=1))
+        omega = omega + gyro_std[:, None] * rng.standard_normal(omega.shape)
+        force = force + accel_std[:, None] * rng.standard_normal(force.shape)
     return ImuSamples(t, omega, force, gyro_bias, accel_bias)
 
 
