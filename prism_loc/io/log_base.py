@@ -4,6 +4,14 @@ A concrete reader (MCAP, rosbags) supplies the index and, in log-time order, eac
 time and a function that decodes it; this base decodes and converts them to `prism_loc.messages`
 dataclasses, refuses unsupported topics by name, and finds topics by type.
 
+The stamps' clock: a log whose header stamps sit more than `CLOCK_OFFSET_MIN` from their log times (the median over
+its first messages) was stamped on another clock than it was logged on. `ros2 bag play` + `ros2 bag record` keeps
+the first recording's stamps under new log times (a re-recorded log); a simulator's time logged on wall time does
+the same. Such a log is read on the stamps' clock: every log time (messages, index, seeks) is shifted by
+`clock_offset`, once, here, so replay order, seeks and the timeline all stay in the clock the estimators use. Without
+it a re-recorded log replays in arrival order and drops what comes out of stamp order (the Olin take 1 re-recording:
+254 of 588 /odom and 252 /tf dropped, no filter update).
+
 Skip and count: one message that cannot be decoded or converted (corrupt CDR, a schema whose fields differ
 from the type it names, a `BadMessage` from a converter) is skipped, counted in `skipped` (topic -> count)
 with the first reason per topic in `skip_reasons`, and the iteration goes on. A broken file (a chunk that
@@ -94,6 +102,27 @@ def ns_bound(t: float, side: int) -> int:
     return sec * 1_000_000_000 + round((t - sec) * 1e9) + side * BOUND_MARGIN_NS
 
 
+# s; see the module doc. Far above any transport lag, and the lead a stamp may have on its log time (STAMP_LEAD_MAX).
+CLOCK_OFFSET_MIN = 60.0
+# Stamped types whose first messages sample the clock, how many of each kind: small messages first, and only a few
+# point clouds (each a few MB to decode) when a log has nothing else. TFMessage: non-static, first transform's stamp.
+_CLOCK_SAMPLES = (
+    (("nav_msgs/msg/Odometry", "tf2_msgs/msg/TFMessage", "sensor_msgs/msg/Imu", "sensor_msgs/msg/NavSatFix"), 25),
+    (("sensor_msgs/msg/LaserScan",), 9),
+    (("sensor_msgs/msg/PointCloud2",), 3),
+)
+
+
+def _header_stamp_ns(obj: Any) -> int:
+    """The header stamp of a decoded ROS message in ns (TFMessage: its first transform's), 0 when unset or absent."""
+    transforms = getattr(obj, "transforms", None)
+    header = transforms[0].header if transforms else getattr(obj, "header", None)
+    stamp = getattr(header, "stamp", None)
+    if stamp is None:
+        return 0
+    return int(stamp.sec) * 1_000_000_000 + int(getattr(stamp, "nanosec", getattr(stamp, "nsec", 0)))
+
+
 Decode = Callable[[], Any]  # decodes one message's bytes into a ROS object; raises on bad bytes or schema
 
 
@@ -114,6 +143,57 @@ class LogReader:
         # twice (a seek, static_transforms) counts a bad message once.
         self._skipped_ids: set[tuple[str, int, int]] = set()
         self._dropped_ids: set[tuple[str, float, float]] = set()  # (topic, log time, stamp) of `drop`ped messages
+        self.clock_offset_ns = 0  # log time - stamp clock (module doc); set by adopt_stamp_clock()
+
+    @property
+    def clock_offset(self) -> float:
+        """s the log's own times run ahead of its header stamps' clock (0.0 for a log recorded as stamped)."""
+        return self.clock_offset_ns * 1e-9
+
+    def adopt_stamp_clock(self) -> None:
+        """Measure the offset of the stamps' clock and, if it is a different clock, read the log on it (module doc).
+        A file reader calls it once its index is built. Reads raw header stamps: a message the checks would refuse
+        (a stamp far ahead of its log time) still says which clock the log was stamped on."""
+        lags: list[int] = []
+        for types, wanted in _CLOCK_SAMPLES:
+            topics = [t for t, info in self.index.topics.items() if info.ros_type in types and t != "/tf_static"]
+            if topics:
+                lags = self._stamp_lags(topics, wanted)
+            if lags:
+                break
+        if not lags:
+            return
+        offset = int(sorted(lags)[len(lags) // 2])
+        if abs(offset) <= CLOCK_OFFSET_MIN * 1e9:
+            return
+        self.clock_offset_ns = offset
+        index = self.index
+        index.start, index.end = index.start - offset * 1e-9, index.end - offset * 1e-9
+        side = "behind" if offset > 0 else "ahead of"
+        index.notes.append(
+            f"header stamps run {abs(offset) * 1e-9:.3f} s {side} the log times (a re-recorded log, or simulation "
+            f"time logged on wall time): read on the stamps' clock, and the times shown are the stamps'"
+        )
+
+    def _stamp_lags(self, topics: list[str], wanted: int) -> list[int]:
+        """log time - header stamp (ns) of the first `wanted` messages on `topics` with a set stamp."""
+        lags: list[int] = []
+        messages = self._decoded(topics, None, None)
+        try:
+            for _, log_ns, decode in messages:
+                try:
+                    stamp_ns = _header_stamp_ns(decode())
+                except Exception:  # a bad message is the replay's to skip and count, not the clock's
+                    continue
+                if stamp_ns:
+                    lags.append(log_ns - stamp_ns)
+                if len(lags) >= wanted:
+                    break
+        finally:
+            close = getattr(messages, "close", None)
+            if close is not None:
+                close()
+        return lags
 
     # -- to implement -------------------------------------------------------------------------
     def _decoded(
@@ -163,10 +243,12 @@ class LogReader:
             return
         if start is not None and end is not None and start >= end:
             return  # an empty range (the readers refuse start > end)
-        start_ns = None if start is None else ns_bound(start, -1)
-        end_ns = None if end is None else ns_bound(end, +1)
+        offset = self.clock_offset_ns
+        start_ns = None if start is None else ns_bound(start, -1) + offset
+        end_ns = None if end is None else ns_bound(end, +1) + offset
         seen_at: dict[tuple[str, int], int] = {}  # (topic, log ns) -> messages met there in this pass
-        for topic, log_ns, decode in self._decoded(wanted, start_ns, end_ns):
+        for topic, file_ns, decode in self._decoded(wanted, start_ns, end_ns):
+            log_ns = file_ns - offset
             log_time = seconds(log_ns)
             if (start is not None and log_time < start) or (end is not None and log_time >= end):
                 continue  # the ns bounds are wider than the float bounds; decide in seconds
@@ -218,8 +300,13 @@ class LogReader:
         ]
 
     def topic_times(self) -> dict[str, tuple[float, float]]:
-        """Topic -> (first, last) log time in s, for topics with messages. Base: scans log times without
-        decoding; a reader whose format indexes per-topic times overrides it."""
+        """Topic -> (first, last) log time in s (on the stamps' clock, as the index), for topics with messages."""
+        offset = self.clock_offset
+        return {topic: (lo - offset, hi - offset) for topic, (lo, hi) in self._file_topic_times().items()}
+
+    def _file_topic_times(self) -> dict[str, tuple[float, float]]:
+        """topic_times() as the file has them. Base: scans log times without decoding; a reader whose format indexes
+        per-topic times overrides it."""
         first: dict[str, int] = {}
         last: dict[str, int] = {}
         for topic, log_ns in self._raw_log_times(list(self.index.topics)):

@@ -112,6 +112,7 @@ class McapLogReader(LogReader):
             self.close()
             raise UserError(f"{self.path}: unreadable MCAP summary ({_failure(exc)})") from exc
         super().__init__()
+        self.adopt_stamp_clock()
 
     def close(self) -> None:
         self._file.close()
@@ -184,7 +185,7 @@ class McapLogReader(LogReader):
                 f"(channel {channel.id}): read as {known.ros_type}; its {ros_type} messages are skipped and counted"
             )
 
-    def topic_times(self) -> dict[str, tuple[float, float]]:
+    def _file_topic_times(self) -> dict[str, tuple[float, float]]:
         """Per-topic first and last log time from the MCAP message indexes (one record per chunk and channel
         holding each message's log time; spec "Message Index"), read only for the chunks that can hold a
         channel's first or last message. A file without them (no summary, unindexed chunks, a broken index)
@@ -196,7 +197,7 @@ class McapLogReader(LogReader):
             except Exception:  # a corrupt message index: the scan below reads the messages themselves
                 by_channel = None
         if by_channel is None:
-            return super().topic_times()
+            return super()._file_topic_times()
         per_topic: dict[str, tuple[int, int]] = {}
         for channel_id, (lo, hi) in by_channel.items():
             topic = self._channel_topics.get(channel_id)

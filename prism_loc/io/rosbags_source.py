@@ -54,6 +54,7 @@ class RosbagsLogReader(LogReader):
             ) from exc
         self.index = self._build_index(format)
         super().__init__()
+        self.adopt_stamp_clock()
 
     def close(self) -> None:
         if self._open:
