@@ -47,7 +47,7 @@ def _world(rng: np.random.Generator) -> np.ndarray:
     return world + rng.normal(0.0, 0.005, world.shape)
 
 
-# 2 and 5: the twins' fits differed most before the evidence memory (~7 s each: in the slow stage)
+# 2 and 5: the twins' fits differ most (~7 s each: in the slow stage)
 @pytest.mark.parametrize("seed", [0, pytest.param(2, marks=pytest.mark.slow), pytest.param(5, marks=pytest.mark.slow)])
 def test_two_identical_buildings_stay_undecided_until_the_drive_sees_what_differs(seed):
     rng = np.random.default_rng(seed)
@@ -67,11 +67,11 @@ def test_two_identical_buildings_stay_undecided_until_the_drive_sees_what_differ
         status = loc.add_scan(0.1 * k, scan, SENSOR, odom, rng)
         truth = SHIFT[:2] + [x, 4.0]
         if x > TELL_X + RANGE:  # the tell out of reach: the twins' scans are the same
-            # neither twin above 0.6 (issue 21): each building's NDT voxels hold their own survey noise, so the same
-            # scan fits one twin 0.3-1 % better (3-4 of 400 points' worth) at the exact poses, on every scan alike;
-            # summed over 8 counted scans that bias alone took one twin to 0.61-0.86 (world seeds 0-5, the wrong one
-            # on seed 5) before reloc3d_evidence_memory discounted older scans: 0.39-0.50 with 0.5
-            assert status != "committed" and loc.posteriors.max() < 0.6, (x, status, loc.posteriors)
+            # no commit: each building's NDT voxels hold their own survey noise, so the same scan fits one twin
+            # 0.3-1 % better (3-4 of 400 points' worth) at the exact poses, on every scan alike; summed over 8 counted
+            # scans that bias alone takes one twin to 0.61-0.86 (world seeds 0-5, the wrong one on seed 5), below
+            # the commit posterior (reloc3d_evidence_memory in docs/performance.md: why the evidence is summed)
+            assert status != "committed" and loc.posteriors.max() < 0.95, (x, status, loc.posteriors)
             best = loc.transforms[np.argsort(-loc.posteriors)[:2], :2, 3]
             if status.startswith("verifying"):
                 # both buildings held, the posterior between them: 30 m apart, one of them at the truth

@@ -17,8 +17,10 @@ odometry of the motion gate. A counted scan adds its NDT score to each hypothesi
 posterior = softmax(L / bbs_verify_temperature) with L <- reloc3d_evidence_memory * L + l at each counted scan; the
 temperature tempers the evidence of neighbouring points that see the same surface, the memory that of scans of
 the same place: each place's NDT voxels hold their own survey noise, so one of two identical buildings fits the
-same scan 0.3-1 % better on every scan (3-4 of 400 points' worth), and summed in full that bias alone took one
-twin to a posterior of 0.61-0.86 in 8 scans that could not tell them apart (tests/test_global3d_twins.py). The
+same scan 0.3-1 % better on every scan (3-4 of 400 points' worth), and summed in full that bias alone takes one
+twin to a posterior of 0.61-0.86 in 8 scans that cannot tell them apart (tests/test_global3d_twins.py), below the
+commit. The default sums in full (1.0): a memory of 0.5 held the twins at 0.39-0.50, but it caps a real weak cue
+the same way, and the pillar room (tests/test_studio_relocalization_progress.py) then never committed. The
 motion gate (`prism_loc.relocalization.verify.moved_enough`, laser2d's) counts a scan only after
 bbs_verify_min_translation or bbs_verify_min_rotation of motion since the last counted one, so standing still
 between twins cannot decide them. The randomness (RANSAC of the levelling, the draw of NDT points) comes from

@@ -79,9 +79,10 @@ class Relocalization3dParams(GlobalSearchParams):
         step=1,
     )
     reloc3d_evidence_memory: float = P.param(
-        0.5,
+        1.0,
         doc="share of the hypotheses' summed evidence a counted scan keeps before adding its own (1: every scan "
-        "summed, as laser2d; lower: a place's own map error, repeated in every scan of it, cannot pile up)",
+        "summed, as laser2d; lower caps a map error repeated in every scan, and a real cue too: 0.5 and 0.8 never "
+        "commit in tests/room3d.py's pillar room)",
         group=_GROUP,
         low=0.0,
         high=1.0,

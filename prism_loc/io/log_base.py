@@ -189,6 +189,8 @@ class LogReader:
                     lags.append(log_ns - stamp_ns)
                 if len(lags) >= wanted:
                     break
+        except UserError:
+            pass  # a broken stretch of file: opening still works from the index, and reading it names the damage
         finally:
             close = getattr(messages, "close", None)
             if close is not None:
