@@ -3,6 +3,8 @@ finite differences, the batched score against the single-pose one, the peak at t
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -217,3 +219,23 @@ def test_real_scan_pair_scores_highest_at_the_reference_alignment(shared_data):
         start[:2] += offset
         gradient = score_derivatives(ndt_map, pts, start, neighbours=7, order=1).gradient[:2]
         assert gradient @ -np.array(offset) > 0.0, offset
+
+
+def test_numba_exponential_is_within_two_ulp_of_libm():
+    pytest.importorskip("numba", reason="numba is optional; without it score_poses runs numpy only")
+    from prism_loc.ndt.batch_numba import exp_nonpositive
+
+    rng = np.random.default_rng(23)
+    # the kernel's exponents: -d2 q / 2 <= 0 (q >= 0), a round-off above 0, and the floor at -708
+    a = np.r_[0.0, 1e-17, -1e-300, -math.log(2.0) / 2, rng.uniform(-40.0, 0.0, 20000),
+              rng.uniform(-707.9, -40.0, 5000), -708.0, -708.1, -745.2, -1e6]  # fmt: skip
+    out, scratch = np.full(len(a) + 3, np.nan), np.empty(len(a) + 3, dtype=np.int64)
+    exp_nonpositive(a, out, scratch, len(a))
+    expected = np.array([math.exp(x) for x in a])
+    normal = a >= -708.0
+    ulps = np.abs(out[: len(a)][normal] - expected[normal]) / np.spacing(expected[normal])
+    assert ulps.max() <= 2.0
+    assert 0.3 < np.mean(ulps == 0) < 1.0  # not libm itself: most, not all, are the same double
+    assert out[0] == 1.0 and out[1] == math.exp(1e-17)
+    np.testing.assert_array_equal(out[: len(a)][~normal], 0.0)  # below the floor: 0 (exp(-708.1) ~ 2e-308)
+    assert np.isnan(out[len(a) :]).all()  # only n values written

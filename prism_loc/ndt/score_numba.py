@@ -21,11 +21,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from prism_loc.ndt.hash_numba import hash_find
 from prism_loc.ndt.radius_score import DELTAS_27, OFFSETS_27, RADIUS_NEIGHBOURS
 from prism_loc.ndt.voxel_hash import VoxelHash
 from prism_loc.ndt.voxel_map import KEY_BITS, KEY_FIELD_OFFSET, MAX_INDEX, NEIGHBOUR_OFFSETS, NdtVoxelMap, key_deltas
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 CHUNKS = 16  # partial sums per call; fixed so the summation order is the same on any number of cores
 _LANES = 1 + 6 + 36  # value, gradient, Hessian (row-major; upper triangle filled, mirrored afterwards)
 
@@ -75,10 +75,27 @@ class FusedScore:
                                       self.size_bits, self.max_probe, self.missing, self.starts, self.voxels,
                                       self.offsets, self.means, self.icovs, d1, d2, order, CHUNKS,
                                       self.radius2)  # fmt: skip
-        total = sums.sum(axis=0)  # chunk order, fixed
-        hessian = total[7:].reshape(6, 6)
-        hessian = np.triu(hessian) + np.triu(hessian, 1).T
-        return float(total[0]), total[1:7].copy(), hessian, int(pairs.sum())
+        value, gradient, hessian, n_pairs = chunk_totals(sums, pairs)
+        return value, gradient, hessian, n_pairs
+
+
+@njit(cache=True, fastmath=False)
+def chunk_totals(sums, pairs):
+    """(value, gradient (6,), Hessian (6, 6), pairs) from the chunks' sums, as numpy's `sums.sum(axis=0)` (row by
+    row, in chunk order) and `np.triu(h) + np.triu(h, 1).T` (each entry plus 0.0) give them, to the bit; compiled,
+    as these few numpy calls cost as much as scoring a small scan."""
+    total = sums[0].copy()
+    for c in range(1, sums.shape[0]):
+        for k in range(sums.shape[1]):
+            total[k] += sums[c, k]
+    hessian = np.empty((6, 6))
+    for i in range(6):
+        for j in range(i, 6):
+            hessian[i, j] = hessian[j, i] = total[7 + 6 * i + j] + 0.0
+    count = 0
+    for c in range(pairs.shape[0]):
+        count += pairs[c]
+    return total[0], total[1:7].copy(), hessian, count
 
 
 @njit(cache=True, fastmath=False)
@@ -91,8 +108,6 @@ def derivative_sums(points, rot, trans, d_rot, d2_rot, res, offset, clamp_lo, cl
     Jacobian, eq. 6.19; t{a}{k}: Sigma^-1 times it) so every accumulator stays in a register.
     """
     n_points = points.shape[0]
-    mask = np.int64((1 << size_bits) - 1)
-    shift = np.uint64(64 - size_bits)
     use_radius = radius2 < np.inf
     out = np.zeros((n_chunks, 43))
     pairs = np.zeros(n_chunks, dtype=np.int64)
@@ -149,16 +164,7 @@ def derivative_sums(points, rot, trans, d_rot, d2_rot, res, offset, clamp_lo, cl
             wb1 = 0.0
             wb2 = 0.0
             key = (ix << (2 * bits)) | (iy << bits) | iz
-            slot = np.int64((np.uint64(key) * _GOLDEN) >> shift)
-            query = missing
-            for probe in range(max_probe + 1):
-                s = (slot + probe) & mask
-                found = hash_keys[s]
-                if found == key:
-                    query = hash_values[s]
-                    break
-                if found == -1:
-                    break
+            query = hash_find(key, hash_keys, hash_values, size_bits, max_probe, missing)
             if query == missing:  # no map voxel among the neighbours
                 continue
             for k in range(starts[query], starts[query + 1]):
