@@ -188,6 +188,42 @@ def test_numba_kernel_matches_the_numpy_reference(world, neighbours, convention)
     np.testing.assert_allclose(hess, ref.hessian, rtol=1e-9, atol=1e-9 * np.abs(ref.hessian).max())
 
 
+@pytest.mark.parametrize("convention", ["rpy", "xyz"])
+def test_compiled_rotation_derivatives_are_numpys_to_the_bit(convention):
+    pytest.importorskip("numba")
+    from prism_loc.ndt import euler_numba
+    from prism_loc.ndt.registration import _rotation_derivatives
+
+    assert not (euler_numba.products_match(True) and euler_numba.products_match(False))  # the probe tells them apart
+    rng = np.random.default_rng(31)
+    angles = rng.normal(0.0, 1.0, (300, 3)) * rng.choice([1e-6, 0.01, 1.0, 3.0], (300, 1))
+    angles[::7, 1] = 0.0  # sin 0 = 0 and -sin 0 = -0.0 among the entries: the signs of zero sums
+    angles[::11, 2] = -0.0
+    for a in angles:
+        for ours, numpys in zip(_rotation_derivatives(a, convention), rotation_derivatives(a, convention), strict=True):
+            np.testing.assert_array_equal(ours, numpys)
+            np.testing.assert_array_equal(np.signbit(ours), np.signbit(numpys))
+
+
+def test_chunk_totals_are_numpys_sum_and_mirror():
+    pytest.importorskip("numba")
+    from prism_loc.ndt.score_numba import chunk_totals
+
+    rng = np.random.default_rng(32)
+    sums = rng.normal(size=(16, 43)) * 10.0 ** rng.uniform(-6, 6, (16, 43))
+    sums[:, 8] = -0.0  # H[0, 1] a sum of -0.0: numpy's mirror adds +0.0, so +0.0 both sides
+    pairs = rng.integers(0, 100, 16)
+    value, gradient, hessian, count = chunk_totals(sums, pairs)
+    total = sums.sum(axis=0)
+    upper = total[7:].reshape(6, 6)
+    expected = np.triu(upper) + np.triu(upper, 1).T
+    assert value == total[0] and count == pairs.sum()
+    np.testing.assert_array_equal(gradient, total[1:7])
+    np.testing.assert_array_equal(hessian, expected)
+    np.testing.assert_array_equal(np.signbit(hessian), np.signbit(expected))
+    assert not np.signbit(hessian[1, 0])
+
+
 @pytest.mark.parametrize("neighbours", [1, 27])
 def test_numba_and_numpy_registrations_agree(world, neighbours):
     pytest.importorskip("numba")

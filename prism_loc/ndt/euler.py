@@ -28,6 +28,11 @@ def _check(convention: str) -> tuple[int, int, int]:
     return _FACTORS[convention]
 
 
+def factor_axes(convention: str) -> tuple[int, int, int]:
+    """The axes (0 x, 1 y, 2 z) of the elemental rotations in R's product, left to right."""
+    return _check(convention)
+
+
 def _elemental(axis: int, angle: np.ndarray, order: int = 0) -> np.ndarray:
     """(..., 3, 3) rotation about `axis` by `angle`, or its `order`-th derivative (0, 1 or 2) w.r.t. the angle."""
     angle = np.asarray(angle, dtype=float)

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from prism_loc.ndt import line_search
-from prism_loc.ndt.euler import as_pose_vector, pose_matrix, rotation_derivatives
+from prism_loc.ndt.euler import as_pose_vector, factor_axes, pose_matrix, rotation_derivatives
 from prism_loc.ndt.radius_score import RADIUS_NEIGHBOURS, radius_score_derivatives
 from prism_loc.ndt.score import DEFAULT_OUTLIER_RATIO, NdtScore, gauss_constants, score_derivatives
 from prism_loc.ndt.voxel_map import NdtVoxelMap
@@ -155,10 +155,32 @@ class _Objective:
         if self.kernel is None:
             return score_derivatives(self.map, self.points, pose, self.params.outlier_ratio, self.params.neighbours,
                                      convention, order)  # fmt: skip
-        rot, d_rot, d2_rot = rotation_derivatives(pose[3:], convention)
+        rot, d_rot, d2_rot = _rotation_derivatives(pose[3:], convention)
         value, grad, hess, pairs = self.kernel(self.points, rot, pose[:3].copy(), d_rot, d2_rot, self.d1, self.d2,
                                                order)  # fmt: skip
         return NdtScore(value, grad, hess if order >= 2 else None, pairs)
+
+
+_COMPILED_DERIVATIVES: list = []  # [fused] once probed: euler_numba mirrors numpy's products; [None]: it does not
+
+
+def _rotation_derivatives(angles: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`euler.rotation_derivatives`, by `euler_numba` when it gives numpy's bits here (probed once), ~20x faster.
+    Only the numba score kernel's path calls it, so numba is there."""
+    if not _COMPILED_DERIVATIVES:
+        from prism_loc.ndt import euler_numba
+
+        fused = True if euler_numba.products_match(True) else (False if euler_numba.products_match(False) else None)
+        _COMPILED_DERIVATIVES.append(fused)
+    fused = _COMPILED_DERIVATIVES[0]
+    if fused is None:
+        return rotation_derivatives(angles, convention)
+    from prism_loc.ndt.euler_numba import euler_derivatives
+
+    # the cosines and sines as euler._elemental_derivatives takes them: numpy's, one 0-d angle at a time
+    cos = np.array([np.cos(np.asarray(a, dtype=float)) for a in angles])
+    sin = np.array([np.sin(np.asarray(a, dtype=float)) for a in angles])
+    return euler_derivatives(np.array(factor_axes(convention), dtype=np.int64), cos, sin, fused)
 
 
 def warm_up(ndt_map: NdtVoxelMap, params: NdtRegistrationParams | None = None) -> None:
