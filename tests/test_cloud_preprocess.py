@@ -3,6 +3,8 @@ subsample's determinism and uniformity, and the pipeline's order."""
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 
@@ -85,3 +87,23 @@ def test_the_cloud_package_needs_numpy_only() -> None:
     code = "import sys, prism_loc.cloud; print(sorted(m for m in ('viser', 'scipy', 'open3d') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_numba_voxel_downsample_keeps_numpys_points() -> None:
+    pytest.importorskip("numba", reason="numba is optional; without it voxel_downsample runs numpy only")
+    module = importlib.import_module("prism_loc.cloud.preprocess")  # the package exports the function by this name
+
+    rng = np.random.default_rng(5)
+    # a sweep-like cloud: many points per 0.1 m voxel near the sensor, one per voxel far out, negative cells too
+    clouds = [rng.normal(0.0, 3.0, (14400, 3)), rng.uniform(-50.0, 50.0, (3000, 3)), np.zeros((7, 3)), np.zeros((0, 3))]
+    clouds += [np.r_[clouds[1][:50], [[np.nan, 0.0, 0.0]]], np.array([[0.0, 0.0, 0.0], [1e9, -1e9, 1e9], [1e-4, 0, 0]])]
+    for points in clouds:
+        previous = module.use_numba(False)
+        try:
+            expected = voxel_downsample(points, 0.1)
+        finally:
+            module.use_numba(previous)
+        kept = voxel_downsample(points, 0.1)
+        np.testing.assert_array_equal(kept, expected)
+        assert kept.dtype == expected.dtype
+    assert 1000 < len(voxel_downsample(clouds[0], 0.1)) < len(clouds[0])  # voxels shared and voxels alone

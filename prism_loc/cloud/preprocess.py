@@ -8,12 +8,19 @@ Voxel downsampling keeps, per voxel, the FIRST point in input order (the lowest 
 point is a real measurement, so its time still says when it was taken (deskewing needs that; a centroid
 mixes points taken up to a sweep apart) and its intensity and ring stay its own; and it is deterministic,
 since it depends only on the input order. Voxels are the cells [i, i + 1) * leaf_size on each axis of the
-cloud's frame.
+cloud's frame. With numba, `voxel_numba` finds the first points in one pass (the same indices; `use_numba(False)`
+forces numpy's `np.unique`, the reference).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from prism_loc.numba_switch import NumbaSwitch
+
+_switch = NumbaSwitch("prism_loc.cloud.voxel_numba")
+# use_numba(True): the first point per voxel by voxel_numba's one-pass kernel (the default); False: numpy's unique
+use_numba = _switch.use
 
 
 def range_mask(points: np.ndarray, min_range: float = 0.0, max_range: float = np.inf) -> np.ndarray:
@@ -35,6 +42,11 @@ def voxel_downsample(points: np.ndarray, leaf_size: float) -> np.ndarray:
     points = np.asarray(points, dtype=float)
     if len(points) == 0:
         return np.zeros(0, dtype=np.int64)
+    kernels = _switch.kernels()
+    if kernels is not None:
+        first, ok = kernels.first_per_voxel(np.ascontiguousarray(points, dtype=np.float64), float(leaf_size))
+        if ok:
+            return first
     cells = np.floor(points / leaf_size)
     cells -= cells.min(axis=0)
     extent = cells.max(axis=0) + 1.0
