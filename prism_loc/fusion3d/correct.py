@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from prism_loc.fusion3d.frames import base_in_imu, base_pose
+from prism_loc.fusion3d.frames import base_in_imu, base_position_orientation
 from prism_loc.fusion3d.gated_update import gated_update, refusal_message
 from prism_loc.fusion3d.gnss import Datum, GnssPosition, convert_fix, datum_distance_refusal, datum_unset
 from prism_loc.fusion3d.measurements import Measurement, point_measurement, pose_measurement
@@ -72,7 +72,7 @@ def correct_with_cloud(
             f"cloud at {cloud.stamp:.3f} s: {len(points)} points left (ndt_min_range, ndt_max_range)",
         )
         return False
-    position, orientation, _ = base_pose(r.filter, r.mount)
+    position, orientation = base_position_orientation(r.filter, r.mount)
     predicted = np.eye(4)
     predicted[:3, :3], predicted[:3, 3] = quaternion_to_matrix(orientation), position
     found = ndt.register(points, predicted)

@@ -54,6 +54,13 @@ def base_in_imu(mount: Mount) -> Mount:
     return -quaternion_rotate(q_ib, t_bi), q_ib
 
 
+def base_position_orientation(filt: Eskf, mount: Mount) -> tuple[np.ndarray, np.ndarray]:
+    """base_link's (position (3,), orientation (4,)) as `base_pose` gives them, without the covariance (its
+    (6, 15) x (15, 15) product is most of base_pose's cost, and map -> odom after every update needs no covariance)."""
+    t_ib, q_ib = base_in_imu(mount)
+    return body_pose_of(filt.x, t_ib, q_ib)
+
+
 def base_pose(filt: Eskf, mount: Mount) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """base_link's (position (3,), orientation (4,), (6, 6) ROS-order covariance) from the IMU state and the mount.
 

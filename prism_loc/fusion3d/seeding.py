@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from prism_loc.fusion3d.eskf import DAB, DP, DTH, DV, DWB, ERROR_DIM, Eskf, ImuNoise, NominalState
-from prism_loc.fusion3d.frames import Mount, base_pose
+from prism_loc.fusion3d.frames import Mount, base_position_orientation
 from prism_loc.fusion3d.initialization import InitialState
 from prism_loc.fusion3d.measurements import body_pose_of
 from prism_loc.fusion3d.params import Fusion3dParams
@@ -56,7 +56,7 @@ def initial_filter(start: InitialState, mount: Mount, p: Fusion3dParams) -> Eskf
 def reseed(filt: Eskf, mount: Mount, x: float, y: float, yaw: float, p: Fusion3dParams) -> None:
     """Move a running filter's base_link to (x, y, yaw) m, rad: the state turned about the world's z (velocity with
     it) and shifted; the position and yaw covariance reset to initial_position_std / initial_yaw_std, uncorrelated."""
-    position, orientation, _ = base_pose(filt, mount)
+    position, orientation = base_position_orientation(filt, mount)
     turn = quaternion_from_rpy(0.0, 0.0, yaw - float(rpy_from_quaternion(orientation)[2]))
     rz = rotation_matrix(turn)
     filt.x.q = quaternion_multiply(turn, filt.x.q)

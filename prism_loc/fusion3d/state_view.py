@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from prism_loc.backend import PLANAR_ROWS, EstimatorState, UpdateResult
-from prism_loc.fusion3d.frames import base_pose, map_to_odom
+from prism_loc.fusion3d.frames import base_pose, base_position_orientation, map_to_odom
 from prism_loc.fusion3d.ndt_correction import NdtCorrector
 from prism_loc.fusion3d.output import base_twist
 from prism_loc.fusion3d.params import Fusion3dParams
@@ -124,7 +124,7 @@ def map_to_odom_of(r: Run, p: Fusion3dParams, tf: TfBuffer) -> np.ndarray | None
     """`estimator_state(...).map_to_odom` alone: None before the filter starts or without the odom TF."""
     if r.filter is None:
         return None
-    position, orientation, _ = base_pose(r.filter, r.mount)
+    position, orientation = base_position_orientation(r.filter, r.mount)
     return map_to_odom_at(r, p, tf, position, float(rpy_from_quaternion(orientation)[2]))
 
 
