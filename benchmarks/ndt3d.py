@@ -3,7 +3,8 @@ score of every particle on the ground grid, resample, estimate), on the syntheti
 
 Run on demand: `OPENBLAS_NUM_THREADS=1 python benchmarks/ndt3d.py [--repeats 30]`. Prints median / p95 wall time
 of the call, the update_ms the localizer reports (the same minus TF lookups and the estimate's drawables), median
-CPU time, and the NDT score alone. Target: <= 50 ms at 500 particles x 2000 points (numba path).
+CPU time, and the NDT score alone (wall and CPU). Targets at 500 particles x 2000 points (numba path): <= 50 ms,
+issue 22 <= 15 ms.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ def run(label: str, params: Ndt3dParams, world_map: np.ndarray, repeats: int) ->
     times = np.arange(0.0, 0.1 * (repeats + 3), 0.02)
     odometry = drifting_odometry(times, rng)
     clouds = [lidar_sweep(0.1 * (k + 1), rng, polys).cloud for k in range(repeats + 1)]
-    wall, cpu, reported, score_ms, points = [], [], [], [], 0
+    wall, cpu, reported, score_ms, score_cpu, points = [], [], [], [], [], 0
     k = 0
     for i, cloud in enumerate(clouds):
         while k < len(odometry) and odometry[k].stamp <= cloud.stamp + 1e-9:
@@ -54,14 +55,16 @@ def run(label: str, params: Ndt3dParams, world_map: np.ndarray, repeats: int) ->
         points = int(pts)
         zrp = loc._sensor.z_roll_pitch(st.particles)
         sample = np.asarray(st.drawables["cloud"]["points"], dtype=float)  # any cloud of this size
-        s0 = time.perf_counter()
+        s0, sc0 = time.perf_counter(), time.process_time()
         loc._sensor.scores(st.particles, sample, zrp)
         score_ms.append((time.perf_counter() - s0) * 1e3)
+        score_cpu.append((time.process_time() - sc0) * 1e3)
     n_particles = len(loc.state().particles)
     rows = [
         f"| {label}: add_point_cloud, {n_particles} particles x {points} points | {np.median(wall):.1f} | "
         f"{np.percentile(wall, 95):.1f} | {np.median(cpu):.1f} | {np.median(reported):.1f} |",
-        f"| {label}: NDT score alone | {np.median(score_ms):.1f} | {np.percentile(score_ms, 95):.1f} | | |",
+        f"| {label}: NDT score alone | {np.median(score_ms):.1f} | {np.percentile(score_ms, 95):.1f} | "
+        f"{np.median(score_cpu):.1f} | |",
     ]
     return rows
 
@@ -74,7 +77,11 @@ def main() -> None:
     base = Ndt3dParams()
     big = P.replace(base, min_particles=500, max_particles=500, scan_points=2000, scan_leaf_size=0.1, update_min_d=0.0)
     default = P.replace(base, update_min_d=0.0)
-    print(f"map {len(world_map)} points; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
+    print(
+        f"map {len(world_map)} points; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}, "
+        f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'unset')}; load average "
+        + " / ".join(f"{x:.1f}" for x in os.getloadavg())
+    )
     print("| measure | median ms | p95 ms | CPU ms | update_ms |")
     print("| --- | ---: | ---: | ---: | ---: |")
     for row in run("500 x 2000", big, world_map, args.repeats) + run("defaults", default, world_map, args.repeats):

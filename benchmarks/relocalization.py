@@ -15,6 +15,7 @@ is wall time, "cpu s" process time: on a machine shared with other jobs the seco
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -66,6 +67,8 @@ def main() -> None:
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     worlds = {"30 x 20 m": tiled_map(1, 1, 400, 600), "100 x 100 m": tiled_map(6, 4, 2000, 2000)}
+    load = os.getloadavg()
+    print(f"load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min), {os.cpu_count()} cores")
     print(
         f"{'map':<12} {'cells':>10} {'build s':>8} {'K':>3} {'search s':>9} {'cpu s':>6} {'target':>7} {'nodes':>9} {'yaws':>5} "
         f"{'points':>6} {'best':>5} {'err m':>6} {'err rad':>7}"
