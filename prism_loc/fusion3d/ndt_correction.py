@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prism_loc.cloud import ConstantTwist, deskew, preprocess, range_mask
+from prism_loc.cloud import ConstantTwist, deskew, random_subsample, range_mask, voxel_downsample
 from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.geometry import quaternion_to_matrix
 from prism_loc.messages import PointCloud
@@ -75,7 +75,10 @@ def prepare_scan(
     keep = np.flatnonzero(range_mask(xyz, settings.min_range, settings.max_range))
     rotation = quaternion_to_matrix(np.asarray(mount[1], dtype=float))
     base = xyz[keep] @ rotation.T + np.asarray(mount[0], dtype=float)
-    idx = preprocess(base, leaf_size=settings.leaf_size, max_points=settings.max_points, rng=rng)
+    # preprocess() without its range crop: every point here passed range_mask above, so it is finite (the crop
+    # would keep all of them, at a norm of every point)
+    idx = voxel_downsample(base, settings.leaf_size)
+    idx = idx[random_subsample(len(idx), settings.max_points, rng)]
     points = base[idx]
     if twist is None or not settings.deskew or len(points) == 0:
         return points

@@ -21,7 +21,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prism_loc.cloud import ConstantTwist, PoseInterpolator, PoseTrack, deskew, preprocess, random_subsample, range_mask
+from prism_loc.cloud import (
+    ConstantTwist,
+    PoseInterpolator,
+    PoseTrack,
+    deskew,
+    random_subsample,
+    range_mask,
+    voxel_downsample,
+)
 from prism_loc.geometry import quaternion_to_matrix
 from prism_loc.messages import Odometry, PointCloud
 from prism_loc.tf_buffer import TfBuffer, TransformError
@@ -90,7 +98,7 @@ def prepare_cloud(
     cropped = len(idx)
     left_out = downsampled = 0
     if cropped:
-        idx = idx[preprocess(base[idx], leaf_size=leaf_size)]
+        idx = idx[voxel_downsample(base[idx], leaf_size)]  # finite points (range_mask): preprocess's crop keeps all
         downsampled = len(idx)
         if above_ground is not None and ground_clearance > 0.0:
             structure = above_ground(base[idx]) >= ground_clearance
