@@ -38,7 +38,9 @@ class Run:
     guard: LockoutGuard = field(default_factory=LockoutGuard)
     imu_stamps: deque = field(default_factory=lambda: deque(maxlen=IMU_RATE_WINDOW))
     record: CorrectionRecord = field(default_factory=CorrectionRecord)  # the series, the seconds since corrections
-    cloud: dict[str, np.ndarray] | None = None  # drawables["cloud"] of the last registration
+    # the last registration's points: in the map (points, float32), and the transform and base_link points their
+    # values (drawables["cloud"]) are computed from when drawn
+    cloud: dict[str, np.ndarray] | None = None
     sweeps: int = 0  # NDT yaw sweeps tried
     refusals: RefusalWindow = field(default_factory=RefusalWindow)  # the recent share of refused corrections
     datum_source: str = "parameters"  # or localizer.FIRST_FIX_DATUM
