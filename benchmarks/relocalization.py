@@ -88,7 +88,7 @@ def main() -> None:
             best = results[0]
             error_m = float(np.hypot(*(best.poses[0, :2] - truth[:2])))
             error_rad = abs(float(wrap_angle(best.poses[0, 2] - truth[2])))
-            target = f"{TARGETS[name]:.1f}" if top_k == RelocalizationParams().bbs_top_k else "-"
+            target = f"{TARGETS[name]:.2f}" if top_k == RelocalizationParams().bbs_top_k else "-"
             print(
                 f"{name:<12} {grid.width * grid.height:>10,} {build_s:>8.2f} {top_k:>3} {seconds:>9.3f} {np.median(cpu):>6.3f} {target:>7} "
                 f"{best.nodes_evaluated:>9,} {best.yaw_count:>5} {best.points_used:>6} {best.scores[0]:>5.2f} "
