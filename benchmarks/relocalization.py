@@ -15,6 +15,7 @@ is wall time, "cpu s" process time: on a machine shared with other jobs the seco
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -66,6 +67,8 @@ def main() -> None:
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     worlds = {"30 x 20 m": tiled_map(1, 1, 400, 600), "100 x 100 m": tiled_map(6, 4, 2000, 2000)}
+    load = os.getloadavg()
+    print(f"load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min), {os.cpu_count()} cores")
     print(
         f"{'map':<12} {'cells':>10} {'build s':>8} {'K':>3} {'search s':>9} {'cpu s':>6} {'target':>7} {'nodes':>9} {'yaws':>5} "
         f"{'points':>6} {'best':>5} {'err m':>6} {'err rad':>7}"
@@ -85,7 +88,7 @@ def main() -> None:
             best = results[0]
             error_m = float(np.hypot(*(best.poses[0, :2] - truth[:2])))
             error_rad = abs(float(wrap_angle(best.poses[0, 2] - truth[2])))
-            target = f"{TARGETS[name]:.1f}" if top_k == RelocalizationParams().bbs_top_k else "-"
+            target = f"{TARGETS[name]:.2f}" if top_k == RelocalizationParams().bbs_top_k else "-"
             print(
                 f"{name:<12} {grid.width * grid.height:>10,} {build_s:>8.2f} {top_k:>3} {seconds:>9.3f} {np.median(cpu):>6.3f} {target:>7} "
                 f"{best.nodes_evaluated:>9,} {best.yaw_count:>5} {best.points_used:>6} {best.scores[0]:>5.2f} "

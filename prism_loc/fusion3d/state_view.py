@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from prism_loc.backend import PLANAR_ROWS, EstimatorState, UpdateResult
-from prism_loc.fusion3d.frames import base_pose, map_to_odom
+from prism_loc.fusion3d.frames import base_pose, base_position_orientation, map_to_odom
 from prism_loc.fusion3d.ndt_correction import NdtCorrector
 from prism_loc.fusion3d.output import base_twist
 from prism_loc.fusion3d.params import Fusion3dParams
@@ -111,8 +111,9 @@ def update_result(r: Run, stamp: float, update_ms: float) -> UpdateResult:
 
 def run_drawables(r: Run, ndt: NdtCorrector | None, raw: dict[str, Any] | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
-    if r.cloud is not None:
-        out["cloud"] = r.cloud
+    if r.cloud is not None and ndt is not None:  # r.cloud is set by a registration, so with an NdtCorrector
+        values = ndt.point_values(r.cloud["transform"], r.cloud["base_points"])
+        out["cloud"] = {"points": r.cloud["points"], "values": values}
     if ndt is not None and r.filter is not None:  # the voxels the scans register against, as ndt3d draws
         out["ellipsoids"] = ellipsoids_near(ndt.ndt_map, r.filter.x.p)
     out.update(r.record.gnss_drawables())  # the recent fixes as markers, the track through all of them
@@ -125,7 +126,7 @@ def map_to_odom_of(r: Run, p: Fusion3dParams, tf: TfBuffer) -> np.ndarray | None
     """`estimator_state(...).map_to_odom` alone: None before the filter starts or without the odom TF."""
     if r.filter is None:
         return None
-    position, orientation, _ = base_pose(r.filter, r.mount)
+    position, orientation = base_position_orientation(r.filter, r.mount)
     return map_to_odom_at(r, p, tf, position, float(rpy_from_quaternion(orientation)[2]))
 
 
