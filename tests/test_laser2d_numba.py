@@ -82,6 +82,22 @@ def test_numba_puts_every_endpoint_in_numpy_s_cell(numba_kernels):
         np.testing.assert_array_equal(got, model.indexer.flat_indices(poses, offsets[k : k + 1])[:, 0])
 
 
+@pytest.mark.parametrize("count", [1, 3, 4, 5, 7, 10])
+def test_numba_sums_each_particle_as_if_it_were_alone(numba_kernels, count):
+    # endpoint_sums adds numba_kernels.LANES particles side by side and the remainder one by one: every particle's
+    # sum must be the same bits as a call with that particle alone, whatever its place and the count.
+    grid, poses, scan = _world(13)
+    model = LikelihoodFieldProbModel(grid, 0.95, 0.05, 0.2, 2.0)
+    offsets, table = model.indexer.beam_offsets(scan), model._table(scan.range_max)
+    together = numba_kernels.endpoint_sums(*model._kernel_args(poses[:count], offsets), table, *model._kernel_grid())
+    for j in range(count):
+        alone = numba_kernels.endpoint_sums(
+            *model._kernel_args(poses[j : j + 1], offsets), table, *model._kernel_grid()
+        )
+        assert together[j].tobytes() == alone[0].tobytes()
+    np.testing.assert_allclose(together, _both(model, poses[:count], scan)[0], rtol=1e-9, atol=1e-12)
+
+
 def test_numba_puts_every_pose_where_numpy_does(numba_kernels):
     # The float32 position and heading in cell units, bit for bit, for poses with yaws far outside [-pi, pi).
     grid, poses, _ = _world(12)

@@ -2,9 +2,9 @@
 
 numpy spends about 10 passes over N x B temporaries per update (complex multiply-add, two clips, two casts, the
 index, the gather, the row sum; benchmarks/README.md "Where the time goes"). Here each endpoint is transformed,
-looked up and summed without temporaries, and the particles are spread over the cores with `prange`. Each
-particle's sum over its beams stays serial, in beam order, so the result does not depend on the thread count or on the
-scheduling: the same inputs give the same bytes on every run.
+looked up and summed without temporaries, on one thread (`endpoint_sums`; the beam-skipping counts spread the
+beams over the cores with `prange`). Each particle's sum over its beams stays serial, in beam order, so the result
+depends neither on the thread count nor on its neighbours: the same inputs give the same bytes on every run.
 
 The arithmetic mirrors `GridIndexer.flat_indices` step by step, in float32, so every endpoint lands in the same
 cell as in numpy. numpy's complex64 multiply is itself machine dependent: its AVX2 / AVX-512 loops compute the
@@ -53,11 +53,16 @@ def _endpoint(px, py, c, s, bx, by, fused):
 
 @njit(cache=True, inline="always")
 def _cell(ex, ey, row_max, col_max, stride):
-    """Flat padded-cell index of an endpoint in cell units: clip onto the border, truncate (np.clip, astype)."""
+    """Flat padded-cell index of an endpoint in cell units: clip onto the border, truncate (np.clip, astype).
+
+    int32 as GridIndexer.flat_indices has it (so a padded map must stay below 2^31 cells either way): LLVM turns
+    the min / max and the float32 -> int32 truncation into 8-wide AVX2 instructions, where int64 has no vector
+    conversion, which made the transform pass two thirds of the kernel (issue 22).
+    """
     zero = np.float32(0.0)
-    ey = zero if ey < zero else (row_max if ey > row_max else ey)
-    ex = zero if ex < zero else (col_max if ex > col_max else ex)
-    return np.int64(ey) * stride + np.int64(ex)
+    ey = min(max(ey, zero), row_max)
+    ex = min(max(ex, zero), col_max)
+    return np.int32(ey) * stride + np.int32(ex)
 
 
 @njit(cache=True, inline="always")
@@ -88,32 +93,55 @@ def cell_poses(poses, frame):
     return px, py, c, s
 
 
-@njit(cache=True, parallel=True, fastmath=False)
+LANES = 4  # particles summed side by side in endpoint_sums
+
+
+@njit(cache=True, inline="always")
+def _cells(poses, j, frame, beam_x, beam_y, row_max, col_max, stride, fused, cells):
+    """cells[:] = the flat cells of the endpoints of every beam seen from pose j (a loop LLVM vectorises)."""
+    px, py, c, s = _cell_pose(poses[j], frame)
+    for k in range(beam_x.shape[0]):
+        ex, ey = _endpoint(px, py, c, s, beam_x[k], beam_y[k], fused)
+        cells[k] = _cell(ex, ey, row_max, col_max, stride)
+
+
+@njit(cache=True, fastmath=False)
 def endpoint_sums(poses, frame, beam_x, beam_y, table, height, width, fused):  # fmt: skip
     """(N,) float64 sum over beams of `table` (flat, padded by one cell) at the endpoints of each pose.
 
     poses (N, 3) float64 laser poses in the map frame, frame as in `_cell_pose`; beam_x, beam_y (B,) float32: the
     endpoints in the laser frame, in cells. An endpoint off the map is clipped onto the border, which holds the
     off-map value (GridIndexer).
+
+    Two passes per group of LANES particles: the transform into cells (SIMD), then the gather and sum, LANES
+    particles side by side, each with its own float64 sum over its beams in beam order: LANES independent
+    addition chains for the CPU to overlap (one chain waits ~4 cycles an add), and each particle's sum the same
+    bits as if it were alone. One thread: on this 2-core machine shared with other work, the parallel version
+    cost 8 % more CPU for no wall time (benchmarks/README.md, issue 22); 2.9x less CPU than the version before.
     """
     n, b = poses.shape[0], beam_x.shape[0]
-    stride = width + 2
+    stride = np.int32(width + 2)
     row_max = np.float32(height + 1)
     col_max = np.float32(width + 1)
     out = np.empty(n)
-    chunks = min(n, 64)  # one index buffer per chunk of particles; each particle's result is independent of it
-    for chunk in prange(chunks):
-        cells = np.empty(b, dtype=np.int64)
-        for j in range(chunk * n // chunks, (chunk + 1) * n // chunks):
-            px, py, c, s = _cell_pose(poses[j], frame)
-            # Two passes per particle: the transform vectorises (SIMD) when the gather's serial sum is kept out.
-            for k in range(b):
-                ex, ey = _endpoint(px, py, c, s, beam_x[k], beam_y[k], fused)
-                cells[k] = _cell(ex, ey, row_max, col_max, stride)
-            total = 0.0
-            for k in range(b):
-                total += np.float64(table[cells[k]])
-            out[j] = total
+    cells = np.empty((LANES, b), dtype=np.int32)
+    whole = n - n % LANES
+    for j in range(0, whole, LANES):
+        for lane in range(LANES):
+            _cells(poses, j + lane, frame, beam_x, beam_y, row_max, col_max, stride, fused, cells[lane])
+        t0 = t1 = t2 = t3 = 0.0
+        for k in range(b):
+            t0 += np.float64(table[cells[0, k]])
+            t1 += np.float64(table[cells[1, k]])
+            t2 += np.float64(table[cells[2, k]])
+            t3 += np.float64(table[cells[3, k]])
+        out[j], out[j + 1], out[j + 2], out[j + 3] = t0, t1, t2, t3
+    for j in range(whole, n):
+        _cells(poses, j, frame, beam_x, beam_y, row_max, col_max, stride, fused, cells[0])
+        total = 0.0
+        for k in range(b):
+            total += np.float64(table[cells[0, k]])
+        out[j] = total
     return out
 
 
@@ -124,7 +152,7 @@ def endpoint_counts(pos_x, pos_y, head_c, head_s, beam_x, beam_y, flags, height,
     Integer sums, so exact in any order; `prange` runs over the beams.
     """
     n, b = pos_x.shape[0], beam_x.shape[0]
-    stride = width + 2
+    stride = np.int32(width + 2)
     row_max = np.float32(height + 1)
     col_max = np.float32(width + 1)
     out = np.zeros(b, dtype=np.int64)
