@@ -18,6 +18,8 @@ Stamps may be one float or an array (K,): one lookup then serves many times (e.g
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from prism_loc.errors import UserError
@@ -120,6 +122,10 @@ class _DynamicEdge:
 
     def sample(self, stamps: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
         """(K, 3) translations and (K, 4) rotations at `stamps` (K,); ExtrapolationError outside the span."""
+        if len(stamps) == 1 and self.end - self.start > 1:
+            one = self._sample_one(float(stamps[0]), tolerance)
+            if one is not None:
+                return one
         live = self.stamps[self.start : self.end]
         first, last = live[0], live[-1]
         outside = (stamps < first - tolerance) | (stamps > last + tolerance)
@@ -143,6 +149,35 @@ class _DynamicEdge:
         i += self.start
         translation = self.translations[i] + s[:, None] * (self.translations[i + 1] - self.translations[i])
         return translation, quaternion_slerp(self.rotations[i], self.rotations[i + 1], s)
+
+    def _sample_one(self, stamp: float, tolerance: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """`sample` at one stamp inside the span, on Python floats: the numpy path's operations in its order
+        (the interpolation above, then geometry.quaternion_slerp; numpy's add.reduce over 4 numbers sums them left
+        to right), so the same bits (tests/test_tf_buffer.py) at a quarter of the cost: the per-scan lookups
+        (issue 22). None outside the span or for a NaN stamp: the numpy path raises or answers."""
+        first, last = float(self.stamps[self.start]), float(self.stamps[self.end - 1])
+        if not (first - tolerance <= stamp <= last + tolerance):
+            return None
+        clamped = min(max(stamp, first), last)
+        live = self.stamps[self.start : self.end]
+        i = min(max(int(np.searchsorted(live, clamped, side="right")) - 1, 0), len(live) - 2) + self.start
+        t0, t1 = float(self.stamps[i]), float(self.stamps[i + 1])
+        s = (clamped - t0) / (t1 - t0)
+        a, b = self.translations[i].tolist(), self.translations[i + 1].tolist()
+        translation = [a[k] + s * (b[k] - a[k]) for k in range(3)]
+        q0, q1 = self.rotations[i].tolist(), self.rotations[i + 1].tolist()
+        dot = q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3]
+        if dot < 0.0:
+            q1 = [-x for x in q1]
+        theta = math.acos(min(abs(dot), 1.0))
+        sin_theta = math.sin(theta)
+        if sin_theta < 1e-6:
+            w0, w1 = 1.0 - s, s
+        else:
+            w0, w1 = math.sin((1.0 - s) * theta) / sin_theta, math.sin(s * theta) / sin_theta
+        q = [w0 * x + w1 * y for x, y in zip(q0, q1, strict=True)]
+        norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        return np.array([translation]), np.array([[x / norm for x in q]])
 
 
 def _compose(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -285,11 +320,10 @@ class TfBuffer:
             pose = self._compose_chain(up_source, up_target, stamps, tolerance)
             if all(child in self._static for child in up_source + up_target):
                 self._static_poses[(target, source)] = pose  # the same at every stamp (one row, broadcast below)
+        if np.ndim(stamp) == 0:  # one row (or the identity's one pose): copied, the caller may write to it
+            return pose[0].reshape(3).copy(), pose[1].reshape(4).copy()
         k = len(stamps)  # static-only chains come out with one row: give every stamp its own (writable) copy
-        translation, rotation = np.broadcast_to(pose[0], (k, 3)).copy(), np.broadcast_to(pose[1], (k, 4)).copy()
-        if np.ndim(stamp) == 0:
-            return translation[0], rotation[0]
-        return translation, rotation
+        return np.broadcast_to(pose[0], (k, 3)).copy(), np.broadcast_to(pose[1], (k, 4)).copy()
 
     def _compose_chain(self, up_source: list[str], up_target: list[str], stamps: np.ndarray, tolerance: float):
         """T_target_source from the chains up to the common ancestor (one row when every edge is static)."""
@@ -309,6 +343,11 @@ class TfBuffer:
     ) -> np.ndarray:
         """(3,) x, y, yaw (m, m, rad) of source in target, or (K, 3) for K stamps: `lookup` projected on the plane."""
         translation, rotation = self.lookup(target_frame, source_frame, stamp, tolerance)
+        if translation.ndim == 1:  # geometry.yaw_from_quaternion on Python floats: the same operations
+            x, y, z, w = rotation.tolist()
+            return np.array(
+                [translation[0], translation[1], math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))]
+            )
         return np.concatenate([translation[..., :2], yaw_from_quaternion(rotation)[..., None]], axis=-1)
 
     def can_transform(

@@ -223,3 +223,34 @@ def test_a_mount_looked_up_again_follows_a_changed_or_dynamic_edge(robot):
     assert robot.frames == ["base_link", "laser", "map", "odom"]
     robot.add(tf(0.0, "laser", "lidar_2", [0.0, 0.0, 0.0]), static=True)  # a new frame: the sorted list follows
     assert robot.frames == ["base_link", "laser", "lidar_2", "map", "odom"]
+
+
+def test_one_stamp_lookups_are_the_array_lookups_bits():
+    # A lookup at one stamp runs on Python floats (_DynamicEdge._sample_one), many stamps on numpy: the same bits,
+    # for a wandering 3D rotation with steps from 1e-9 rad (slerp's linear branch) to 2.5 rad (its sign flip),
+    # stamps on, between, before and after the samples (clamped within the tolerance), through a chain with a
+    # static and a second dynamic edge, and for lookup_pose2d's yaw.
+    rng = np.random.default_rng(7)
+    buffer = TfBuffer(cache_time=1e9)
+    stamps = np.cumsum(rng.uniform(0.01, 0.1, 400))
+    q = rng.normal(size=4)
+    for i, t in enumerate(stamps):
+        step = [1e-9, 1e-4, 0.05, 2.5][i % 4]
+        q = q + rng.normal(size=4) * step
+        buffer.add(
+            tf(t, "odom", "base_link", rng.normal(size=3) * 10, q=q / np.linalg.norm(q) * rng.uniform(0.999, 1.001))
+        )
+        buffer.add(tf(t + 0.003, "map", "odom", rng.normal(size=3), rng.uniform(-4, 4)))
+    buffer.add(tf(0.0, "base_link", "laser", [0.2, 0.1, 0.3], q=[0.01, -0.02, 0.7, 0.7]), static=True)
+    queries = np.concatenate(
+        [stamps, stamps[:-1] + np.diff(stamps) * rng.random(len(stamps) - 1), [stamps[0] - 0.05, stamps[-1] + 0.05]]
+    )
+    for target, source in (("odom", "base_link"), ("map", "laser"), ("laser", "odom")):
+        translations, rotations = buffer.lookup(target, source, queries, tolerance=0.1)
+        poses = buffer.lookup_pose2d(target, source, queries, tolerance=0.1)
+        for j, t in enumerate(queries.tolist()):
+            translation, rotation = buffer.lookup(target, source, t, tolerance=0.1)
+            assert translation.tobytes() == translations[j].tobytes() and rotation.tobytes() == rotations[j].tobytes()
+            assert buffer.lookup_pose2d(target, source, t, tolerance=0.1).tobytes() == poses[j].tobytes()
+    with pytest.raises(ExtrapolationError, match="0.300 s after"):
+        buffer.lookup("odom", "base_link", float(stamps[-1]) + 0.3, tolerance=0.1)
