@@ -226,6 +226,26 @@ def test_deskew_moves_each_beam_to_the_pose_at_the_stamp():
     np.testing.assert_allclose([moved.ranges[0], moved.bearings[0]], [1.9, 0.0], atol=1e-12)
 
 
+def test_deskew_is_the_three_planar_compositions_bit_for_bit():
+    # deskew_beams writes out laser (+) endpoint, motion (+) that, inverse(laser) (+) that term by term: the same
+    # bits as geometry.compose on (B, 3) arrays, for random mounts (mirrored and not), velocities and scans.
+    from prism_loc.geometry import inverse
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        b = int(rng.integers(1, 400))
+        indices = np.sort(rng.choice(1000, b, replace=False))
+        raw = ScanBeams(rng.uniform(0.1, 30.0, b), rng.uniform(-np.pi, np.pi, b), 30.0, 0.0, b, 0, indices=indices)
+        mount = np.array([rng.normal(0, 0.3), rng.normal(0, 0.3), rng.uniform(-4, 4)])
+        velocity, dt = rng.normal(0, 1.0, 3), float(rng.choice([1e-4, -1e-4, 2.5e-5]))
+        points = np.column_stack([raw.points(), np.zeros(b)])
+        motion = velocity[None, :] * (indices * dt)[:, None]
+        now = compose(inverse(mount), compose(motion, compose(mount, points)))
+        got = deskew_beams(raw, mount, velocity, dt)
+        assert got.ranges.tobytes() == np.hypot(now[:, 0], now[:, 1]).tobytes()
+        assert got.bearings.tobytes() == np.arctan2(now[:, 1], now[:, 0]).tobytes()
+
+
 def test_a_map_origin_with_yaw_gives_the_same_likelihoods():
     # The 5 x 5 map placed at (10, -3) turned by 90 degrees: poses expressed in the map frame through that origin.
     grid = five_by_five()
@@ -267,3 +287,25 @@ def test_vectorised_models_agree_with_nav2_s_loop_on_a_random_map():
         expected = _nav2_reference(grid, distance, 1.0, poses, scan.ranges, scan.bearings, 8.0, combine)
         # float32 tables and coordinates: 1e-6 relative per beam.
         np.testing.assert_allclose(model.log_likelihood(poses, scan), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_laser_mount_follows_a_changed_mount_and_returns_a_copy():
+    # laser_mount keeps the mount of each looked-up transform: a changed mount must give the new pose, and a caller
+    # writing into the returned pose must not change the next answer.
+    from prism_loc.geometry import quaternion_from_yaw
+    from prism_loc.laser2d.scan import laser_mount
+    from prism_loc.messages import Transform
+    from prism_loc.tf_buffer import TfBuffer
+
+    tf = TfBuffer()
+    tf.add(Transform(0.0, "base_link", "laser", np.array([0.2, 0.0, 0.1]), quaternion_from_yaw(0.5)), static=True)
+    first, mirrored = laser_mount(tf, "base_link", "laser", 1.0, 0.0)
+    first[:] = 99.0
+    again, _ = laser_mount(tf, "base_link", "laser", 2.0, 0.0)
+    np.testing.assert_allclose(again, [0.2, 0.0, 0.5], atol=1e-15)
+    assert not mirrored
+    upside_down = np.array([1.0, 0.0, 0.0, 0.0])  # x turned by pi: yaw 0, z down
+    tf.add(Transform(0.0, "base_link", "laser", np.array([-0.1, 0.3, 0.1]), upside_down), static=True)
+    turned, mirrored = laser_mount(tf, "base_link", "laser", 3.0, 0.0)
+    np.testing.assert_allclose(turned, [-0.1, 0.3, 0.0], atol=1e-15)
+    assert mirrored

@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from prism_loc.geometry import between, compose, inverse
+from prism_loc.geometry import between, inverse
 from prism_loc.laser2d.scan import ScanBeams
 from prism_loc.messages import LaserScan
 from prism_loc.tf_buffer import TfBuffer, TransformError
@@ -73,12 +73,19 @@ def deskew_beams(beams: ScanBeams, laser_pose: np.ndarray, velocity: np.ndarray,
     if beams.indices is None or len(beams.indices) == 0 or not np.any(velocity) or time_increment == 0.0:
         return beams
     offsets = beams.indices * time_increment  # (B,) s after the stamp
-    points = np.column_stack([beams.points(), np.zeros(len(offsets))])
-    in_base_then = compose(laser_pose, points)  # each endpoint in the base frame at its beam's time
-    motion = velocity[None, :] * offsets[:, None]  # base pose at the beam's time, in the base frame at the stamp
-    in_laser_now = compose(inverse(laser_pose), compose(motion, in_base_then))
-    return replace(
-        beams,
-        ranges=np.hypot(in_laser_now[:, 0], in_laser_now[:, 1]),
-        bearings=np.arctan2(in_laser_now[:, 1], in_laser_now[:, 0]),
-    )
+    # laser (+) endpoint -> motion (+) that -> inverse(laser) (+) that, as geometry.compose computes x and y, term
+    # by term in its order (the same bits); the headings compose discards are not computed (issue 22).
+    px, py = beams.ranges * np.cos(beams.bearings), beams.ranges * np.sin(beams.bearings)  # ScanBeams.points
+    c, s = np.cos(laser_pose[2]), np.sin(laser_pose[2])
+    bx = laser_pose[0] + c * px - s * py  # each endpoint in the base frame at its beam's time
+    by = laser_pose[1] + s * px + c * py
+    # the base pose at the beam's time, in the base frame at the stamp
+    mx, my, myaw = velocity[0] * offsets, velocity[1] * offsets, velocity[2] * offsets
+    c, s = np.cos(myaw), np.sin(myaw)
+    ex = mx + c * bx - s * by
+    ey = my + s * bx + c * by
+    back = inverse(laser_pose)
+    c, s = np.cos(back[2]), np.sin(back[2])
+    x = back[0] + c * ex - s * ey
+    y = back[1] + s * ex + c * ey
+    return replace(beams, ranges=np.hypot(x, y), bearings=np.arctan2(y, x))

@@ -82,12 +82,25 @@ def select_beams(
     )
 
 
+# The mount of each looked-up transform (its bytes): the same numbers at every scan of a static mount, so the
+# rotation matrix is built once, not per scan (issue 22). A dynamic mount gives new bytes, hence a new entry.
+_MOUNTS: dict[bytes, tuple[np.ndarray, bool]] = {}
+_MOUNTS_KEPT = 64
+
+
 def laser_mount(tf: TfBuffer, base: str, laser_frame: str, stamp: float, tolerance: float) -> tuple[np.ndarray, bool]:
     """(x, y, yaw) of the laser in the base frame at `stamp`, and whether it is mounted upside down."""
     translation, rotation = tf.lookup(base, laser_frame, stamp, tolerance)
-    r = quaternion_to_matrix(rotation)
-    # The laser's x axis projected on the floor gives its heading; a flipped z axis mirrors the sweep.
-    return np.array([translation[0], translation[1], np.arctan2(r[1, 0], r[0, 0])]), bool(r[2, 2] < 0.0)
+    key = translation.tobytes() + rotation.tobytes()
+    mount = _MOUNTS.get(key)
+    if mount is None:
+        r = quaternion_to_matrix(rotation)
+        # The laser's x axis projected on the floor gives its heading; a flipped z axis mirrors the sweep.
+        mount = np.array([translation[0], translation[1], np.arctan2(r[1, 0], r[0, 0])]), bool(r[2, 2] < 0.0)
+        if len(_MOUNTS) >= _MOUNTS_KEPT:
+            _MOUNTS.clear()
+        _MOUNTS[key] = mount
+    return mount[0].copy(), mount[1]
 
 
 class GridIndexer:
