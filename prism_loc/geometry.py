@@ -6,6 +6,8 @@ frame a expressed in a's parent frame (Thrun et al. sec. 5.4 writes the same wit
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -48,6 +50,9 @@ def transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
 def yaw_from_quaternion(q: np.ndarray) -> np.ndarray:
     """Yaw (rad) of quaternion(s) (..., 4) xyzw, the z of the ZYX Euler angles."""
     q = np.asarray(q, dtype=float)
+    if q.shape == (4,):  # one: the same operations on Python floats, without numpy's per-call cost (issue 22)
+        x, y, z, w = q.tolist()
+        return np.float64(math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 

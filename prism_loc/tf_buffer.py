@@ -45,15 +45,23 @@ class ConnectivityError(TransformError):
     """No chain of transforms joins the two frames."""
 
 
-def _unusable(stamp: float, translation: np.ndarray, rotation: np.ndarray, static: bool) -> str:
-    """Why a transform cannot enter the buffer, or "" (a static one's stamp does not matter)."""
-    if not (static or np.isfinite(stamp)):
+def _unusable(stamp: float, translation: list[float], rotation: list[float], static: bool) -> str:
+    """Why a transform cannot enter the buffer, or "" (a static one's stamp does not matter). On Python floats:
+    numpy's reductions over 3 or 4 numbers cost more than the numbers, at every /tf message (issue 22)."""
+    if not (static or math.isfinite(stamp)):
         return f"stamp {stamp}: expected a finite time in s"
-    if not np.all(np.isfinite(translation)):
-        return f"translation {translation.tolist()}: expected finite x, y, z in m"
-    if not (np.all(np.isfinite(rotation)) and np.any(rotation != 0.0)):
-        return f"rotation {rotation.tolist()}: expected a finite, non-zero quaternion x, y, z, w"
+    if not all(map(math.isfinite, translation)):
+        return f"translation {translation}: expected finite x, y, z in m"
+    if not (all(map(math.isfinite, rotation)) and any(rotation)):  # -0.0 is zero too
+        return f"rotation {rotation}: expected a finite, non-zero quaternion x, y, z, w"
     return ""
+
+
+def _unit(rotation: np.ndarray) -> np.ndarray:
+    """rotation / np.linalg.norm(rotation) for a (4,) quaternion, the norm summed left to right as numpy's dot of
+    four numbers sums them (the same bits), without its call overhead."""
+    x, y, z, w = rotation.tolist()
+    return rotation / math.sqrt(x * x + y * y + z * z + w * w)
 
 
 def _strip(frame: str) -> str:
@@ -113,7 +121,7 @@ class _DynamicEdge:
                 array[index + 1 : self.end + 1] = array[index : self.end].copy()
         self.stamps[index] = stamp
         self.translations[index] = translation
-        self.rotations[index] = rotation / np.linalg.norm(rotation)
+        self.rotations[index] = _unit(rotation)
         self.end += 1
         keep_from = self.last - cache_time
         if self.stamps[self.start] < keep_from:  # else nothing to drop: skip the search
@@ -216,7 +224,7 @@ class TfBuffer:
             raise UserError(f"TF {transform.frame_id!r} -> {transform.child_frame_id!r}: expected two frame names")
         translation = np.asarray(transform.translation, dtype=float).reshape(3)
         rotation = np.asarray(transform.rotation, dtype=float).reshape(4)
-        problem = _unusable(float(transform.stamp), translation, rotation, static)
+        problem = _unusable(float(transform.stamp), translation.tolist(), rotation.tolist(), static)
         if problem:
             self.rejected += 1
             self.rejection = self.rejection or f"TF {parent} -> {child} ignored: {problem}"
@@ -230,7 +238,7 @@ class TfBuffer:
             self._dynamic.pop(child, None)
         if static:
             self._dynamic.pop(child, None)
-            self._static[child] = (translation[None], (rotation / np.linalg.norm(rotation))[None])
+            self._static[child] = (translation[None], _unit(rotation)[None])
             self._static_poses.clear()
             return
         if self._static.pop(child, None) is not None:
@@ -343,11 +351,8 @@ class TfBuffer:
     ) -> np.ndarray:
         """(3,) x, y, yaw (m, m, rad) of source in target, or (K, 3) for K stamps: `lookup` projected on the plane."""
         translation, rotation = self.lookup(target_frame, source_frame, stamp, tolerance)
-        if translation.ndim == 1:  # geometry.yaw_from_quaternion on Python floats: the same operations
-            x, y, z, w = rotation.tolist()
-            return np.array(
-                [translation[0], translation[1], math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))]
-            )
+        if translation.ndim == 1:  # one pose: no concatenate (its cost is the call, not the three numbers)
+            return np.array([translation[0], translation[1], yaw_from_quaternion(rotation)])
         return np.concatenate([translation[..., :2], yaw_from_quaternion(rotation)[..., None]], axis=-1)
 
     def can_transform(

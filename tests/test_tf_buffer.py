@@ -254,3 +254,16 @@ def test_one_stamp_lookups_are_the_array_lookups_bits():
             assert buffer.lookup_pose2d(target, source, t, tolerance=0.1).tobytes() == poses[j].tobytes()
     with pytest.raises(ExtrapolationError, match="0.300 s after"):
         buffer.lookup("odom", "base_link", float(stamps[-1]) + 0.3, tolerance=0.1)
+
+
+def test_yaw_of_one_quaternion_is_the_array_path_bit_for_bit():
+    # One quaternion takes a Python-float path (every lookup_pose2d at one stamp): the same bits as among many.
+    from prism_loc.geometry import yaw_from_quaternion
+
+    q = np.random.default_rng(3).normal(size=(5000, 4))
+    q[:100] = [0.0, 0.0, 0.0, -1.0]  # yaw of +-pi, the branch cut
+    q[100:200] = [0.0, 0.0, -0.0, 1.0]
+    many = yaw_from_quaternion(q)
+    one = np.array([yaw_from_quaternion(row) for row in q])
+    assert one.tobytes() == many.tobytes()
+    assert isinstance(yaw_from_quaternion(q[0]), np.float64)
