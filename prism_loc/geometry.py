@@ -20,6 +20,11 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a (+) b for planar poses, broadcasting over leading axes."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
+    if a.shape == b.shape == (3,):  # two poses: the same operations on Python floats (Python's float % is
+        # numpy's remainder: fmod, then the divisor's sign), without numpy's per-call cost (issue 22)
+        (ax, ay, at), (bx, by, bt) = a.tolist(), b.tolist()
+        c, s = math.cos(at), math.sin(at)
+        return np.array([ax + c * bx - s * by, ay + s * bx + c * by, (at + bt + math.pi) % (2.0 * math.pi) - math.pi])
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
     y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
@@ -29,6 +34,10 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def inverse(a: np.ndarray) -> np.ndarray:
     """The planar pose b with a (+) b = identity."""
     a = np.asarray(a, dtype=float)
+    if a.shape == (3,):  # one pose: as in compose, the same operations on Python floats
+        ax, ay, at = a.tolist()
+        c, s = math.cos(at), math.sin(at)
+        return np.array([-c * ax - s * ay, s * ax - c * ay, (-at + math.pi) % (2.0 * math.pi) - math.pi])
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = -c * a[..., 0] - s * a[..., 1]
     y = s * a[..., 0] - c * a[..., 1]
