@@ -3,8 +3,11 @@
 Run on demand: `python benchmarks/replay.py [--case NAME ...] [--office DIR] [--drive3d DIR] [--repeats 1]
 [--profile OUT.prof]`.
 
-Each case opens a Session as `evaluate` does (`open_session`; printed apart: map read, NDT voxel map, numba load)
-and replays it to the end (`Session.run_to_end`). Columns:
+Each case opens a Session as `evaluate` does (`open_session`; printed apart: map read, NDT voxel map) and replays it
+to the end (`Session.run_to_end`). Columns:
+- `numba s`: importing numba and its first kernel call (typing and target set-up, ~0.5 s CPU; each later kernel
+  loads from the cache in ~10 ms) in this process before the replay, a one-off per process (`tune` pays it once for
+  all its trials, `evaluate` once a run); 0 when an earlier case of the same run paid it;
 - `wall s`: the replay, decoding and filter included; `x real`: log seconds / wall seconds; `cpu s` the process
   time of the same (on a machine shared with other jobs the one to compare; numba threads add theirs);
 - `filter s`: the sum of the updates' `update_ms` (the filter's own work: motion, sensor model, resampling for
@@ -101,7 +104,17 @@ def _time_laser2d_filter(estimator) -> list[float] | None:
     return total
 
 
+def load_numba() -> float:
+    """Wall s to import numba and make its first kernel call (the one-off set-up every later kernel shares)."""
+    start = time.perf_counter()
+    from prism_loc.mcl.kld import occupied_bins
+
+    occupied_bins(np.zeros(1, dtype=np.int64))
+    return time.perf_counter() - start
+
+
 def run_case(name: str, case: dict, profile: str | None) -> dict:
+    numba_s = load_numba()
     start = time.perf_counter()
     session = open_session(
         str(case["log"]), map_path=str(case["map_path"]), backend=case["backend"], overrides=case.get("overrides", [])
@@ -128,6 +141,7 @@ def run_case(name: str, case: dict, profile: str | None) -> dict:
     return dict(
         filter_cpu=filter_cpu[0] if filter_cpu else math.nan,
         case=name,
+        numba=numba_s,
         log=session.duration,
         open=opened - start,
         wall=wall,
@@ -167,13 +181,14 @@ def main() -> None:
     load = os.getloadavg()
     print(f"load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min), {os.cpu_count()} cores")
     print(
-        "| case | log s | messages | updates | open s | wall s | x real | cpu s | x real (cpu) | filter s (share) | "
-        "filter cpu s (share) | read s (share) |"
+        "| case | log s | messages | updates | numba s | open s | wall s | x real | cpu s | x real (cpu) | "
+        "filter s (share) | filter cpu s (share) | read s (share) |"
     )
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
         print(
-            f"| {r['case']} | {r['log']:.1f} | {r['messages']} | {r['updates']} | {r['open']:.2f} | {r['wall']:.2f} | "
+            f"| {r['case']} | {r['log']:.1f} | {r['messages']} | {r['updates']} | {r['numba']:.2f} | {r['open']:.2f} | "
+            f"{r['wall']:.2f} | "
             f"{r['log'] / r['wall']:.1f}x | {r['cpu']:.2f} | {r['log'] / r['cpu']:.1f}x | "
             f"{r['filter']:.2f} ({r['filter'] / r['wall']:.0%}) | "
             f"{r['filter_cpu']:.2f} ({r['filter_cpu'] / r['cpu']:.0%}) | "

@@ -466,3 +466,18 @@ def test_from_ros_returns_finite_fields_or_raises_bad_message(data: st.DataObjec
         assert re.match(rf"^{re.escape(topic)}( at \d+\.\d{{3}} s)?: ", text)
         return
     assert used_fields_are_finite(msg), (chosen, msg)
+
+
+def test_covariance_bound_holds_entry_by_entry_whatever_their_sum():
+    # Checker.covariance sums the |c| first and checks entry by entry only when the sum exceeds the bound: 36
+    # entries each at the bound (sum 36x over it) pass unchanged; one entry just over it, or inf, is refused by index.
+    from prism_loc.io.message_checks import COVARIANCE_BOUND, Checker
+
+    check = Checker("/odom", 1.0)
+    full = np.full(36, -COVARIANCE_BOUND)
+    assert check.covariance("pose.covariance", full, 6).tolist() == full.reshape(6, 6).tolist()
+    for bad in (np.nextafter(COVARIANCE_BOUND, math.inf), math.inf):
+        over = full.copy()
+        over[20] = bad
+        with pytest.raises(UserError, match=r"pose.covariance\[20\] is"):
+            check.covariance("pose.covariance", over, 6)

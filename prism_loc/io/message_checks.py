@@ -102,7 +102,8 @@ class Checker:
     def vector(self, field: str, value: Any, bound: float, unit: str) -> np.ndarray:
         # Checked on the Python floats: numpy's reductions over 3 numbers cost more than the numbers (issue 22).
         xyz = [as_float(getattr(value, axis, math.nan)) for axis in "xyz"]
-        if not all(abs(x) <= bound for x in xyz):  # NaN compares False: refused too; inf > bound
+        x, y, z = xyz
+        if not (abs(x) <= bound and abs(y) <= bound and abs(z) <= bound):  # NaN compares False: refused; inf > bound
             self.fail(field, xyz, f"finite x, y, z with |each| <= {bound:g} {unit}")
         return np.array(xyz)
 
@@ -124,8 +125,11 @@ class Checker:
         if c.size != n * n:
             self.fail(field, f"{c.size} numbers", f"{n * n} ({n} x {n}, row-major)")
         # On the Python floats (as `vector`): 4x cheaper than numpy's abs, compare and all over 9 or 36 numbers,
-        # three times per 200 Hz IMU message (issue 22). NaN and inf compare False: refused.
-        if not all(abs(x) <= COVARIANCE_BOUND for x in c.tolist()):
+        # three times per 200 Hz IMU message (issue 22). NaN and inf compare False: refused. The sum of the |c|
+        # first, in C: every rounded partial sum of non-negative numbers is at least each number added so far, so
+        # a sum within the bound puts each within it; only a sum beyond it (or NaN, inf) needs the entries one by one.
+        values = c.tolist()
+        if not sum(map(abs, values)) <= COVARIANCE_BOUND and not all(abs(x) <= COVARIANCE_BOUND for x in values):
             bad = int(np.flatnonzero(~(np.abs(c) <= COVARIANCE_BOUND))[0])
             self.fail(f"{field}[{bad}]", c[bad], f"finite covariance entries with |c| <= {COVARIANCE_BOUND:g}")
         return c.reshape(n, n).copy()
