@@ -49,3 +49,15 @@ def test_kld_count_agrees_with_nav2_s_sample_by_sample_loop():
             if count > kld_sample_limit(len(seen), err, z, lo, hi):
                 break
         assert kld_sample_count(keys[:hi], err, z, lo, hi) == count
+
+
+def test_kld_sample_count_uses_the_limits_of_every_bin_count_it_reaches():
+    # kld_sample_count reads the limits from a table computed once per setting: the same counts as evaluating
+    # kld_sample_limit afresh for every prefix, for spreads that occupy 1 to ~1000 bins.
+    rng = np.random.default_rng(8)
+    for spread in (0.01, 0.3, 1.0, 3.0, 20.0):
+        keys = encode_bins(bin_coordinates(rng.normal(0.0, spread, (2000, 3))))
+        occupied = np.array([len(set(keys[: i + 1].tolist())) for i in range(len(keys))])
+        limits = kld_sample_limit(occupied, 0.05, 0.99, 500, 2000)
+        expected = next((i + 1 for i in range(len(keys)) if i + 1 > limits[i]), len(keys))
+        assert kld_sample_count(keys, 0.05, 0.99, 500, 2000) == expected

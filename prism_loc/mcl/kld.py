@@ -71,9 +71,18 @@ def kld_sample_count(keys: np.ndarray, pf_err: float, pf_z: float, min_particles
     if m == 0:
         return 0
     occupied = occupied_bins(keys)
-    limits = kld_sample_limit(np.arange(1, occupied[-1] + 1), pf_err, pf_z, min_particles, max_particles)
+    limits = _limit_table(pf_err, pf_z, min_particles, max_particles, m)[: occupied[-1]]
     stop = np.flatnonzero(np.arange(1, m + 1) > limits[occupied - 1])
     return int(stop[0] + 1) if len(stop) else m
+
+
+@lru_cache(maxsize=8)
+def _limit_table(pf_err: float, pf_z: float, min_particles: int, max_particles: int, size: int) -> np.ndarray:
+    """Read-only `kld_sample_limit` of k = 1 .. size, computed once per setting: elementwise, so its first j entries
+    are the bits of the limits of 1 .. j (the resampling asks at every update, issue 22)."""
+    table = kld_sample_limit(np.arange(1, size + 1), pf_err, pf_z, min_particles, max_particles)
+    table.flags.writeable = False
+    return table
 
 
 def occupied_bins(keys: np.ndarray) -> np.ndarray:

@@ -47,8 +47,8 @@ def kld_resample(
     `random_fraction` is augmented MCL's max(0, 1 - w_fast / w_slow) (Thrun et al. table 8.3): each candidate is
     replaced by a random pose from `random_poses(count, rng)` with that probability, as nav2 does per sample.
     """
-    candidates = particles[low_variance_resample(weights, max_particles, rng)]
-    candidates = candidates[rng.permutation(max_particles)]
+    drawn = low_variance_resample(weights, max_particles, rng)
+    candidates = particles[drawn[rng.permutation(max_particles)]]  # one gather of the shuffled draws
     injected = np.zeros(max_particles, dtype=bool)
     if random_fraction > 0.0 and random_poses is not None:
         injected = rng.random(max_particles) < random_fraction
