@@ -309,3 +309,24 @@ def test_laser_mount_follows_a_changed_mount_and_returns_a_copy():
     turned, mirrored = laser_mount(tf, "base_link", "laser", 3.0, 0.0)
     np.testing.assert_allclose(turned, [-0.1, 0.3, 0.0], atol=1e-15)
     assert mirrored
+
+
+def test_cell_of_one_point_is_world_to_cell_and_pose_problem_names_each_case():
+    # map_checks.cell_of mirrors OccupancyGrid.world_to_cell on Python floats: the same cells for points all over a
+    # map with a turned origin, cell borders included; pose_problem then reads outside / unknown / occupied / free.
+    from prism_loc.laser2d.map_checks import cell_of, pose_problem
+
+    rng = np.random.default_rng(9)
+    data = np.zeros((40, 60), dtype=np.int8)
+    data[10, 20], data[30, 50] = 100, -1
+    grid = OccupancyGrid(data, 0.05, np.array([-1.3, 2.2, 0.7]))
+    points = rng.uniform(-5.0, 5.0, (20000, 2))
+    points[:100] = grid.cell_to_world(rng.integers(0, 40, (100, 2))) + 0.025  # near cell borders
+    cells = grid.world_to_cell(points)
+    assert [cell_of(grid, x, y) for x, y in points.tolist()] == [tuple(rc) for rc in cells.tolist()]
+    occupied, unknown = grid.cell_to_world(np.array([[10, 20], [30, 50]]))
+    assert "occupied cell" in pose_problem(grid, np.array([*occupied, 0.0]))
+    assert "unknown space" in pose_problem(grid, np.array([*unknown, 0.0]))
+    assert "outside the map" in pose_problem(grid, np.array([100.0, 0.0, 0.0]))
+    assert "outside the map" in pose_problem(grid, np.array([np.nan, 0.0, 0.0]))
+    assert pose_problem(grid, np.array([*grid.cell_to_world(np.array([5, 5])), 0.0])) == ""

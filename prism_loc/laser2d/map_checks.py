@@ -7,6 +7,8 @@ follows odometry alone and would report "tracking". These checks say so instead,
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from prism_loc.maps.occupancy import OccupancyGrid
@@ -40,13 +42,24 @@ def coverage_problem(grid: OccupancyGrid, fraction: float) -> tuple[str, str]:
     )
 
 
+def cell_of(grid: OccupancyGrid, x: float, y: float) -> tuple[int, int]:
+    """(row, col) of one finite map-frame point: `OccupancyGrid.world_to_cell`'s operations on Python floats (the
+    same integers, tests/test_laser2d_sensor.py), without its dozen numpy calls at every update (issue 22)."""
+    ox, oy, oyaw = (float(v) for v in grid.origin)
+    c, s = math.cos(oyaw), math.sin(oyaw)
+    dx, dy = x - ox, y - oy
+    resolution = float(grid.resolution)
+    return math.floor((-s * dx + c * dy) / resolution), math.floor((c * dx + s * dy) / resolution)
+
+
 def pose_problem(grid: OccupancyGrid, pose: np.ndarray) -> str:
     """Why a planar pose (3,) cannot be where the robot is on this map (outside it, unknown or occupied), or ""."""
-    rc = grid.world_to_cell(np.asarray(pose, dtype=float)[:2])
+    x, y = float(pose[0]), float(pose[1])
     where = f"({pose[0]:.2f} m, {pose[1]:.2f} m)"
-    if not grid.contains(rc):
+    row, col = cell_of(grid, x, y) if math.isfinite(x) and math.isfinite(y) else (-1, -1)
+    if not (0 <= row < grid.height and 0 <= col < grid.width):
         return f"{where} is outside the map (extent {map_extent(grid)})"
-    value = int(grid.data[rc[0], rc[1]])
+    value = int(grid.data[row, col])
     if value < 0:
         return f"{where} is in unknown space on the map (extent {map_extent(grid)})"
     if value >= 65:  # OccupancyGrid.occupied
