@@ -6,11 +6,30 @@ N of them lies in chi2.ppf([0.025, 0.975], N m) / N 95 % of the time; the normal
 the pose, e^T P^-1 e over 6 dof, likewise. NIS comes from the filter's own record (`state().series`, the gate's
 d^2 of every gated correction); NEES from the pose and covariance of every filter update against the truth.
 
-NEES of successive updates is not white: one error persists over many updates (between two fixes, through an
-outage), so N updates are fewer independent samples. `effective_samples` counts them as N / tau with tau the
-integrated autocorrelation time of the NEES series (Sokal 1997, "Monte Carlo methods in statistical mechanics",
-eq. 2.21: tau = 1 + 2 sum_k rho_k, the sum stopped at the first lag whose autocorrelation is not positive), and the
-band is the chi-square band of that many samples: wider, and honest.
+A mean of correlated samples varies more than one of white ones: N samples are N / tau independent ones, tau the
+integrated autocorrelation time, var(mean) = tau var(x) / N. NEES of successive updates is correlated (one error
+persists between two fixes, through an outage); registrations share map voxels and scene from scan to scan; the
+fixes share the filter's state. So every source's band is the chi-square band of its effective samples N / tau,
+estimated the same way for NIS and NEES from the series itself (`effective_samples`) with Geyer's initial monotone
+sequence estimator (Geyer 1992, "Practical Markov chain Monte Carlo", Stat. Sci. 7, sec. 3.3; the one Stan uses):
+tau = -1 + 2 sum_m Gamma_m / gamma_0 over the sums of adjacent autocovariances Gamma_m = gamma_2m + gamma_2m+1,
+stopped before the first one not positive and made non-increasing. Why this one: it needs no tuning constant and
+uses every lag the series supports, where batch means, with 46-170 samples per world, has 6-13 batches of
+sqrt(N) and so a tau uncertain by +-40-60 % (measured: the GNSS series' batch-means tau 0.24-1.9 where the
+initial sequence gives 1.0-1.9); and pairing lags is less noisy than stopping at the first non-positive single
+lag (the former estimator, Sokal 1997 eq. 2.21). tau is kept >= 1: a consistent filter's NIS is white, and a
+tau below 1 from a short series' noise would narrow the band below the white one. On AR(1) chi-square series of
+170 x 6 dof (tests/test_matrix3d_consistency.py) the band holds 95 % of the means at tau 2.9, the white one 76 %.
+
+Measured on the nine matrix worlds, seeds 0-2 (bit-identical: the filter draws nothing on these scans; tables in
+docs/backends.md): tau is 1.0-2.2 for the registrations' NIS, 1.0-2.1 for the fixes', 1.0-3.3 for the NEES, so the
+innovations carry little scan-to-scan correlation (the NEES, an error that persists between corrections, more),
+and the bands stay near the white ones: +-9-13 % for the registrations.
+At ndt_independent_points 70 no world is above a band; five are below in the in-gate NDT NIS (0.69-0.88 per dof)
+and four in the NEES (0.73-0.84): too cautious there, one value cannot centre worlds whose in-gate NIS spreads
+0.69-1.04 per dof. The test fails a wrongly trusted NDT: at 250 (too trusting) the in-gate NDT NIS (1.24-1.64 per
+dof) and the NEES (2.27-3.45) are above their bands on all nine worlds; at 20 (too cautious) they are below on all
+nine (0.31-0.44, 0.36-0.52), and at 10 (0.19-0.27, 0.28-0.44); the GNSS NIS stays within its band at 20 on six.
 """
 
 from __future__ import annotations
@@ -25,25 +44,36 @@ from prism_loc.sim3d.simulate import SimWorld3d
 LEVEL = 0.95  # two-sided: the band holds 95 % of the means of a consistent filter
 
 
-def mean_band(samples: float, dof: int, level: float = LEVEL) -> tuple[float, float]:
-    """(low, high) of the mean of `samples` chi-square(dof) draws at the two-sided `level`."""
+def mean_band(samples, dof: int, level: float = LEVEL) -> tuple:
+    """(low, high) of the mean of `samples` chi-square(dof) draws at the two-sided `level` (`samples` a float or an
+    array of them)."""
     tail = 0.5 * (1.0 - level)
-    total = samples * dof
-    return float(chi2.ppf(tail, total) / samples), float(chi2.ppf(1.0 - tail, total) / samples)
+    total = np.multiply(samples, dof)
+    return chi2.ppf(tail, total) / samples, chi2.ppf(1.0 - tail, total) / samples
+
+
+def autocovariance(series: np.ndarray) -> np.ndarray:
+    """(N,) gamma_k = sum_t (x_t - mean)(x_t+k - mean) / N for k = 0 .. N-1 (the biased, positive-definite one)."""
+    x = np.asarray(series, dtype=float)
+    x = x - x.mean()
+    spectrum = np.fft.rfft(x, 2 * len(x))  # zero-padded: no wrap-around
+    return np.fft.irfft(spectrum * np.conj(spectrum), 2 * len(x))[: len(x)] / len(x)
+
+
+def autocorrelation_time(series: np.ndarray) -> float:
+    """tau >= 1 of `series` by Geyer's initial monotone sequence (see the module docstring)."""
+    gamma = autocovariance(series)
+    if gamma[0] <= 0.0:
+        return 1.0  # a constant series: nothing to correlate
+    pairs = gamma[: len(gamma) // 2 * 2].reshape(-1, 2).sum(axis=1)
+    stop = np.flatnonzero(pairs <= 0.0)
+    pairs = np.minimum.accumulate(pairs[: stop[0] if len(stop) else len(pairs)])
+    return max(float(2.0 * pairs.sum() - gamma[0]) / float(gamma[0]), 1.0)
 
 
 def effective_samples(series: np.ndarray) -> float:
-    """len(series) / tau, tau the integrated autocorrelation time (see the module docstring); at least 1."""
-    x = np.asarray(series, dtype=float)
-    x = x - x.mean()
-    variance = float(x @ x) / len(x)
-    tau = 1.0
-    for lag in range(1, len(x) // 2):
-        rho = float(x[:-lag] @ x[lag:]) / len(x) / variance
-        if rho <= 0.0:
-            break
-        tau += 2.0 * rho
-    return max(len(x) / tau, 1.0)
+    """len(series) / tau, tau its autocorrelation time (`autocorrelation_time`): the samples a band may count."""
+    return len(series) / autocorrelation_time(series)
 
 
 def innovations(
