@@ -36,12 +36,13 @@ NIS_FROM = 2.0
 _RUNS: dict[tuple, dict] = {}
 
 
-def _run(tmp_path_factory, backend: str, name: str, seed: int) -> dict:
-    """The replay's numbers: metrics after SETTLE, per-scan errors, the final state; once per session."""
-    key = (str(tmp_path_factory.getbasetemp()), backend, name, seed)
+def _run(tmp_path_factory, backend: str, name: str, seed: int, extra: tuple[str, ...] = ()) -> dict:
+    """The replay's numbers: metrics after SETTLE, per-scan errors, the final state; once per session (and `extra`
+    overrides)."""
+    key = (str(tmp_path_factory.getbasetemp()), backend, name, seed, extra)
     if key not in _RUNS:
         world = build(tmp_path_factory, name)
-        overrides = ndt3d_start(world) if backend == "ndt3d" else list(DATUM)
+        overrides = (ndt3d_start(world) if backend == "ndt3d" else list(DATUM)) + list(extra)
         session = open_session(world.log_path, map_path=world.map_path, backend=backend, overrides=overrides, seed=seed)
         session.run_to_end()
         trajectory = session.scan_trajectory()
@@ -98,20 +99,35 @@ def test_ndt3d_holds_across_the_matrix(tmp_path_factory, name, seed):
 
 def _consistency(name: str, run: dict) -> dict:
     """Each source's NIS from NIS_FROM s on (the jumped fixes left out: the gate is there for them) and the pose's
-    NEES after SETTLE, with their means and 95 % bands (matrix3d_consistency)."""
+    NEES after SETTLE, with their means and 95 % bands over their effective samples (matrix3d_consistency); "ndt":
+    every registration, "ndt_in_gate": those the gate let in."""
     world, session, state = run["world"], run["session"], run["state"]
     jump = WORLDS[name].gnss_jump
     jumped = None if jump is None else (world.start_stamp + jump[0], world.start_stamp + jump[0] + 1.0)
     out = {}
-    for source in ("gnss", "ndt"):
-        d2, dof = innovations(state, source, world.start_stamp + NIS_FROM, jumped)
-        out[source] = (float(d2.mean()), mean_band(len(d2), dof), len(d2))
-    d2, dof = innovations(state, "ndt", world.start_stamp + NIS_FROM, jumped, in_gate=True)
-    out["ndt_in_gate"] = (float(d2.mean()), mean_band(len(d2), dof), len(d2))
-    nees = pose_nees(session, world, world.start_stamp + SETTLE)
-    samples = effective_samples(nees)
-    out["nees"] = (float(nees.mean()), mean_band(samples, 6), samples)
+    series = {}
+    for key, source, in_gate in (("gnss", "gnss", False), ("ndt", "ndt", False), ("ndt_in_gate", "ndt", True)):
+        series[key] = innovations(state, source, world.start_stamp + NIS_FROM, jumped, in_gate=in_gate)
+    series["nees"] = (pose_nees(session, world, world.start_stamp + SETTLE), 6)
+    for key, (values, dof) in series.items():
+        samples = effective_samples(values)
+        out[key] = (float(values.mean()), mean_band(samples, dof), samples, len(values))
     return out
+
+
+# Below their two-sided band at the default ndt_independent_points (70), every seed (the filter draws nothing on
+# these scans): the registrations' in-gate NIS and the pose's NEES of the worlds where the Hessian's covariance is
+# cautious. No single value centres every world (docs/backends.md): their in-gate NIS spread 0.69-1.04 per dof, the
+# band is +-9-13 %. Asserted exactly, so a change that moves a world either way shows here.
+BELOW_THE_BAND = {
+    "in_motion": {"ndt_in_gate", "nees"},
+    "upside_down_imu": {"ndt_in_gate"},
+    "tilted_imu_1hz": {"ndt_in_gate"},
+    "odom_drift": {"ndt_in_gate", "nees"},
+    "rings128_wide": {"ndt_in_gate", "nees"},
+    "issue17": {"nees"},  # 4.970 against 4.977
+}
+CHECKED = ("gnss", "ndt_in_gate", "nees")  # every registration's NIS is reported, not tested: the gate is for those
 
 
 @pytest.mark.parametrize(("name", "seed"), _cases("fusion3d"))
@@ -181,25 +197,45 @@ def test_the_matrix_worlds_carry_their_conditions(tmp_path_factory):
     assert wide.lidar.rings == 128 and wide.lidar.fov_deg == (-45.0, 45.0)
 
 
+def _consistency_report(name: str, seed: int, numbers: dict) -> str:
+    return f"fusion3d {name} seed {seed}: " + "; ".join(
+        f"{key} mean {mean:.3f} in [{band[0]:.3f}, {band[1]:.3f}] over {samples:.1f} effective of {count}"
+        for key, (mean, band, samples, count) in numbers.items()
+    )
+
+
+def _below(numbers: dict) -> set:
+    return {key for key in CHECKED if numbers[key][0] < numbers[key][1][0]}
+
+
 @pytest.mark.parametrize(("name", "seed"), _cases("fusion3d"))
 def test_fusion3d_is_consistent_across_the_matrix(tmp_path_factory, name, seed):
     """Issue 17 item 2, from the replays the accuracy test runs (no extra replay), on the worlds' real IMU
-    (matrix3d_worlds.REAL_IMU): the GNSS fixes' mean NIS within its chi-square 95 % band (Bar-Shalom et al. 2001
-    sec. 5.4.2, N fixes of 3 dof); the pose's mean NEES against the truth (over its effective samples) and the mean
-    NIS of the registrations the gate let in not above theirs; the gate refusing at most 5 % of the registrations
-    (0.1 % for a consistent filter; 1-4 of 170 measured, the first scans of a corner, where the simulated path's
-    yaw rate steps). Not two-sided: at ndt_independent_points = 70, which centres the nine worlds (NDT NIS 0.97,
-    NEES 0.87 per dof in the median), they spread 0.77-1.26 (NDT NIS, all registrations) and 0.73-1.05 (NEES) per
-    dof, wider than one world's band (+-8 % over 170 registrations): see `ndt_independent_points`' doc."""
+    (matrix3d_worlds.REAL_IMU): the mean NIS of the GNSS fixes and of the registrations the gate let in, and the
+    pose's mean NEES against the truth, within their two-sided chi-square 95 % bands (Bar-Shalom et al. 2001 sec.
+    5.4.2) over their effective samples (N / tau, tau from each series' autocorrelation by Geyer's initial monotone
+    sequence: matrix3d_consistency); the gate refusing at most 5 % of the registrations (0.1 % for a consistent
+    filter; 1-4 of 170 measured, the first scans of a corner, where the simulated path's yaw rate steps). No world
+    is above a band; the worlds in BELOW_THE_BAND are below theirs (cautious), and exactly those."""
     run = _run(tmp_path_factory, "fusion3d", name, seed)
     numbers = _consistency(name, run)
-    report = f"fusion3d {name} seed {seed}: " + "; ".join(
-        f"{key} mean {mean:.2f} in [{band[0]:.2f}, {band[1]:.2f}] over {count:.0f}"
-        for key, (mean, band, count) in numbers.items()
-    )
+    report = _consistency_report(name, seed, numbers)
     print(report)
-    mean, (low, high), _ = numbers["gnss"]
-    assert low <= mean <= high, report
-    assert numbers["nees"][0] <= numbers["nees"][1][1], report
-    assert numbers["ndt_in_gate"][0] <= numbers["ndt_in_gate"][1][1], report
-    assert numbers["ndt"][2] - numbers["ndt_in_gate"][2] <= 0.05 * numbers["ndt"][2], report
+    for key in CHECKED:
+        assert numbers[key][0] <= numbers[key][1][1], report
+    assert _below(numbers) == BELOW_THE_BAND.get(name, set()), report
+    assert numbers["ndt"][3] - numbers["ndt_in_gate"][3] <= 0.05 * numbers["ndt"][3], report
+
+
+@pytest.mark.parametrize(("points", "side"), [(250.0, "above"), (20.0, "below")])
+def test_the_consistency_test_fails_a_filter_that_trusts_ndt_wrongly(tmp_path_factory, points, side):
+    """The two-sided bands can fail: on `in_motion` (built for the default suite already; one replay ~3 s CPU),
+    ndt_independent_points 250 (too trusting) puts the in-gate NDT NIS and the NEES above their bands, 20 (too
+    cautious) below. Measured over the nine worlds: docs/backends.md."""
+    run = _run(tmp_path_factory, "fusion3d", "in_motion", 0, (f"ndt_independent_points={points:g}",))
+    numbers = _consistency("in_motion", run)
+    report = _consistency_report("in_motion", 0, numbers)
+    print(report)
+    for key in ("ndt_in_gate", "nees"):
+        mean, (low, high), _, _ = numbers[key]
+        assert (mean > high) if side == "above" else (mean < low), report
