@@ -126,8 +126,9 @@ class Fusion3dParams(Relocalization3dParams):
         "the nine worlds the registrations' mean NIS per 6 dof was 3.6-5.9 at 50, 4.6-7.6 at 70, 5.1-8.3 at 80 and "
         "10-16 at the former 250 (fitted to an ideal IMU 14x quieter), the pose's NEES 3.5-4.9, 4.4-6.3, 4.8-7.1 and "
         "14-21; 70 puts both medians near their dof (NIS 0.97, NEES 0.87 per dof), the largest value tried with no "
-        "world's NEES, GNSS NIS or in-gate NDT NIS above its 95 % band (docs/backends.md). The worlds' spread (0.77-1.26 per dof) is wider than one world's band: "
-        "the Hessian's shape is not the scene's error, and a corner's first scans are refused (d^2 to 270)",
+        "world's NEES, GNSS NIS or in-gate NDT NIS above its 95 % band (docs/backends.md). The worlds' spread (in-gate "
+        "NIS 0.69-1.04 per dof) is wider than one world's two-sided band (+-9-13 %), so six worlds are below one "
+        "(cautious): the Hessian's shape is not the scene's error; a corner's first scans are refused (d^2 to 270)",
         "ndt", "points", 1.0, 100000.0, 1.0,
     )  # fmt: skip
     ndt_min_score: float = _f(
