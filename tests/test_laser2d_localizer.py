@@ -75,7 +75,7 @@ class Drive:
 
 def small_params(**changes) -> Laser2dParams:
     # The mechanics here (gating, beam selection, recovery) were derived with nav2's motion and sensor values; the
-    # defaults since chosen on the accuracy matrix (alphas 0.05, sigma_hit 0.1, max_beams 240, the likelihood field
+    # defaults since chosen on the accuracy matrix (sigma_hit 0.1, max_beams 240, the likelihood field
     # measured to the walls' faces) are pinned away.
     nav2 = dict(
         max_beams=60, sigma_hit=0.2, rot_noise_from_rot=0.2, rot_noise_from_trans=0.2, field_from_surfaces=False

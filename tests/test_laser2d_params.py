@@ -106,7 +106,8 @@ def test_defaults_are_nav2_defaults():
     nav2 = P.nav2_defaults(Laser2dParams)
     assert (p.max_particles, p.min_particles) == (2000, 500)
     assert (nav2.rot_noise_from_trans, nav2.max_beams, nav2.sigma_hit) == (0.2, 60, 0.2)
-    assert (p.rot_noise_from_rot, p.rot_noise_from_trans, p.max_beams, p.sigma_hit) == (0.2, 0.05, 240, 0.1)
+    assert (p.rot_noise_from_rot, p.rot_noise_from_trans, p.max_beams, p.sigma_hit) == (0.2, 0.2, 240, 0.1)
+    assert (p.trans_noise_from_trans, p.trans_noise_from_rot) == (0.2, 0.2)  # nav2's again (issue 11 had 0.05)
     assert (nav2.update_min_d, nav2.update_min_a) == (0.25, 0.2)  # an update at every scan that moved: ours 0, 0
     assert (p.pf_err, p.pf_z, p.update_min_d, p.update_min_a) == (0.05, 0.99, 0.0, 0.0)
     assert (p.z_hit, p.z_rand, p.laser_likelihood_max_dist) == (0.5, 0.5, 2.0)

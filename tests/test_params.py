@@ -244,15 +244,12 @@ def test_laser2d_departs_from_nav2_defaults_only_where_documented():
     from prism_loc.laser2d.params import Laser2dParams
 
     # The deliberate departures (README, "Differences from nav2_amcl"): nav2's sum-of-cubes likelihood_field tracks
-    # the sample drive at 0.07 m mean error, likelihood_field_prob at 0.02 m; the alphas, max_beams and sigma_hit
-    # were chosen on the accuracy matrix (tests/test_laser2d_matrix.py), the update at every scan (update_min_d / _a
-    # 0, with alpha1 back at nav2's 0.2) on the real logs (tests/test_laser2d_real_logs.py). Any other is a bug.
+    # the sample drive at 0.07 m mean error, likelihood_field_prob at 0.02 m; max_beams and sigma_hit were chosen on
+    # the accuracy matrix (tests/test_laser2d_matrix.py), the update at every scan (update_min_d / _a 0) on the real
+    # logs (tests/test_laser2d_real_logs.py), with every alpha back at nav2's 0.2 there. Any other is a bug.
     departures = {i.name: (i.default, i.nav2_default) for i in P.spec(Laser2dParams) if i.differs_from_nav2}
     assert departures == {
         "laser_model_type": ("likelihood_field_prob", "likelihood_field"),
-        "rot_noise_from_trans": (0.05, 0.2),
-        "trans_noise_from_trans": (0.05, 0.2),
-        "trans_noise_from_rot": (0.05, 0.2),
         "update_min_d": (0.0, 0.25),
         "update_min_a": (0.0, 0.2),
         "max_beams": (240, 60),

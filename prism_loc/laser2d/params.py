@@ -53,12 +53,14 @@ SENSOR_FIELDS = (
 )
 
 
-# alpha2 .. alpha4, not nav2's 0.2: a translation std of sqrt(0.2) = 45 % of the distance driven spreads the cloud
-# far beyond any wheel odometry's error (1-5 %), and where the scan says little (a long corridor) the estimate
-# random-walks with it. 0.05 (22 %, still 5x the simulated drift, 3x noise and slip bursts included) improves every
-# world of the accuracy matrix (tests/test_laser2d_matrix.py, README "How well it localizes"), the corridor most:
-# 0.086 / 0.265 m -> 0.056 / 0.105 m mean / max after 10 s together with sigma_hit 0.1 and max_beams 240.
-_ALPHA = 0.05
+# alpha2 .. alpha4 at nav2's 0.2 (issue 11 had 0.05). 0.05 was chosen on the accuracy matrix with nav2's update gate,
+# where one update carried 0.25 m of driving and 0.2 spread it by 11 cm; with an update at every scan (3 cm at
+# 0.25 m/s) 0.2 spreads each by 1.4 cm and the matrix holds either way (corridor 0.0052 / 0.0274 m at 0.05,
+# 0.0050 / 0.0214 m at 0.2). On the real logs 0.05 is too sure of the odometry: on the TurtleBot 4 take 1 the cloud
+# (1.7 cm std) sat 6 cm beside the scan's best fit for 11-18 s on 2 of 10 filter seeds (median wall share 0.78-0.80;
+# 0.84-0.89 on the others); at 0.2 the worst seed is 0.83, take 2's p10 0.88-0.91 -> 0.92 on 4 seeds, the Intel Lab
+# 0.128 / 0.847 -> 0.126 / 0.799 m, the Neatos within 2 mm (docs/accuracy.md "laser2d on real logs").
+_ALPHA = mcl_params.NAV2_ALPHA
 # alpha1 (rotation noise from rotation) at nav2's 0.2, not 0.05: real robots slip on in-place turns (the Olin
 # TurtleBot 4 drive loses the scan's fit at each one, 12-13 s, 17-21 s, 24.9 s, 28 s, 41-46 s) by 10-20 % of the
 # angle. With an update at every scan a turn of angle R is split into n ~ 8 updates and the cloud's rotation spread
