@@ -61,3 +61,48 @@ def test_effective_sample_size():
     assert effective_sample_size(np.full(50, 0.02)) == pytest.approx(50.0)
     assert effective_sample_size(np.array([0.5, 0.5, 0.0, 0.0])) == pytest.approx(2.0)
     assert effective_sample_size(np.array([1.0, 0.0])) == pytest.approx(1.0)
+
+
+def test_numba_resampling_gives_numpy_s_particles_bins_and_draws_bit_for_bit():
+    pytest.importorskip("numba", reason="numba (a default dependency) does not import here: only numpy runs")
+    from prism_loc.mcl import resample
+
+    assert resample._switch.kernels() is not None
+    src = np.random.default_rng(7)
+    sampler = lambda count, rng: rng.uniform(-20.0, 20.0, (count, 3))  # noqa: E731
+    cases = [  # particles, weights, min, max, random fraction
+        (src.normal([3.0, -2.0, 0.0], [0.4, 0.4, 0.3], (600, 3)), src.random(600), 500, 2000, 0.0),
+        (src.normal(0.0, [30.0, 30.0, 9.0], (3000, 3)), src.random(3000) ** 8, 100, 5000, 0.3),  # every prefix
+        (np.zeros((5, 3)), np.array([0.0, 0.0, 1.0, 0.0, 0.0]), 10, 50, 0.0),  # one bin: k <= 1 keeps max
+        (src.normal(0.0, 1.0, (40, 3)), np.r_[np.zeros(39), 1e-300], 1, 64, 0.9),  # zeros, a tiny carrier
+        (src.normal(0.0, 1.0, (1, 3)), np.ones(1), 1, 1, 0.0),
+    ]
+    for particles, w, lo, hi, fraction in cases:
+        kw = dict(min_particles=lo, max_particles=hi, pf_err=0.05, pf_z=0.99, random_fraction=fraction)
+        runs = []
+        for use in (False, True):
+            previous = resample._switch.use(use)
+            try:
+                rng = np.random.default_rng(11)
+                runs.append((*kld_resample(particles, w, rng, random_poses=sampler, **kw), rng.random()))
+            finally:
+                resample._switch.use(previous)
+        (ref_kept, ref_injected, ref_bins, ref_next), (kept, injected, bins, following) = runs
+        assert kept.tobytes() == ref_kept.tobytes() and kept.shape == ref_kept.shape
+        assert injected == ref_injected and following == ref_next  # the same draws, in the same order
+        assert bins.dtype == ref_bins.dtype and bins.tobytes() == ref_bins.tobytes()
+        assert lo <= len(kept) <= hi
+
+
+def test_numba_low_variance_draws_break_ties_as_numpy_s_searchsorted():
+    pytest.importorskip("numba", reason="numba (a default dependency) does not import here: only numpy runs")
+    from prism_loc.mcl import resample
+
+    # Dyadic weights and offset 0: pointers i / 8 land exactly on the cumulative sums 0.5, 0.75, 0.875, 1.
+    particles = np.arange(12.0).reshape(4, 3)
+    for w in (np.array([0.5, 0.25, 0.125, 0.125]), np.array([0.0, 0.5, 0.0, 0.5]), np.array([2.0, 0.0, 0.0, 2.0])):
+        for offset in (0.0, 0.5, np.nextafter(1.0, 0.0)):
+            order = np.arange(8)[::-1].copy()
+            got = resample._switch.kernels().low_variance_gather(particles, w, offset, order)
+            want = particles[resample._low_variance_indices(w, 8, offset)[order]]
+            assert got.tobytes() == want.tobytes(), (w, offset)

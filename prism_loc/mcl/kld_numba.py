@@ -19,26 +19,37 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 def occupied_bins(keys):
     """(M,) int64: how many distinct keys keys[: i + 1] holds, for every i."""
     m = keys.shape[0]
+    slots, used, mask, shift = key_set(m)
+    out = np.empty(m, dtype=np.int64)
+    occupied = 0
+    for i in range(m):
+        occupied += add_key(keys[i], slots, used, mask, shift)
+        out[i] = occupied
+    return out
+
+
+@njit(cache=True, inline="always")
+def key_set(m):
+    """An empty open-addressing set for up to m int64 keys (load <= 1/2): slots, used flags, mask, shift."""
     size_bits = 4
     while (1 << size_bits) < 2 * m:
         size_bits += 1
     mask = np.uint64((1 << size_bits) - 1)
     shift = np.uint64(64 - size_bits)
-    slots = np.empty(1 << size_bits, dtype=np.int64)
-    used = np.zeros(1 << size_bits, dtype=np.bool_)
-    out = np.empty(m, dtype=np.int64)
-    occupied = 0
-    for i in range(m):
-        key = keys[i]
-        slot = (np.uint64(key) * _GOLDEN) >> shift
-        while used[slot] and slots[slot] != key:
-            slot = (slot + np.uint64(1)) & mask
-        if not used[slot]:
-            used[slot] = True
-            slots[slot] = key
-            occupied += 1
-        out[i] = occupied
-    return out
+    return np.empty(1 << size_bits, dtype=np.int64), np.zeros(1 << size_bits, dtype=np.bool_), mask, shift
+
+
+@njit(cache=True, inline="always")
+def add_key(key, slots, used, mask, shift):
+    """Insert key into a `key_set`; 1 if it was new, else 0 (Fibonacci hashing, linear probing)."""
+    slot = (np.uint64(key) * _GOLDEN) >> shift
+    while used[slot] and slots[slot] != key:
+        slot = (slot + np.uint64(1)) & mask
+    if used[slot]:
+        return 0
+    used[slot] = True
+    slots[slot] = key
+    return 1
 
 
 @njit(cache=True, inline="always")
@@ -57,8 +68,14 @@ def bin_coordinates(poses, size_xy, size_yaw, yaw_bins):
     n = poses.shape[0]
     out = np.empty((n, 3), dtype=np.int64)
     for i in range(n):
-        out[i, 0] = np.int64(np.floor(poses[i, 0] / size_xy))
-        out[i, 1] = np.int64(np.floor(poses[i, 1] / size_xy))
-        kt = np.int64(np.floor((wrap_angle(poses[i, 2]) + np.pi) / size_yaw))
-        out[i, 2] = min(max(kt, 0), yaw_bins - 1)
+        out[i, 0], out[i, 1], out[i, 2] = pose_bin(poses, i, size_xy, size_yaw, yaw_bins)
     return out
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def pose_bin(poses, i, size_xy, size_yaw, yaw_bins):
+    """The bin (x, y, yaw) of poses[i], yaw clipped to 0 .. yaw_bins - 1."""
+    kx = np.int64(np.floor(poses[i, 0] / size_xy))
+    ky = np.int64(np.floor(poses[i, 1] / size_xy))
+    kt = np.int64(np.floor((wrap_angle(poses[i, 2]) + np.pi) / size_yaw))
+    return kx, ky, min(max(kt, 0), yaw_bins - 1)

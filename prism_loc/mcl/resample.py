@@ -12,8 +12,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from prism_loc.mcl.kld import bin_coordinates, encode_bins, kld_sample_count
+from prism_loc.mcl.kld import (
+    _OFFSET,
+    _SPAN,
+    BIN_SIZE_XY,
+    BIN_SIZE_YAW,
+    YAW_BINS,
+    _limit_table,
+    bin_coordinates,
+    encode_bins,
+    kld_sample_count,
+)
 from prism_loc.mcl.recovery import RandomPoseSampler
+from prism_loc.numba_switch import NumbaSwitch
+
+_switch = NumbaSwitch("prism_loc.mcl.resample_numba")
 
 
 def effective_sample_size(weights: np.ndarray) -> float:
@@ -23,9 +36,13 @@ def effective_sample_size(weights: np.ndarray) -> float:
 
 def low_variance_resample(weights: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
     """(count,) indices drawn with one random offset and equal strides (Thrun et al. table 4.4)."""
+    return _low_variance_indices(weights, count, rng.random())
+
+
+def _low_variance_indices(weights: np.ndarray, count: int, offset: float) -> np.ndarray:
     cumulative = np.cumsum(weights, dtype=np.float64)
     cumulative /= cumulative[-1]
-    pointers = (rng.random() + np.arange(count)) / count
+    pointers = (offset + np.arange(count)) / count
     return np.minimum(np.searchsorted(cumulative, pointers, side="right"), len(weights) - 1)
 
 
@@ -47,13 +64,36 @@ def kld_resample(
     `random_fraction` is augmented MCL's max(0, 1 - w_fast / w_slow) (Thrun et al. table 8.3): each candidate is
     replaced by a random pose from `random_poses(count, rng)` with that probability, as nav2 does per sample.
     """
-    drawn = low_variance_resample(weights, max_particles, rng)
-    candidates = particles[drawn[rng.permutation(max_particles)]]  # one gather of the shuffled draws
+    kernels = _switch.kernels()
+    fast = kernels is not None and _fits_kernels(particles, weights)
+    offset = rng.random()  # the draws: numpy Generator calls in this order, whichever path runs
+    order = rng.permutation(max_particles)
+    if fast:
+        candidates = kernels.low_variance_gather(particles, weights, offset, order)
+    else:
+        candidates = particles[_low_variance_indices(weights, max_particles, offset)[order]]  # one gather
     injected = np.zeros(max_particles, dtype=bool)
     if random_fraction > 0.0 and random_poses is not None:
         injected = rng.random(max_particles) < random_fraction
         if injected.any():
             candidates[injected] = random_poses(int(injected.sum()), rng)
-    bins = bin_coordinates(candidates)
-    n = kld_sample_count(encode_bins(bins), pf_err, pf_z, min_particles, max_particles)
+    if fast and candidates.dtype == np.float64:
+        limits = _limit_table(pf_err, pf_z, min_particles, max_particles, max_particles)
+        n, bins = kernels.kld_prefix(candidates, BIN_SIZE_XY, BIN_SIZE_YAW, YAW_BINS, _OFFSET, _SPAN, limits)
+    else:
+        bins = bin_coordinates(candidates)
+        n = kld_sample_count(encode_bins(bins), pf_err, pf_z, min_particles, max_particles)
     return candidates[:n], int(injected[:n].sum()), bins[:n]
+
+
+def _fits_kernels(particles: np.ndarray, weights: np.ndarray) -> bool:
+    """The kernels take C-contiguous float64 (N, 3) particles and (N,) weights, N > 0 (else the numpy path)."""
+    return (
+        particles.dtype == np.float64
+        and particles.ndim == 2
+        and particles.shape[1] == 3
+        and particles.flags.c_contiguous
+        and weights.dtype == np.float64
+        and weights.ndim == 1
+        and len(weights) == len(particles) > 0
+    )
