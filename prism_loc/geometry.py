@@ -10,6 +10,10 @@ import math
 
 import numpy as np
 
+from prism_loc.numba_switch import NumbaSwitch
+
+_switch = NumbaSwitch("prism_loc.geometry_numba")
+
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     """Angle(s) wrapped to [-pi, pi)."""
@@ -29,6 +33,17 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
     y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
     return np.stack([x, y, wrap_angle(a[..., 2] + b[..., 2])], axis=-1)
+
+
+def compose_each(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """compose(a, b) of poses a (N, 3) and one pose b (3,), the same bytes: by numba (`geometry_numba`, one pass,
+    numpy's sines and cosines) where it imports and a is float64, else compose itself (issue 22: every update)."""
+    a = np.asarray(a)
+    b = np.asarray(b, dtype=float)
+    kernels = _switch.kernels()
+    if kernels is None or a.dtype != np.float64 or a.ndim != 2 or a.shape[1] != 3 or b.shape != (3,):
+        return compose(a, b)
+    return kernels.compose_each(a, np.cos(a[..., 2]), np.sin(a[..., 2]), b)
 
 
 def inverse(a: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from prism_loc.geometry import compose
+from prism_loc.geometry import compose_each
 from prism_loc.laser2d.filter_state import Laser2dFilter
 from prism_loc.laser2d.likelihood_field import SensorModel
 from prism_loc.laser2d.params import Laser2dParams
@@ -30,7 +30,7 @@ def measurement_update(
     the base). Returns the effective sample size of the new weights."""
     if not first:
         f.particles = motion.sample(f.particles, f.pf_odom_pose, odom_pose, rng)
-    log_w = np.log(f.weights) + sensor.log_likelihood(compose(f.particles, laser_pose), beams, f.converged)
+    log_w = np.log(f.weights) + sensor.log_likelihood(compose_each(f.particles, laser_pose), beams, f.converged)
     peak = log_w.max()
     total = peak + np.log(np.sum(np.exp(log_w - peak))) if np.isfinite(peak) else peak  # log sum w_i p_i
     if np.isfinite(total):
