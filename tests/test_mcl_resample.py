@@ -106,3 +106,22 @@ def test_numba_low_variance_draws_break_ties_as_numpy_s_searchsorted():
             got = resample._switch.kernels().low_variance_gather(particles, w, offset, order)
             want = particles[resample._low_variance_indices(w, 8, offset)[order]]
             assert got.tobytes() == want.tobytes(), (w, offset)
+
+
+def test_numba_convergence_check_agrees_with_numpy_s_mean_and_bound():
+    pytest.importorskip("numba", reason="numba (a default dependency) does not import here: only numpy runs")
+    from prism_loc.mcl import resample
+    from prism_loc.mcl.filter import converged
+
+    rng = np.random.default_rng(3)
+    clouds = [rng.normal([1e3, -250.0, 0.0], [s, s, 1.0], (n, 3)) for n in (1, 9, 500, 2000) for s in (0.1, 0.2, 0.3)]
+    clouds += [np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 0.0], [0.0, 1.0 + 1e-15, 0.0]])]
+    got = [converged(c) for c in clouds]
+    previous = resample._switch.use(False)
+    try:
+        want = [converged(c) for c in clouds]
+    finally:
+        resample._switch.use(previous)
+    assert got == want
+    assert got[-2:] == [True, False]  # 0.5 m from the mean is converged (<=), a hair more is not
+    assert 0 < sum(got) < len(got)

@@ -17,7 +17,7 @@ import numpy as np
 from prism_loc.geometry import compose, inverse
 from prism_loc.mcl.policies import EveryN, moved_enough
 from prism_loc.mcl.recovery import AugmentedRecovery, RandomPoseSampler
-from prism_loc.mcl.resample import kld_resample
+from prism_loc.mcl.resample import all_near_mean, kld_resample
 
 WAITING_MESSAGE = "waiting for initial pose"
 # nav2 pf->dist_threshold: converged when every particle is this close to the mean in x and y.
@@ -100,8 +100,7 @@ def resample(
 
 def converged(particles: np.ndarray, distance: float = CONVERGED_DISTANCE) -> bool:
     """nav2 pf_update_converged: every particle within `distance` m of the mean, in x and in y."""
-    spread = np.abs(particles[:, :2] - particles[:, :2].mean(axis=0))
-    return bool(np.all(spread <= distance))
+    return all_near_mean(particles, distance)
 
 
 def map_to_odom(pose: np.ndarray, odom_pose: np.ndarray | None) -> np.ndarray | None:

@@ -86,6 +86,16 @@ def kld_resample(
     return candidates[:n], int(injected[:n].sum()), bins[:n]
 
 
+def all_near_mean(particles: np.ndarray, distance: float) -> bool:
+    """Every particle (N, 3) within `distance` of their mean in x and in y (filter.converged); numba's one pass
+    (`resample_numba.converged`, the same sums) where it imports and the particles are C-contiguous float64."""
+    kernels = _switch.kernels()
+    if kernels is not None and len(particles) and _fits_kernels(particles, particles[:, 0]):
+        return bool(kernels.converged(particles, float(distance)))
+    spread = np.abs(particles[:, :2] - particles[:, :2].mean(axis=0))
+    return bool(np.all(spread <= distance))
+
+
 def _fits_kernels(particles: np.ndarray, weights: np.ndarray) -> bool:
     """The kernels take C-contiguous float64 (N, 3) particles and (N,) weights, N > 0 (else the numpy path)."""
     return (

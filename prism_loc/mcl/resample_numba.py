@@ -1,5 +1,6 @@
-"""Optional numba kernels for `resample.kld_resample`: the low-variance draws gathered in shuffled order, and the
-KLD prefix (bins, keys, occupied-bin counts and the stop) in one pass that stops where KLD sampling stops.
+"""Optional numba kernels for `resample.kld_resample`: the low-variance draws gathered in shuffled order, the
+KLD prefix (bins, keys, occupied-bin counts and the stop) in one pass that stops where KLD sampling stops, and the
+convergence check that follows every resampling (`filter.converged`).
 
 numpy spends some 40 calls on a resampling (~0.2-0.4 ms with 2000 candidates, issue 22); most of it is call
 overhead and the binning of candidates past the KLD stop, which nav2 never draws (pf_update_resample). Both kernels
@@ -64,3 +65,21 @@ def kld_prefix(poses, size_xy, size_yaw, yaw_bins, key_offset, key_span, limits)
         if i + 1 > limits[occupied - 1]:
             return i + 1, bins[: i + 1]
     return m, bins
+
+
+@njit(cache=True)
+def converged(particles, distance):
+    """filter.converged for C-contiguous (N, 3) particles: numpy's mean over axis 0 of such an array adds the rows
+    in order (no pairwise sum across rows), so the sequential sums divided by N are its bits."""
+    n = particles.shape[0]
+    sx = 0.0
+    sy = 0.0
+    for i in range(n):
+        sx += particles[i, 0]
+        sy += particles[i, 1]
+    mx = sx / n
+    my = sy / n
+    for i in range(n):
+        if not (abs(particles[i, 0] - mx) <= distance and abs(particles[i, 1] - my) <= distance):
+            return False
+    return True
