@@ -153,10 +153,14 @@ def decode_pointcloud2(
         points = np.ndarray((height, width), dtype, buffer=raw, strides=(row_step, point_step)).reshape(-1)
     else:
         points = np.zeros(0, dtype)
+    # x, y, z as rows of a (3, N) array: the checks reduce across 3 long rows, not along N rows of 3 (numpy's
+    # reduction over a short last axis cost half of reading a 16-ring cloud, issue 22); the same float32 values.
+    columns = np.empty((3, len(points)), np.float32)
     with np.errstate(over="ignore", invalid="ignore"):  # float64 beyond float32's range -> inf: dropped below
-        xyz = np.stack([points["x"], points["y"], points["z"]], axis=-1).astype(np.float32)
-        finite = np.isfinite(xyz).all(axis=1)
-        nonzero = (xyz != 0.0).any(axis=1)
+        for row, axis in zip(columns, "xyz", strict=True):
+            row[...] = points[axis]
+        finite = np.isfinite(columns[0]) & np.isfinite(columns[1]) & np.isfinite(columns[2])
+        nonzero = (columns[0] != 0.0) | (columns[1] != 0.0) | (columns[2] != 0.0)
         keep = finite & nonzero
         intensity = points[intensity_field][keep].astype(np.float32) if intensity_field else None
     time = convention = None
@@ -165,7 +169,7 @@ def decode_pointcloud2(
     cloud = PointCloud(
         stamp=stamp,
         frame_id=frame_id,
-        xyz=xyz[keep],
+        xyz=np.ascontiguousarray(columns[:, keep].T),
         intensity=intensity,
         time=time,
         dropped_zero=int(np.count_nonzero(finite & ~nonzero)),
