@@ -13,16 +13,54 @@ from __future__ import annotations
 
 import heapq
 import io
+import struct
 from collections.abc import Iterable, Iterator
 from typing import Any
 
 from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, ChunkIndex, Message, Schema
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import breakup_chunk, get_chunk_data_stream
 from mcap.summary import Summary
 
 CHUNK = -1  # the index in a chunk's heap key: a chunk sorts before a message of its own offset and log time
+_RECORD = struct.Struct("<BQ").unpack_from  # opcode, length
+_MESSAGE = struct.Struct("<HIQQ").unpack_from  # channel_id, sequence, log_time, publish_time
+MESSAGE_HEAD = 22  # bytes of a Message record before its data
+
+
+def chunk_messages(chunk: Chunk, skip: set[int], validate_crc: bool = False) -> list[tuple[int, Message]]:
+    """(index in the chunk, Message) of the messages in `chunk` whose channel id is not in `skip`, as mcap's
+    `breakup_chunk` reads them (index = position among its records).
+
+    breakup_chunk reads every field through a Python call (ReadDataStream.read1/read8/...), a quarter of reading a
+    3D log with 200 Hz IMU (issue 22). Here a chunk of Message records only, each within the chunk, is read with
+    two unpack_from per record; any other chunk (Channel / Schema / unknown records, a length running past the end)
+    is left to breakup_chunk, so what mcap accepts, refuses or reads short stays exactly as it was.
+    """
+    stream, size = get_chunk_data_stream(chunk, validate_crc=validate_crc)
+    data = stream.read(size)
+    out: list[tuple[int, Message]] = []
+    pos = i = 0
+    while pos < size:
+        if size - pos < 9:
+            return _broken_up(chunk, skip, validate_crc)
+        opcode, length = _RECORD(data, pos)
+        start, pos = pos + 9, pos + 9 + length
+        if opcode != Opcode.MESSAGE or length < MESSAGE_HEAD or pos > size:
+            return _broken_up(chunk, skip, validate_crc)
+        channel_id, sequence, log_time, publish_time = _MESSAGE(data, start)
+        if channel_id not in skip:
+            message = Message(channel_id, log_time, data[start + MESSAGE_HEAD : pos], publish_time, sequence)
+            out.append((i, message))
+        i += 1
+    return out
+
+
+def _broken_up(chunk: Chunk, skip: set[int], validate_crc: bool) -> list[tuple[int, Message]]:
+    records = enumerate(breakup_chunk(chunk, validate_crc=validate_crc))
+    return [(i, r) for i, r in records if isinstance(r, Message) and r.channel_id not in skip]
 
 
 def chunks_matching(
@@ -61,6 +99,8 @@ def iter_log_time_order(
             log_time_order=True,
         )
         return
+    # the channels not wanted, by id: a message on an id the summary lacks still meets the KeyError below
+    skip = set() if wanted is None else {i for i, c in summary.channels.items() if c.topic not in wanted}
     heap: list[tuple[int, int, int, Any]] = [
         (chunk.message_start_time, chunk.chunk_start_offset, CHUNK, chunk)
         for chunk in chunks_matching(summary, wanted, starting_at, ending_before)
@@ -75,12 +115,8 @@ def iter_log_time_order(
             continue
         stream.seek(offset + 1 + 8, io.SEEK_SET)  # past the chunk record's opcode (1 byte) and length (8)
         chunk = Chunk.read(ReadDataStream(stream))
-        for i, record in enumerate(breakup_chunk(chunk, validate_crc=validate_crcs)):
-            if not isinstance(record, Message):
-                continue
+        for i, record in chunk_messages(chunk, skip, validate_crc=validate_crcs):
             channel = summary.channels[record.channel_id]
-            if wanted is not None and channel.topic not in wanted:
-                continue
             t = record.log_time
             if (starting_at is not None and t < starting_at) or (ending_before is not None and t >= ending_before):
                 continue
