@@ -481,3 +481,32 @@ def test_covariance_bound_holds_entry_by_entry_whatever_their_sum():
         over[20] = bad
         with pytest.raises(UserError, match=r"pose.covariance\[20\] is"):
             check.covariance("pose.covariance", over, 6)
+
+
+def test_imu_covariances_checked_together_name_the_first_bad_one():
+    # Checker.covariances sums the 27 |c| of the three IMU covariances at once when they are float64 arrays (as
+    # cdr_decode gives them); beyond the bound it falls back to one by one, so the first bad field is named,
+    # whether the arrays are numpy or lists, and an in-bound trio comes out as the single checks give it.
+    from prism_loc.io.message_checks import COVARIANCE_BOUND, Checker
+
+    names = ("a", "b", "c")
+    check = Checker("/imu", 2.0)
+    good = [np.full(9, -COVARIANCE_BOUND / 27), np.arange(9.0), np.zeros(9)]
+    for values in (good, [v.tolist() for v in good]):
+        got = check.covariances(names, tuple(values), 3)
+        assert [g.tolist() for g in got] == [
+            check.covariance(n, v, 3).tolist() for n, v in zip(names, values, strict=True)
+        ]
+        assert all(g.shape == (3, 3) and g.flags.writeable for g in got)
+    for field, index, value in (
+        ("b", 4, math.nan),
+        ("c", 8, np.nextafter(COVARIANCE_BOUND, math.inf)),
+        ("a", 0, -math.inf),
+    ):
+        values = [v.copy() for v in good]
+        values[names.index(field)][index] = value
+        values[2][0] = COVARIANCE_BOUND  # in bound alone, but the sum of all 27 is beyond it
+        with pytest.raises(UserError, match=rf"^/imu at 2.000 s: {field}\[{index}\] is"):
+            check.covariances(names, tuple(values), 3)
+    with pytest.raises(UserError, match=r"^/imu at 2.000 s: b is 8 numbers; expected 9"):
+        check.covariances(names, (good[0], good[1][:8], good[2]), 3)

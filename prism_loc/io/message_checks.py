@@ -62,6 +62,18 @@ def as_float(value: Any) -> float:
         return math.nan
 
 
+def floats_of(value: Any, axes: str) -> list[float]:
+    """[as_float(value.<axis>) ...], NaN for a missing axis; plain float() first (issue 22: 200 Hz IMU)."""
+    try:
+        if axes == "xyz":
+            return [float(value.x), float(value.y), float(value.z)]
+        if axes == "xyzw":
+            return [float(value.x), float(value.y), float(value.z), float(value.w)]
+    except (AttributeError, TypeError, ValueError, OverflowError):
+        pass
+    return [as_float(getattr(value, axis, math.nan)) for axis in axes]
+
+
 def as_floats(values: Any, count: int | None = None) -> np.ndarray:
     """float64 array of `values`; NaN-filled when they cannot be read, so the checks reject them."""
     try:
@@ -76,7 +88,12 @@ class Checker:
 
     def __init__(self, topic: str, stamp: float | None = None) -> None:
         self.topic = topic
-        self.where = topic if stamp is None else f"{topic} at {stamp + 0.0:.3f} s"  # + 0.0: -0.0 shows as 0.000
+        self.stamp_value = stamp  # `where` is formatted only when a check fails (most messages pass, issue 22)
+
+    @property
+    def where(self) -> str:
+        stamp = self.stamp_value
+        return self.topic if stamp is None else f"{self.topic} at {stamp + 0.0:.3f} s"  # + 0.0: -0.0 shows as 0.000
 
     def fail(self, field: str, value: Any, expected: str) -> NoReturn:
         shown = value if isinstance(value, str) else show(value)
@@ -101,7 +118,7 @@ class Checker:
 
     def vector(self, field: str, value: Any, bound: float, unit: str) -> np.ndarray:
         # Checked on the Python floats: numpy's reductions over 3 numbers cost more than the numbers (issue 22).
-        xyz = [as_float(getattr(value, axis, math.nan)) for axis in "xyz"]
+        xyz = floats_of(value, "xyz")
         x, y, z = xyz
         if not (abs(x) <= bound and abs(y) <= bound and abs(z) <= bound):  # NaN compares False: refused; inf > bound
             self.fail(field, xyz, f"finite x, y, z with |each| <= {bound:g} {unit}")
@@ -109,7 +126,7 @@ class Checker:
 
     def quaternion(self, field: str, value: Any) -> np.ndarray:
         """(4,) x y z w normalised; BadMessage when non-finite, zero or further from unit than tf2 accepts."""
-        xyzw = [as_float(getattr(value, axis, math.nan)) for axis in "xyzw"]
+        xyzw = floats_of(value, "xyzw")
         q = np.array(xyzw)
         with np.errstate(over="ignore"):  # 1e200 squared: inf, refused below
             norm2 = float(np.dot(q, q)) if all(map(math.isfinite, xyzw)) else math.nan
@@ -119,6 +136,16 @@ class Checker:
             )
         # Unit to within float rounding: kept bit for bit, so a write / read round trip is exact.
         return q if abs(norm2 - 1.0) <= UNIT_EPSILON else q / math.sqrt(norm2)
+
+    def covariances(self, fields: tuple[str, ...], values: tuple[Any, ...], n: int) -> list[np.ndarray]:
+        """`covariance` of each of `fields`: one check of the sum of all the |c| when every one is a float64 array of
+        n * n numbers (what cdr_decode gives: the 3 covariances of a 200 Hz IMU, issue 22), else (or when that sum
+        is beyond the bound) one by one, in order, so the first bad field is the one named."""
+        if all(isinstance(v, np.ndarray) and v.dtype == np.float64 and v.shape == (n * n,) for v in values):
+            joined = np.concatenate(values)
+            if sum(map(abs, joined.reshape(-1).tolist())) <= COVARIANCE_BOUND:
+                return [v.reshape(n, n).copy() for v in values]
+        return [self.covariance(f, v, n) for f, v in zip(fields, values, strict=True)]
 
     def covariance(self, field: str, values: Any, n: int) -> np.ndarray:
         c = as_floats(values, n * n)

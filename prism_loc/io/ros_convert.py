@@ -27,6 +27,7 @@ from prism_loc.io.message_checks import (
     as_floats,
     check_scan_geometry,
     check_stamp_lead,
+    floats_of,
 )
 from prism_loc.io.pointcloud2 import cloud_from_ros
 
@@ -88,13 +89,14 @@ def _point_cloud(obj: Any, topic: str | None = None, **_: Any) -> m.PointCloud:
     return cloud_from_ros(obj, stamp, obj.header.frame_id, topic or "")
 
 
+IMU_COVARIANCES = ("orientation_covariance", "angular_velocity_covariance", "linear_acceleration_covariance")
+
+
 def _imu(obj: Any, topic: str | None = None, **_: Any) -> m.Imu:
     """REP-145: a covariance whose first element is -1 says the quantity is not given; it is then not checked."""
     check, stamp = _checker(obj, topic, "Imu")
-    covariances = {
-        name: check.covariance(name, getattr(obj, name), 3)
-        for name in ("orientation_covariance", "angular_velocity_covariance", "linear_acceleration_covariance")
-    }
+    values = (obj.orientation_covariance, obj.angular_velocity_covariance, obj.linear_acceleration_covariance)
+    covariances = dict(zip(IMU_COVARIANCES, check.covariances(IMU_COVARIANCES, values, 3), strict=True))
 
     def given(name: str) -> bool:
         return covariances[f"{name}_covariance"][0, 0] != -1.0
@@ -247,11 +249,11 @@ def _twist(obj: Any, topic: str | None = None, log_time: float | None = None, **
 
 
 def _vec_raw(v: Any) -> np.ndarray:
-    return as_floats([as_float(getattr(v, axis, math.nan)) for axis in "xyz"])
+    return as_floats(floats_of(v, "xyz"))
 
 
 def _quat_raw(q: Any) -> np.ndarray:
-    return as_floats([as_float(getattr(q, axis, math.nan)) for axis in "xyzw"])
+    return as_floats(floats_of(q, "xyzw"))
 
 
 FROM_ROS: dict[str, Callable[..., Any]] = {
@@ -268,6 +270,9 @@ FROM_ROS: dict[str, Callable[..., Any]] = {
 }
 
 
+_CONVERTERS: dict[str, Callable[..., Any]] = {}  # ros_type as given -> its converter
+
+
 def is_supported(ros_type: str) -> bool:
     return normalize_ros_type(ros_type) in FROM_ROS
 
@@ -278,7 +283,11 @@ def from_ros(ros_type: str, obj: Any, topic: str | None = None, log_time: float 
     `topic` decides TFMessage.static (/tf_static) and names the topic in errors; `log_time` (s) is the
     stamp of a Twist, which has no header, and what a stamp may not lead by more than a minute (`check_stamp_lead`).
     """
-    convert = FROM_ROS.get(normalize_ros_type(ros_type))
+    convert = _CONVERTERS.get(ros_type)
+    if convert is None:
+        convert = FROM_ROS.get(normalize_ros_type(ros_type))
+        if convert is not None:
+            _CONVERTERS[ros_type] = convert  # a log has a handful of types: normalised once each (issue 22)
     if convert is None:
         raise UserError(f"topic {topic or '?'}: type {ros_type} is not supported (supported: {', '.join(FROM_ROS)})")
     msg = convert(obj, topic=topic, log_time=log_time)
