@@ -263,12 +263,13 @@ class LogReader:
     def convert(self, topic: str, log_ns: int, k: int, decode: Decode) -> LogMessage | None:
         """The `k`-th message on `topic` at `log_ns` as a LogMessage, or None: skipped and counted (module doc)."""
         ros_type = self.index.topics[topic].ros_type
+        log_time = seconds(log_ns)
         try:
-            msg = from_ros(ros_type, decode(), topic=topic, log_time=seconds(log_ns))
+            msg = from_ros(ros_type, decode(), topic=topic, log_time=log_time)
         except MESSAGE_ERRORS as exc:
             self._skip(topic, log_ns, k, exc)
             return None
-        return LogMessage(topic, ros_type, seconds(log_ns), msg)
+        return LogMessage(topic, ros_type, log_time, msg)
 
     def _skip(self, topic: str, log_ns: int, k: int, exc: BaseException) -> None:
         if (topic, log_ns, k) in self._skipped_ids:
