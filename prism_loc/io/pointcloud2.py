@@ -163,13 +163,17 @@ def decode_pointcloud2(
         nonzero = (columns[0] != 0.0) | (columns[1] != 0.0) | (columns[2] != 0.0)
         keep = finite & nonzero
         intensity = points[intensity_field][keep].astype(np.float32) if intensity_field else None
+    # (M, 3), C order, filled by column: 4x cheaper than copying columns[:, keep].T (issue 22)
+    xyz = np.empty((int(np.count_nonzero(keep)), 3), np.float32)
+    for column, row in enumerate(columns):
+        xyz[:, column] = row[keep]
     time = convention = None
     if time_field:
         time, convention = _relative_time(points[time_field][keep], time_field, stamp, time_unit, time_relative, bad)
     cloud = PointCloud(
         stamp=stamp,
         frame_id=frame_id,
-        xyz=np.ascontiguousarray(columns[:, keep].T),
+        xyz=xyz,
         intensity=intensity,
         time=time,
         dropped_zero=int(np.count_nonzero(finite & ~nonzero)),
