@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from prism_loc.errors import UserError
-from prism_loc.io.ros_convert import from_ros, is_supported, normalize_ros_type
+from prism_loc.io.ros_convert import from_ros, is_supported, normalize_ros_type, stamp_from_ros
 from prism_loc.messages import Transform
 
 # Topic names a ROS 2 system uses by convention (REP-105 / nav2 / robot_localization defaults):
@@ -118,9 +118,7 @@ def _header_stamp_ns(obj: Any) -> int:
     transforms = getattr(obj, "transforms", None)
     header = transforms[0].header if transforms else getattr(obj, "header", None)
     stamp = getattr(header, "stamp", None)
-    if stamp is None:
-        return 0
-    return int(stamp.sec) * 1_000_000_000 + int(getattr(stamp, "nanosec", getattr(stamp, "nsec", 0)))
+    return 0 if stamp is None else round(stamp_from_ros(stamp) * 1e9)
 
 
 Decode = Callable[[], Any]  # decodes one message's bytes into a ROS object; raises on bad bytes or schema
