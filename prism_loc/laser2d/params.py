@@ -53,20 +53,20 @@ SENSOR_FIELDS = (
 )
 
 
-# alpha2 .. alpha4 at nav2's 0.2 (issue 11 had 0.05). 0.05 was chosen on the accuracy matrix with nav2's update gate,
-# where one update carried 0.25 m of driving and 0.2 spread it by 11 cm; with an update at every scan (3 cm at
+# Motion noise: all five alphas are nav2's 0.2, each for its own reason. alpha2 .. alpha4 (issue 11 had 0.05): 0.05
+# was chosen on the accuracy matrix with nav2's update gate, where one update carried 0.25 m of driving and 0.2
+# spread it by 11 cm; with an update at every scan (3 cm at
 # 0.25 m/s) 0.2 spreads each by 1.4 cm and the matrix holds either way (corridor 0.0052 / 0.0274 m at 0.05,
 # 0.0050 / 0.0214 m at 0.2). On the real logs 0.05 is too sure of the odometry: on the TurtleBot 4 take 1 the cloud
 # (1.7 cm std) sat 6 cm beside the scan's best fit for 11-18 s on 2 of 10 filter seeds (median wall share 0.78-0.80;
 # 0.84-0.89 on the others); at 0.2 the worst seed is 0.83, take 2's p10 0.88-0.91 -> 0.92 on 4 seeds, the Intel Lab
 # 0.128 / 0.847 -> 0.126 / 0.799 m, the Neatos within 2 mm (docs/accuracy.md "laser2d on real logs").
-_ALPHA = mcl_params.NAV2_ALPHA
-# alpha1 (rotation noise from rotation) at nav2's 0.2, not 0.05: real robots slip on in-place turns (the Olin
+# alpha1 (rotation noise from rotation), not 0.05: real robots slip on in-place turns (the Olin
 # TurtleBot 4 drive loses the scan's fit at each one, 12-13 s, 17-21 s, 24.9 s, 28 s, 41-46 s) by 10-20 % of the
 # angle. With an update at every scan a turn of angle R is split into n ~ 8 updates and the cloud's rotation spread
 # over it is sqrt(alpha1) R / sqrt(n): 8 % of the turn at 0.05, 16 % at 0.2. On that drive p10 0.871 -> 0.884
 # (README "laser2d on real logs"); the accuracy matrix holds.
-_ALPHA_ROTATION = 0.2
+_ALPHA = mcl_params.NAV2_ALPHA
 # Updates are cheap now (a few ms at 240 beams with numba), so laser2d updates at every scan that moved (0: any
 # motion; a robot standing still still gets no update). Between gated updates the pose at a scan is the last
 # map -> odom plus the odometry, which is what slips: on the TurtleBot 4 drive the p10 of the wall share at every
@@ -83,12 +83,12 @@ class Laser2dParams(RelocalizationParams):
     """
 
     # --- motion (nav2_amcl/src/motion_model/*.cpp)
-    rot_noise_from_rot: float = mcl_params.alpha("alpha1", _ALPHA_ROTATION, against_nav2=True)
+    rot_noise_from_rot: float = mcl_params.alpha("alpha1", _ALPHA, against_nav2=True)
     rot_noise_from_trans: float = mcl_params.alpha("alpha2", _ALPHA, against_nav2=True)
     trans_noise_from_trans: float = mcl_params.alpha("alpha3", _ALPHA, against_nav2=True)
     trans_noise_from_rot: float = mcl_params.alpha("alpha4", _ALPHA, against_nav2=True)
     # nav2's: the matrix has no omnidirectional robot to choose another on
-    strafe_noise_from_trans: float = mcl_params.alpha("alpha5", mcl_params.NAV2_ALPHA, against_nav2=True)
+    strafe_noise_from_trans: float = mcl_params.alpha("alpha5", _ALPHA, against_nav2=True)
     robot_model_type: str = mcl_params.robot_model_type()
     # --- sensor (nav2_amcl/src/sensors/laser/*.cpp)
     # Our one default that is not nav2's (nav2: likelihood_field). nav2's sum of cubes, p = 1 + sum pz^3, spans at
