@@ -80,7 +80,7 @@ def test_a_log_on_another_clock_is_read_on_its_stamps_clock(logs, kind, shift):
             [(m.topic, stamp_of(m.msg)) for m in Replay(r, topics, start=t, reorder_window=0.5)]
             for r in (original, moved)
         ]
-        assert seen[0] == seen[1] and len(seen[0]) > 100
+        assert seen[0] == seen[1] and len(seen[0]) > 100  # a real suffix: 2519 messages in the sample's last 36 s
         assert moved.skipped == {}
         side = "behind" if shift > 0 else "ahead of"
         described = "\n".join(info.describe_log(moved))
