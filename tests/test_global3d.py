@@ -79,25 +79,33 @@ def test_projection_marks_the_band_occupied_and_the_ground_free():
     assert project_scan(scan, (0.5, 2.5)).tolist() == [[1.2, 0.0], [5.2, 0.0]]
 
 
-def test_the_projection_is_handed_over_once_built_as_a_copy_of_the_searched_grid():
-    """The studio draws the grid the search runs on (drawables["projection"]): absent before a search builds it,
-    then exactly project_map's cells, origin and resolution, and a copy (drawing cannot touch the search)."""
+def _room_searched_once(points: int):
+    """tests/room3d.py's room, a 3D global localizer on it, its state once started and before its first scan, and after one scan of
+    `points` points taken with the sensor on the floor at (5, 4): (room, localizer, before, scan, after)."""
     from prism_loc.backend import EstimatorState
     from prism_loc.global3d.global_localizer import GlobalLocalizer3d
 
     room = _room(np.random.default_rng(3))
-    ground = GroundGrid.build(room, 0.5)
-    params = Relocalization3dParams()
-    localizer = GlobalLocalizer3d(params, room, ground, NdtVoxelMap.build(room, 1.0))
+    localizer = GlobalLocalizer3d(
+        Relocalization3dParams(), room, GroundGrid.build(room, 0.5), NdtVoxelMap.build(room, 1.0)
+    )
+    localizer.start(0.0)
     before = EstimatorState()
     localizer.fill_state(before)
-    assert "projection" not in before.drawables and before.relocalization == "searching"
-    localizer.start(0.0)
     rng = np.random.default_rng(0)
-    scan = room[rng.choice(len(room), 4000, replace=False)] - [5.0, 4.0, 0.0]  # the sensor at (5, 4) on the floor
+    scan = room[rng.choice(len(room), points, replace=False)] - [5.0, 4.0, 0.0]
     localizer.add_scan(0.1, scan, np.zeros(3), np.eye(4), rng)
-    state = EstimatorState()
-    localizer.fill_state(state)
+    after = EstimatorState()
+    localizer.fill_state(after)
+    return room, localizer, before, scan, after
+
+
+def test_the_projection_is_handed_over_once_built_as_a_copy_of_the_searched_grid():
+    """The studio draws the grid the search runs on (drawables["projection"]): absent before a search builds it,
+    then exactly project_map's cells, origin and resolution, and a copy (drawing cannot touch the search)."""
+    room, localizer, before, _, state = _room_searched_once(4000)
+    assert "projection" not in before.drawables and before.relocalization == "searching"
+    params, ground = localizer.params, localizer.ground
     drawn = state.drawables["projection"]
     band = (params.reloc3d_band_low, params.reloc3d_band_high)
     expected = project_map(room, ground, params.reloc3d_grid_resolution, band)
@@ -116,21 +124,10 @@ def test_the_scan_searched_with_is_handed_over_once_and_lies_on_the_map_at_the_b
     from scipy.spatial import cKDTree
 
     from prism_loc.backend import EstimatorState
-    from prism_loc.global3d.global_localizer import DRAWN_SCAN_POINTS, GlobalLocalizer3d
+    from prism_loc.global3d.global_localizer import DRAWN_SCAN_POINTS
 
-    room = _room(np.random.default_rng(3))
-    localizer = GlobalLocalizer3d(
-        Relocalization3dParams(), room, GroundGrid.build(room, 0.5), NdtVoxelMap.build(room, 1.0)
-    )
-    localizer.start(0.0)
-    idle = EstimatorState()
-    localizer.fill_state(idle)
+    room, localizer, idle, scan, state = _room_searched_once(4500)
     assert "scan" not in idle.drawables["candidates3d"]  # no scan yet, no hypotheses: nothing to draw at them
-    rng = np.random.default_rng(0)
-    scan = room[rng.choice(len(room), 4500, replace=False)] - [5.0, 4.0, 0.0]  # the sensor at (5, 4) on the floor
-    localizer.add_scan(0.1, scan, np.zeros(3), np.eye(4), rng)
-    state = EstimatorState()
-    localizer.fill_state(state)
     drawn = state.drawables["candidates3d"]
     assert drawn["scan"].dtype == np.float32 and drawn["scan"].shape == (1500, 3) <= (DRAWN_SCAN_POINTS, 3)
     np.testing.assert_array_equal(drawn["scan"], scan[::3].astype(np.float32))
