@@ -25,11 +25,12 @@ Measured on the nine matrix worlds, seeds 0-2 (bit-identical: the filter draws n
 docs/backends.md): tau is 1.0-2.2 for the registrations' NIS, 1.0-2.1 for the fixes', 1.0-3.3 for the NEES, so the
 innovations carry little scan-to-scan correlation (the NEES, an error that persists between corrections, more),
 and the bands stay near the white ones: +-9-13 % for the registrations.
-At ndt_independent_points 70 no world is above a band; five are below in the in-gate NDT NIS (0.69-0.88 per dof)
-and four in the NEES (0.73-0.84): too cautious there, one value cannot centre worlds whose in-gate NIS spreads
-0.69-1.04 per dof. The test fails a wrongly trusted NDT: at 250 (too trusting) the in-gate NDT NIS (1.24-1.64 per
-dof) and the NEES (2.27-3.45) are above their bands on all nine worlds; at 20 (too cautious) they are below on all
-nine (0.31-0.44, 0.36-0.52), and at 10 (0.19-0.27, 0.28-0.44); the GNSS NIS stays within its band at 20 on six.
+At ndt_independent_points 600 with the deskew's term (ndt_correction.deskew_covariance) no world is above a band;
+four are below in the in-gate NDT NIS (0.67-0.85 per dof) and one in the NEES (0.865 against 0.870): the scenes'
+errors differ ~2x against the Hessian's, more than the bands' +-9-13 %. (Before, at 70 without the term: five below in
+the NIS, 0.69-0.88, four in the NEES, 0.73-0.84.) The test fails a wrongly trusted NDT: on in motion 5000 (too
+trusting) puts the in-gate NDT NIS and the NEES above their bands (1.58, 3.57 per dof), 100 (too cautious) below (0.44,
+0.42).
 """
 
 from __future__ import annotations

@@ -115,17 +115,15 @@ def _consistency(name: str, run: dict) -> dict:
     return out
 
 
-# Below their two-sided band at the default ndt_independent_points (70), every seed (the filter draws nothing on
-# these scans): the registrations' in-gate NIS and the pose's NEES of the worlds where the Hessian's covariance is
-# cautious. No single value centres every world (docs/backends.md): their in-gate NIS spread 0.69-1.04 per dof, the
-# band is +-9-13 %. Asserted exactly, so a change that moves a world either way shows here.
+# Below their two-sided band at the default ndt_independent_points (600, with the deskew's term), every seed (the
+# filter draws nothing on these scans): the registrations' in-gate NIS of four worlds and one's NEES, where the
+# Hessian's part is cautious for the scene. No single value centres every world (docs/backends.md): their in-gate NIS
+# spread 0.67-1.09 per dof, the band is +-9-13 %. Asserted exactly, so a change that moves a world either way shows here.
 BELOW_THE_BAND = {
-    "in_motion": {"ndt_in_gate", "nees"},
-    "upside_down_imu": {"ndt_in_gate"},
+    "in_motion": {"ndt_in_gate", "nees"},  # NEES 0.865 against 0.870
     "tilted_imu_1hz": {"ndt_in_gate"},
-    "odom_drift": {"ndt_in_gate", "nees"},
-    "rings128_wide": {"ndt_in_gate", "nees"},
-    "issue17": {"nees"},  # 4.970 against 4.977
+    "sparse_platform": {"ndt_in_gate"},
+    "rings128_wide": {"ndt_in_gate"},
 }
 CHECKED = ("gnss", "ndt_in_gate", "nees")  # every registration's NIS is reported, not tested: the gate is for those
 
@@ -227,11 +225,11 @@ def test_fusion3d_is_consistent_across_the_matrix(tmp_path_factory, name, seed):
     assert numbers["ndt"][3] - numbers["ndt_in_gate"][3] <= 0.05 * numbers["ndt"][3], report
 
 
-@pytest.mark.parametrize(("points", "side"), [(250.0, "above"), (20.0, "below")])
+@pytest.mark.parametrize(("points", "side"), [(5000.0, "above"), (100.0, "below")])
 def test_the_consistency_test_fails_a_filter_that_trusts_ndt_wrongly(tmp_path_factory, points, side):
     """The two-sided bands can fail: on `in_motion` (built for the default suite already; one replay ~3 s CPU),
-    ndt_independent_points 250 (too trusting) puts the in-gate NDT NIS and the NEES above their bands, 20 (too
-    cautious) below. Measured over the nine worlds: docs/backends.md."""
+    ndt_independent_points 5000 (too trusting: in-gate NDT NIS 1.58 per dof, NEES 3.57) puts both above their bands,
+    100 (too cautious: 0.44, 0.42) below. Measured over the nine worlds: docs/backends.md."""
     run = _run(tmp_path_factory, "fusion3d", "in_motion", 0, (f"ndt_independent_points={points:g}",))
     numbers = _consistency("in_motion", run)
     report = _consistency_report("in_motion", 0, numbers)

@@ -11,13 +11,21 @@ from pathlib import Path
 import numpy as np
 import pymap3d
 import pytest
+from scipy.spatial.transform import Rotation
 
 from prism_loc import params as P
-from prism_loc.cloud import preprocess
+from prism_loc.cloud import ConstantTwist, deskew, preprocess
 from prism_loc.fusion3d.eskf import STANDARD_GRAVITY
 from prism_loc.fusion3d.gate import LockoutGuard
 from prism_loc.fusion3d.localizer import Fusion3dLocalizer
-from prism_loc.fusion3d.ndt_correction import NdtCorrector, euler_rate_matrix, local_covariance, rpy_of
+from prism_loc.fusion3d.ndt_correction import (
+    NdtCorrector,
+    deskew_covariance,
+    euler_rate_matrix,
+    local_covariance,
+    rpy_of,
+    sweep_time,
+)
 from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.fusion3d.so3 import exp_matrix, log_quaternion
 from prism_loc.geometry import quaternion_to_matrix
@@ -158,3 +166,39 @@ def test_a_cloud_without_a_map_is_counted_and_not_fused():
     loc = Fusion3dLocalizer(Fusion3dParams())
     assert loc.add_point_cloud(PointCloud(0.0, "lidar", np.zeros((10, 3), dtype=np.float32))) is None
     assert loc.state().diagnostics["clouds_without_map"] == 1
+
+
+def test_a_sweep_deskewed_with_a_wrong_rate_registers_off_by_the_mean_time_as_deskew_covariance_says(still_scan):
+    """The deskew term of the registration's covariance (ndt_correction.deskew_covariance): the still sweep given a
+    spinning lidar's point times (azimuth over 0.1 s) and deskewed with a body rate off by dw, as one noisy gyro
+    sample does, is registered rotated by about -t_mean dw: the first-order rigid move the term takes (on the 3D
+    matrix the registrations' roll and pitch errors are -0.8 to -1.0 x t_mean dw, correlation 0.87-0.98 with the
+    deskew's gyro error)."""
+    map_xyz, points, truth = still_scan
+    ndt = NdtCorrector(map_xyz, 1.0, 35, 0.3, 100.0)
+    times = (np.arctan2(points[:, 1], points[:, 0]) + np.pi) / (2.0 * np.pi) * 0.1  # s, 0 .. 0.1 over a turn
+    mean_time = float(times.mean())
+    base = ndt.register(points, truth)
+    for dw in (np.array([0.03, 0.0, 0.0]), np.array([0.0, -0.03, 0.0]), np.array([0.0, 0.0, 0.03])):
+        skewed = deskew(points, times, ConstantTwist(np.zeros(3), dw), 0.0)
+        found = ndt.register(skewed, truth)
+        rel = base.registration.transform[:3, :3].T @ found.registration.transform[:3, :3]
+        rotation = Rotation.from_matrix(rel).as_rotvec()
+        k = int(np.flatnonzero(dw)[0])
+        ratio = rotation / (mean_time * dw[k])
+        # -0.90 to -1.13 on the rate's axis (1.4 mrad for 0.03 rad/s), up to 0.36 of it on another (measured)
+        assert -1.25 < ratio[k] < -0.8 and np.all(np.abs(np.delete(ratio, k)) < 0.45), ratio
+    twist_cov = np.diag([1e-4, 2e-4, 3e-4, 4e-4, 5e-4, 6e-4])
+    d = deskew_covariance(twist_cov, mean_time)
+    np.testing.assert_allclose(d, mean_time**2 * twist_cov, rtol=0, atol=0)
+    with_term = ndt.register(points, truth, d)
+    # added in the registration's frames: position in the map (rotated from base_link), rotation local
+    j = np.eye(6)
+    j[:3, :3] = with_term.registration.transform[:3, :3]
+    np.testing.assert_allclose(with_term.covariance - base.covariance, j @ d @ j.T, rtol=1e-9, atol=1e-15)
+
+
+def test_the_sweep_time_is_the_points_mean_time_after_the_filter():
+    cloud = PointCloud(10.0, "lidar", np.zeros((4, 3), dtype=np.float32), time=np.array([0.0, 0.02, 0.06, 0.08]))
+    assert sweep_time(cloud, 0.004) == pytest.approx(0.044)
+    assert sweep_time(PointCloud(10.0, "lidar", np.zeros((4, 3), dtype=np.float32)), 0.004) == 0.004

@@ -33,9 +33,9 @@ WORLD = {"duration": 25.0, "lidar": SpinningLidar(rings=16, columns=225), "map_v
 MODES = {1: (), 2: ("use_initial_pose=false",)}  # seed -> overrides: yaw from /initialpose, from the NDT sweep
 
 # Bounds of issue 13 ("Done when"). Measured with the defaults (every scan from the start):
-#   seed 1 (/initialpose): RMSE 0.004 m, max in the outage 0.008 m, rotation max 0.0025 rad
-#   seed 2 (NDT sweep):    RMSE 0.004 m, max in the outage 0.008 m, rotation max 0.0006 rad
-#   sample (/initialpose): RMSE 0.005 m, rotation max 0.001 rad
+#   seed 1 (/initialpose): RMSE 0.0041 m, max in the outage 0.0054 m, rotation max 0.0025 rad
+#   seed 2 (NDT sweep):    RMSE 0.0041 m, max in the outage 0.0082 m, rotation max 0.0024 rad
+#   sample (/initialpose): RMSE 0.0044 m, rotation max 0.0010 rad
 # NDT every 0.1 s bridges the outage; the bounds are the issue's, not these numbers.
 RMSE = 0.05  # m
 MAX_IN_OUTAGE = 0.20  # m

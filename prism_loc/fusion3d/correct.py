@@ -11,11 +11,19 @@ from prism_loc.fusion3d.frames import base_in_imu, base_position_orientation
 from prism_loc.fusion3d.gated_update import gated_update, refusal_message
 from prism_loc.fusion3d.gnss import Datum, GnssPosition, convert_fix, datum_distance_refusal, datum_unset
 from prism_loc.fusion3d.measurements import Measurement, point_measurement, pose_measurement
-from prism_loc.fusion3d.ndt_correction import MIN_SCAN_POINTS, NdtCorrector, ScanSettings, prepare_scan
+from prism_loc.fusion3d.ndt_correction import (
+    MIN_SCAN_POINTS,
+    NdtCorrector,
+    ScanSettings,
+    deskew_covariance,
+    prepare_scan,
+    sweep_time,
+)
 from prism_loc.fusion3d.output import base_twist
 from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.fusion3d.run import Run
 from prism_loc.fusion3d.seeding import prior_variance
+from prism_loc.fusion3d.status import imu_rate_hz
 from prism_loc.geometry import quaternion_to_matrix
 from prism_loc.messages import NavSatFix, PointCloud
 
@@ -63,7 +71,9 @@ def correct_with_cloud(
     registration is refused, one gated pose update of base_link; True when fused. r.cloud: the registered points."""
     c = r.counters
     lead = float(cloud.stamp) - r.stamp  # the points are deskewed to the filter's time
-    twist = base_twist(r.filter, r.imu_sample[1], r.mount, 0.0)[0]
+    # the deskew's twist, with one gyro sample's noise (density^2 x rate, as state() reports it)
+    gyro_var = p.gyro_noise_density**2 * max(imu_rate_hz(r.imu_stamps), 1.0)
+    twist, twist_cov = base_twist(r.filter, r.imu_sample[1], r.mount, gyro_var)
     points = prepare_scan(cloud, mount, ScanSettings.of(p), r.rng, (twist[:3], twist[3:]), lead)
     if len(points) < MIN_SCAN_POINTS:
         c["ndt_empty"] += 1
@@ -75,7 +85,8 @@ def correct_with_cloud(
     position, orientation = base_position_orientation(r.filter, r.mount)
     predicted = np.eye(4)
     predicted[:3, :3], predicted[:3, 3] = quaternion_to_matrix(orientation), position
-    found = ndt.register(points, predicted)
+    deskew = deskew_covariance(twist_cov, sweep_time(cloud, lead)) if p.ndt_deskew else None
+    found = ndt.register(points, predicted, deskew)
     transform = found.registration.transform
     if np.all(np.isfinite(transform)):  # drawn where it registered (a non-finite one is refused below)
         map_points = points @ transform[:3, :3].T + transform[:3, 3]

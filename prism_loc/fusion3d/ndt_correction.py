@@ -15,6 +15,10 @@ Newton's method, PCL's defaults) and turns the result into what `measurements.po
   Diebel 2006 eq. 2.7.3's inverse), so Sigma_theta = E Sigma_rpy E^T;
 - scaled by N / `ndt_independent_points`: the Laplace covariance of `registration.pose_covariance` takes the N
   points as independent and shrinks as 1 / N, which neighbouring points of one scan (and a map's own errors) are not;
+- plus the deskew's term (`deskew_covariance`): the twist the sweep was deskewed with is itself uncertain (the
+  filter's velocity, attitude and gyro bias, and one gyro sample's noise), and its error moves the registration by
+  the points' mean time after the filter's times it; on the 3D matrix it was most of the registrations' roll and
+  pitch error, which the Hessian does not see (the parameter's doc, docs/backends.md);
 - refused (with the reason) when it did not converge or its score per point is below `ndt_min_score` x (-d1).
 """
 
@@ -87,6 +91,20 @@ def prepare_scan(
     return deskew(points, times, ConstantTwist(twist[0], twist[1]), 0.0)
 
 
+def sweep_time(cloud: PointCloud, lead: float) -> float:
+    """s: the mean time of the sweep's points after the filter's time (`prepare_scan`'s lead + time)."""
+    return lead + (0.0 if cloud.time is None or len(cloud.time) == 0 else float(np.mean(cloud.time)))
+
+
+def deskew_covariance(twist_covariance: np.ndarray, mean_time: float) -> np.ndarray:
+    """(6, 6) over base_link's position and local rotation vector (base_link axes) that the deskew's twist error
+    puts in a registration: a twist off by dxi moves a point at time t by t dxi, and the registration of the whole
+    sweep takes up the mean move, mean_time dxi, to first order (a rigid motion of the cloud). twist_covariance:
+    (6, 6) of base_link's (v, w) in base_link (`output.base_twist`: the filter's velocity, attitude and gyro bias,
+    and one gyro sample's white noise); mean_time: s (`sweep_time`)."""
+    return mean_time**2 * np.asarray(twist_covariance, dtype=float)
+
+
 def euler_rate_matrix(roll: float, pitch: float) -> np.ndarray:
     """(3, 3) E with omega_body = E d(roll, pitch, yaw) for R = Rz(yaw) Ry(pitch) Rx(roll)."""
     sr, cr, sp, cp = np.sin(roll), np.cos(roll), np.sin(pitch), np.cos(pitch)
@@ -142,8 +160,9 @@ class NdtCorrector:
     def resolution(self) -> float:
         return self.ndt_map.resolution
 
-    def register(self, points: np.ndarray, predicted: np.ndarray) -> NdtCorrection:
-        """Align base_link points (K, 3) from the predicted map <- base_link (4, 4)."""
+    def register(self, points: np.ndarray, predicted: np.ndarray, deskew: np.ndarray | None = None) -> NdtCorrection:
+        """Align base_link points (K, 3) from the predicted map <- base_link (4, 4); `deskew` (6, 6): the
+        covariance the deskew's twist noise adds (`deskew_covariance`, base_link axes), None: not deskewed."""
         # A start far from every voxel (a wrong datum put it 4,800 km off) gives a zero Hessian whose eigen-solve
         # overflows: refused below as non-finite, without numpy's RuntimeWarnings on the user's terminal.
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -152,6 +171,10 @@ class NdtCorrector:
             rotation = reg.transform[:3, :3]
             rpy = rpy_of(rotation)
             covariance = local_covariance(rpy, reg.covariance) * (len(points) / self.independent_points)
+            if deskew is not None:
+                j = np.eye(6)
+                j[:3, :3] = rotation  # position in the map, the rotation vector local (base_link's axes) already
+                covariance = covariance + j @ deskew @ j.T
         refusal = ""
         if not (np.all(np.isfinite(reg.transform)) and np.all(np.isfinite(covariance))):
             refusal = "non-finite pose or covariance (no map voxel near the predicted pose)"

@@ -120,15 +120,14 @@ class Fusion3dParams(Relocalization3dParams):
     ndt_min_range: float = _f(1.0, "Scan points closer to the sensor are dropped", "ndt", "m", 0.0, 100.0, 0.1)
     ndt_max_range: float = _f(60.0, "Scan points farther from the sensor are dropped", "ndt", "m", 0.5, 1000.0, 0.5)
     ndt_independent_points: float = _f(
-        70.0, "The registration's Hessian covariance takes every point as independent and shrinks as 1 / N; it is "
-        "scaled by N / this, as if this many points were independent (larger: NDT trusted more). Derived on the 3D "
-        "matrix with a real IMU (tests/test_3d_matrix.py, vibration at this filter's noise densities, seed 0): over "
-        "the nine worlds the registrations' mean NIS per 6 dof was 3.6-5.9 at 50, 4.6-7.6 at 70, 5.1-8.3 at 80 and "
-        "10-16 at the former 250 (fitted to an ideal IMU 14x quieter), the pose's NEES 3.5-4.9, 4.4-6.3, 4.8-7.1 and "
-        "14-21; 70 puts both medians near their dof (NIS 0.97, NEES 0.87 per dof), the largest value tried with no "
-        "world's NEES, GNSS NIS or in-gate NDT NIS above its 95 % band (docs/backends.md). The worlds' spread (in-gate "
-        "NIS 0.69-1.04 per dof) is wider than one world's two-sided band (+-9-13 %), so six worlds are below one "
-        "(cautious): the Hessian's shape is not the scene's error; a corner's first scans are refused (d^2 to 270)",
+        600.0, "The registration's Hessian covariance takes every point as independent and shrinks as 1 / N; it is "
+        "scaled by N / this (larger: NDT trusted more), and the deskew's twist error, mean point time^2 x the twist's "
+        "covariance (the filter's and one gyro sample's noise), is added. Why: against the 3D matrix's truth the "
+        "registrations' roll / pitch errors were the deskew's (correlation 0.87-0.98 with its gyro sample's error x "
+        "the mean point time; 1.0-1.4 mrad, 1.0-3.5x the variance given at 70), their translation 2-20x below; "
+        "with the deskew term the Hessian part fits N / 205-560 on the nine worlds, and 600 (tests/test_3d_matrix.py, "
+        "docs/backends.md) is the largest value tried with no world's NIS or NEES above its 95 % band; four worlds' "
+        "are below (the scenes' spread), against six at 70 without the term",
         "ndt", "points", 1.0, 100000.0, 1.0,
     )  # fmt: skip
     ndt_min_score: float = _f(
