@@ -213,7 +213,7 @@ def test_fusion3d_is_consistent_across_the_matrix(tmp_path_factory, name, seed):
     pose's mean NEES against the truth, within their two-sided chi-square 95 % bands (Bar-Shalom et al. 2001 sec.
     5.4.2) over their effective samples (N / tau, tau from each series' autocorrelation by Geyer's initial monotone
     sequence: matrix3d_consistency); the gate refusing at most 5 % of the registrations (0.1 % for a consistent
-    filter; 1-4 of 170 measured, the first scans of a corner, where the simulated path's yaw rate steps). No world
+    filter; 1-7 of 170 measured, the first scans of a corner, where the simulated path's yaw rate steps). No world
     is above a band; the worlds in BELOW_THE_BAND are below theirs (cautious), and exactly those."""
     run = _run(tmp_path_factory, "fusion3d", name, seed)
     numbers = _consistency(name, run)
