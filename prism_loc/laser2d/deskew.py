@@ -19,7 +19,10 @@ import numpy as np
 from prism_loc.geometry import between, inverse
 from prism_loc.laser2d.scan import ScanBeams
 from prism_loc.messages import LaserScan
+from prism_loc.numba_switch import NumbaSwitch
 from prism_loc.tf_buffer import TfBuffer, TransformError
+
+_switch = NumbaSwitch("prism_loc.laser2d.deskew_numba")
 
 VELOCITY_WINDOW = 0.1  # s of odometry the velocity is averaged over
 # A sweep (first to last beam, (B - 1) * |time_increment|) longer than this, or than SWEEP_OVER_SCAN_TIME x scan_time
@@ -69,9 +72,41 @@ def base_velocity(
 
 
 def deskew_beams(beams: ScanBeams, laser_pose: np.ndarray, velocity: np.ndarray, time_increment: float) -> ScanBeams:
-    """The beams as seen from the laser at the scan's stamp, given the base's velocity (3,) during the scan."""
-    if beams.indices is None or len(beams.indices) == 0 or not np.any(velocity) or time_increment == 0.0:
+    """The beams as seen from the laser at the scan's stamp, given the base's velocity (3,) during the scan: the
+    arithmetic by one numba pass (`deskew_numba`, the same bytes) where it imports, else `deskew_beams_numpy`."""
+    # np.any(velocity) on the Python floats (NaN counts as motion, as there): 5 us a scan less (issue 22)
+    moving = any(v != 0.0 for v in np.asarray(velocity, dtype=float).tolist())
+    if beams.indices is None or len(beams.indices) == 0 or not moving or time_increment == 0.0:
         return beams
+    kernels = _switch.kernels()
+    if kernels is None:
+        return deskew_beams_numpy(beams, laser_pose, velocity, time_increment)
+    offsets = beams.indices * time_increment  # (B,) s after the stamp
+    myaw = velocity[2] * offsets
+    laser_pose = np.asarray(laser_pose, dtype=float)
+    back = inverse(laser_pose)
+    x, y = kernels.deskewed_xy(
+        np.ascontiguousarray(beams.ranges, dtype=np.float64),
+        np.cos(beams.bearings),
+        np.sin(beams.bearings),
+        velocity[0] * offsets,
+        velocity[1] * offsets,
+        np.cos(myaw),
+        np.sin(myaw),
+        laser_pose,
+        np.cos(laser_pose[2]),
+        np.sin(laser_pose[2]),
+        back,
+        np.cos(back[2]),
+        np.sin(back[2]),
+    )
+    return replace(beams, ranges=np.hypot(x, y), bearings=np.arctan2(y, x))
+
+
+def deskew_beams_numpy(
+    beams: ScanBeams, laser_pose: np.ndarray, velocity: np.ndarray, time_increment: float
+) -> ScanBeams:
+    """The numpy reference of `deskew_beams` (for moving beams with a time increment)."""
     offsets = beams.indices * time_increment  # (B,) s after the stamp
     # laser (+) endpoint -> motion (+) that -> inverse(laser) (+) that, as geometry.compose computes x and y, term
     # by term in its order (the same bits); the headings compose discards are not computed (issue 22).

@@ -12,6 +12,9 @@ import math
 import numpy as np
 
 from prism_loc.maps.occupancy import OccupancyGrid
+from prism_loc.numba_switch import NumbaSwitch
+
+_switch = NumbaSwitch("prism_loc.laser2d.map_checks_numba")
 
 OUTSIDE_WARN = 0.5  # fraction of a scan's endpoints outside the map from which an update is a WARN
 OUTSIDE_ERROR = 0.9  # ... and an ERROR: the fit is mostly to nothing, the estimate is odometry alone
@@ -25,9 +28,21 @@ def map_extent(grid: OccupancyGrid) -> str:
 
 
 def outside_fraction(grid: OccupancyGrid, points: np.ndarray) -> float:
-    """Fraction of the (M, 2) map-frame points that lie outside the grid's cells (0 for no points)."""
+    """Fraction of the (M, 2) map-frame points that lie outside the grid's cells (0 for no points): counted by one
+    numba pass (`map_checks_numba`, the same integer) where it imports, else by the numpy reference."""
     if len(points) == 0:
         return 0.0
+    kernels = _switch.kernels()
+    if kernels is None or points.dtype != np.float64 or points.ndim != 2 or points.shape[1] != 2:
+        return outside_fraction_numpy(grid, points)
+    ox, oy, oyaw = grid.origin
+    c, s = np.cos(oyaw), np.sin(oyaw)  # world_to_cell's (numpy's) cosine and sine
+    outside = kernels.outside_count(points, ox, oy, c, s, float(grid.resolution), grid.height, grid.width)
+    return outside / len(points)  # np.mean of the booleans: their sum (exact) over the count
+
+
+def outside_fraction_numpy(grid: OccupancyGrid, points: np.ndarray) -> float:
+    """The numpy reference of `outside_fraction`."""
     return float(np.mean(~grid.contains(grid.world_to_cell(points))))
 
 

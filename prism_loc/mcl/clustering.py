@@ -100,23 +100,30 @@ def _kernels():
 
 
 def cluster_particles(poses: np.ndarray, weights: np.ndarray, bins: np.ndarray | None = None) -> Clusters:
-    """Cluster statistics of a weighted particle set (weights sum to 1); `bins` if already known."""
+    """Cluster statistics of a weighted particle set (weights sum to 1); `bins` if already known.
+
+    The per-cluster arithmetic runs on the rows of the (8, K) sums at once: the same elementwise operations as one
+    array per statistic (the same bits), in a third of the numpy calls (issue 22: every update, K mostly 1)."""
     labels, count = bin_cluster_labels(bin_coordinates(poses) if bins is None else bins)
-    w, sx, sy, sc, ss, sxx, syy, sxy = _weighted_sums(labels, count, poses, weights)
-    safe = np.where(w > 0.0, w, 1.0)
-    mx, my, mc, ms = sx / safe, sy / safe, sc / safe, ss / safe
-    cxx = sxx / safe - mx**2
-    cyy = syy / safe - my**2
-    cxy = sxy / safe - mx * my
-    resultant = np.clip(np.hypot(mc, ms), 1e-300, 1.0)
-    cov = np.zeros((count, 3, 3))
-    cov[:, 0, 0] = np.maximum(cxx, 0.0)
-    cov[:, 1, 1] = np.maximum(cyy, 0.0)
-    cov[:, 0, 1] = cov[:, 1, 0] = cxy
-    cov[:, 2, 2] = -2.0 * np.log(resultant)
+    sums = _weighted_sums(labels, count, poses, weights)
+    w = sums[0]
+    # mx, my, mean cos, mean sin, then E[x^2], E[y^2], E[x y] of each cluster
+    ratios = sums[1:] / np.where(w > 0.0, w, 1.0)
     # Heaviest first; ties keep the lower label (stable sort), so the order is deterministic.
     order = np.argsort(-w, kind="stable")
+    if count > 1:
+        ratios = ratios[:, order]
+    mx, my, mc, ms = ratios[:4]
+    resultant = np.minimum(np.maximum(np.hypot(mc, ms), 1e-300), 1.0)  # np.clip's result, without its wrapper
+    cov = np.zeros((count, 3, 3))
+    # cxx = E[x^2] - mx^2, cyy = E[y^2] - my^2 (x**2 is x * x in numpy), cxy = E[x y] - mx my
+    cov[:, 0, 0], cov[:, 1, 1] = np.maximum(ratios[4:6] - ratios[0:2] * ratios[0:2], 0.0)
+    cov[:, 0, 1] = cov[:, 1, 0] = ratios[6] - mx * my
+    cov[:, 2, 2] = -2.0 * np.log(resultant)
+    means = np.empty((count, 3))
+    means[:, 0], means[:, 1], means[:, 2] = mx, my, np.arctan2(ms, mc)
+    if count == 1:  # the one cluster is label 0 already
+        return Clusters(weights=w, means=means, covariances=cov, labels=labels)
     rank = np.empty(count, dtype=np.int64)
     rank[order] = np.arange(count)
-    means = np.stack([mx, my, np.arctan2(ms, mc)], axis=-1)
-    return Clusters(weights=w[order], means=means[order], covariances=cov[order], labels=rank[labels])
+    return Clusters(weights=w[order], means=means, covariances=cov, labels=rank[labels])
