@@ -19,6 +19,7 @@ Stamps may be one float or an array (K,): one lookup then serves many times (e.g
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -125,7 +126,10 @@ class _DynamicEdge:
         self.end += 1
         keep_from = self.last - cache_time
         if self.stamps[self.start] < keep_from:  # else nothing to drop: skip the search
-            self.start += int(np.searchsorted(self.stamps[self.start : self.end], keep_from, side="left"))
+            if self.stamps[self.start + 1] >= keep_from:  # one sample in, one out, as a log goes: no search either
+                self.start += 1
+            else:
+                self.start += int(np.searchsorted(self.stamps[self.start : self.end], keep_from, side="left"))
         return True
 
     def sample(self, stamps: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
@@ -163,6 +167,11 @@ class _DynamicEdge:
         (the interpolation above, then geometry.quaternion_slerp; numpy's add.reduce over 4 numbers sums them left
         to right), so the same bits (tests/test_tf_buffer.py) at a quarter of the cost: the per-scan lookups
         (issue 22). None outside the span or for a NaN stamp: the numpy path raises or answers."""
+        one = self.sample_floats(stamp, tolerance)
+        return None if one is None else (np.array([one[0]]), np.array([one[1]]))
+
+    def sample_floats(self, stamp: float, tolerance: float) -> tuple[list[float], list[float]] | None:
+        """`_sample_one` as Python lists (translation x y z, rotation x y z w); None where it gives None."""
         first, last = float(self.stamps[self.start]), float(self.stamps[self.end - 1])
         if not (first - tolerance <= stamp <= last + tolerance):
             return None
@@ -185,7 +194,7 @@ class _DynamicEdge:
             w0, w1 = math.sin((1.0 - s) * theta) / sin_theta, math.sin(s * theta) / sin_theta
         q = [w0 * x + w1 * y for x, y in zip(q0, q1, strict=True)]
         norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        return np.array([translation]), np.array([[x / norm for x in q]])
+        return translation, [x / norm for x in q]
 
 
 def _compose(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -350,10 +359,28 @@ class TfBuffer:
         self, target_frame: str, source_frame: str, stamp: float | np.ndarray | None, tolerance: float = 0.0
     ) -> np.ndarray:
         """(3,) x, y, yaw (m, m, rad) of source in target, or (K, 3) for K stamps: `lookup` projected on the plane."""
+        one = self._one_edge_floats(target_frame, source_frame, stamp, tolerance)
+        if one is not None:  # odom -> base at one stamp, three times a scan (issue 22): lookup's numbers, no arrays
+            (x, y, _), (qx, qy, qz, qw) = one
+            return np.array([x, y, math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))])
         translation, rotation = self.lookup(target_frame, source_frame, stamp, tolerance)
         if translation.ndim == 1:  # one pose: no concatenate (its cost is the call, not the three numbers)
             return np.array([translation[0], translation[1], yaw_from_quaternion(rotation)])
         return np.concatenate([translation[..., :2], yaw_from_quaternion(rotation)[..., None]], axis=-1)
+
+    def _one_edge_floats(
+        self, target_frame: str, source_frame: str, stamp: Any, tolerance: float
+    ) -> tuple[list[float], list[float]] | None:
+        """`lookup` at one float stamp as Python lists when source is the child of one dynamic edge from target
+        (the pose is that edge's sample as `_DynamicEdge.sample` gives it), else None: the general path answers."""
+        if not isinstance(stamp, float):
+            return None
+        target, source = _strip(target_frame), _strip(source_frame)
+        up_source, up_target = self._chain(target, source)
+        if up_target or len(up_source) != 1 or up_source[0] in self._static:
+            return None
+        edge = self._dynamic[up_source[0]]
+        return edge.sample_floats(stamp, tolerance) if edge.end - edge.start > 1 else None
 
     def can_transform(
         self, target_frame: str, source_frame: str, stamp: float | np.ndarray | None, tolerance: float = 0.0

@@ -12,6 +12,7 @@ there only queries within `max_gap` of a sample are matched.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +38,15 @@ def planar_pose_of(msg: PoseStamped | PoseWithCovarianceStamped | Odometry | Tra
         position, orientation = msg.translation, msg.rotation
     else:
         position, orientation = msg.position, msg.orientation
+    if (
+        isinstance(position, np.ndarray)
+        and isinstance(orientation, np.ndarray)
+        and position.dtype == orientation.dtype == np.float64
+        and position.shape == (3,)
+        and orientation.shape == (4,)
+    ):  # what the readers give, at every odometry, TF and reference message: yaw_from_quaternion's floats (issue 22)
+        (x, y, _), (qx, qy, qz, qw) = position.tolist(), orientation.tolist()
+        return np.array([x, y, math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))])
     return np.array([position[0], position[1], yaw_from_quaternion(orientation)], dtype=float)
 
 

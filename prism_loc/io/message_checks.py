@@ -128,6 +128,12 @@ class Checker:
         """(4,) x y z w normalised; BadMessage when non-finite, zero or further from unit than tf2 accepts."""
         xyzw = floats_of(value, "xyzw")
         q = np.array(xyzw)
+        x, y, z, w = xyzw
+        # Most logs' quaternions are unit to float rounding: |q|^2 summed here differs from np.dot's by a few ulp
+        # (~1e-16), so within UNIT_EPSILON / 10 of 1 both are within UNIT_EPSILON: kept as they are, without
+        # np.dot's call (4 us at every odometry, TF and pose message, issue 22). NaN and inf fail the test.
+        if abs(x * x + y * y + z * z + w * w - 1.0) <= 0.1 * UNIT_EPSILON:
+            return q
         with np.errstate(over="ignore"):  # 1e200 squared: inf, refused below
             norm2 = float(np.dot(q, q)) if all(map(math.isfinite, xyzw)) else math.nan
         if not abs(norm2 - 1.0) < QUATERNION_TOLERANCE:  # NaN compares False: rejected too
