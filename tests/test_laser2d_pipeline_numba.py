@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from prism_loc.laser2d import deskew, map_checks
-from prism_loc.laser2d.scan import ScanBeams
+from prism_loc.laser2d import deskew, map_checks, scan
+from prism_loc.laser2d.scan import ScanBeams, select_beams
 from prism_loc.maps.occupancy import OccupancyGrid
-from prism_loc.messages import Transform
+from prism_loc.messages import LaserScan, Transform
 from prism_loc.tf_buffer import ExtrapolationError, TfBuffer
 
 
@@ -68,6 +68,45 @@ def test_deskew_kernel_gives_the_references_bytes():
         deskew._switch.use(previous)
     got = deskew.deskew_beams(beams, np.array([0.1, 0.0, 0.3]), np.array([0.5, 0.0, 0.4]), 1e-4)
     assert got.ranges.tobytes() == ref.ranges.tobytes()
+
+
+def _selections(laser_scan: LaserScan) -> list[ScanBeams]:
+    return [
+        select_beams(laser_scan, wanted, low, high, keep)
+        for wanted in (2, 3, 60, 240, 5000)
+        for low, high in ((-1.0, -1.0), (0.5, 8.0))
+        for keep in (False, True)
+    ]
+
+
+def test_select_beams_kernel_gives_the_references_beams():
+    _kernels_present(scan)
+    rng = np.random.default_rng(5)
+    ranges = rng.uniform(0.0, 14.0, 720).astype(np.float32)
+    ranges[rng.choice(720, 150, replace=False)] = np.nan
+    ranges[:6] = [np.inf, -np.inf, 12.0, 0.12, 0.0, np.float32(12.0) - np.float32(1e-6)]  # on and around the limits
+    for dtype in (np.float32, np.float64):
+        laser_scan = LaserScan(1.0, "laser", -3.1, 3.1, 6.2 / 719, 1e-4, 0.1, 0.12, 12.0, ranges.astype(dtype), ranges)
+        got = _selections(laser_scan)
+        previous = scan._switch.use(False)
+        try:
+            expected = _selections(laser_scan)
+        finally:
+            scan._switch.use(previous)
+        for a, b in zip(got, expected, strict=True):
+            assert a.indices.dtype == b.indices.dtype == np.int64 and np.array_equal(a.indices, b.indices)
+            assert a.ranges.tobytes() == b.ranges.tobytes() and a.bearings.tobytes() == b.bearings.tobytes()
+            assert (a.valid_count, a.skipped_invalid, a.range_min, a.range_max) == (
+                b.valid_count,
+                b.skipped_invalid,
+                b.range_min,
+                b.range_max,
+            )
+    assert [len(b.indices) for b in got[:4]] == [2, 2, 2, 2] and got[-1].valid_count < 720
+    all_nan = LaserScan(
+        1.0, "laser", -3.1, 3.1, 6.2 / 719, 1e-4, 0.1, 0.12, 12.0, np.full(720, np.nan, np.float32), ranges
+    )
+    assert len(select_beams(all_nan, 60, -1.0, -1.0).indices) == 0
 
 
 def _odom_buffer() -> TfBuffer:

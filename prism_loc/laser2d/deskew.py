@@ -22,7 +22,7 @@ from prism_loc.messages import LaserScan
 from prism_loc.numba_switch import NumbaSwitch
 from prism_loc.tf_buffer import TfBuffer, TransformError
 
-_switch = NumbaSwitch("prism_loc.laser2d.deskew_numba")
+_switch = NumbaSwitch("prism_loc.laser2d.beams_numba")
 
 VELOCITY_WINDOW = 0.1  # s of odometry the velocity is averaged over
 # A sweep (first to last beam, (B - 1) * |time_increment|) longer than this, or than SWEEP_OVER_SCAN_TIME x scan_time
@@ -73,7 +73,7 @@ def base_velocity(
 
 def deskew_beams(beams: ScanBeams, laser_pose: np.ndarray, velocity: np.ndarray, time_increment: float) -> ScanBeams:
     """The beams as seen from the laser at the scan's stamp, given the base's velocity (3,) during the scan: the
-    arithmetic by one numba pass (`deskew_numba`, the same bytes) where it imports, else `deskew_beams_numpy`."""
+    arithmetic by one numba pass (`beams_numba`, the same bytes) where it imports, else `deskew_beams_numpy`."""
     # np.any(velocity) on the Python floats (NaN counts as motion, as there): 5 us a scan less (issue 22)
     moving = any(v != 0.0 for v in np.asarray(velocity, dtype=float).tolist())
     if beams.indices is None or len(beams.indices) == 0 or not moving or time_increment == 0.0:

@@ -16,7 +16,11 @@ import numpy as np
 from prism_loc.geometry import compose, inverse, quaternion_to_matrix
 from prism_loc.maps.occupancy import OccupancyGrid
 from prism_loc.messages import LaserScan
+from prism_loc.numba_switch import NumbaSwitch
 from prism_loc.tf_buffer import TfBuffer
+
+_switch = NumbaSwitch("prism_loc.laser2d.beams_numba")
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 @dataclass
@@ -61,6 +65,24 @@ def select_beams(
     maximum range and +inf are kept as readings of exactly range_max, as nav2 does; NaN is always dropped.
     """
     range_min, range_max = effective_range_limits(scan, laser_min_range, laser_max_range)
+    kernels = _switch.kernels()
+    r = scan.ranges
+    if kernels is not None and max_beams >= 2 and isinstance(r, np.ndarray) and r.ndim == 1 and r.dtype in _FLOATS:
+        # one numba pass for the indices (`beams_numba`, the same integers), then the chosen beams only: angle i is
+        # angle_min + increment * i elementwise, so its value does not depend on which others are computed
+        chosen, valid_count = kernels.valid_beams(r, range_min, range_max, keep_max_range, max_beams)
+        ranges = r[chosen].astype(np.float64)
+        if keep_max_range:
+            ranges[ranges >= range_max] = range_max  # +inf and beyond the maximum: read as the maximum (no NaN here)
+        return ScanBeams(
+            ranges=ranges,
+            bearings=scan.angle_min + scan.angle_increment * chosen,
+            range_max=range_max,
+            range_min=range_min,
+            valid_count=valid_count,
+            skipped_invalid=len(r) - valid_count,
+            indices=chosen,
+        )
     ranges = np.asarray(scan.ranges, dtype=np.float64)
     angles = scan.angle_min + scan.angle_increment * np.arange(len(ranges))
     with np.errstate(invalid="ignore"):
