@@ -60,3 +60,21 @@ def test_numba_labels_and_statistics_equal_the_numpy_reference_exactly(monkeypat
             reference = cluster_particles(poses, weights, bins)
         for field in ("weights", "means", "covariances", "labels"):
             np.testing.assert_array_equal(getattr(fast, field), getattr(reference, field))  # bit for bit
+
+
+def test_one_cluster_on_floats_gives_the_array_statistics_bytes():
+    rng = np.random.default_rng(21)
+    labels = np.zeros(50, dtype=np.int64)
+    cases = [rng.normal(0.0, 1.0, (8, 1)) * [[1.0], [30.0], [30.0], [1.0], [1.0], [900.0], [900.0], [900.0]]]
+    cases += [np.abs(rng.normal(0.0, 1.0, (8, 1))) for _ in range(20)]
+    cases += [
+        np.zeros((8, 1)),
+        np.full((8, 1), np.nan),
+        np.array([[1.0], [2.0], [3.0], [0.0], [0.0], [4.0], [9.0], [6.0]]),
+    ]
+    for sums in cases:  # the last: mean cos and sin 0 (resultant clipped at 1e-300), cxx and cyy exactly 0
+        fast = clustering._one_cluster(sums[:, 0].tolist(), labels)
+        reference = clustering._clusters(sums, 1, labels)
+        for field in ("weights", "means", "covariances", "labels"):
+            a, b = getattr(fast, field), getattr(reference, field)
+            assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), (field, sums.ravel())

@@ -20,6 +20,7 @@ from prism_loc import messages as m
 from prism_loc.errors import UserError
 from prism_loc.io.message_checks import (
     ACCELERATION_BOUND,
+    COVARIANCE_BOUND,
     POSITION_BOUND,
     VELOCITY_BOUND,
     Checker,
@@ -155,17 +156,31 @@ def _nav_sat_fix(obj: Any, topic: str | None = None, **_: Any) -> m.NavSatFix:
 def _odometry(obj: Any, topic: str | None = None, **_: Any) -> m.Odometry:
     check, stamp = _checker(obj, topic, "Odometry")
     position, orientation = _checked_pose(check, "pose.pose", obj.pose.pose)
+    # Both covariances in one check where both pass it; else each in the fields' order below, so the first bad
+    # field is the one named, as before (issue 22: 30 Hz odometry).
+    fields, values = ("pose.covariance", "twist.covariance"), (obj.pose.covariance, obj.twist.covariance)
+    pose_covariance = twist_covariance = None
+    if _all_within(values):
+        pose_covariance, twist_covariance = (v.reshape(6, 6).copy() for v in values)
     return m.Odometry(
         stamp=stamp,
         frame_id=obj.header.frame_id,
         child_frame_id=obj.child_frame_id,
         position=position,
         orientation=orientation,
-        pose_covariance=check.covariance("pose.covariance", obj.pose.covariance, 6),
+        pose_covariance=check.covariance(fields[0], values[0], 6) if pose_covariance is None else pose_covariance,
         linear_velocity=check.vector("twist.twist.linear", obj.twist.twist.linear, VELOCITY_BOUND, "m/s"),
         angular_velocity=check.vector("twist.twist.angular", obj.twist.twist.angular, VELOCITY_BOUND, "rad/s"),
-        twist_covariance=check.covariance("twist.covariance", obj.twist.covariance, 6),
+        twist_covariance=check.covariance(fields[1], values[1], 6) if twist_covariance is None else twist_covariance,
     )
+
+
+def _all_within(covariances: tuple[Any, ...]) -> bool:
+    """Whether every one is a float64 array of 36 numbers whose |c| sum within COVARIANCE_BOUND: then each passes
+    `Checker.covariance` (see there), which would return it reshaped to 6 x 6."""
+    if not all(isinstance(c, np.ndarray) and c.dtype == np.float64 and c.shape == (36,) for c in covariances):
+        return False
+    return sum(map(abs, np.concatenate(covariances).tolist())) <= COVARIANCE_BOUND
 
 
 def _tf_message(obj: Any, topic: str | None = None, **_: Any) -> m.TFMessage:

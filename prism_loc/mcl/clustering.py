@@ -106,6 +106,13 @@ def cluster_particles(poses: np.ndarray, weights: np.ndarray, bins: np.ndarray |
     array per statistic (the same bits), in a third of the numpy calls (issue 22: every update, K mostly 1)."""
     labels, count = bin_cluster_labels(bin_coordinates(poses) if bins is None else bins)
     sums = _weighted_sums(labels, count, poses, weights)
+    if count == 1:
+        return _one_cluster(sums[:, 0].tolist(), labels)
+    return _clusters(sums, count, labels)
+
+
+def _clusters(sums: np.ndarray, count: int, labels: np.ndarray) -> Clusters:
+    """The statistics of `count` clusters from their (8, count) `_weighted_sums` and the particles' labels."""
     w = sums[0]
     # mx, my, mean cos, mean sin, then E[x^2], E[y^2], E[x y] of each cluster
     ratios = sums[1:] / np.where(w > 0.0, w, 1.0)
@@ -123,7 +130,24 @@ def cluster_particles(poses: np.ndarray, weights: np.ndarray, bins: np.ndarray |
     means = np.empty((count, 3))
     means[:, 0], means[:, 1], means[:, 2] = mx, my, np.arctan2(ms, mc)
     if count == 1:  # the one cluster is label 0 already
-        return Clusters(weights=w, means=means, covariances=cov, labels=labels)
+        return Clusters(weights=w[order], means=means, covariances=cov, labels=labels)
     rank = np.empty(count, dtype=np.int64)
     rank[order] = np.arange(count)
     return Clusters(weights=w[order], means=means, covariances=cov, labels=rank[labels])
+
+
+def _one_cluster(sums: list[float], labels: np.ndarray) -> Clusters:
+    """`cluster_particles` of one cluster (most updates) from its 8 sums, on Python floats: the array version's
+    operations on each number (IEEE arithmetic rounds the same; max and min keep a NaN as np.maximum and np.minimum
+    do), numpy's own hypot, log and arctan2 on the scalars (their ufunc loops, as on a one-element array)."""
+    w, sx, sy, sc, ss, sxx, syy, sxy = sums
+    safe = w if w > 0.0 else 1.0
+    mx, my, mc, ms = sx / safe, sy / safe, sc / safe, ss / safe
+    resultant = min(max(np.hypot(mc, ms), 1e-300), 1.0)
+    cov = np.zeros((1, 3, 3))
+    cov[0, 0, 0] = max(sxx / safe - mx * mx, 0.0)
+    cov[0, 1, 1] = max(syy / safe - my * my, 0.0)
+    cov[0, 0, 1] = cov[0, 1, 0] = sxy / safe - mx * my
+    cov[0, 2, 2] = -2.0 * np.log(resultant)
+    means = np.array([[mx, my, np.arctan2(ms, mc)]])
+    return Clusters(weights=np.array([w]), means=means, covariances=cov, labels=labels)
