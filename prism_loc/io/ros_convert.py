@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from prism_loc import messages as m
-from prism_loc.errors import UserError
+from prism_loc.errors import BadMessage, UserError
 from prism_loc.io.message_checks import (
     ACCELERATION_BOUND,
     COVARIANCE_BOUND,
@@ -55,9 +55,9 @@ def _float32(values: Any) -> np.ndarray:
 
 def _checker(obj: Any, topic: str | None, ros_type: str) -> tuple[Checker, float]:
     """The checks of a message with a header: its stamp first, since every later error names it."""
-    name = topic or ros_type
-    stamp = _stamp(Checker(name), "header.stamp", obj.header.stamp)
-    return Checker(name, stamp), stamp
+    check = Checker(topic or ros_type)
+    check.stamp_value = stamp = _stamp(check, "header.stamp", obj.header.stamp)  # named in the errors from here on
+    return check, stamp
 
 
 def _stamp(check: Checker, field: str, t: Any) -> float:
@@ -185,22 +185,28 @@ def _all_within(covariances: tuple[Any, ...]) -> bool:
 
 def _tf_message(obj: Any, topic: str | None = None, **_: Any) -> m.TFMessage:
     """One bad transform makes the whole message bad (the reader skips messages, not parts of them)."""
-    transforms = []
-    for i, t in enumerate(obj.transforms):
-        field = f"transforms[{i}]"
-        edge = f"{field} ({t.header.frame_id} -> {t.child_frame_id})"
-        stamp = _stamp(Checker(topic or "TFMessage"), f"{edge} header.stamp", t.header.stamp)
-        check = Checker(topic or "TFMessage", stamp)
-        transforms.append(
-            m.Transform(
-                stamp=stamp,
-                frame_id=t.header.frame_id,
-                child_frame_id=t.child_frame_id,
-                translation=check.vector(f"{edge} transform.translation", t.transform.translation, POSITION_BOUND, "m"),
-                rotation=check.quaternion(f"{edge} transform.rotation", t.transform.rotation),
-            )
-        )
+    name = topic or "TFMessage"
+    try:  # the fields unnamed first: five f-strings a transform saved while every check passes (issue 22)
+        transforms = [_transform(name, t, "") for t in obj.transforms]
+    except BadMessage:  # again with each field's name: the same checks in the same order fail the same way
+        transforms = [
+            _transform(name, t, f"transforms[{i}] ({t.header.frame_id} -> {t.child_frame_id}) ")
+            for i, t in enumerate(obj.transforms)
+        ]
     return m.TFMessage(transforms=transforms, static=topic == "/tf_static")
+
+
+def _transform(name: str, t: Any, edge: str) -> m.Transform:
+    """One geometry_msgs/TransformStamped checked; `edge` begins the name of each field in an error."""
+    check = Checker(name)
+    check.stamp_value = stamp = _stamp(check, f"{edge}header.stamp", t.header.stamp)
+    return m.Transform(
+        stamp=stamp,
+        frame_id=t.header.frame_id,
+        child_frame_id=t.child_frame_id,
+        translation=check.vector(f"{edge}transform.translation", t.transform.translation, POSITION_BOUND, "m"),
+        rotation=check.quaternion(f"{edge}transform.rotation", t.transform.rotation),
+    )
 
 
 def _pose_stamped(obj: Any, topic: str | None = None, **_: Any) -> m.PoseStamped:
