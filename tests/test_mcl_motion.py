@@ -81,3 +81,35 @@ def test_same_seed_same_samples():
     a = model.sample(*args, np.random.default_rng(9))
     b = model.sample(*args, np.random.default_rng(9))
     assert np.array_equal(a, b)
+
+
+def test_differential_kernel_gives_the_numpy_samples_bytes():
+    pytest.importorskip("numba", reason="numba (a default dependency) does not import here: only numpy runs")
+    from prism_loc.mcl import motion
+
+    assert motion._switch.kernels() is not None
+    rng = np.random.default_rng(4)
+    poses = np.column_stack(
+        [rng.normal(0.0, 20.0, 3000), rng.normal(0.0, 20.0, 3000), rng.uniform(-np.pi, np.pi, 3000)]
+    )
+    poses[:3, 2] = [np.pi - 1e-12, -np.pi, 3.0]  # headings that wrap
+    model = DifferentialMotionModel(0.2, 0.1, 0.3, 0.05)
+    for old, new in (([0, 0, 0], [0.1, 0.02, 0.3]), ([1.0, 2.0, 3.1], [0.9, 2.1, -3.1]), ([0, 0, 0], [0, 0, 0])):
+        for sample in (poses, poses[:501], np.asfortranarray(poses[:64])):
+            previous = motion._switch.use(False)
+            try:
+                expected = model.sample(sample, np.array(old), np.array(new), np.random.default_rng(9))
+            finally:
+                motion._switch.use(previous)
+            got = model.sample(sample, np.array(old), np.array(new), np.random.default_rng(9))
+            assert got.shape == expected.shape and got.tobytes() == expected.tobytes(), (old, new, len(sample))
+            assert np.array_equal(got, sample) == (old == new)  # moved, with noise, unless the odometry stood still
+
+
+def test_scalar_wrap_gives_wrap_angles_bits():
+    from prism_loc.mcl.motion import _wrap_float
+
+    rng = np.random.default_rng(1)
+    edges = [np.pi, -np.pi, 0.0, -0.0, 3 * np.pi, -3 * np.pi, np.nextafter(np.pi, 0.0), 1e-300, -1e-300, 1e300]
+    for x in [*rng.uniform(-20.0, 20.0, 20000).tolist(), *edges]:
+        assert np.float64(_wrap_float(x)).tobytes() == np.float64(wrap_angle(x)).tobytes(), x

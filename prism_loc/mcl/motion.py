@@ -12,11 +12,15 @@ plain numbers; `make_motion_model` builds the one a backend's parameters name (t
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
 
 from prism_loc.geometry import wrap_angle
+from prism_loc.numba_switch import NumbaSwitch
+
+_switch = NumbaSwitch("prism_loc.mcl.motion_numba")
 
 # nav2 skips the bearing of the motion below this translation (in-place rotation), m.
 MIN_TRANSLATION_FOR_BEARING = 0.01
@@ -63,7 +67,13 @@ def odometry_delta(old_odom: np.ndarray, new_odom: np.ndarray) -> np.ndarray:
 
 def _fold_direction(angle: float) -> float:
     """|angle| folded so backward motion counts like forward motion (nav2's delta_rot*_noise)."""
-    return min(abs(float(wrap_angle(angle))), abs(float(wrap_angle(angle - np.pi))))
+    return min(abs(_wrap_float(angle)), abs(_wrap_float(angle - np.pi)))
+
+
+def _wrap_float(angle: float) -> float:
+    """wrap_angle of one Python float on Python floats: Python's float % is numpy's remainder (fmod, then the
+    divisor's sign), so the same bits without numpy's per-call cost (issue 22: four a motion update)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class DifferentialMotionModel:
@@ -90,9 +100,14 @@ class DifferentialMotionModel:
         std_rot2 = np.sqrt(self.alpha1 * rot2_n**2 + self.alpha2 * trans**2)
         noise = rng.standard_normal((3, len(poses)))
         rot1_hat = rot1 - std_rot1 * noise[0]
+        heading = poses[:, 2] + rot1_hat
+        kernels = _switch.kernels()
+        if kernels is not None and poses.dtype == np.float64 and poses.ndim == 2 and poses.shape[1] == 3:
+            # the rest in one numba pass (`motion_numba`, the same bytes), numpy's cosines and sines passed in
+            cos_h, sin_h = np.cos(heading), np.sin(heading)
+            return kernels.differential_move(poses, heading, cos_h, sin_h, noise, trans, rot2, std_trans, std_rot2)
         trans_hat = trans - std_trans * noise[1]
         rot2_hat = rot2 - std_rot2 * noise[2]
-        heading = poses[:, 2] + rot1_hat
         out = np.empty_like(poses, dtype=float)
         out[:, 0] = poses[:, 0] + trans_hat * np.cos(heading)
         out[:, 1] = poses[:, 1] + trans_hat * np.sin(heading)
