@@ -69,8 +69,14 @@ def test_the_studio_runs_live_pauses_only_its_view_and_a_seed_reaches_the_robot(
         assert studio.controller.playing and studio.controller.live
         # Pause: the frames stop, the estimator goes on with what arrives
         studio.controller.playing = False
-        # the frame the pause itself asks for: drawn once the renderer shows a paused frame (not after a fixed time)
-        wait_until(lambda: not studio.renderer.last_frame.playing, timeout=30, what="the paused frame")
+
+        # the frame the pause itself asks for: drawn once the renderer shows a paused frame of the session (not after
+        # a fixed time; the renderer draws on its own thread, and its first frame, before the session, is paused too)
+        def paused_frame_drawn() -> bool:
+            frame = studio.renderer.last_frame
+            return frame is not None and frame.time > 0 and not frame.playing
+
+        wait_until(paused_frame_drawn, timeout=30, what="the paused frame")
         # one more update first: the paused frame's count is taken after its publication has been counted
         paused_at = len(session.updates)
         wait_until(lambda: len(session.updates) > paused_at, timeout=30, what="an update while paused")
