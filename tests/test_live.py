@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from live_server import SliceServer, write_slice
+from mcap.reader import make_reader
 from polling import wait_until
 
 from prism_loc.errors import UserError
@@ -101,3 +102,37 @@ def test_a_dropped_server_is_reconnected_to_and_the_session_runs_on(tmp_path):
         server.stop()
     assert first > 0
     assert "/scan" in session.live.subscribed and client.connections == 2
+
+
+def test_a_seed_from_the_page_is_in_the_recording_once_and_its_replay_follows_the_live_run(tmp_path):
+    """The studio's seed (session event + /initialpose to the robot) is written to the recording where it came, so
+    the replay re-seeds there too; the robot's echo of our own /initialpose (foxglove_bridge serves the topic back
+    once we publish on it) is neither a second seed nor a second record."""
+    log, map_path, backend = SAMPLES["2d"]
+    served = write_slice(log, tmp_path / "slice.mcap", 3.0)
+    server = SliceServer(served)
+    try:
+        session = open_live(server.url, map_path, backend, seed=0, record_to=tmp_path / "live.mcap")
+        wait_until(lambda: session.step() and len(session.updates) >= 5, timeout=30, what="five live updates")
+        estimate = session.update_arrays().pose[-1]
+        pose, covariance = estimate[:3] + np.array([0.4, -0.3, 0.2]), np.diag([0.01, 0.01, 0.003])
+        event = session.post_initial_pose(pose, covariance)  # what the studio's seed does, then the robot's copy
+        assert session.live.publisher.initial_pose(pose, covariance, event.stamp, "map")
+        wait_until(lambda: any(t == "/initialpose" for t, _, _ in server.received), timeout=10, what="/initialpose")
+        (echo,) = [d for t, _, d in server.received if t == "/initialpose"]
+        server.channels["/initialpose"].log(echo, log_time=int(event.stamp * 1e9))  # the bridge serves it back
+        run_live(session, idle_s=1.0)
+        session.close()
+    finally:
+        server.stop()
+    live = session.update_arrays()
+    after = live.stamp > event.stamp
+    assert after.sum() >= 5 and np.hypot(*(live.pose[after][0, :2] - estimate[:2])) > 0.2  # it jumped to the seed
+    assert session.live.echoes == 1 and session.skipped_messages()["count"] == 0
+    with open(tmp_path / "live.mcap", "rb") as f:
+        seeds = [m.log_time for _, c, m in make_reader(f).iter_messages(topics=["/initialpose"])]
+    assert len(seeds) == 2  # the slice's own /initialpose at its start, and ours
+    replay = replayed(tmp_path / "live.mcap", "2d")
+    assert len(replay) == len(live)
+    np.testing.assert_array_equal(replay.stamp, live.stamp)
+    assert np.max(np.hypot(*(replay.pose[:, :2] - live.pose[:, :2]).T)) <= POSITION_BOUND_M

@@ -6,6 +6,10 @@
   name, so it never mixes with the robot's /amcl_pose) and our status on /diagnostics (diagnostic_msgs/
   DiagnosticArray, 1 Hz of message time, the status the diagnostics panel shows).
 A server that does not offer clientPublish gets nothing; `publish` then says False, and the page says so.
+
+A seed is also written to the `--record-to` recording (where the stream stood when it came), so that replaying the
+file re-seeds there as the live run did, and its bytes are kept: when the robot serves our own /initialpose back
+(foxglove_bridge advertises the topic once we publish on it), `is_own_seed` tells the echo from a robot's seed.
 """
 
 from __future__ import annotations
@@ -48,24 +52,41 @@ def initial_pose_message(pose: np.ndarray, covariance: np.ndarray, stamp: float,
 class LivePublisher:
     """Encodes and sends through `client` (a `FoxgloveClient`); `results=True` is `--publish`."""
 
-    def __init__(self, client: Any, results: bool = False) -> None:
+    def __init__(self, client: Any, results: bool = False, recorder: Any = None) -> None:
         self.client = client
         self.results = results
+        self.recorder = recorder  # a LiveRecorder (`--record-to`) or None
         self.encoder = Ros2Encoder()
         self.sent: dict[str, int] = {}
+        self._own_seeds: set[bytes] = set()
         self._next_tick = -math.inf
+
+    def encode(self, msg: Any) -> tuple[str, bytes]:
+        """(ros type, CDR bytes) of a prism_loc.messages dataclass or a (ros_type, dict)."""
+        ros_type, value = msg if isinstance(msg, tuple) else (ROS_TYPE_OF[type(msg)], to_ros_dict(msg))
+        return ros_type, self.encoder.serialize(ros_type, value)
 
     def send(self, topic: str, msg: Any) -> bool:
         """One message (a prism_loc.messages dataclass or (ros_type, dict)); True when it went out."""
-        ros_type, value = msg if isinstance(msg, tuple) else (ROS_TYPE_OF[type(msg)], to_ros_dict(msg))
-        payload = self.encoder.serialize(ros_type, value)
+        return self._send(topic, *self.encode(msg))
+
+    def _send(self, topic: str, ros_type: str, payload: bytes) -> bool:
         ok = self.client.publish(topic, ros_type, self.encoder.msgdef(ros_type), payload)
         if ok:
             self.sent[topic] = self.sent.get(topic, 0) + 1
         return ok
 
     def initial_pose(self, pose: np.ndarray, covariance: np.ndarray, stamp: float, frame_id: str) -> bool:
-        return self.send(INITIAL_POSE_TOPIC, initial_pose_message(pose, covariance, stamp, frame_id))
+        """The user's seed: into the recording (sent or not: our estimator took it), then to the robot."""
+        ros_type, payload = self.encode(initial_pose_message(pose, covariance, stamp, frame_id))
+        self._own_seeds.add(payload)
+        if self.recorder is not None:
+            self.recorder.write_own(INITIAL_POSE_TOPIC, ros_type, self.encoder.msgdef(ros_type), payload)
+        return self._send(INITIAL_POSE_TOPIC, ros_type, payload)
+
+    def is_own_seed(self, topic: str, payload: bytes) -> bool:
+        """An /initialpose the robot serves back with the very bytes of a seed we sent: our echo, not its seed."""
+        return topic == INITIAL_POSE_TOPIC and payload in self._own_seeds
 
     def after_step(self, session: Any, result: Any) -> None:
         """`--publish`: the estimate after each filter update, the status once per second of message time."""

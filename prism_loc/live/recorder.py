@@ -2,7 +2,9 @@
 
 Each message is written as it came off the socket, before the queue (so what the estimator had to drop is in
 the recording): its CDR bytes unchanged, its log time the server's, its channel's ros2msg schema as advertised.
-Replaying the file (studio `--log`, `evaluate`) feeds the same bytes in the same order to the same readers. The
+Replaying the file (studio `--log`, `evaluate`) feeds the same bytes in the same order to the same readers; a seed
+the user gave in the page is written too (`write_own`), at the log time of the last message the estimator had
+taken before it (`processed_through`), so the replay re-seeds where the live run did. The
 summary is written by `close()`: a recording whose process was killed has none and is refused as truncated.
 """
 
@@ -15,7 +17,10 @@ from mcap.writer import CompressionType, Writer
 
 from prism_loc.errors import UserError
 from prism_loc.io.mcap_writer import qos_profile_yaml
+from prism_loc.live.protocol import ChannelInfo
 from prism_loc.live.stream import RawMessage
+
+OWN_CHANNEL_ID = -1  # the ChannelInfo id of what we wrote ourselves (no server channel has it)
 
 
 def check_record_path(path: str | Path) -> Path:
@@ -41,6 +46,7 @@ class LiveRecorder:
         self._schemas: dict[tuple[str, str, bytes], int] = {}
         self._channels: dict[tuple[str, int, str], int] = {}  # (topic, schema id, encoding) -> channel id
         self._sequence = 0
+        self._processed_ns = 0
         self._lock = threading.Lock()
         self.counts: dict[str, int] = {}
 
@@ -61,8 +67,18 @@ class LiveRecorder:
                     channel.topic, channel.encoding, schema_id, metadata
                 )
             self._sequence += 1
-            self._writer.add_message(channel_id, raw.log_ns, raw.data, raw.log_ns, self._sequence)
+            log_ns = raw.log_ns if raw.log_ns >= 0 else self._processed_ns
+            self._writer.add_message(channel_id, log_ns, raw.data, log_ns, self._sequence)
             self.counts[channel.topic] = self.counts.get(channel.topic, 0) + 1
+
+    def processed_through(self, log_time: float) -> None:
+        """The estimator has taken the message logged at `log_time` (s): a seed from now on is logged there."""
+        self._processed_ns = max(self._processed_ns, round(log_time * 1e9))
+
+    def write_own(self, topic: str, schema_name: str, schema: str, payload: bytes) -> None:
+        """A message we sent (the user's seed), logged at the log time of the last message the estimator took."""
+        channel = ChannelInfo(OWN_CHANNEL_ID, topic, "cdr", schema_name, schema.encode(), "ros2msg")
+        self.write(RawMessage(channel, -1, payload))
 
     @property
     def total(self) -> int:

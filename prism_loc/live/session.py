@@ -58,6 +58,7 @@ class LiveLink:
     publisher: LivePublisher
     recorder: LiveRecorder | None = None
     subscribed: list[str] = field(default_factory=list)
+    echoes: int = 0  # our own /initialpose served back by the robot: dropped, neither a seed nor recorded
 
     def close(self) -> None:
         self.client.close()
@@ -91,6 +92,11 @@ class LiveSession(Session):
     def close(self) -> None:
         self.live.close()
         self.reader.close()
+
+    def _dispatch(self, message: LogMessage, stamp: float) -> StepResult:
+        if self.live.recorder is not None:  # where a seed posted from now on goes in the recording
+            self.live.recorder.processed_through(message.log_time)
+        return super()._dispatch(message, stamp)
 
     def _open_replay(self, start: float | None) -> None:
         self._replay = StampOrder(self.reader, self.reorder_window)  # what restart() resets: the order, not the link
@@ -144,14 +150,19 @@ def open_live(
         raise UserError(f"--connect: backend {backend} needs a map file (--map), a live session reads no /map")
     stream = stream or LiveStream()
     recorder = LiveRecorder(record_to) if record_to is not None else None
+    publisher = LivePublisher(None, results=publish, recorder=recorder)
 
     def on_message(raw: RawMessage) -> None:
+        if publisher.is_own_seed(raw.topic, raw.data):
+            link.echoes += 1
+            return
         if recorder is not None:
             recorder.write(raw)
         stream.put(raw)
 
-    client = FoxgloveClient(url, on_message).start()
-    link = LiveLink(url, client, stream, LivePublisher(client, results=publish), recorder)
+    client = publisher.client = FoxgloveClient(url, on_message)
+    link = LiveLink(url, client, stream, publisher, recorder)
+    client.start()
     try:
         if not client.wait_advertised(wait_s):
             raise UserError(
