@@ -132,7 +132,4 @@ def test_a_seed_from_the_page_is_in_the_recording_once_and_its_replay_follows_th
     with open(tmp_path / "live.mcap", "rb") as f:
         seeds = [m.log_time for _, c, m in make_reader(f).iter_messages(topics=["/initialpose"])]
     assert len(seeds) == 2  # the slice's own /initialpose at its start, and ours
-    replay = replayed(tmp_path / "live.mcap", "2d")
-    assert len(replay) == len(live)
-    np.testing.assert_array_equal(replay.stamp, live.stamp)
-    assert np.max(np.hypot(*(replay.pose[:, :2] - live.pose[:, :2]).T)) <= POSITION_BOUND_M
+    assert_same_trajectory(replayed(tmp_path / "live.mcap", "2d"), live)  # the seed in the file: the same run
