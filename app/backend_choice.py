@@ -1,4 +1,4 @@
-"""The backend for a map and a log when the command line names none (`launch.py`, `record`, `evaluate`).
+"""The backend for a map and a log (or a live robot's advertised topics) when the command line names none.
 
 The map's kind decides the family: a `.pcd` is a point cloud, anything else (a Nav2 map.yaml, or no map: the log's
 /map) an occupancy grid. Within the family the registry's declarations decide (`prism_loc.backends`: `map_kind`,
@@ -51,6 +51,17 @@ def backend_for(backend: str | None, map_path: str | None, log_path: str, topics
     return choice.backend
 
 
+def backend_for_live(url: str, map_path: str, topics: dict[str, str] | None = None) -> str:
+    """`--connect` without `--backend`: the choice from what the robot's bridge advertises, printed with why. The
+    odometry is an Odometry topic there (a /tf edge cannot be read before subscribing: name ndt3d for that)."""
+    from prism_loc.live.session import advertised_index
+
+    found = resolve_topics(advertised_index(url), dict(topics or {}), url)
+    choice = choose_from_topics(map_kind_of(map_path), found, found.get("odom") is not None, url)
+    print(f"prism-loc: {choice.why}", file=sys.stderr, flush=True)
+    return choice.backend
+
+
 def map_kind_of(map_path: str | None) -> str:
     """ "point_cloud" for a .pcd, else "occupancy_grid" (a Nav2 map.yaml, or no map: the log's /map)."""
     return "point_cloud" if map_path and Path(map_path).suffix.lower() == ".pcd" else "occupancy_grid"
@@ -69,6 +80,13 @@ def choose_backend(map_path: str | None, log_path: str, topics: dict[str, str] |
             odometry = True
         except UserError:
             odometry = False
+    return choose_from_topics(kind, found, odometry, log_path)
+
+
+def choose_from_topics(kind: str, found: dict[str, str | None], odometry: bool, log_path: str) -> Choice:
+    """The rule above on topics already found by role (`found`) and whether there is odometry: a log's, or the
+    topics a live robot's bridge advertises (`--connect`). `log_path` names the source in the error."""
+    family = [spec for spec in map(backend_spec, BACKENDS) if spec.map_kind == kind]
     fitting = [spec for spec in family if not _missing(spec, found, odometry)]
     if not fitting:
         has = [topic for role, topic in found.items() if topic is not None and role in SENSOR_ROLES]
@@ -82,7 +100,8 @@ def choose_backend(map_path: str | None, log_path: str, topics: dict[str, str] |
     reads = [found[role] for role in best.inputs] + (["odometry"] if best.needs_odometry else [])
     return Choice(
         best.name,
-        f"backend {best.name}: {KIND_WORDS[kind]} and a log with {' + '.join(reads)} "
+        f"backend {best.name}: {KIND_WORDS[kind]} and a {'robot' if log_path.startswith(('ws://', 'wss://')) else 'log'}"
+        f" with {' + '.join(reads)} "
         f"(--backend NAME to choose another)",
         True,
     )

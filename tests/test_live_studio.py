@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from live_server import SliceServer, write_slice
+from log_subset import subset_log
 from mcap.reader import make_reader
 from polling import wait_until
 
@@ -45,10 +46,29 @@ def test_live_options_come_from_the_command_line_and_are_checked():
         source_from_args(parse(["--record-to", "x.mcap"]))
     with pytest.raises(UserError, match="--publish goes with --connect"):
         source_from_args(parse(["--publish"]))
-    with pytest.raises(UserError, match="name the backend with --backend"):
-        source_from_args(parse(["--connect", "ws://robot:8765", "--map", "map.pcd"]))
     with pytest.raises(UserError, match="expected a ws://HOST:PORT"):
         source_from_args(parse(["--connect", "file:///etc/passwd", "--map", MAP]))
+
+
+@pytest.mark.parametrize(
+    "topics, backend, why",
+    [
+        (None, "fusion3d", "/imu + /gnss + /points"),  # the 3D sample's topics, all of them
+        (["/points", "/odom", "/tf", "/tf_static"], "ndt3d", "/points + odometry"),
+        (["/points", "/tf_static"], "lidar3d", "/points"),
+    ],
+)
+def test_a_pcd_map_live_takes_the_backend_the_robots_advertised_topics_fit(tmp_path, capsys, topics, backend, why):
+    served = write_slice(ROOT / "maps/sample3d/drive.mcap", tmp_path / "slice.mcap", 0.3)
+    if topics is not None:
+        served = subset_log(served, tmp_path / "subset.mcap", topics)
+    robot = SliceServer(served)
+    try:
+        args = build_parser().parse_args(["--connect", robot.url, "--map", str(ROOT / "maps/sample3d/map.pcd")])
+        assert source_from_args(args).backend == backend
+    finally:
+        robot.stop()
+    assert f"backend {backend}: a point-cloud map (.pcd) and a robot with {why} (" in capsys.readouterr().err
 
 
 def decode_pose(schema_text: str, data: bytes):

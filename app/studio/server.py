@@ -18,7 +18,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from app.backend_choice import backend_for, map_kind_of
+from app.backend_choice import backend_for, backend_for_live, map_kind_of
 from app.studio.client_limits import (
     MAX_MESSAGE_BYTES,
     install_short_log_lines,
@@ -88,17 +88,18 @@ def live_source_from_args(args: argparse.Namespace) -> Source:
     if not map_path:
         raise UserError("--connect needs --map (the robot's map.yaml or .pcd): a live session reads no /map")
     backend = getattr(args, "backend", None)
-    if backend is None:
-        backend = backend_for(None, map_path, "") if map_kind_of(map_path) == "occupancy_grid" else None
-    if backend is None:
-        raise UserError("--connect with a .pcd map: name the backend with --backend (ndt3d, lidar3d or fusion3d)")
+    topics = named_topics(getattr(args, "studio_topics", None) or [])
+    if backend is None and map_kind_of(map_path) == "occupancy_grid":
+        backend = backend_for(None, map_path, "")
+    elif backend is None:  # a .pcd: the point-cloud backend the robot's advertised topics fit, as for a log
+        backend = backend_for_live(check_url(args.connect), map_path, topics)
     return Source(
         log_path="",
         map_path=map_path,
         backend=backend,
         params_path=getattr(args, "params", None),
         seed=int(getattr(args, "studio_seed", 0) or 0),
-        topics=named_topics(getattr(args, "studio_topics", None) or []),
+        topics=topics,
         max_map_cells=getattr(args, "max_map_cells", None) or Source.max_map_cells,
         connect=check_url(args.connect),
         record_to=getattr(args, "record_to", None),

@@ -121,6 +121,20 @@ class LiveSession(Session):
         return self._next
 
 
+def advertised_index(url: str, wait_s: float = CONNECT_WAIT_S) -> Any:
+    """The topics and types the server at `url` advertises (a LogIndex, as a log's), read on a connection of its
+    own before any session opens: what `--connect` chooses a backend from. UserError as `open_live`'s."""
+    client = FoxgloveClient(check_url(url), lambda raw: None).start()
+    try:
+        if not client.wait_advertised(wait_s):
+            raise UserError(
+                f"{url}: no Foxglove WebSocket server advertised any topic within {wait_s:g} s ({client.status})"
+            )
+        return LiveLogReader(url, client.channels(), LiveStream()).index
+    finally:
+        client.close()
+
+
 def open_live(
     url: str,
     map_path: str | Path | None = None,
