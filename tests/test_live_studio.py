@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from live_server import SliceServer, write_slice
+from log_subset import subset_log
 from mcap.reader import make_reader
 from polling import wait_until
 
@@ -45,10 +46,29 @@ def test_live_options_come_from_the_command_line_and_are_checked():
         source_from_args(parse(["--record-to", "x.mcap"]))
     with pytest.raises(UserError, match="--publish goes with --connect"):
         source_from_args(parse(["--publish"]))
-    with pytest.raises(UserError, match="name the backend with --backend"):
-        source_from_args(parse(["--connect", "ws://robot:8765", "--map", "map.pcd"]))
     with pytest.raises(UserError, match="expected a ws://HOST:PORT"):
         source_from_args(parse(["--connect", "file:///etc/passwd", "--map", MAP]))
+
+
+@pytest.mark.parametrize(
+    "topics, backend, why",
+    [
+        (None, "fusion3d", "/imu + /gnss + /points"),  # the 3D sample's topics, all of them
+        (["/points", "/odom", "/tf", "/tf_static"], "ndt3d", "/points + odometry"),
+        (["/points", "/tf_static"], "lidar3d", "/points"),
+    ],
+)
+def test_a_pcd_map_live_takes_the_backend_the_robots_advertised_topics_fit(tmp_path, capsys, topics, backend, why):
+    served = write_slice(ROOT / "maps/sample3d/drive.mcap", tmp_path / "slice.mcap", 0.3)
+    if topics is not None:
+        served = subset_log(served, tmp_path / "subset.mcap", topics)
+    robot = SliceServer(served)
+    try:
+        args = build_parser().parse_args(["--connect", robot.url, "--map", str(ROOT / "maps/sample3d/map.pcd")])
+        assert source_from_args(args).backend == backend
+    finally:
+        robot.stop()
+    assert f"backend {backend}: a point-cloud map (.pcd) and a robot with {why} (" in capsys.readouterr().err
 
 
 def decode_pose(schema_text: str, data: bytes):
@@ -69,8 +89,14 @@ def test_the_studio_runs_live_pauses_only_its_view_and_a_seed_reaches_the_robot(
         assert studio.controller.playing and studio.controller.live
         # Pause: the frames stop, the estimator goes on with what arrives
         studio.controller.playing = False
-        # the frame the pause itself asks for: drawn once the renderer shows a paused frame (not after a fixed time)
-        wait_until(lambda: not studio.renderer.last_frame.playing, timeout=30, what="the paused frame")
+
+        # the frame the pause itself asks for: drawn once the renderer shows a paused frame of the session (not after
+        # a fixed time; the renderer draws on its own thread, and its first frame, before the session, is paused too)
+        def paused_frame_drawn() -> bool:
+            frame = studio.renderer.last_frame
+            return frame is not None and frame.time > 0 and not frame.playing
+
+        wait_until(paused_frame_drawn, timeout=30, what="the paused frame")
         # one more update first: the paused frame's count is taken after its publication has been counted
         paused_at = len(session.updates)
         wait_until(lambda: len(session.updates) > paused_at, timeout=30, what="an update while paused")
