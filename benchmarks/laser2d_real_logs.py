@@ -3,9 +3,10 @@
 Run on demand: `python benchmarks/laser2d_real_logs.py [--logs neato-ac109-a intel-lab ...] [--set key=value ...]
 [--seed N] [--data ../shared/data]`. Each log is replayed from its start pose (prism_loc/evaluation/real_logs.py) with
 our defaults (plus `--set`) and with nav2_amcl's `likelihood_field` model and defaults; the table has the position
-and yaw error against the log's reference at every scan (mean / max), the share of each scan's endpoints within
-0.10 m of a wall (median / p10), the filter updates, and the CPU seconds of the replay (the Intel Lab's 45 minutes
-among them). tests/test_laser2d_real_logs.py runs windows of the same comparison in the suite.
+and yaw error against the log's reference at every scan (mean / max), the position error at the scans the reference
+was solved at (`reference_scan_errors`; the Intel Lab's stamps are out of acquisition order), the share of each
+scan's endpoints within 0.10 m of a wall (median / p10), the filter updates, and the CPU seconds of the replay (the
+Intel Lab's 45 minutes among them). tests/test_laser2d_real_logs.py runs windows of the same comparison in the suite.
 """
 
 from __future__ import annotations
@@ -33,8 +34,11 @@ def row(name: str, model: str, summary: dict) -> str:
     yaw = f"{_cell(s['yaw_mean_rad'])} / {_cell(s['yaw_max_rad'])} rad"
     if s["position_mean_m"] is None:
         error = yaw = "-"
+    at_scans = f"{_cell(s['reference_scans_mean_m'])} / {_cell(s['reference_scans_max_m'])} m ({s['reference_scans']})"
+    if not s["reference_scans"]:
+        at_scans = "-"
     fit = f"{_cell(s['alignment_median'])} / {_cell(s['alignment_p10'])}"
-    return f"| {name} | {model} | {error} | {yaw} | {fit} | {s['updates']} | {s['seconds']:.1f} |"
+    return f"| {name} | {model} | {error} | {yaw} | {at_scans} | {fit} | {s['updates']} | {s['seconds']:.1f} |"
 
 
 def main() -> int:
@@ -46,9 +50,10 @@ def main() -> int:
     args = parser.parse_args()
     ours = P.with_overrides(Laser2dParams(), args.set) if args.set else Laser2dParams()
     print(
-        "| log | model | position error mean / max | yaw error mean / max | wall share median / p10 | updates | CPU s |"
+        "| log | model | position error mean / max | yaw error mean / max | at the reference's scans (count) "
+        "| wall share median / p10 | updates | CPU s |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for name in args.logs:
         for model, params in (("ours", ours), ("nav2", nav2_model())):
             result = run_real_log(args.data, REAL_LOGS[name], params, seed=args.seed)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from prism_loc.evaluation.real_logs import REAL_LOGS, RealLogResult, nav2_model, run_real_log
+from prism_loc.evaluation.real_logs import REAL_LOGS, RealLogResult, nav2_model, reference_scan_errors, run_real_log
 from prism_loc.evaluation.scan_alignment import LaserEndpoints, WallDistance, scan_alignment
 from prism_loc.laser2d import Laser2dParams
 from prism_loc.maps.occupancy import OccupancyGrid
@@ -51,6 +51,16 @@ def test_alignment_counts_the_endpoints_within_10_cm_of_a_wall():
     np.testing.assert_allclose(share, [0.5, 1.0])
 
 
+def test_errors_at_the_reference_scans_take_the_reference_pose_stamped_with_the_scan_and_nothing_between():
+    stamps = np.array([1.0, 2.0, 2.0000004, 3.0])  # a row 0.4 us after 2.0: the first row at that stamp is taken
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [5.0, 5.0, 0.0], [3.0, 4.0, 0.0]])
+    # at 2.0 the pose (1, 1): 1 m from (1, 0); 2.5 is no row's stamp (interpolating would give 2.5 m there): left out;
+    # 3.0000005 is within SAME_STAMP (1 us) of 3.0: (0, 0) against (3, 4), 5 m; 9.0 is after the trajectory
+    reference = np.array([[2.0, 1.0, 1.0, 0.0], [2.5, 0.0, 0.0, 0.0], [3.0000005, 0.0, 0.0, 0.0], [9.0, 0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(reference_scan_errors(stamps, poses, reference), [1.0, 5.0])
+    assert len(reference_scan_errors(np.zeros(0), np.zeros((0, 3)), reference)) == 0
+
+
 @pytest.mark.parametrize("name", list(WINDOWS))
 def test_our_defaults_are_no_worse_than_nav2s_model(shared_data, name):
     ours, nav2 = run(shared_data, name, "ours").summary(), run(shared_data, name, "nav2").summary()
@@ -62,3 +72,6 @@ def test_our_defaults_are_no_worse_than_nav2s_model(shared_data, name):
         assert ours["matched"] > 20, report
         assert ours["position_mean_m"] <= nav2["position_mean_m"], report
         assert ours["position_max_m"] <= nav2["position_max_m"] + MAX_WORSE, report
+    if name == "intel-lab":  # its reference poses are stamped with their scans' stamps (the Neato's /map_pose is not)
+        assert ours["reference_scans"] == nav2["reference_scans"] > 20, report
+        assert ours["reference_scans_mean_m"] <= nav2["reference_scans_mean_m"], report

@@ -6,6 +6,12 @@ then reports the errors against the reference at every scan (`session_metrics`) 
 each scan's endpoints within 0.10 m of a wall at the pose the TF tree gives for that scan (`scan_alignment`).
 `nav2_model()` is nav2_amcl's `laser_model_type: likelihood_field` with all of nav2's defaults (alphas 0.2,
 sigma_hit 0.2, 60 beams) and none of our additions (no deskew, the field to any occupied cell).
+
+The errors "at every scan" interpolate the reference at each scan's stamp. A log whose stamps are not the scans'
+acquisition times makes that wrong: the Intel Lab's CARMEN stamps are bunched and out of order, so scans taken 0.9 m
+before a reference scan carry stamps within 0.1 s after it (docs/accuracy.md). `reference_scan_errors` takes the
+errors only at the scans whose stamp is a reference pose's own (the Intel Lab's 910 poses are stamped with their
+scans' stamps), where no interpolation enters.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from prism_loc import params as P
+from prism_loc.evaluation.reference import pose_errors
 from prism_loc.evaluation.scan_alignment import WallDistance, read_endpoints, scan_alignment
 from prism_loc.evaluation.session_metrics import session_metrics
 from prism_loc.geometry import yaw_from_quaternion
@@ -26,6 +33,7 @@ from prism_loc.replay.open_session import open_session
 from prism_loc.replay.session import REORDER_WINDOW
 
 INITIAL_FROM = ("reference", "odometry", "pose")
+SAME_STAMP = 1e-6  # s: a scan and a reference pose stamped from one message (microsecond stamps, float64 seconds)
 
 
 @dataclass(frozen=True)
@@ -121,6 +129,7 @@ class RealLogResult:
     alignment_stamps: np.ndarray  # (M,) s
     alignment: np.ndarray  # (M,) share of the scan's endpoints within NEAR_WALL of a wall
     seconds: float  # CPU time of the replay (s; the machine may be shared)
+    at_reference_scans: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (K,) m, `reference_scan_errors`
 
     def summary(self) -> dict[str, float | int | None]:
         reference = self.metrics.get("reference") or {}
@@ -136,8 +145,24 @@ class RealLogResult:
             "matched": reference.get("matched_poses"),
             "alignment_median": float(np.median(self.alignment)) if len(self.alignment) else None,
             "alignment_p10": float(np.percentile(self.alignment, 10)) if len(self.alignment) else None,
+            "reference_scans": len(self.at_reference_scans),
+            "reference_scans_mean_m": float(np.mean(self.at_reference_scans)) if len(self.at_reference_scans) else None,
+            "reference_scans_max_m": float(np.max(self.at_reference_scans)) if len(self.at_reference_scans) else None,
             "seconds": self.seconds,
         }
+
+
+def reference_scan_errors(stamps: np.ndarray, poses: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """(K,) position errors (m) against each reference pose (rows (R, 4) t, x, y, yaw) that a trajectory row
+    (stamps (N,) non-decreasing, poses (N, 3)) is stamped within SAME_STAMP of: the first such row, no interpolation."""
+    stamps = np.asarray(stamps, dtype=float).reshape(-1)
+    reference = np.asarray(reference, dtype=float).reshape(-1, 4)
+    k = np.minimum(np.searchsorted(stamps, reference[:, 0] - SAME_STAMP), max(len(stamps) - 1, 0))
+    if not len(stamps):
+        return np.zeros(0)
+    matched = np.abs(stamps[k] - reference[:, 0]) <= SAME_STAMP
+    position, _ = pose_errors(np.asarray(poses, dtype=float).reshape(-1, 3)[k[matched]], reference[matched, 1:])
+    return position
 
 
 def initial_pose(session: Any, log: RealLog) -> tuple[np.ndarray, float]:
@@ -193,4 +218,5 @@ def run_real_log(
         endpoints = read_endpoints(root / log.log, log.scan_topic, session.estimator.base_frame(), log.reorder_window)
     walls = WallDistance(session.grid)
     stamps, share = scan_alignment(walls, endpoints, trajectory.stamp, trajectory.pose)
-    return RealLogResult(log, metrics, stamps, share, seconds)
+    at_scans = reference_scan_errors(trajectory.stamp, trajectory.pose, session.reference_path())
+    return RealLogResult(log, metrics, stamps, share, seconds, at_scans)
