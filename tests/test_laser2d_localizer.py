@@ -75,12 +75,13 @@ class Drive:
 
 def small_params(**changes) -> Laser2dParams:
     # The mechanics here (gating, beam selection, recovery) were derived with nav2's motion and sensor values; the
-    # defaults since chosen on the accuracy matrix (sigma_hit 0.1, max_beams 240, the likelihood field
-    # measured to the walls' faces) are pinned away.
+    # defaults since chosen on the accuracy matrix and the real logs (sigma_hit 0.1, max_beams 240, the likelihood
+    # field measured to the walls' faces, importance_factor 0.05) are pinned away, importance_factor at the 0.2 it
+    # was derived with (60 beams x 0.2 weigh as 240 x 0.05, the defaults' 12 independent beams).
     nav2 = dict(
         max_beams=60, sigma_hit=0.2, rot_noise_from_rot=0.2, rot_noise_from_trans=0.2, field_from_surfaces=False
     )
-    nav2.update(trans_noise_from_trans=0.2, trans_noise_from_rot=0.2)
+    nav2.update(trans_noise_from_trans=0.2, trans_noise_from_rot=0.2, importance_factor=0.2)
     base = dict(max_particles=300, min_particles=100, laser_model_type="likelihood_field_prob", **nav2)
     return Laser2dParams(**{**base, **changes})
 

@@ -123,7 +123,9 @@ def test_a_scan_down_a_corridor_fits_best_where_it_was_taken(from_end_wall):
         return float(np.sum(p * shifts) / np.sum(p))
 
     assert abs(settles(Laser2dParams())) < 0.003
-    assert settles(Laser2dParams(field_from_surfaces=False)) < -0.008
+    # nav2's field at the sharpness this was measured with (importance_factor 0.2): the flatter likelihood of the
+    # defaults' 0.05 shows the same pull into the wall as 3-11 mm over this +-0.1 m window
+    assert settles(Laser2dParams(field_from_surfaces=False, importance_factor=0.2)) < -0.008
 
 
 def test_beam_skipping_drops_beams_the_particles_disagree_with_once_converged():

@@ -14,7 +14,7 @@ Where we differ from nav2_amcl, on purpose (each is explained where it is coded)
 - resampling is low-variance + a random shuffle + the KLD prefix (nav2 draws multinomially one by one);
 - KLD yaw bins wrap around +-pi, and a cluster's circular variance uses its normalised weights;
 - scans are deskewed with the odometry velocity (`deskew_scan`; off gives nav2's behaviour);
-- the default laser model is likelihood_field_prob with importance_factor 0.2 (nav2: likelihood_field, and 1);
+- the default laser model is likelihood_field_prob with importance_factor 0.05 (nav2: likelihood_field, and 1);
 - weights are normalised in the log domain, so 720 beams of likelihood_field_prob do not underflow;
 - the reported covariance is the heaviest cluster's (nav2 publishes the whole set's with that cluster's mean);
 - random particles are uniform within free cells (nav2 uses the cell centres).

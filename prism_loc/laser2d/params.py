@@ -221,10 +221,16 @@ class Laser2dParams(RelocalizationParams):
     )
     # Not nav2's value (nav2 hard-codes 1 in amcl_node.cpp). With 1, sixty beams treated as independent make one
     # update collapse the cloud: on the seeded simulated drive the first update keeps an ESS of 0.9 % of the
-    # particles (tests/test_laser2d_accuracy.py wants > 5 %); 0.2 keeps 8 % with the same accuracy (mean error
-    # 0.016 -> 0.018 m) and on the Olin TurtleBot 4 log 87-100 % of the endpoints stay within 0.1 m of a wall.
+    # particles (tests/test_laser2d_accuracy.py wants > 5 %); 0.2 kept 8 % with the same accuracy. 0.05, not 0.2
+    # (issue 18): with an update at every scan the same walls are scored over and over, and 240 beams at 0.2 weigh
+    # like 48 independent ones; on the Intel Lab's in-place spins (7.4 rad at 713-730 s, the odometry within 2 % of
+    # the reference's turn) that cloud walked 0.55 m off while nav2 stayed within 0.22 m. At 0.05 the error at the
+    # 909 reference scans goes 0.089 / 0.606 -> 0.076 / 0.267 m (mean / max) and the p10 wall share at every scan
+    # 0.627 -> 0.733; the Neatos within 6 mm, the TurtleBot 4 p10s the same (take 1's median 0.864 -> 0.840, inside
+    # its seed spread), the matrix's worlds worse (corridor mean 0.005 -> 0.010 m) but within their bounds
+    # (docs/accuracy.md "laser2d on real logs": the real logs win).
     importance_factor: float = P.param(
-        0.2,
+        0.05,
         doc="likelihood_field_prob: exponent on each beam's likelihood (Thrun et al. sec. 6.3.4); below 1 it undoes "
         "part of the independence assumption between neighbouring beams (nav2 fixes it at 1)",
         group="sensor",
