@@ -1,1 +1,2 @@
-"""Converters from public real data (../shared/data) to the ROS 2 logs the project replays: test tooling only."""
+"""Converters from public real data (../shared/data) to the logs the project replays, and slices of its logs: test
+tooling only."""
