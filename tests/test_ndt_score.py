@@ -131,17 +131,41 @@ def test_batched_score_equals_single_pose_score(world, neighbours):
     assert np.ptp(single) > 0.2 * single.max()  # the poses differ enough for a mix-up to show
 
 
+@pytest.mark.parametrize("lookup", ["dense", "hash"])
 @pytest.mark.parametrize("neighbours", [1, 7])
-def test_numba_kernel_agrees_with_the_numpy_reference(world, neighbours):
+def test_numba_kernel_agrees_with_the_numpy_reference(world, neighbours, lookup, monkeypatch):
     pytest.importorskip("numba", reason="numba is optional; without it score_poses runs numpy only")
     ndt_map, scan = world
     rng = np.random.default_rng(17)
     poses = np.c_[rng.normal(0, 0.5, (64, 3)), rng.normal(0, 0.05, (64, 2)), rng.normal(0, 0.5, 64)]
+    poses[-1, :2] = 40.0  # outside the map's box and its dense index: scored 0
     reference = score_poses(ndt_map, scan, poses, neighbours=neighbours, backend="numpy")
+    dense = score_poses(ndt_map, scan, poses, neighbours=neighbours, backend="numba")
+    if lookup == "hash":  # a map too large for the dense index: the kernel hashes, to the same bits
+        monkeypatch.setitem(ndt_map.__dict__, "dense_index", None)
     fused = score_poses(ndt_map, scan, poses, neighbours=neighbours, backend="numba")
+    np.testing.assert_array_equal(fused, dense)
+    assert fused[-1] == 0.0 and reference[-1] == 0.0
     # same arithmetic, other summation order (GEMM vs per point, pairwise vs serial sums): round-off only
     np.testing.assert_allclose(fused, reference, rtol=1e-11)
     np.testing.assert_array_equal(score_poses(ndt_map, scan, poses, neighbours=neighbours, backend="auto"), fused)
+
+
+def test_numba_kernel_scores_each_pose_alone_to_the_bit(world):
+    """The kernel scores LANES poses side by side: a pose's score is the same double in any batch, at any
+    position (a full block, the last block's partial one, alone), as ndt3d's byte-identical replays need."""
+    pytest.importorskip("numba", reason="numba is optional; without it score_poses runs numpy only")
+    from prism_loc.ndt.batch_numba import LANES
+
+    ndt_map, scan = world
+    rng = np.random.default_rng(19)
+    n = 2 * LANES + 5
+    poses = np.c_[rng.normal(0, 0.5, (n, 3)), rng.normal(0, 0.05, (n, 2)), rng.normal(0, 0.5, n)]
+    batched = score_poses(ndt_map, scan, poses, backend="numba")
+    alone = np.concatenate([score_poses(ndt_map, scan, p[None], backend="numba") for p in poses])
+    np.testing.assert_array_equal(batched, alone)
+    np.testing.assert_array_equal(score_poses(ndt_map, scan, poses[3:], backend="numba"), batched[3:])
+    assert len(np.unique(batched)) == n  # the poses differ, so a mix-up of lanes would show
 
 
 def test_numba_backend_without_numba_is_an_error(world, monkeypatch):
@@ -229,7 +253,7 @@ def test_numba_exponential_is_within_two_ulp_of_libm():
     # the kernel's exponents: -d2 q / 2 <= 0 (q >= 0), a round-off above 0, and the floor at -708
     a = np.r_[0.0, 1e-17, -1e-300, -math.log(2.0) / 2, rng.uniform(-40.0, 0.0, 20000),
               rng.uniform(-707.9, -40.0, 5000), -708.0, -708.1, -745.2, -1e6]  # fmt: skip
-    out, scratch = np.full(len(a) + 3, np.nan), np.empty(len(a) + 3, dtype=np.int64)
+    out, scratch = np.full(len(a) + 3, np.nan), np.empty(len(a) + 3)
     exp_nonpositive(a, out, scratch, len(a))
     expected = np.array([math.exp(x) for x in a])
     normal = a >= -708.0

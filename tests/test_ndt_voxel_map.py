@@ -6,8 +6,17 @@ import numpy as np
 import pytest
 
 from prism_loc.maps.pcd import read_pcd
+from prism_loc.ndt.dense_index import MARGIN, MAX_CELLS, DenseIndex
 from prism_loc.ndt.voxel_hash import VoxelHash
-from prism_loc.ndt.voxel_map import MAX_INDEX, NdtVoxelMap, pack_indices, unpack_keys, voxel_keys
+from prism_loc.ndt.voxel_map import (
+    KEY_FIELD_OFFSET,
+    MAX_INDEX,
+    NEIGHBOUR_OFFSETS,
+    NdtVoxelMap,
+    pack_indices,
+    unpack_keys,
+    voxel_keys,
+)
 
 
 def voxel_number(ndt_map: NdtVoxelMap, index: tuple[int, int, int]) -> int:
@@ -131,6 +140,38 @@ def test_keys_round_trip_and_hash_agrees_with_searchsorted():
     ref = m.lookup_keys(q)
     assert 0 < (ref >= 0).sum() < len(q)  # hits and misses
     np.testing.assert_array_equal(m.hash_index.lookup(q), np.where(ref >= 0, ref, len(m)))
+
+
+def test_dense_index_agrees_with_the_lookup_inside_outside_and_far_from_the_map():
+    rng = np.random.default_rng(9)
+    m = NdtVoxelMap.build(rng.normal(0, 3, (20000, 3)), 0.5)
+    dense = m.dense_index
+    extent = np.ptp(m.indices, axis=0) + 1
+    assert dense.shape == tuple(extent + 2 * MARGIN) and dense.missing == len(m)
+    # near the map (hits and misses), in its margin, and far beyond it (clamped onto the margin)
+    pts = np.concatenate([rng.normal(0, 3, (3000, 3)), rng.normal(0, 9, (3000, 3)), rng.normal(0, 1e4, (100, 3))])
+    units = pts / m.resolution + KEY_FIELD_OFFSET  # the kernel's coordinates: voxel units, offset
+    for neighbours in (1, 7):
+        expected = m.lookup(pts, neighbours)
+        assert 0 < (expected >= 0).sum() < expected.size
+        got = dense.cells[
+            dense.linear(_clamped_cell(dense, units))[:, None] + dense.deltas(NEIGHBOUR_OFFSETS[neighbours])
+        ]
+        np.testing.assert_array_equal(got, np.where(expected >= 0, expected, len(m)))
+    np.testing.assert_array_equal(dense.lookup(units), np.where(m.lookup(pts)[:, 0] >= 0, m.lookup(pts)[:, 0], len(m)))
+
+
+def _clamped_cell(dense: DenseIndex, units: np.ndarray) -> np.ndarray:
+    return np.minimum(np.maximum(units, dense.low), dense.high).astype(np.int64) - dense.origin
+
+
+def test_dense_index_only_for_boxes_up_to_max_cells():
+    side = int(round(MAX_CELLS ** (1 / 3)))  # a cube of this many voxels a side, margins included, is ~MAX_CELLS
+    corners = np.array([[0, 0, 0], [side, side, side]])
+    assert DenseIndex.build(corners, KEY_FIELD_OFFSET) is None  # (side + 7)^3 > MAX_CELLS
+    small = DenseIndex.build(corners // 4, KEY_FIELD_OFFSET)
+    assert small is not None and small.cells.size <= MAX_CELLS
+    assert DenseIndex.build(np.zeros((0, 3), dtype=np.int64), KEY_FIELD_OFFSET) is None
 
 
 def test_build_is_deterministic_and_order_independent():

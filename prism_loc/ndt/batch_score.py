@@ -12,14 +12,19 @@ instead; `backend="numpy"` is the reference it is tested against.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
+from prism_loc.ndt.dense_index import DenseIndex
 from prism_loc.ndt.euler import rotation_matrices
 from prism_loc.ndt.score import DEFAULT_OUTLIER_RATIO, gauss_constants
-from prism_loc.ndt.voxel_map import KEY_BITS, KEY_FIELD_OFFSET, MAX_INDEX, NdtVoxelMap, key_deltas
+from prism_loc.ndt.voxel_map import KEY_BITS, KEY_FIELD_OFFSET, MAX_INDEX, NEIGHBOUR_OFFSETS, NdtVoxelMap, key_deltas
 
 BACKENDS = ("auto", "numpy", "numba")
 DEFAULT_CHUNK_PAIRS = 1 << 15  # (point, voxel) candidates per block: temporaries of ~0.3 MB each stay in cache
+_TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # NdtVoxelMap -> its _build_table
+_NO_DENSE = DenseIndex(np.zeros((1, 3), dtype=np.int64), KEY_FIELD_OFFSET)  # the kernel's arguments for "no grid"
 
 
 def planar_poses(xy_yaw: np.ndarray, z_roll_pitch: np.ndarray = (0.0, 0.0, 0.0)) -> np.ndarray:
@@ -69,11 +74,14 @@ def score_poses(
     if kernel is None and backend == "numba":
         raise ValueError("backend 'numba' needs the numba package (pip install numba)")
     if kernel is not None:
-        index = ndt_map.hash_index
+        index, dense = ndt_map.hash_index, ndt_map.dense_index
         lo, hi = KEY_FIELD_OFFSET - MAX_INDEX - 2, KEY_FIELD_OFFSET + MAX_INDEX + 2
+        grid = _NO_DENSE if dense is None else dense
         sums = kernel(points, np.ascontiguousarray(rot), np.ascontiguousarray(trans), ndt_map.resolution,
-                      float(KEY_FIELD_OFFSET), float(lo), float(hi), KEY_BITS, deltas, index.table_keys,
-                      index.table_values, index.size_bits, index.max_probe, table, d2)  # fmt: skip
+                      float(KEY_FIELD_OFFSET), d2, table, dense is not None, grid.cells, grid.origin,
+                      np.asarray(grid.shape, dtype=np.int64), grid.low, grid.high,
+                      grid.deltas(NEIGHBOUR_OFFSETS[neighbours]), float(lo), float(hi), KEY_BITS, deltas,
+                      index.table_keys, index.table_values, index.size_bits, index.max_probe)  # fmt: skip
         return -d1 * sums
     block = max(1, chunk_pairs // (n_points * len(deltas)))
     for start in range(0, n_poses, block):
@@ -99,15 +107,23 @@ def score_planar(
 
 
 def _numba_kernel():
-    """batch_numba.pose_scores, or None when numba is not installed (imported on first use only)."""
+    """batch_numba.lane_scores, or None when numba is not installed (imported on first use only)."""
     try:
-        from prism_loc.ndt.batch_numba import pose_scores
+        from prism_loc.ndt.batch_numba import lane_scores
     except ImportError:
         return None
-    return pose_scores
+    return lane_scores
 
 
 def _map_table(ndt_map: NdtVoxelMap) -> np.ndarray:
+    """The map's `_build_table`, built once per map (0.27 ms a call at 940 voxels, 2 % of an ndt3d update)."""
+    table = _TABLES.get(ndt_map)
+    if table is None:
+        table = _TABLES[ndt_map] = _build_table(ndt_map)
+    return table
+
+
+def _build_table(ndt_map: NdtVoxelMap) -> np.ndarray:
     """(V + 1, 9) per voxel: mean in offset voxel units (mu / resolution + KEY_FIELD_OFFSET), then the upper
     triangle of resolution^2 Sigma^-1 with off-diagonals doubled, so q = x'^T Sigma^-1 x' in those units.
     Row V stands for "no voxel": a mean 10^7 voxels away and Sigma^-1 = I give exp(-d2 q / 2) = 0."""

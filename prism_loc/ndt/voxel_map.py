@@ -18,6 +18,7 @@ from functools import cached_property
 
 import numpy as np
 
+from prism_loc.ndt.dense_index import DenseIndex
 from prism_loc.ndt.voxel_hash import VoxelHash
 
 KEY_BITS = 21  # bits per packed index
@@ -216,6 +217,12 @@ class NdtVoxelMap:
     def hash_index(self) -> VoxelHash:
         """O(1) key lookups for the batched score (`VoxelHash`; missing keys map to len(self)); built on first use."""
         return VoxelHash(self.keys)
+
+    @cached_property
+    def dense_index(self) -> DenseIndex | None:
+        """The voxel numbers on a dense grid of the map's box for the batched score's kernel (`DenseIndex`), or None
+        when the box exceeds dense_index.MAX_CELLS (the kernel then hashes); built on first use."""
+        return DenseIndex.build(self.indices, KEY_FIELD_OFFSET)
 
     @property
     def centres(self) -> np.ndarray:
