@@ -2,8 +2,9 @@
 registration by Newton's method, Magnusson 2009).
 
 Modules, one idea each: voxel_map (the voxel grid of normal distributions and its 1- / 7-voxel lookups),
-voxel_hash (O(1) key lookups for the batched score), dense_index (its kernel's dense grid of voxel numbers), euler (pose angles and their derivatives), score (the
-score of one pose with gradient and Hessian, Magnusson 2009 eqs. 6.9-6.13), batch_score (the score of many poses).
+voxel_hash (O(1) key lookups for the batched score), dense_index (its kernel's dense grid of voxel numbers), euler
+(pose angles and their derivatives), score (the score of one pose with gradient and Hessian, Magnusson 2009 eqs.
+6.9-6.13), batch_score (the score of many poses).
 """
 
 from prism_loc.ndt.batch_score import planar_poses, score_planar, score_poses
