@@ -96,8 +96,9 @@ def lane_scores(points, rot, trans, res, offset, d2, table, use_dense, cells, or
     rows = np.empty(LANES, dtype=np.int64)
     exponents, values, rounded, sums = np.empty(LANES), np.empty(LANES), np.empty(LANES), np.empty(LANES)
     lox, loy, loz, hix, hiy, hiz = low[0], low[1], low[2], high[0], high[1], high[2]
-    ox, oy, oz = np.int32(origin[0]), np.int32(origin[1]), np.int32(origin[2])
-    syz, sz = np.int32(shape[1] * shape[2]), np.int32(shape[2])
+    # the cell's flat position in doubles (exact: integers below 2^24), which AVX2 converts to int32 4 at a time
+    ox, oy, oz = float(origin[0]), float(origin[1]), float(origin[2])
+    syz, sz = float(shape[1] * shape[2]), float(shape[2])
     for start in range(0, n_poses, LANES):
         for lane in range(LANES):
             j = min(start + lane, n_poses - 1)  # the last block's spare lanes repeat the last pose
@@ -115,10 +116,10 @@ def lane_scores(points, rot, trans, res, offset, d2, table, use_dense, cells, or
                 uz[lane] = pose[6, lane] * px + pose[7, lane] * py + pose[8, lane] * pz + pose[11, lane]
             if use_dense:
                 for lane in range(LANES):
-                    cx = np.int32(min(max(ux[lane], lox), hix)) - ox
-                    cy = np.int32(min(max(uy[lane], loy), hiy)) - oy
-                    cz = np.int32(min(max(uz[lane], loz), hiz)) - oz
-                    cell[lane] = cx * syz + cy * sz + cz
+                    cx = np.floor(min(max(ux[lane], lox), hix)) - ox
+                    cy = np.floor(min(max(uy[lane], loy), hiy)) - oy
+                    cz = np.floor(min(max(uz[lane], loz), hiz)) - oz
+                    cell[lane] = np.int32((cx * syz + cy * sz) + cz)
             else:
                 for lane in range(LANES):
                     ix = np.int64(min(max(ux[lane], clamp_lo), clamp_hi))
@@ -126,18 +127,14 @@ def lane_scores(points, rot, trans, res, offset, d2, table, use_dense, cells, or
                     iz = np.int64(min(max(uz[lane], clamp_lo), clamp_hi))
                     key[lane] = (ix << (2 * bits)) | (iy << bits) | iz
             for k in range(n_nb):
-                hit = False
                 if use_dense:
+                    dk = cell_deltas[k]
                     for lane in range(LANES):
-                        rows[lane] = cells[cell[lane] + cell_deltas[k]]
-                        hit |= rows[lane] != none
+                        rows[lane] = cells[cell[lane] + dk]
                 else:
                     for lane in range(LANES):
                         rows[lane] = hash_find(key[lane] + key_deltas[k], hash_keys, hash_values, size_bits,
                                                max_probe, none)  # fmt: skip
-                        hit |= rows[lane] != none
-                if not hit:  # every lane would add 0.0
-                    continue
                 for lane in range(LANES):
                     row = rows[lane]
                     dx = ux[lane] - table[row, 0]
