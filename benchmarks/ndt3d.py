@@ -3,8 +3,8 @@ score of every particle on the ground grid, resample, estimate), on the syntheti
 
 Run on demand: `OPENBLAS_NUM_THREADS=1 python benchmarks/ndt3d.py [--repeats 30]`. Prints median / p95 wall time
 of the call, the update_ms the localizer reports (the same minus TF lookups and the estimate's drawables), median
-CPU time, and the NDT score alone (wall and CPU). Targets at 500 particles x 2000 points (numba path): <= 50 ms,
-issue 22 <= 15 ms.
+CPU time, and the NDT score of the update's own points and particles, timed inside the update (wall and CPU).
+Targets at 500 particles x 2000 points (numba path): <= 50 ms, issue 22 <= 15 ms.
 """
 
 from __future__ import annotations
@@ -37,11 +37,22 @@ def run(label: str, params: Ndt3dParams, world_map: np.ndarray, repeats: int) ->
     odometry = drifting_odometry(times, rng)
     clouds = [lidar_sweep(0.1 * (k + 1), rng, polys).cloud for k in range(repeats + 1)]
     wall, cpu, reported, score_ms, score_cpu, points = [], [], [], [], [], 0
+    scores = loc._sensor.scores
+    timed: list[tuple[float, float]] = []
+
+    def timed_scores(*args):  # the update's own call: its points (base frame), particles and ground
+        s0, sc0 = time.perf_counter(), time.process_time()
+        out = scores(*args)
+        timed.append(((time.perf_counter() - s0) * 1e3, (time.process_time() - sc0) * 1e3))
+        return out
+
+    loc._sensor.scores = timed_scores
     k = 0
     for i, cloud in enumerate(clouds):
         while k < len(odometry) and odometry[k].stamp <= cloud.stamp + 1e-9:
             loc.add_odometry(odometry[k])
             k += 1
+        timed.clear()
         t0, c0 = time.perf_counter(), time.process_time()
         result = loc.add_point_cloud(cloud)
         t1, c1 = time.perf_counter(), time.process_time()
@@ -50,20 +61,14 @@ def run(label: str, params: Ndt3dParams, world_map: np.ndarray, repeats: int) ->
         wall.append((t1 - t0) * 1e3)
         cpu.append((c1 - c0) * 1e3)
         reported.append(result.update_ms)
-        st = loc.state()
-        pts = st.diagnostics["points_used"]
-        points = int(pts)
-        zrp = loc._sensor.z_roll_pitch(st.particles)
-        sample = np.asarray(st.drawables["cloud"]["points"], dtype=float)  # any cloud of this size
-        s0, sc0 = time.perf_counter(), time.process_time()
-        loc._sensor.scores(st.particles, sample, zrp)
-        score_ms.append((time.perf_counter() - s0) * 1e3)
-        score_cpu.append((time.process_time() - sc0) * 1e3)
+        points = int(loc.state().diagnostics["points_used"])
+        score_ms.append(timed[0][0])
+        score_cpu.append(timed[0][1])
     n_particles = len(loc.state().particles)
     rows = [
         f"| {label}: add_point_cloud, {n_particles} particles x {points} points | {np.median(wall):.1f} | "
         f"{np.percentile(wall, 95):.1f} | {np.median(cpu):.1f} | {np.median(reported):.1f} |",
-        f"| {label}: NDT score alone | {np.median(score_ms):.1f} | {np.percentile(score_ms, 95):.1f} | "
+        f"| {label}: NDT score in the update | {np.median(score_ms):.1f} | {np.percentile(score_ms, 95):.1f} | "
         f"{np.median(score_cpu):.1f} | |",
     ]
     return rows
