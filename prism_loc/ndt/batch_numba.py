@@ -4,16 +4,17 @@ numpy reaches about 80-130 ms of CPU for 500 poses x 2000 points (one voxel each
 over ndt3d's 50 ms budget: each of its ~25 passes streams 10^6-element temporaries through memory. Fused, each
 point is transformed, looked up, gathered and scored without temporaries.
 
-The kernel runs `LANES` poses side by side (issue 22: 17.8 -> ~9 ms of CPU at 500 poses x 2000 points, one
+The kernel runs `LANES` poses side by side (issue 22: 17.9 -> 8.3 ms of CPU at 500 poses x 2000 points, one
 thread). For each point, the loops over the lanes transform it by the lanes' poses, clamp and truncate to a cell
 of the map's dense index (`dense_index.DenseIndex`, or the hash of `voxel_hash` for a map too large for one),
 evaluate the exponential and add to the lanes' sums: LLVM vectorises those loops across the lanes (AVX2: 4
 doubles an instruction), and the lanes' sums are independent chains where one pose's 2000 serial additions were
-one chain of dependent adds. Only the table gather and the quadratic form stay scalar. A pose's sum still runs
-over its (point, voxel) pairs in point order, and a lane without a voxel adds exactly 0.0, so every pose's score
-is the same double as the earlier kernel's (one pose at a time, hash lookups, the exponentials compacted per
-pose), for any number of poses and lanes. One thread: the poses are not spread with `prange` (numba's workers
-spin between short parallel regions on this shared 2-core machine: score_numba's docstring measures it).
+one chain of dependent adds. The grid loads, the table gather and the quadratic form stay scalar. A pose's sum
+still runs over its (point, voxel) pairs in point order, and a lane without a voxel adds exactly 0.0, so every
+pose's score is the same double as the earlier kernel's (one pose at a time, hash lookups, the exponentials
+compacted per pose), for any number of poses and lanes. One thread: the poses are not spread with `prange`
+(numba's workers spin between short parallel regions on this shared 2-core machine: score_numba's docstring
+measures it; benchmarks/README.md "ndt3d" this kernel's threaded variant, no better).
 
 The exponential: Cody-Waite reduction by ln 2, a degree-13 Taylor polynomial by Estrin's scheme, the power of
 two added to the exponent bits (`exp_nonpositive`): within 2 ulp of libm's exp (1 ulp on 40 % of arguments,
