@@ -131,3 +131,27 @@ def test_ground_points_are_left_out_of_the_score_before_the_draw():
     # fewer than MIN_STRUCTURE_POINTS (20) above the ground: an open field, every point scored
     few = _prepare(np.concatenate([floor, wall[:10]]), 0.3, height)
     assert few.ground_left_out == 0 and len(few.points) == 600
+
+
+def test_height_kernel_gives_numpys_doubles_on_and_off_the_grid():
+    pytest.importorskip("numba", reason="numba is optional; without it height_at runs numpy only")
+    from prism_loc.ndt3d import ground as ground_module
+
+    rng = np.random.default_rng(7)
+    pts = _slope(rng)
+    pts[:, 2] += rng.normal(0.0, 0.02, len(pts))  # bumpy: every cell its own slope
+    ground = GroundGrid.build(np.r_[pts, [[20.0, 20.0, 0.0]]], cell_size=0.5)  # holes up to (20, 20): filled
+    flat = GroundGrid.build(np.column_stack([pts[:, :2], np.zeros(len(pts))]), cell_size=0.5)  # slopes of +-0
+    faces = np.stack(np.meshgrid(np.arange(-1.0, 21.0, 0.5), np.arange(-1.0, 21.0, 0.5)), axis=-1).reshape(-1, 2)
+    xy = np.r_[rng.uniform(-5.0, 25.0, (20000, 2)), faces, faces + 1e-12, faces - 1e-12]  # off the grid, on faces
+    for grid in (ground, flat):
+        fast = grid.height_at(xy)
+        previous = ground_module.use_numba(False)
+        try:
+            reference = grid.height_at(xy)
+        finally:
+            ground_module.use_numba(previous)
+        np.testing.assert_array_equal(fast, reference)
+        np.testing.assert_array_equal(np.signbit(fast), np.signbit(reference))  # zeros of the same sign too
+    assert np.ptp(ground.slope[..., 0]) > 0.05 and not ground.measured.all()  # bumpy slopes and filled holes
+    assert (flat.height_at(xy) == 0.0).mean() > 0.5  # the flat grid's zeros: the sign case is exercised

@@ -21,9 +21,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from prism_loc.errors import UserError
+from prism_loc.numba_switch import NumbaSwitch
 
 RIDGE = 1e-6  # slope regularisation, times n cell_size^2: a cell of one point or one line of points stays flat
 OBSTACLE_BAND = (0.3, 1.5)  # m above the ground: map points there make a cell untraversable for random particles
+_switch = NumbaSwitch("prism_loc.ndt3d.ground_numba")
+# use_numba(True): height_at by ground_numba's one-pass kernel, the same doubles (the default); False: numpy's
+use_numba = _switch.use
 
 
 @dataclass(frozen=True)
@@ -112,6 +116,9 @@ class GroundGrid:
     def height_at(self, xy: np.ndarray) -> np.ndarray:
         """(P,) m, the ground's z under points xy (P, 2): their cells' planes."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        kernels = _switch.kernels()
+        if kernels is not None and np.isfinite(xy).all():  # numpy's casts of NaN / inf cells are its own
+            return kernels.plane_heights(np.ascontiguousarray(xy), self.origin, self.cell_size, self.height, self.slope)
         return self._plane_height(xy, *self.cell_of(xy))
 
     def ground_at(self, xy: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
