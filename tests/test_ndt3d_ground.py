@@ -144,14 +144,16 @@ def test_height_kernel_gives_numpys_doubles_on_and_off_the_grid():
     flat = GroundGrid.build(np.column_stack([pts[:, :2], np.zeros(len(pts))]), cell_size=0.5)  # slopes of +-0
     faces = np.stack(np.meshgrid(np.arange(-1.0, 21.0, 0.5), np.arange(-1.0, 21.0, 0.5)), axis=-1).reshape(-1, 2)
     xy = np.r_[rng.uniform(-5.0, 25.0, (20000, 2)), faces, faces + 1e-12, faces - 1e-12]  # off the grid, on faces
+    yaw = rng.uniform(-np.pi, np.pi, len(xy))
     for grid in (ground, flat):
-        fast = grid.height_at(xy)
+        fast = grid.height_at(xy), *grid.ground_at(xy, yaw)
         previous = ground_module.use_numba(False)
         try:
-            reference = grid.height_at(xy)
+            reference = grid.height_at(xy), *grid.ground_at(xy, yaw)
         finally:
             ground_module.use_numba(previous)
-        np.testing.assert_array_equal(fast, reference)
-        np.testing.assert_array_equal(np.signbit(fast), np.signbit(reference))  # zeros of the same sign too
+        for got, expected in zip(fast, reference, strict=True):  # z, then ground_at's z, roll, pitch
+            np.testing.assert_array_equal(got, expected)
+            np.testing.assert_array_equal(np.signbit(got), np.signbit(expected))  # zeros of the same sign too
     assert np.ptp(ground.slope[..., 0]) > 0.05 and not ground.measured.all()  # bumpy slopes and filled holes
     assert (flat.height_at(xy) == 0.0).mean() > 0.5  # the flat grid's zeros: the sign case is exercised

@@ -115,19 +115,22 @@ class GroundGrid:
 
     def height_at(self, xy: np.ndarray) -> np.ndarray:
         """(P,) m, the ground's z under points xy (P, 2): their cells' planes."""
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        return self._heights_and_cells(np.asarray(xy, dtype=float).reshape(-1, 2))[0]
+
+    def _heights_and_cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(z, rows, columns) of (P, 2) points: numba's `plane_heights` (the same doubles) or numpy's."""
         kernels = _switch.kernels()
         if kernels is not None and np.isfinite(xy).all():  # numpy's casts of NaN / inf cells are its own
             return kernels.plane_heights(np.ascontiguousarray(xy), self.origin, self.cell_size, self.height, self.slope)
-        return self._plane_height(xy, *self.cell_of(xy))
+        rows, cols = self.cell_of(xy)
+        return self._plane_height(xy, rows, cols), rows, cols
 
     def ground_at(self, xy: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(z (P,) m, roll (P,) rad, pitch (P,) rad) of a base resting on the ground at xy (P, 2) with heading
         yaw (P,) (see the module docstring for the angles)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         yaw = np.broadcast_to(np.asarray(yaw, dtype=float), (len(xy),))
-        rows, cols = self.cell_of(xy)
-        z = self._plane_height(xy, rows, cols)
+        z, rows, cols = self._heights_and_cells(xy)
         n = self.normals(rows, cols)
         c, sn = np.cos(yaw), np.sin(yaw)
         hx = c * n[:, 0] + sn * n[:, 1]  # Rz(-yaw) n

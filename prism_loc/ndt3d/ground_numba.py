@@ -1,4 +1,5 @@
-"""An optional numba kernel for `ground.GroundGrid.height_at`: the ground's z under many points in one pass.
+"""An optional numba kernel for `ground.GroundGrid.height_at`: the ground's z under many points in one pass
+(and the cells, which `ground_at` then takes the attitude from).
 
 ndt3d's ground crop asks for the ground under every downsampled point of each cloud (~7,000 a 16-ring sweep), and
 global localization under the whole map's; numpy's `height_at` takes ~12 passes over them (the floor, two clips,
@@ -17,14 +18,16 @@ from numba import njit
 
 @njit(cache=True, fastmath=False)
 def plane_heights(xy, origin, cell_size, height, slope):
-    """(P,) m, `GroundGrid.height_at` of contiguous float64 points xy (P, 2): each point's cell (clamped to the
-    grid), the cell's plane z = height + slope . (xy - centre)."""
+    """(z (P,) m, rows (P,), columns (P,)): `GroundGrid.height_at` and `cell_of` of contiguous float64 points
+    xy (P, 2): each point's cell (clamped to the grid), the cell's plane z = height + slope . (xy - centre)."""
     n_rows, n_cols = height.shape
-    out = np.empty(xy.shape[0])
-    for i in range(xy.shape[0]):
+    n = xy.shape[0]
+    z, rows, cols = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    for i in range(n):
         col = min(max(np.int64(np.floor((xy[i, 0] - origin[0]) / cell_size)), 0), n_cols - 1)
         row = min(max(np.int64(np.floor((xy[i, 1] - origin[1]) / cell_size)), 0), n_rows - 1)
         dx = xy[i, 0] - (origin[0] + (col + 0.5) * cell_size)
         dy = xy[i, 1] - (origin[1] + (row + 0.5) * cell_size)
-        out[i] = height[row, col] + ((dx * slope[row, col, 0] + dy * slope[row, col, 1]) + 0.0)
-    return out
+        z[i] = height[row, col] + ((dx * slope[row, col, 0] + dy * slope[row, col, 1]) + 0.0)
+        rows[i], cols[i] = row, col
+    return z, rows, cols
