@@ -3,6 +3,8 @@ frame at t; deskew must give back the point in the frame at the stamp, exactly f
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 
@@ -142,3 +144,33 @@ def test_bad_inputs_are_refused() -> None:
         deskew(np.zeros((2, 3)), np.array([0.0, np.nan]), twist)
     with pytest.raises(ValueError, match="strictly increasing"):
         PoseTrack(np.array([0.0, 0.0]), np.zeros((2, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (2, 1)))
+
+
+@pytest.mark.parametrize("angular", [(0.0, 0.0, 0.0), (1e-5, -2e-6, 3e-6), (0.3, -0.2, 1.5)])  # still, series, fast
+@pytest.mark.parametrize("stamp", [0.0, 0.04])
+def test_the_numba_kernel_gives_numpys_bits(angular: tuple[float, float, float], stamp: float) -> None:
+    # cloud/deskew_numba mirrors numpy's operations one by one (its docstring); the probe must find that here,
+    # and then a fusion3d-like sweep (column runs of equal times, a few times in no order, -0.0 among them)
+    # comes out the same to the bit, signs of zeros included, float32 in -> float32 out.
+    pytest.importorskip("numba")
+    from prism_loc.cloud import deskew_numba
+
+    deskew_module = importlib.import_module("prism_loc.cloud.deskew")  # the package's `deskew` is the function
+
+    assert deskew_numba.matches_numpy()  # numpy 2.4's einsum and OpenBLAS's FMA products on this machine
+    rng = np.random.default_rng(5)
+    times = np.repeat(np.linspace(-0.1, 0.0, 90), 12)[rng.permutation(1080)[:700]]
+    times[:5] = [0.0, -0.0, 0.05, -0.1, 0.0]
+    points = rng.normal(size=(len(times), 3)) * 15.0
+    twist = ConstantTwist(np.array([2.0, -0.3, 0.1]), np.array(angular))
+    for dtype in (np.float64, np.float32):
+        fast = deskew(points.astype(dtype), times, twist, stamp)
+        previous = deskew_module.use_numba(False)
+        try:
+            reference = deskew(points.astype(dtype), times, twist, stamp)
+        finally:
+            deskew_module.use_numba(previous)
+        assert fast.dtype == reference.dtype == dtype
+        assert np.array_equal(fast, reference) and np.array_equal(np.signbit(fast), np.signbit(reference))
+    if any(angular):
+        assert not np.array_equal(fast, points.astype(np.float32))  # it did move them

@@ -107,3 +107,27 @@ def test_numba_voxel_downsample_keeps_numpys_points() -> None:
         np.testing.assert_array_equal(kept, expected)
         assert kept.dtype == expected.dtype
     assert 1000 < len(voxel_downsample(clouds[0], 0.1)) < len(clouds[0])  # voxels shared and voxels alone
+
+
+def test_crop_and_mount_by_numba_gives_numpys_indices_and_bits() -> None:
+    # crop_numba's range and products mirror numpy's norm and BLAS's (its docstring): the same kept points, the
+    # same float64 coordinates to the bit, signs of zeros included, for float32 and float64 sweeps; points exactly
+    # on the 1 m and 60 m bounds stay half-open (1 m kept, 60 m dropped) as range_mask has them.
+    pytest.importorskip("numba", reason="numba is optional; without it crop_and_mount runs numpy only")
+    module = importlib.import_module("prism_loc.cloud.preprocess")
+    from prism_loc.geometry import quaternion_to_matrix
+
+    rng = np.random.default_rng(8)
+    points = rng.normal(0.0, 25.0, (5000, 3))
+    points[:4] = [[1.0, 0, 0], [0, 60.0, 0], [0, 0, -0.0], [-0.0, 0.0, 0.5]]
+    rotation = quaternion_to_matrix(np.array([0.02, -0.7, 0.1, 0.7]) / np.linalg.norm([0.02, -0.7, 0.1, 0.7]))
+    for cloud in (points, points.astype(np.float32)):
+        previous = module.use_numba(False)
+        try:
+            expected = module.crop_and_mount(cloud, 1.0, 60.0, rotation, [0.3, 0.0, 1.2])
+        finally:
+            module.use_numba(previous)
+        got = module.crop_and_mount(cloud, 1.0, 60.0, rotation, [0.3, 0.0, 1.2])
+        np.testing.assert_array_equal(got[0], expected[0])
+        assert np.array_equal(got[1], expected[1]) and np.array_equal(np.signbit(got[1]), np.signbit(expected[1]))
+        assert got[0][0] == 0 and 1 not in got[0] and 3000 < len(got[0]) < 5000

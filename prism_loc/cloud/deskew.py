@@ -16,7 +16,9 @@ motion is a `PoseInterpolator`; two are provided:
 Any callable with the same signature works (ndt3d will wrap `TfBuffer.lookup`).
 
 The motion is evaluated once per distinct point time (an Ouster sweep has 1024 columns for 131,072 points),
-then applied to all points in one vectorised product.
+then applied to all points in one vectorised product. Under a `ConstantTwist`, with numba, `deskew_numba` forms
+the same numbers in two compiled passes (~4x faster on fusion3d's 1,600-point sweeps) when its probe finds it
+gives numpy's bits here; `use_numba(False)` forces numpy, the reference.
 """
 
 from __future__ import annotations
@@ -27,6 +29,11 @@ from typing import Protocol
 import numpy as np
 
 from prism_loc.geometry import quaternion_slerp, quaternion_to_matrix
+from prism_loc.numba_switch import NumbaSwitch
+
+_switch = NumbaSwitch("prism_loc.cloud.deskew_numba")
+# use_numba(True): a ConstantTwist's deskew by deskew_numba where it matches numpy here (the default); False: numpy
+use_numba = _switch.use
 
 
 class PoseInterpolator(Protocol):
@@ -141,11 +148,20 @@ def deskew(points: np.ndarray, times: np.ndarray, motion: PoseInterpolator, stam
     out_dtype = points.dtype if np.issubdtype(points.dtype, np.floating) else np.float64
     if len(points) == 0:
         return points.astype(out_dtype)
+    kernels = _switch.kernels() if type(motion) is ConstantTwist else None
+    if kernels is not None and kernels.matches_numpy():
+        moved = kernels.deskew_constant_twist(points, times, motion.linear, motion.angular, float(stamp))
+    else:
+        moved = moved_points(points, times, motion, stamp)
+    return moved.astype(out_dtype)
+
+
+def moved_points(points: np.ndarray, times: np.ndarray, motion: PoseInterpolator, stamp: float) -> np.ndarray:
+    """(M, 3) float64: `deskew` by numpy, before its cast to the points' dtype (checked, non-empty arguments)."""
     unique, inverse = np.unique(times, return_inverse=True)
     rotation, position = motion(stamp + unique)
     r0, p0 = motion(np.array([float(stamp)]))
     r0t = r0[0].T
     rel_rotation = r0t @ np.asarray(rotation, dtype=float)  # (U, 3, 3): sensor at t_i in the sensor at stamp
     rel_position = (np.asarray(position, dtype=float) - p0[0]) @ r0t.T  # (U, 3)
-    moved = np.einsum("mij,mj->mi", rel_rotation[inverse], points.astype(float)) + rel_position[inverse]
-    return moved.astype(out_dtype)
+    return np.einsum("mij,mj->mi", rel_rotation[inverse], points.astype(float)) + rel_position[inverse]

@@ -19,14 +19,41 @@ import numpy as np
 from prism_loc.numba_switch import NumbaSwitch
 
 _switch = NumbaSwitch("prism_loc.cloud.voxel_numba")
-# use_numba(True): the first point per voxel by voxel_numba's one-pass kernel (the default); False: numpy's unique
-use_numba = _switch.use
+_crop_switch = NumbaSwitch("prism_loc.cloud.crop_numba")
+
+
+def use_numba(enabled: bool) -> bool:
+    """True: the first point per voxel by voxel_numba's one-pass kernel and the crop and mount by crop_numba's
+    (the default); False: numpy's unique and products, the reference. Returns the previous setting."""
+    _crop_switch.use(enabled)
+    return _switch.use(enabled)
 
 
 def range_mask(points: np.ndarray, min_range: float = 0.0, max_range: float = np.inf) -> np.ndarray:
     """(M,) True where min_range <= |p| < max_range (m), half-open like LaserScan.valid_mask."""
     r = np.linalg.norm(np.asarray(points, dtype=float), axis=1)
     return (r >= min_range) & (r < max_range)
+
+
+def crop_and_mount(
+    points: np.ndarray, min_range: float, max_range: float, rotation: np.ndarray, translation: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(keep (K,) ascending indices of the points with min_range <= |p| < max_range (m), (K, 3) float64 those
+    points moved by the mount: rotation (3, 3) @ p + translation (3,) m), as one numba pass where it gives numpy's
+    bits (`crop_numba`)."""
+    kernels = _crop_switch.kernels()
+    if kernels is not None and kernels.matches_numpy():
+        return kernels.crop_and_mount(np.ascontiguousarray(points), min_range, max_range, rotation, translation)
+    return numpy_crop_and_mount(points, min_range, max_range, rotation, translation)
+
+
+def numpy_crop_and_mount(
+    points: np.ndarray, min_range: float, max_range: float, rotation: np.ndarray, translation: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """`crop_and_mount` by numpy, the reference."""
+    xyz = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    keep = np.flatnonzero(range_mask(xyz, min_range, max_range))
+    return keep, xyz[keep] @ np.asarray(rotation, dtype=float).T + np.asarray(translation, dtype=float)
 
 
 def height_mask(points: np.ndarray, z_min: float = -np.inf, z_max: float = np.inf) -> np.ndarray:

@@ -24,7 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prism_loc.cloud import ConstantTwist, deskew, random_subsample, range_mask, voxel_downsample
+from prism_loc.cloud import ConstantTwist, deskew, random_subsample, voxel_downsample
+from prism_loc.cloud.preprocess import crop_and_mount
 from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.geometry import quaternion_to_matrix
 from prism_loc.messages import PointCloud
@@ -71,10 +72,11 @@ def prepare_scan(
     """(K, 3) float64 points in base_link at the filter's time (see the module docstring). mount: (t (3,), q (4,))
     of the sensor in base_link; twist: (v (3,) m/s, w (3,) rad/s) of base_link in base_link, None: not deskewed;
     lead: cloud stamp - filter time (s)."""
-    xyz = np.asarray(cloud.xyz, dtype=np.float64).reshape(-1, 3)
-    keep = np.flatnonzero(range_mask(xyz, settings.min_range, settings.max_range))
+    xyz = np.asarray(cloud.xyz).reshape(-1, 3)
+    if xyz.dtype not in (np.float32, np.float64):
+        xyz = xyz.astype(np.float64)
     rotation = quaternion_to_matrix(np.asarray(mount[1], dtype=float))
-    base = xyz[keep] @ rotation.T + np.asarray(mount[0], dtype=float)
+    keep, base = crop_and_mount(xyz, settings.min_range, settings.max_range, rotation, mount[0])
     # preprocess() without its range crop: every point here passed range_mask above, so it is finite (the crop
     # would keep all of them, at a norm of every point)
     idx = voxel_downsample(base, settings.leaf_size)

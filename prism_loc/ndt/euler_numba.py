@@ -114,3 +114,19 @@ def products_match(fused: bool, samples: int = 64) -> bool:
         if not (np.array_equal(expected, out) and np.array_equal(np.signbit(expected), np.signbit(out))):
             return False
     return True
+
+
+_FUSED: list[bool | None] = []
+
+
+def products_fused() -> bool | None:
+    """True or False: numpy's (3, 3) products here are `_matmul`'s with `fused` so (probed once, as BLAS takes the
+    same path for any small product: the cloud kernels mirror it too); None: neither, numpy's versions are kept."""
+    if not _FUSED:
+        _FUSED.append(True if products_match(True) else (False if products_match(False) else None))
+    return _FUSED[0]
+
+
+def same_bits(expected: np.ndarray, got: np.ndarray) -> bool:
+    """Equal arrays, signs of zeros included (np.array_equal takes -0.0 == 0.0)."""
+    return bool(np.array_equal(expected, got) and np.array_equal(np.signbit(expected), np.signbit(got)))
