@@ -141,10 +141,14 @@ class Checker:
         """`covariance` of each of `fields`: one check of the sum of all the |c| when every one is a float64 array of
         n * n numbers (what cdr_decode gives: the 3 covariances of a 200 Hz IMU, issue 22), else (or when that sum
         is beyond the bound) one by one, in order, so the first bad field is the one named."""
-        if all(isinstance(v, np.ndarray) and v.dtype == np.float64 and v.shape == (n * n,) for v in values):
-            joined = np.concatenate(values)
-            if sum(map(abs, joined.reshape(-1).tolist())) <= COVARIANCE_BOUND:
-                return [v.reshape(n, n).copy() for v in values]
+        shape = (n * n,)
+        for v in values:
+            if type(v) is not np.ndarray or v.dtype != np.float64 or v.shape != shape:
+                break
+        else:
+            joined = np.concatenate(values)  # a fresh copy: each covariance is a (n, n) view of it
+            if sum(map(abs, joined.tolist())) <= COVARIANCE_BOUND:
+                return list(joined.reshape(len(values), n, n))
         return [self.covariance(f, v, n) for f, v in zip(fields, values, strict=True)]
 
     def covariance(self, field: str, values: Any, n: int) -> np.ndarray:

@@ -96,32 +96,22 @@ def _imu(obj: Any, topic: str | None = None, **_: Any) -> m.Imu:
     """REP-145: a covariance whose first element is -1 says the quantity is not given; it is then not checked."""
     check, stamp = _checker(obj, topic, "Imu")
     values = (obj.orientation_covariance, obj.angular_velocity_covariance, obj.linear_acceleration_covariance)
-    covariances = dict(zip(IMU_COVARIANCES, check.covariances(IMU_COVARIANCES, values, 3), strict=True))
-
-    def given(name: str) -> bool:
-        return covariances[f"{name}_covariance"][0, 0] != -1.0
-
+    orientation_cov, angular_cov, linear_cov = check.covariances(IMU_COVARIANCES, values, 3)
     # the raw values only of what is not given (200 Hz of IMU read each given vector twice, issue 22)
-    if given("orientation"):
+    if orientation_cov[0, 0] != -1.0:
         orientation = check.quaternion("orientation", obj.orientation)
     else:
         orientation = _quat_raw(obj.orientation)
-    if given("angular_velocity"):
+    if angular_cov[0, 0] != -1.0:
         angular_velocity = check.vector("angular_velocity", obj.angular_velocity, VELOCITY_BOUND, "rad/s")
     else:
         angular_velocity = _vec_raw(obj.angular_velocity)
-    if given("linear_acceleration"):
+    if linear_cov[0, 0] != -1.0:
         linear_acceleration = check.vector("linear_acceleration", obj.linear_acceleration, ACCELERATION_BOUND, "m/s^2")
     else:
         linear_acceleration = _vec_raw(obj.linear_acceleration)
-    return m.Imu(
-        stamp=stamp,
-        frame_id=obj.header.frame_id,
-        orientation=orientation,
-        angular_velocity=angular_velocity,
-        linear_acceleration=linear_acceleration,
-        **covariances,
-    )
+    return m.Imu(stamp, obj.header.frame_id, orientation, angular_velocity, linear_acceleration, orientation_cov,
+                 angular_cov, linear_cov)  # fmt: skip
 
 
 def _nav_sat_fix(obj: Any, topic: str | None = None, **_: Any) -> m.NavSatFix:
