@@ -258,3 +258,24 @@ def test_rotation_matrix_is_geometry_s_to_the_bit():
     for q in quaternions:
         assert np.array_equal(rotation_matrix(q), quaternion_to_matrix(q)), q
     assert rotation_matrix(np.array([0.0, 0.0, 0.0, 2.0])).tolist() == np.eye(3).tolist()
+
+
+def test_base_in_imu_is_the_mounts_inverse_kept_for_the_same_mount() -> None:
+    # frames.base_in_imu keeps the last mount's inverse (asked ~4 times a scan): the same read-only arrays for the
+    # same mount object, recomputed for another (a snapshot's copy), and always the inverse: mount (+) inverse = 0.
+    import copy
+
+    from prism_loc.fusion3d.frames import base_in_imu
+    from prism_loc.geometry import quaternion_multiply, quaternion_rotate
+
+    q = np.array([0.1, -0.2, 0.3, 0.9]) / np.linalg.norm([0.1, -0.2, 0.3, 0.9])
+    mount = (np.array([0.4, -0.1, 0.25]), q)
+    t_ib, q_ib = base_in_imu(mount)
+    np.testing.assert_allclose(mount[0] + quaternion_rotate(q, t_ib), 0.0, atol=1e-15)
+    np.testing.assert_allclose(quaternion_multiply(q, q_ib), [0.0, 0.0, 0.0, 1.0], atol=1e-15)
+    assert base_in_imu(mount)[0] is t_ib and not t_ib.flags.writeable and not q_ib.flags.writeable
+    copied = copy.deepcopy(mount)
+    again = base_in_imu(copied)
+    assert again[0] is not t_ib and np.array_equal(again[0], t_ib) and np.array_equal(again[1], q_ib)
+    moved = (np.array([1.0, 2.0, 3.0]), q)
+    np.testing.assert_allclose(base_in_imu(moved)[0], -quaternion_rotate(q_ib, moved[0]), atol=1e-15)

@@ -47,11 +47,21 @@ def lever_arm_in_imu(point_in_base: np.ndarray, mount: Mount) -> np.ndarray:
     return quaternion_rotate(quaternion_conjugate(q_bi), point_in_base - t_bi)
 
 
+_LAST_INVERSE: list[tuple[Mount, Mount]] = []  # [(mount, its base_in_imu)]: a run's mount is fixed once it starts
+
+
 def base_in_imu(mount: Mount) -> Mount:
-    """(t_ib, q_ib): base_link in the IMU frame, the inverse of the mount."""
+    """(t_ib, q_ib): base_link in the IMU frame, the inverse of the mount; read-only arrays, kept for the last mount
+    asked about (the filter asks at every update and map -> odom, ~4 times a scan: 2.5 % of the 60 s drive's
+    replay, issue 22). A copied run (a snapshot) has its own mount object and gets its own inverse."""
+    if _LAST_INVERSE and _LAST_INVERSE[0][0] is mount:
+        return _LAST_INVERSE[0][1]
     t_bi, q_bi = mount
     q_ib = quaternion_conjugate(q_bi)
-    return -quaternion_rotate(q_ib, t_bi), q_ib
+    t_ib = -quaternion_rotate(q_ib, t_bi)
+    t_ib.flags.writeable = q_ib.flags.writeable = False
+    _LAST_INVERSE[:] = [(mount, (t_ib, q_ib))]
+    return t_ib, q_ib
 
 
 def base_position_orientation(filt: Eskf, mount: Mount) -> tuple[np.ndarray, np.ndarray]:
