@@ -82,3 +82,15 @@ def test_a_3_m_gnss_jump_is_rejected_and_counted_while_normal_fixes_pass():
     assert (filt.rejected, filt.accepted) == (1, 199)
     # The estimate was not pulled by the jump: it stays within a few sigma / sqrt(n) of the truth.
     assert np.linalg.norm(filt.x.p - truth) < 0.05
+
+
+def test_an_asymmetric_covariance_is_refused_within_allclose_tolerance() -> None:
+    # the symmetry check is np.allclose(C, C.T, rtol=1e-9, atol=1e-12) written out: an off-diagonal pair differing
+    # by 1e-13 m^2 (under atol) or by 1e-10 of itself (under rtol) passes, one differing by 1e-3 m^2 is refused.
+    base = np.array([[0.04, 0.01, 0.0], [0.01, 0.04, 0.0], [0.0, 0.0, 0.09]])
+    for delta, usable in ((1e-13, True), (0.01 * 1e-10, True), (1e-3, False)):
+        cov = base.copy()
+        cov[0, 1] += delta
+        out = convert_fix(_fix(48.1372, 11.5762, 519.0, cov=cov), DATUM)
+        assert (out.fix is not None) == usable, delta
+        assert usable or "expected a symmetric matrix" in out.refusal

@@ -78,9 +78,8 @@ def correct_with_cloud(
     found = ndt.register(points, predicted)
     transform = found.registration.transform
     if np.all(np.isfinite(transform)):  # drawn where it registered (a non-finite one is refused below)
-        map_points = points @ transform[:3, :3].T + transform[:3, 3]
-        # each point's value is worked out when the cloud is drawn (state_view.run_drawables), not at every scan
-        r.cloud = {"points": map_points.astype(np.float32), "transform": transform, "base_points": points}
+        # the points in the map and their values are worked out when the cloud is drawn (state_view.run_drawables)
+        r.cloud = {"transform": transform, "base_points": points}
     c["ndt_registrations"] += 1
     c["ndt_score_per_point"] = found.score_per_point
     if found.refusal:

@@ -104,7 +104,8 @@ def convert_fix(
 def _covariance_problem(covariance: np.ndarray) -> str:
     if not np.all(np.isfinite(covariance)):
         return "expected finite values in m^2"
-    if not np.allclose(covariance, covariance.T, rtol=1e-9, atol=1e-12):
+    # np.allclose(covariance, covariance.T, rtol=1e-9, atol=1e-12) on finite values, without its ~20 us of checks
+    if not np.all(np.abs(covariance - covariance.T) <= 1e-12 + 1e-9 * np.abs(covariance.T)):
         return "expected a symmetric matrix"
     if np.linalg.eigvalsh(covariance).min() <= 0.0:
         return "expected a positive definite matrix (a zero variance would make the fix infinitely certain)"

@@ -198,8 +198,7 @@ class Fusion3dLocalizer:
             r.counters["imu_gaps"] += 1
             r.level, r.message = "WARN", f"IMU gap of {dt:.3f} s at {stamp:.3f} s (> imu_max_dt): not integrated"
         else:
-            prev_accel, prev_gyro = r.imu_sample
-            r.pending.append((0.5 * (prev_accel + accel), 0.5 * (prev_gyro + gyro), dt))
+            r.pending.append((*r.imu_sample, accel, gyro, dt))  # the mid-points are taken in propagated()
         r.imu_stamp, r.imu_sample, r.stamp = stamp, (accel, gyro), stamp
         r.record.sample_if_due(stamp, r.filter.x)  # the biases only, which propagation does not change
 

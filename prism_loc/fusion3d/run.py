@@ -26,7 +26,8 @@ class Run:
     initializer: Initializer | None = None
     imu_stamp: float | None = None
     imu_sample: tuple[np.ndarray, np.ndarray] | None = None  # (accel, gyro) of the previous sample
-    pending: list = field(default_factory=list)  # (accel, gyro, dt) intervals not yet propagated (propagated())
+    # the IMU intervals not yet propagated (propagated()): (previous accel, gyro, accel, gyro, dt) each
+    pending: list = field(default_factory=list)
     datum: Datum | None = None
     mount: tuple[np.ndarray, np.ndarray] | None = None  # (t, q) base_link <- imu, fixed at the start
     stamp: float | None = None
@@ -38,8 +39,8 @@ class Run:
     guard: LockoutGuard = field(default_factory=LockoutGuard)
     imu_stamps: deque = field(default_factory=lambda: deque(maxlen=IMU_RATE_WINDOW))
     record: CorrectionRecord = field(default_factory=CorrectionRecord)  # the series, the seconds since corrections
-    # the last registration's points: in the map (points, float32), and the transform and base_link points their
-    # values (drawables["cloud"]) are computed from when drawn
+    # the last registration's transform and base_link points, from which its points in the map and their values
+    # (drawables["cloud"]) are computed when drawn
     cloud: dict[str, np.ndarray] | None = None
     sweeps: int = 0  # NDT yaw sweeps tried
     refusals: RefusalWindow = field(default_factory=RefusalWindow)  # the recent share of refused corrections
@@ -51,7 +52,10 @@ class Run:
 def propagated(r: Run) -> Eskf:
     """The running filter with every pending IMU interval propagated (one `propagate_batch`)."""
     if r.pending:
-        accels, gyros, dts = zip(*r.pending, strict=True)
+        prev_accels, prev_gyros, accels, gyros, dts = zip(*r.pending, strict=True)
         r.pending.clear()
-        r.filter.propagate_batch(np.array(accels), np.array(gyros), np.array(dts))
+        # each interval's mid-point sample, 0.5 (previous + this), in one product per axis: the same numbers
+        accel = 0.5 * (np.array(prev_accels) + np.array(accels))
+        gyro = 0.5 * (np.array(prev_gyros) + np.array(gyros))
+        r.filter.propagate_batch(accel, gyro, np.array(dts))
     return r.filter

@@ -112,8 +112,12 @@ def update_result(r: Run, stamp: float, update_ms: float) -> UpdateResult:
 def run_drawables(r: Run, ndt: NdtCorrector | None, raw: dict[str, Any] | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if r.cloud is not None and ndt is not None:  # r.cloud is set by a registration, so with an NdtCorrector
-        values = ndt.point_values(r.cloud["transform"], r.cloud["base_points"])
-        out["cloud"] = {"points": r.cloud["points"], "values": values}
+        transform, points = r.cloud["transform"], r.cloud["base_points"]
+        values = ndt.point_values(transform, points)
+        out["cloud"] = {
+            "points": (points @ transform[:3, :3].T + transform[:3, 3]).astype(np.float32),
+            "values": values,
+        }
     if ndt is not None and r.filter is not None:  # the voxels the scans register against, as ndt3d draws
         out["ellipsoids"] = ellipsoids_near(ndt.ndt_map, r.filter.x.p)
     out.update(r.record.gnss_drawables())  # the recent fixes as markers, the track through all of them

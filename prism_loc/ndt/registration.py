@@ -178,9 +178,16 @@ def _rotation_derivatives(angles: np.ndarray, convention: str) -> tuple[np.ndarr
     from prism_loc.ndt.euler_numba import euler_derivatives
 
     # the cosines and sines as euler._elemental_derivatives takes them: numpy's, one 0-d angle at a time
-    cos = np.array([np.cos(np.asarray(a, dtype=float)) for a in angles])
-    sin = np.array([np.sin(np.asarray(a, dtype=float)) for a in angles])
-    return euler_derivatives(np.array(factor_axes(convention), dtype=np.int64), cos, sin, fused)
+    a0, a1, a2 = (np.asarray(a, dtype=float) for a in angles)
+    cos = np.array([np.cos(a0), np.cos(a1), np.cos(a2)])
+    sin = np.array([np.sin(a0), np.sin(a1), np.sin(a2)])
+    axes = _FACTOR_AXES.get(convention)
+    if axes is None:
+        axes = _FACTOR_AXES[convention] = np.array(factor_axes(convention), dtype=np.int64)
+    return euler_derivatives(axes, cos, sin, fused)
+
+
+_FACTOR_AXES: dict[str, np.ndarray] = {}  # convention -> its factors' axes, as euler_derivatives takes them
 
 
 def warm_up(ndt_map: NdtVoxelMap, params: NdtRegistrationParams | None = None) -> None:
