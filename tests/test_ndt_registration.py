@@ -335,3 +335,22 @@ def test_register_command_names_a_missing_file(tmp_path, capsys):
     assert main(["register", "--target", str(missing), "--source", str(tmp_path / "scan.pcd")]) == 2
     err = capsys.readouterr().err.strip()
     assert str(missing) in err and err.count("\n") == 0
+
+
+def test_out_of_range_settings_are_refused_at_every_call_valid_ones_validated_once() -> None:
+    # register() remembers the settings that passed validate() (they are frozen); a bad step_size is never
+    # remembered, so it is refused on each call with the field named.
+    from prism_loc.errors import UserError
+    from prism_loc.ndt import registration as module
+    from prism_loc.ndt.registration import NdtRegistrationParams, register
+    from prism_loc.ndt.voxel_map import NdtVoxelMap
+
+    ndt_map = NdtVoxelMap.build(np.random.default_rng(0).normal(size=(500, 3)), 1.0)
+    bad = NdtRegistrationParams(step_size=-1.0)
+    for _ in range(2):
+        with pytest.raises(UserError, match=r"^NDT registration: step_size: -1.0 is outside \[0.0001, 10.0\]"):
+            register(ndt_map, np.zeros((5, 3)), None, bad)
+    assert bad not in module._VALID_PARAMS
+    good = NdtRegistrationParams(max_iterations=7)
+    register(ndt_map, np.random.default_rng(1).normal(size=(50, 3)), None, good)
+    assert good in module._VALID_PARAMS

@@ -197,6 +197,9 @@ def warm_up(ndt_map: NdtVoxelMap, params: NdtRegistrationParams | None = None) -
     objective(np.zeros(6), order=2)
 
 
+_VALID_PARAMS: set[NdtRegistrationParams] = set()  # settings that passed `validate` (frozen: equal ones pass alike)
+
+
 def register(
     ndt_map: NdtVoxelMap,
     source: np.ndarray,
@@ -206,7 +209,11 @@ def register(
     """Align (M, 3) source points (m, source frame) to the map from `initial`, a (4, 4) target <- source
     transform or a (6,) pose in `params.convention` (identity when None)."""
     params = params or NdtRegistrationParams()
-    validate(params, "NDT registration")
+    if params not in _VALID_PARAMS:  # validate() builds the spec anew: 1.6 % of fusion3d's replay at every scan
+        validate(params, "NDT registration")
+        if len(_VALID_PARAMS) > 1024:
+            _VALID_PARAMS.clear()
+        _VALID_PARAMS.add(params)
     if params.neighbours not in NEIGHBOURHOODS:
         raise ValueError(f"neighbours must be one of {NEIGHBOURHOODS}, got {params.neighbours}")
     source = np.asarray(source, dtype=np.float64)
