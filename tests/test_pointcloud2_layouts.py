@@ -309,3 +309,36 @@ def test_any_layout_gives_finite_nonzero_points_or_bad_message(msg, stamp) -> No
         assert cloud.time.shape == (len(cloud.xyz),) and np.isfinite(cloud.time).all()
     if cloud.intensity is not None:
         assert cloud.intensity.shape == (len(cloud.xyz),)
+
+
+def test_the_numba_kernel_keeps_numpys_points_values_and_counts() -> None:
+    # pointcloud2_numba reads '<f4' x y z at 4-byte offsets from the blob's float32 view: the same kept points in
+    # order, the same float32 values (-0.0 too), intensity and times gathered at them, the same dropped counts, as
+    # numpy's structured view, on an organized cloud with point and row padding, NaN, inf and zero points.
+    pytest.importorskip("numba")
+    import importlib
+
+    module = importlib.import_module("prism_loc.io.pointcloud2")
+    rng = np.random.default_rng(4)
+    n = 6 * 50
+    values = {axis: rng.normal(0, 20, n).astype(np.float32) for axis in "xyz"}
+    values["x"][:7], values["y"][10:13], values["z"][20:22] = np.nan, np.inf, -np.inf
+    for axis in "xyz":
+        values[axis][30:40] = 0.0
+    values["x"][40], values["y"][41] = -0.0, -0.0  # a (-0, 0, 0) point is a zero point; (-0, y, z) is kept
+    values["y"][40] = values["z"][40] = 0.0
+    values["intensity"] = rng.uniform(0, 255, n).astype(np.float32)
+    values["t"] = np.tile(np.linspace(0, 0.1, 50), 6)
+    layout = [("x", 0, "f4"), ("y", 4, "f4"), ("z", 8, "f4"), ("intensity", 16, "f4"), ("t", 20, "f8")]
+    cloud = make_cloud(layout, values, point_step=32, height=6, row_pad=8)
+    fast = decode_pointcloud2(cloud, 5.0, "lidar", "/points").cloud
+    previous = module.use_numba(False)
+    try:
+        slow = decode_pointcloud2(cloud, 5.0, "lidar", "/points").cloud
+    finally:
+        module.use_numba(previous)
+    assert np.array_equal(fast.xyz, slow.xyz) and np.array_equal(np.signbit(fast.xyz), np.signbit(slow.xyz))
+    assert fast.xyz.dtype == np.float32 and fast.xyz.flags.c_contiguous
+    assert np.array_equal(fast.intensity, slow.intensity) and np.array_equal(fast.time, slow.time)
+    assert (fast.dropped_zero, fast.dropped_nonfinite) == (slow.dropped_zero, slow.dropped_nonfinite) == (11, 12)
+    assert len(fast.xyz) == n - 23 and fast.xyz[41 - 23, 1] == 0.0 and np.signbit(fast.xyz[41 - 23, 1])  # point 41

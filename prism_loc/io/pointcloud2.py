@@ -37,6 +37,7 @@ height * row_step, non-finite times.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -44,6 +45,11 @@ import numpy as np
 
 from prism_loc.errors import BadMessage
 from prism_loc.messages import PointCloud
+from prism_loc.numba_switch import NumbaSwitch
+
+_switch = NumbaSwitch("prism_loc.io.pointcloud2_numba")
+# use_numba(True): x, y, z of '<f4' fields by pointcloud2_numba's one pass (the default); False: numpy, the reference
+use_numba = _switch.use
 
 # sensor_msgs/msg/PointField datatype constants -> numpy scalar type codes (PointField.msg).
 POINT_FIELD_TYPES: dict[int, str] = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
@@ -153,6 +159,33 @@ def decode_pointcloud2(
         points = np.ndarray((height, width), dtype, buffer=raw, strides=(row_step, point_step)).reshape(-1)
     else:
         points = np.zeros(0, dtype)
+    offsets = [fields[axis][0] for axis in "xyz"]
+    kernels = _switch.kernels() if height * width else None
+    if kernels is not None and _words_layout(fields, offsets, point_step, row_step, big):
+        words = raw[: raw.size - raw.size % 4].view(np.float32)
+        xyz, keep, dropped_zero, dropped_nonfinite = kernels.xyz_kept(
+            words, height, width, row_step // 4, point_step // 4, *(o // 4 for o in offsets)
+        )
+    else:
+        xyz, keep, dropped_zero, dropped_nonfinite = _xyz_kept(points)
+    with np.errstate(over="ignore", invalid="ignore"):
+        intensity = points[intensity_field][keep].astype(np.float32) if intensity_field else None
+    time = convention = None
+    if time_field:
+        time, convention = _relative_time(points[time_field][keep], time_field, stamp, time_unit, time_relative, bad)
+    cloud = PointCloud(stamp, frame_id, xyz, intensity, time, int(dropped_zero), int(dropped_nonfinite))
+    return DecodedCloud(cloud, convention)
+
+
+def _words_layout(fields: dict, offsets: list[int], point_step: int, row_step: int, big: bool) -> bool:
+    """Whether x, y, z are '<f4' at 4-byte multiples on a little-endian machine: the kernel's float32 view."""
+    if big or sys.byteorder != "little" or point_step % 4 or row_step % 4 or any(o % 4 for o in offsets):
+        return False
+    return all(fields[axis][1] == "f4" for axis in "xyz")
+
+
+def _xyz_kept(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """(xyz (M, 3) float32, the kept points (M,) bool mask, zero points, non-finite points) by numpy."""
     # x, y, z as rows of a (3, N) array: the checks reduce across 3 long rows, not along N rows of 3 (numpy's
     # reduction over a short last axis cost half of reading a 16-ring cloud, issue 22); the same float32 values.
     columns = np.empty((3, len(points)), np.float32)
@@ -162,24 +195,11 @@ def decode_pointcloud2(
         finite = np.isfinite(columns[0]) & np.isfinite(columns[1]) & np.isfinite(columns[2])
         nonzero = (columns[0] != 0.0) | (columns[1] != 0.0) | (columns[2] != 0.0)
         keep = finite & nonzero
-        intensity = points[intensity_field][keep].astype(np.float32) if intensity_field else None
     # (M, 3), C order, filled by column: 4x cheaper than copying columns[:, keep].T (issue 22)
     xyz = np.empty((int(np.count_nonzero(keep)), 3), np.float32)
     for column, row in enumerate(columns):
         xyz[:, column] = row[keep]
-    time = convention = None
-    if time_field:
-        time, convention = _relative_time(points[time_field][keep], time_field, stamp, time_unit, time_relative, bad)
-    cloud = PointCloud(
-        stamp=stamp,
-        frame_id=frame_id,
-        xyz=xyz,
-        intensity=intensity,
-        time=time,
-        dropped_zero=int(np.count_nonzero(finite & ~nonzero)),
-        dropped_nonfinite=int(np.count_nonzero(~finite)),
-    )
-    return DecodedCloud(cloud, convention)
+    return xyz, keep, int(np.count_nonzero(finite & ~nonzero)), int(np.count_nonzero(~finite))
 
 
 def _count(value: Any, name: str, bad: Any) -> int:
