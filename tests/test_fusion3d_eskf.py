@@ -279,3 +279,18 @@ def test_base_in_imu_is_the_mounts_inverse_kept_for_the_same_mount() -> None:
     assert again[0] is not t_ib and np.array_equal(again[0], t_ib) and np.array_equal(again[1], q_ib)
     moved = (np.array([1.0, 2.0, 3.0]), q)
     np.testing.assert_allclose(base_in_imu(moved)[0], -quaternion_rotate(q_ib, moved[0]), atol=1e-15)
+
+
+def test_base_twist_only_is_base_twists_twist_to_the_bit() -> None:
+    # correct_with_cloud deskews with base_twist_only (no covariance); the odometry output reads base_twist: the
+    # same twist. A robot at 2 m/s turning at 0.5 rad/s, the IMU 0.3 m ahead of base_link: v_base = R_bi (R^T v +
+    # w x t_ib) has the lever arm's w x t_ib = 0.5 * 0.3 m/s sideways (base_link is behind the turning IMU).
+    from prism_loc.fusion3d.output import base_twist, base_twist_only
+
+    q = quaternion_from_rpy(0.0, 0.0, 0.7)
+    filt = Eskf(NominalState(p=np.zeros(3), v=quaternion_to_matrix(q) @ [2.0, 0.0, 0.0], q=q), np.eye(15) * 0.01,
+                ImuNoise())  # fmt: skip
+    mount = (np.array([0.3, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 1.0]))
+    twist, cov = base_twist(filt, np.array([0.0, 0.0, 0.5]), mount, 1e-4)
+    assert np.array_equal(base_twist_only(filt, np.array([0.0, 0.0, 0.5]), mount), twist) and cov.shape == (6, 6)
+    np.testing.assert_allclose(twist, [2.0, -0.15, 0.0, 0.0, 0.0, 0.5], atol=1e-12)

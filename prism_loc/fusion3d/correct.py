@@ -12,7 +12,7 @@ from prism_loc.fusion3d.gated_update import gated_update, refusal_message
 from prism_loc.fusion3d.gnss import Datum, GnssPosition, convert_fix, datum_distance_refusal, datum_unset
 from prism_loc.fusion3d.measurements import Measurement, point_measurement, pose_measurement
 from prism_loc.fusion3d.ndt_correction import MIN_SCAN_POINTS, NdtCorrector, ScanSettings, prepare_scan
-from prism_loc.fusion3d.output import base_twist
+from prism_loc.fusion3d.output import base_twist_only
 from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.fusion3d.run import Run
 from prism_loc.fusion3d.seeding import prior_variance
@@ -63,7 +63,7 @@ def correct_with_cloud(
     registration is refused, one gated pose update of base_link; True when fused. r.cloud: the registered points."""
     c = r.counters
     lead = float(cloud.stamp) - r.stamp  # the points are deskewed to the filter's time
-    twist = base_twist(r.filter, r.imu_sample[1], r.mount, 0.0)[0]
+    twist = base_twist_only(r.filter, r.imu_sample[1], r.mount)
     points = prepare_scan(cloud, mount, ScanSettings.of(p), r.rng, (twist[:3], twist[3:]), lead)
     if len(points) < MIN_SCAN_POINTS:
         c["ndt_empty"] += 1

@@ -25,13 +25,7 @@ def base_twist(
 
     gyro (3,) rad/s: the latest raw gyro sample (IMU frame); mount (t_bi (3,), q_bi (4,)): the IMU in base_link;
     gyro_sample_var: (rad/s)^2 of one gyro sample's white noise."""
-    t_bi, q_bi = mount
-    r_bi = rotation_matrix(q_bi)
-    t_ib = -r_bi.T @ np.asarray(t_bi, dtype=float)  # base_link's origin in the IMU frame
-    r = rotation_matrix(filt.x.q)
-    w = np.asarray(gyro, dtype=float) - filt.x.gyro_bias
-    v_body = r.T @ filt.x.v
-    twist = np.concatenate([r_bi @ (v_body + np.cross(w, t_ib)), r_bi @ w])
+    twist, (r_bi, r, t_ib, v_body) = _twist(filt, gyro, mount)
     j = np.zeros((6, ERROR_DIM))
     j[0:3, DV] = r_bi @ r.T
     j[0:3, DTH] = r_bi @ skew(v_body)
@@ -40,3 +34,19 @@ def base_twist(
     g = np.vstack([r_bi @ skew(t_ib), -r_bi])  # (6, 3) of the gyro's white noise
     cov = j @ filt.P @ j.T + gyro_sample_var * (g @ g.T)
     return twist, 0.5 * (cov + cov.T)
+
+
+def base_twist_only(filt: Eskf, gyro: np.ndarray, mount: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """`base_twist`'s twist (6,) alone, the same numbers without the covariance (the deskew of every scan)."""
+    return _twist(filt, gyro, mount)[0]
+
+
+def _twist(filt: Eskf, gyro: np.ndarray, mount: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, tuple]:
+    t_bi, q_bi = mount
+    r_bi = rotation_matrix(q_bi)
+    t_ib = -r_bi.T @ np.asarray(t_bi, dtype=float)  # base_link's origin in the IMU frame
+    r = rotation_matrix(filt.x.q)
+    w = np.asarray(gyro, dtype=float) - filt.x.gyro_bias
+    v_body = r.T @ filt.x.v
+    twist = np.concatenate([r_bi @ (v_body + np.cross(w, t_ib)), r_bi @ w])
+    return twist, (r_bi, r, t_ib, v_body)

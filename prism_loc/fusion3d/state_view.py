@@ -19,6 +19,8 @@ from prism_loc.geometry import rpy_from_quaternion
 from prism_loc.ndt.voxel_map import ellipsoids_near
 from prism_loc.tf_buffer import TfBuffer
 
+_PLANAR_BLOCK = np.ix_(PLANAR_ROWS, PLANAR_ROWS)  # x, y, yaw rows and columns of a (6, 6): a copy when indexed
+
 
 def estimator_state(
     r: Run, p: Fusion3dParams, tf: TfBuffer, ndt: NdtCorrector | None, raw: dict[str, Any] | None
@@ -62,7 +64,7 @@ def estimator_state(
         stamp=r.stamp,
         initialized=True,
         pose=np.array([position[0], position[1], yaw]),
-        covariance=cov6[np.ix_(PLANAR_ROWS, PLANAR_ROWS)].copy(),
+        covariance=cov6[_PLANAR_BLOCK],
         position=position,
         orientation=orientation,
         pose_covariance=cov6,
@@ -99,7 +101,7 @@ def update_result(r: Run, stamp: float, update_ms: float) -> UpdateResult:
     return UpdateResult(
         stamp,
         np.array([position[0], position[1], yaw]),
-        cov6[np.ix_(PLANAR_ROWS, PLANAR_ROWS)].copy(),
+        cov6[_PLANAR_BLOCK],
         particle_count=0,
         ess=0.0,
         update_ms=update_ms,
