@@ -106,6 +106,20 @@ def test_numba_voxel_downsample_keeps_numpys_points() -> None:
         kept = voxel_downsample(points, 0.1)
         np.testing.assert_array_equal(kept, expected)
         assert kept.dtype == expected.dtype
+    # at 0.5 m the 14,400-point cloud's box has 50 x 45 x 50 cells (<= 4 n + DIRECT_CELLS): a flag per cell, not the
+    # hash set; at 2 m, 13 x 12 x 13
+    from prism_loc.cloud import voxel_numba
+
+    cells = np.floor(clouds[0] / 0.5)
+    total = float(np.prod(cells.max(axis=0) - cells.min(axis=0) + 1))
+    assert voxel_numba.DIRECT_CELLS < total <= 4 * len(clouds[0]) + voxel_numba.DIRECT_CELLS
+    for leaf in (0.5, 2.0):
+        previous = module.use_numba(False)
+        try:
+            expected = voxel_downsample(clouds[0], leaf)
+        finally:
+            module.use_numba(previous)
+        np.testing.assert_array_equal(voxel_downsample(clouds[0], leaf), expected)
     assert 1000 < len(voxel_downsample(clouds[0], 0.1)) < len(clouds[0])  # voxels shared and voxels alone
 
 

@@ -4,8 +4,10 @@ numpy finds them with `np.unique(key, return_index=True)` and a sort back to inp
 cloud's keys, after five passes for the keys (2.8 ms CPU for 14,400 points at 0.1 m, ndt3d's and fusion3d's scan
 preparation). Here the keys are computed as numpy does, then one pass in input order keeps a point when its key
 is not yet in an open-addressing set (KLD's, `mcl.kld_numba`: Fibonacci hashing, linear probing, load <= 1/2):
-the same indices, ascending, as integers (tests/test_cloud_preprocess.py), 12x faster. numba is imported when this
-module is: `preprocess` imports it on first use and keeps numpy, the reference, without it.
+the same indices, ascending, as integers (tests/test_cloud_preprocess.py), 12x faster. Where the cloud's box has
+few cells (at most 4 n + DIRECT_CELLS), a flag per cell replaces the hash set: fusion3d's 12,800-point sweeps at
+0.5 m, 0.44 -> 0.14 ms (issue 22). numba is imported when this module is: `preprocess` imports it on first use and
+keeps numpy, the reference, without it.
 """
 
 from __future__ import annotations
@@ -43,7 +45,28 @@ def first_per_voxel(points, leaf_size):
     keys = np.empty(n, dtype=np.int64)
     for i in range(n):
         keys[i] = (np.int64(cells[i, 0]) * ny + np.int64(cells[i, 1])) * nz + np.int64(cells[i, 2])
+    cells_total = extent[0] * extent[1] * extent[2]
+    if cells_total <= 4.0 * n + DIRECT_CELLS:
+        return first_of_each_cell(keys, np.int64(cells_total)), True
     return first_of_each_key(keys), True
+
+
+DIRECT_CELLS = 65536  # a box of at most 4 n + this many cells is marked in a flag per cell instead of hashed
+
+
+@njit(cache=True)
+def first_of_each_cell(keys, cells):
+    """`first_of_each_key` for keys in [0, cells): one flag per cell, no hashing (the drive's sweeps at 0.5 m: ~60,000
+    cells for 12,800 points, 0.30 -> ~0.03 ms)."""
+    seen = np.zeros(cells, dtype=np.bool_)
+    out = np.empty(keys.shape[0], dtype=np.int64)
+    n = 0
+    for i in range(keys.shape[0]):
+        if not seen[keys[i]]:
+            seen[keys[i]] = True
+            out[n] = i
+            n += 1
+    return out[:n].copy()
 
 
 @njit(cache=True)
