@@ -19,7 +19,7 @@ from prism_loc.fusion3d.ndt_correction import (
     prepare_scan,
     sweep_time,
 )
-from prism_loc.fusion3d.output import base_twist
+from prism_loc.fusion3d.output import base_twist, base_twist_only
 from prism_loc.fusion3d.params import Fusion3dParams
 from prism_loc.fusion3d.run import Run
 from prism_loc.fusion3d.seeding import prior_variance
@@ -71,9 +71,11 @@ def correct_with_cloud(
     registration is refused, one gated pose update of base_link; True when fused. r.cloud: the registered points."""
     c = r.counters
     lead = float(cloud.stamp) - r.stamp  # the points are deskewed to the filter's time
-    # the deskew's twist, with one gyro sample's noise (density^2 x rate, as state() reports it)
-    gyro_var = p.gyro_noise_density**2 * max(imu_rate_hz(r.imu_stamps), 1.0)
-    twist, twist_cov = base_twist(r.filter, r.imu_sample[1], r.mount, gyro_var)
+    if p.ndt_deskew:  # the deskew's twist, with one gyro sample's noise (density^2 x rate, as state() reports it)
+        gyro_var = p.gyro_noise_density**2 * max(imu_rate_hz(r.imu_stamps), 1.0)
+        twist, twist_cov = base_twist(r.filter, r.imu_sample[1], r.mount, gyro_var)
+    else:  # the twist alone: without deskewing no covariance is added to the registration's
+        twist, twist_cov = base_twist_only(r.filter, r.imu_sample[1], r.mount), None
     points = prepare_scan(cloud, mount, ScanSettings.of(p), r.rng, (twist[:3], twist[3:]), lead)
     if len(points) < MIN_SCAN_POINTS:
         c["ndt_empty"] += 1
@@ -89,9 +91,8 @@ def correct_with_cloud(
     found = ndt.register(points, predicted, deskew)
     transform = found.registration.transform
     if np.all(np.isfinite(transform)):  # drawn where it registered (a non-finite one is refused below)
-        map_points = points @ transform[:3, :3].T + transform[:3, 3]
-        # each point's value is worked out when the cloud is drawn (state_view.run_drawables), not at every scan
-        r.cloud = {"points": map_points.astype(np.float32), "transform": transform, "base_points": points}
+        # the points in the map and their values are worked out when the cloud is drawn (state_view.run_drawables)
+        r.cloud = {"transform": transform, "base_points": points}
     c["ndt_registrations"] += 1
     c["ndt_score_per_point"] = found.score_per_point
     if found.refusal:

@@ -19,6 +19,8 @@ from prism_loc.geometry import rpy_from_quaternion
 from prism_loc.ndt.voxel_map import ellipsoids_near
 from prism_loc.tf_buffer import TfBuffer
 
+_PLANAR_BLOCK = np.ix_(PLANAR_ROWS, PLANAR_ROWS)  # x, y, yaw rows and columns of a (6, 6): a copy when indexed
+
 
 def estimator_state(
     r: Run, p: Fusion3dParams, tf: TfBuffer, ndt: NdtCorrector | None, raw: dict[str, Any] | None
@@ -62,7 +64,7 @@ def estimator_state(
         stamp=r.stamp,
         initialized=True,
         pose=np.array([position[0], position[1], yaw]),
-        covariance=cov6[np.ix_(PLANAR_ROWS, PLANAR_ROWS)].copy(),
+        covariance=cov6[_PLANAR_BLOCK],
         position=position,
         orientation=orientation,
         pose_covariance=cov6,
@@ -99,7 +101,7 @@ def update_result(r: Run, stamp: float, update_ms: float) -> UpdateResult:
     return UpdateResult(
         stamp,
         np.array([position[0], position[1], yaw]),
-        cov6[np.ix_(PLANAR_ROWS, PLANAR_ROWS)].copy(),
+        cov6[_PLANAR_BLOCK],
         particle_count=0,
         ess=0.0,
         update_ms=update_ms,
@@ -112,8 +114,12 @@ def update_result(r: Run, stamp: float, update_ms: float) -> UpdateResult:
 def run_drawables(r: Run, ndt: NdtCorrector | None, raw: dict[str, Any] | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if r.cloud is not None and ndt is not None:  # r.cloud is set by a registration, so with an NdtCorrector
-        values = ndt.point_values(r.cloud["transform"], r.cloud["base_points"])
-        out["cloud"] = {"points": r.cloud["points"], "values": values}
+        transform, points = r.cloud["transform"], r.cloud["base_points"]
+        values = ndt.point_values(transform, points)
+        out["cloud"] = {
+            "points": (points @ transform[:3, :3].T + transform[:3, 3]).astype(np.float32),
+            "values": values,
+        }
     if ndt is not None and r.filter is not None:  # the voxels the scans register against, as ndt3d draws
         out["ellipsoids"] = ellipsoids_near(ndt.ndt_map, r.filter.x.p)
     out.update(r.record.gnss_drawables())  # the recent fixes as markers, the track through all of them

@@ -178,9 +178,16 @@ def _rotation_derivatives(angles: np.ndarray, convention: str) -> tuple[np.ndarr
     from prism_loc.ndt.euler_numba import euler_derivatives
 
     # the cosines and sines as euler._elemental_derivatives takes them: numpy's, one 0-d angle at a time
-    cos = np.array([np.cos(np.asarray(a, dtype=float)) for a in angles])
-    sin = np.array([np.sin(np.asarray(a, dtype=float)) for a in angles])
-    return euler_derivatives(np.array(factor_axes(convention), dtype=np.int64), cos, sin, fused)
+    a0, a1, a2 = (np.asarray(a, dtype=float) for a in angles)
+    cos = np.array([np.cos(a0), np.cos(a1), np.cos(a2)])
+    sin = np.array([np.sin(a0), np.sin(a1), np.sin(a2)])
+    axes = _FACTOR_AXES.get(convention)
+    if axes is None:
+        axes = _FACTOR_AXES[convention] = np.array(factor_axes(convention), dtype=np.int64)
+    return euler_derivatives(axes, cos, sin, fused)
+
+
+_FACTOR_AXES: dict[str, np.ndarray] = {}  # convention -> its factors' axes, as euler_derivatives takes them
 
 
 def warm_up(ndt_map: NdtVoxelMap, params: NdtRegistrationParams | None = None) -> None:
@@ -188,6 +195,9 @@ def warm_up(ndt_map: NdtVoxelMap, params: NdtRegistrationParams | None = None) -
     only, as PCL's setInputTarget builds its search structure before align() is timed."""
     objective = _Objective(ndt_map, np.zeros((1, 3)), params or NdtRegistrationParams())
     objective(np.zeros(6), order=2)
+
+
+_VALID_PARAMS: set[NdtRegistrationParams] = set()  # settings that passed `validate` (frozen: equal ones pass alike)
 
 
 def register(
@@ -199,7 +209,11 @@ def register(
     """Align (M, 3) source points (m, source frame) to the map from `initial`, a (4, 4) target <- source
     transform or a (6,) pose in `params.convention` (identity when None)."""
     params = params or NdtRegistrationParams()
-    validate(params, "NDT registration")
+    if params not in _VALID_PARAMS:  # validate() builds the spec anew: 1.6 % of fusion3d's replay at every scan
+        validate(params, "NDT registration")
+        if len(_VALID_PARAMS) > 1024:
+            _VALID_PARAMS.clear()
+        _VALID_PARAMS.add(params)
     if params.neighbours not in NEIGHBOURHOODS:
         raise ValueError(f"neighbours must be one of {NEIGHBOURHOODS}, got {params.neighbours}")
     source = np.asarray(source, dtype=np.float64)
