@@ -88,12 +88,19 @@ class PoseHistory(History):
 
     def append(self, item: Any) -> None:
         k = self._length
+        stamps = self._stamps
+        if k == len(stamps) and (k == 0 or item[0] >= stamps[k - 1]):  # at the end, in order: the usual case
+            self._items.append(item)
+            stamps.append(item[0])
+            self._length += 1
+            self._version += 1  # no descent at k: flags index items only, and nothing was past the end
+            return
         super().append(item)
-        if k < len(self._stamps):  # rewritten: its pair with the kept item after it changes too
-            self._stamps[k] = item[0]
+        if k < len(stamps):  # rewritten: its pair with the kept item after it changes too
+            stamps[k] = item[0]
             self._flag(k + 1)
         else:
-            self._stamps.append(item[0])
+            stamps.append(item[0])
         self._flag(k)
 
     def discard_after(self, length: int) -> None:
@@ -170,16 +177,29 @@ class PoseHistory(History):
             # (its _segments): the same i here, the same two rows, the same numbers.
             stamps = self._stamps
             clamped = min(max(float(stamp), stamps[0]), stamps[count - 1])
-            i = min(max(bisect_left(stamps, clamped, 0, count) - 1, 0), max(count - 2, 0))
-            end = min(i + 2, count)  # the items past the view are not the path's
-            pair = ReferencePath(np.array(stamps[i:end]), np.array([item[1] for item in self._items[i:end]]))
-            return pair.interpolate(np.array([clamped]), max_gap=math.inf)[0][0]
+            if count == 1 or clamped != clamped:  # one row matches only its own stamp; a NaN query matches nothing
+                return np.array(self._items[0][1], dtype=float) if clamped == stamps[0] else np.full(3, np.nan)
+            i = min(max(bisect_left(stamps, clamped, 0, count) - 1, 0), count - 2)
+            return _pair_pose(stamps[i], stamps[i + 1], self._items[i][1], self._items[i + 1][1], clamped)
         path = self.path()
         if len(path) == 0:
             return None
         clamped = min(max(float(stamp), path.stamps[0]), path.stamps[-1])
         poses, _ = path.interpolate(np.array([clamped]), max_gap=math.inf)
         return poses[0]
+
+
+def _pair_pose(t0: float, t1: float, pose0: np.ndarray, pose1: np.ndarray, query: float) -> np.ndarray:
+    """(3,) `ReferencePath.interpolate` at `query` between two rows (t0 <= t1), in Python floats: the same
+    operations in the same order (its `_segments` fraction, zero over an empty span; x, y linear; yaw along the
+    shorter arc by `wrap_angle`, whose numpy remainder is Python's float %: fmod, then the divisor's sign), so the
+    same bits, without building a path of two rows at every update (issue 22)."""
+    (x0, y0, yaw0), (x1, y1, yaw1) = pose0.tolist(), pose1.tolist()
+    span = t1 - t0
+    frac = (query - t0) / span if span > 0 else 0.0
+    turn = (yaw1 - yaw0 + math.pi) % (2.0 * math.pi) - math.pi
+    yaw = (yaw0 + frac * turn + math.pi) % (2.0 * math.pi) - math.pi
+    return np.array([x0 + frac * (x1 - x0), y0 + frac * (y1 - y0), yaw])
 
 
 class StampHistory(History):

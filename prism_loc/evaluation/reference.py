@@ -17,7 +17,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prism_loc.evaluation.pose3d import canonical, interpolate_full, lift_planar, planar_of, rotation_angle
+from prism_loc.evaluation.pose3d import (
+    canonical,
+    interpolate_full,
+    lift_planar,
+    one_float_pose,
+    planar_of,
+    rotation_angle,
+)
 from prism_loc.geometry import wrap_angle, yaw_from_quaternion
 from prism_loc.messages import Odometry, PoseStamped, PoseWithCovarianceStamped, Transform
 
@@ -38,12 +45,8 @@ def planar_pose_of(msg: PoseStamped | PoseWithCovarianceStamped | Odometry | Tra
         position, orientation = msg.translation, msg.rotation
     else:
         position, orientation = msg.position, msg.orientation
-    if (
-        isinstance(position, np.ndarray)
-        and isinstance(orientation, np.ndarray)
-        and position.dtype == orientation.dtype == np.float64
-        and position.shape == (3,)
-        and orientation.shape == (4,)
+    if one_float_pose(
+        position, orientation
     ):  # what the readers give, at every odometry, TF and reference message: yaw_from_quaternion's floats (issue 22)
         (x, y, _), (qx, qy, qz, qw) = position.tolist(), orientation.tolist()
         return np.array([x, y, math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))])

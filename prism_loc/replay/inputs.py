@@ -39,6 +39,14 @@ class SessionInputs:
     odometry: OdometrySource  # empty: the backend publishes map -> base_link itself (IMU + GNSS)
     roles: dict[str, list[str]]  # topic -> the roles it feeds, in the order they are dispatched
 
+    def __post_init__(self) -> None:
+        # topic -> (its roles, whether one may update the filter, whether one gets a trajectory row): asked at every
+        # message, so decided once here rather than by two generators per message (issue 22)
+        self._dispatch = {
+            topic: (roles, any(r in UPDATE_ROLES for r in roles), any(r in SCAN_ROLES for r in roles))
+            for topic, roles in self.roles.items()
+        }
+
     def feed(
         self,
         message: LogMessage,
@@ -54,7 +62,8 @@ class SessionInputs:
         msg = message.msg
         update = None
         counts[message.topic] += 1
-        for role in self.roles[message.topic]:
+        roles, updates, scans = self._dispatch[message.topic]
+        for role in roles:
             if role in ("tf", "tf_static"):
                 for transform in msg.transforms:
                     estimator.add_transform(transform, static=role == "tf_static")
@@ -82,9 +91,8 @@ class SessionInputs:
                 estimator.add_imu(msg)  # propagation only: a filter update comes with a scan or fix
             elif role == "gnss":
                 update = estimator.add_gnss(msg)
-        roles = self.roles[message.topic]
-        if any(role in UPDATE_ROLES for role in roles):
-            if any(role in SCAN_ROLES for role in roles):
+        if updates:
+            if scans:
                 record.scans.add(stamp)  # a trajectory row per scan, not per GNSS fix
             if update is None:
                 counts["sensor messages without update"] += 1

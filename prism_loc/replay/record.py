@@ -89,7 +89,8 @@ class ReplayRecord:
         odom = self.odom.at(update.stamp)
         if odom is None:
             return None, None
-        position, orientation, _ = full_pose(update.pose, update.covariance, update.position, update.orientation)
+        # Without the covariance: its 6 x 6, filled at every update, is not part of the transform.
+        position, orientation, _ = full_pose(update.pose, None, update.position, update.orientation)
         return compose3d(position, orientation, *inverse3d(*lift_planar(odom)))
 
     # --- derived ----------------------------------------------------------------------------------------
