@@ -122,6 +122,8 @@ class Estimator(Protocol):
     - Optional: `map_to_odom()` returns `state().map_to_odom` (a copy, or None) without building the rest of the
       state; the session asks for it after every update (`published_map_to_odom`), a whole `state()` copies
       particles and drawables. An estimator without it is asked for `state()`.
+    - Optional: `status_state()` returns `state()` without its drawables and series (empty), which the status
+      does not read; the session's 1 Hz `diagnostics()` asks for it (`status_state`). Without it, `state()`.
     """
 
     name: ClassVar[str]
@@ -156,3 +158,10 @@ def published_map_to_odom(estimator: Any) -> np.ndarray | None:
     """The map -> odom (3,) the estimator publishes now: its `map_to_odom()` if it has one, else its state's."""
     cheap = getattr(estimator, "map_to_odom", None)
     return cheap() if callable(cheap) else estimator.state().map_to_odom
+
+
+def status_state(estimator: Any) -> EstimatorState:
+    """What the status reads (`prism_loc.diagnostics.diagnose`): the estimator's `status_state()` if it has one
+    (its state without the drawables and series), else its `state()`."""
+    cheap = getattr(estimator, "status_state", None)
+    return cheap() if callable(cheap) else estimator.state()

@@ -242,6 +242,13 @@ class Fusion3dLocalizer:
         self._reloc.fill_state(state)
         return state
 
+    def status_state(self) -> EstimatorState:
+        """`state()` without the drawables and series, which the status does not read (the session's diagnostics)."""
+        propagated(self._r)
+        state = estimator_state(self._r, self.params, self.tf, self.ndt, self._raw_cloud, drawn=False)
+        self._reloc.fill_state(state)
+        return state
+
     def fusion_values(self) -> dict[str, Any]:
         """The values of the `prism_loc_fusion: fusion` status (status.fusion_values). Seconds since a correction
         count from the filter's start when none came yet; the frames say what the published TF is."""

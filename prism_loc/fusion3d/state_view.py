@@ -23,11 +23,18 @@ _PLANAR_BLOCK = np.ix_(PLANAR_ROWS, PLANAR_ROWS)  # x, y, yaw rows and columns o
 
 
 def estimator_state(
-    r: Run, p: Fusion3dParams, tf: TfBuffer, ndt: NdtCorrector | None, raw: dict[str, Any] | None
+    r: Run,
+    p: Fusion3dParams,
+    tf: TfBuffer,
+    ndt: NdtCorrector | None,
+    raw: dict[str, Any] | None,
+    drawn: bool = True,
 ) -> EstimatorState:
-    """The state of a propagated run (`raw`: the raw cloud drawn before the start)."""
+    """The state of a propagated run (`raw`: the raw cloud drawn before the start); without the drawables and
+    series (empty) unless `drawn` (the status reads neither)."""
     diagnostics: dict[str, Any] = dict(r.counters)
-    drawables = run_drawables(r, ndt, raw)
+    drawables = run_drawables(r, ndt, raw) if drawn else {}
+    series = r.record.series() if drawn else {}
     diagnostics["datum_source"] = r.datum_source
     if r.filter is None:
         waiting = r.initializer.waiting_for() if r.initializer is not None else "waiting for IMU samples"
@@ -40,7 +47,7 @@ def estimator_state(
             message=r.datum_error or waiting,
             diagnostics=diagnostics,
             drawables=drawables,
-            series=r.record.series(),
+            series=series,
         )
     position, orientation, cov6 = base_pose(r.filter, r.mount)
     yaw = float(rpy_from_quaternion(orientation)[2])
@@ -75,7 +82,7 @@ def estimator_state(
         message=message,
         diagnostics=diagnostics,
         drawables=drawables,
-        series=r.record.series(),
+        series=series,
     )
 
 

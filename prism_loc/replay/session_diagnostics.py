@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from prism_loc.backend import EstimatorState
+from prism_loc.backend import EstimatorState, status_state
 from prism_loc.backends import BackendSpec
 from prism_loc.diagnostics import (
     MAX_NEFF_UPDATES,
@@ -103,7 +103,8 @@ class SessionDiagnostics:
         zero_stamps = self._replay.dropped_zero_stamps
         view = session_view(self.start, self._backend, self.grid, self.topics, self._record, zero_stamps)
         now = self.time if now is None else float(now)
-        return diagnose(view, self.state(), now, self.diagnostics_params, status_name(self.backend))
+        state = note_skipped(status_state(self._estimator), self.skipped_messages())  # no drawables: not read
+        return diagnose(view, state, now, self.diagnostics_params, status_name(self.backend))
 
     def diagnostic_timeline(self) -> list[tuple[float, str]]:
         """(tick s, level) at every start + k s the replay has passed, in time order (kept across seeks; ticks from
