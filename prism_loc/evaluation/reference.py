@@ -12,7 +12,6 @@ there only queries within `max_gap` of a sample are matched.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,8 +47,8 @@ def planar_pose_of(msg: PoseStamped | PoseWithCovarianceStamped | Odometry | Tra
     if one_float_pose(
         position, orientation
     ):  # what the readers give, at every odometry, TF and reference message: yaw_from_quaternion's floats (issue 22)
-        (x, y, _), (qx, qy, qz, qw) = position.tolist(), orientation.tolist()
-        return np.array([x, y, math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))])
+        x, y, _ = position.tolist()
+        return np.array([x, y, float(yaw_from_quaternion(orientation))])  # its one-quaternion path on Python floats
     return np.array([position[0], position[1], yaw_from_quaternion(orientation)], dtype=float)
 
 

@@ -236,18 +236,15 @@ class Fusion3dLocalizer:
         propagated(self._r)
         return map_to_odom_of(self._r, self.params, self.tf)
 
-    def state(self) -> EstimatorState:
+    def state(self, drawn: bool = True) -> EstimatorState:
         propagated(self._r)
-        state = estimator_state(self._r, self.params, self.tf, self.ndt, self._raw_cloud)
+        state = estimator_state(self._r, self.params, self.tf, self.ndt, self._raw_cloud, drawn)
         self._reloc.fill_state(state)
         return state
 
     def status_state(self) -> EstimatorState:
         """`state()` without the drawables and series, which the status does not read (the session's diagnostics)."""
-        propagated(self._r)
-        state = estimator_state(self._r, self.params, self.tf, self.ndt, self._raw_cloud, drawn=False)
-        self._reloc.fill_state(state)
-        return state
+        return self.state(drawn=False)
 
     def fusion_values(self) -> dict[str, Any]:
         """The values of the `prism_loc_fusion: fusion` status (status.fusion_values). Seconds since a correction
