@@ -324,7 +324,12 @@ def test_pause_shows_play_and_paused_at_once(fresh):
     wait_until(lambda: fresh.controller.rate > 0, what="a rate while playing")
     drawn = fresh.renderer.drawn
     replay._on_play(None)  # pause: no other event follows, yet the page must say so
-    wait_until(lambda: fresh.renderer.drawn > drawn and replay.play.label == "Play", what="the Play button")
+    # Wait for the paused frame itself: on a loaded machine a frame submitted just before the pause (rate 1.0) can
+    # be drawn after it, so "a new frame" alone is not the paused one. Without a frame for the pause this times out.
+    wait_until(
+        lambda: fresh.renderer.drawn > drawn and not fresh.renderer.last_frame.playing and replay.play.label == "Play",
+        what="the paused frame and the Play button",
+    )
     assert "paused" in replay.clock.content and fresh.renderer.last_frame.rate == 0.0
 
 
